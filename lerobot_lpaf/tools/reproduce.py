@@ -1,0 +1,296 @@
+"""``lpaf-reproduce``: the whole moved-camera experiment in one idempotent, resumable command.
+
+    lpaf-reproduce --task buttons3d --budget small --output-dir runs/buttons3d_small
+
+Parts, each skipped when its outputs already exist (re-running after an interruption continues where it
+stopped; a training run that was cut off resumes from its last checkpoint with ``lerobot-train --resume``):
+
+1. ``record``  : the multiview training dataset (reference 0 deg, auxiliary +-45 / +-90 deg, wrist) and a
+                 held-out probe dataset seen from every sweep azimuth (``lpaf-record``);
+2. ``train``   : every policy through the real ``lerobot-train`` with the stage configs in ``configs/<task>/``
+                 (same encoder and the same total number of gradient steps for every policy);
+3. ``offline`` : the paired-view offline action error per azimuth (``lpaf-offline-error``);
+4. ``sweep``   : closed-loop success per azimuth with lerobot-eval's rollout code (``lpaf-sweep``);
+5. ``report``  : ``summary.json`` and ``results.md`` (tables, ablations) from the outputs above.
+
+Policies (main comparison):
+  reference   stage 1 only, trained for the whole budget (the paper's baseline)
+  mixing      no fusion, action loss on a random global stream per sample (multi-view data mixing)
+  affine      FTM-style per-channel affine fusion, stages 2+3 on the reference run's stage-1 checkpoint
+  lpaf_mlp    the paper's per-token MLP fusion, stages 1-3
+  lpaf_mixer  ours: token+channel-mixing MLP fusion, stages 1-3
+Ablations (``--ablations``): mse alignment, one-pass view curriculum, stage 3 with the policy frozen, and
+without the wrist camera (reference and lpaf_mlp).
+
+Stage 1 of the fusion policies is the reference run's checkpoint at step S1, so that stage 1 + 2 + 3 = S steps
+for every fusion policy and the reference run has S steps too.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import subprocess
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from lerobot_lpaf.tools.io import atomic_write_json, atomic_write_text
+
+CONFIGS_DIR = Path(__file__).resolve().parents[2] / "configs"
+DONE = "LPAF_DONE.json"
+
+
+@dataclass(frozen=True)
+class Budget:
+    """How big each part of the experiment is."""
+
+    episodes: int  # training episodes recorded (each with every camera stream)
+    probe_episodes: int  # held-out episodes for the paired-view offline error
+    steps: int  # total gradient steps per policy
+    stage_split: tuple[float, float, float]  # share of `steps` for stages 1, 2, 3 of the fusion policies
+    batch_size: int
+    sweep_step_deg: int  # azimuth grid step of the sweep (-90..90)
+    sweep_episodes: int  # closed-loop episodes per viewpoint and policy
+    save_freq: int  # checkpoint period of each training run (resume granularity)
+
+
+BUDGETS = {
+    "smoke": Budget(episodes=4, probe_episodes=2, steps=20, stage_split=(0.5, 0.2, 0.3), batch_size=8,
+                    sweep_step_deg=90, sweep_episodes=2, save_freq=10),
+    "small": Budget(episodes=40, probe_episodes=8, steps=1000, stage_split=(0.5, 0.2, 0.3), batch_size=64,
+                    sweep_step_deg=30, sweep_episodes=20, save_freq=250),
+    "full": Budget(episodes=200, probe_episodes=20, steps=4000, stage_split=(0.5, 0.2, 0.3), batch_size=64,
+                   sweep_step_deg=10, sweep_episodes=50, save_freq=500),
+}
+
+
+@dataclass
+class Run:
+    """One ``lerobot-train`` invocation: a stage config, where it starts from, CLI overrides, its steps."""
+
+    name: str
+    stage: str  # stage1_action | stage2_fusion | stage3_joint (a file in configs/<task>/)
+    steps: int
+    init: str | None = None  # name of the run whose checkpoint this one starts from
+    init_step: int | None = None  # that run's checkpoint step (None = its last)
+    overrides: dict[str, str] = field(default_factory=dict)
+
+
+def plan_runs(b: Budget, ablations: bool) -> tuple[list[Run], dict[str, str]]:
+    """The training runs in dependency order, and {policy label: final run name} for evaluation."""
+    s1 = max(1, round(b.steps * b.stage_split[0]))
+    s2 = max(1, round(b.steps * b.stage_split[1]))
+    s3 = max(1, b.steps - s1 - s2)
+    runs = [
+        Run("reference", "stage1_action", b.steps),
+        Run("mixing", "stage1_action", b.steps, overrides={"policy.view_mixing": "true"}),
+    ]
+    evaluate = {"reference": "reference", "mixing": "mixing"}
+
+    def chain(label: str, fusion: str, s2_over: dict[str, str] | None = None,
+              s3_over: dict[str, str] | None = None, stage1: str = "reference") -> None:
+        runs.append(Run(f"{label}_s2", "stage2_fusion", s2, init=stage1, init_step=s1,
+                        overrides={"policy.fusion_type": fusion, **(s2_over or {})}))
+        runs.append(Run(f"{label}_s3", "stage3_joint", s3, init=f"{label}_s2", overrides=dict(s3_over or {})))
+        evaluate[label] = f"{label}_s3"
+
+    chain("affine", "affine")
+    chain("lpaf_mlp", "mlp")
+    chain("lpaf_mixer", "mixer")
+    if ablations:
+        chain("lpaf_mlp_mse", "mlp", {"policy.alignment_loss": "mse"}, {"policy.alignment_loss": "mse"})
+        chain("lpaf_mlp_onepass", "mlp", {"policy.curriculum": "one_pass"}, {"policy.curriculum": "one_pass"})
+        runs.append(Run("lpaf_mlp_frozen_s3", "stage3_joint", s3, init="lpaf_mlp_s2",
+                        overrides={"policy.freeze_policy": "true"}))
+        evaluate["lpaf_mlp_frozen"] = "lpaf_mlp_frozen_s3"
+        nowrist = {"policy.wrist_image_keys": "[]"}
+        runs.append(Run("reference_nowrist", "stage1_action", b.steps, overrides=nowrist))
+        evaluate["reference_nowrist"] = "reference_nowrist"
+        chain("lpaf_mlp_nowrist", "mlp", nowrist, nowrist, stage1="reference_nowrist")
+    return runs, evaluate
+
+
+def bin_script(name: str) -> str:
+    """A console script of the running environment (lerobot-train, lpaf-record...)."""
+    path = Path(sys.executable).parent / name
+    if not path.exists():
+        raise FileNotFoundError(f"{name} not found next to {sys.executable}: install lerobot_policy_lpaf")
+    return str(path)
+
+
+def run_cmd(cmd: list[str], log: Path) -> None:
+    """Run a command, teeing its output to ``log``; raise with the log's tail when it fails."""
+    log.parent.mkdir(parents=True, exist_ok=True)
+    print("$ " + " ".join(cmd), flush=True)
+    with log.open("a") as f:
+        f.write("$ " + " ".join(cmd) + "\n")
+        f.flush()
+        proc = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT)
+    if proc.returncode != 0:
+        tail = "\n".join(log.read_text().splitlines()[-25:])
+        raise RuntimeError(f"command failed (exit {proc.returncode}), log {log}:\n{tail}")
+
+
+class Timer:
+    """Wall time per part, kept in ``timings.json`` across re-runs."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.data = json.loads(path.read_text()) if path.exists() else {}
+
+    def __call__(self, part: str, seconds: float) -> None:
+        self.data[part] = round(self.data.get(part, 0.0) + seconds, 1)
+        atomic_write_json(self.path, self.data)
+        print(f"[{part}] {seconds:.0f}s", flush=True)
+
+
+def sweep_azimuths(b: Budget) -> list[int]:
+    return list(range(-90, 91, b.sweep_step_deg))
+
+
+def record(task: str, b: Budget, out: Path, seed: int, timer: Timer) -> tuple[Path, Path]:
+    data, probe = out / "data" / "train", out / "data" / "probe"
+    t0 = time.perf_counter()
+    for root, n, s, aux in (
+        (data, b.episodes, seed, "-90,-45,45,90"),
+        (probe, b.probe_episodes, seed + 100_000, ",".join(str(a) for a in sweep_azimuths(b) if a != 0)),
+    ):
+        if (root / DONE).exists():
+            continue
+        if root.exists():  # an interrupted recording: the recorder keeps its finished episodes, start clean
+            shutil.rmtree(root)
+        run_cmd([bin_script("lpaf-record"), f"--task={task}", f"--root={root}", f"--repo-id=local/{root.name}",
+                 f"--num-episodes={n}", f"--seed={s}", f"--aux-azimuths={aux}"], out / "logs" / f"record_{root.name}.log")
+        atomic_write_json(root / DONE, {"episodes": n, "seed": s, "aux_azimuths": aux})
+    timer("record", time.perf_counter() - t0)
+    return data, probe
+
+
+def checkpoint_dir(out: Path, run: str, step: int | None = None) -> Path:
+    ckpts = out / "train" / run / "checkpoints"
+    return (ckpts / ("last" if step is None else f"{step:06d}")) / "pretrained_model"
+
+
+def train(task: str, b: Budget, runs: list[Run], data: Path, out: Path, seed: int, timer: Timer) -> None:
+    for run in runs:
+        run_dir = out / "train" / run.name
+        if (run_dir / DONE).exists():
+            continue
+        t0 = time.perf_counter()
+        last = checkpoint_dir(out, run.name)
+        if (last / "train_config.json").exists():  # interrupted: continue from the last checkpoint
+            cmd = [bin_script("lerobot-train"), f"--config_path={last / 'train_config.json'}", "--resume=true"]
+        else:
+            if run_dir.exists():  # died before its first checkpoint: nothing worth keeping
+                shutil.rmtree(run_dir)
+            stage_cfg = CONFIGS_DIR / task / f"{run.stage}.json"
+            if not stage_cfg.exists():
+                raise FileNotFoundError(f"no stage config {stage_cfg}")
+            cmd = [bin_script("lerobot-train"), f"--config_path={stage_cfg}", f"--dataset.root={data}",
+                   "--dataset.repo_id=local/train", f"--output_dir={run_dir}", f"--job_name={run.name}",
+                   f"--steps={run.steps}", f"--batch_size={b.batch_size}", f"--seed={seed}",
+                   f"--save_freq={min(b.save_freq, run.steps)}", "--policy.push_to_hub=false", "--wandb.enable=false"]
+            if run.init is not None:
+                cmd.append(f"--policy.path={checkpoint_dir(out, run.init, run.init_step)}")
+            cmd += [f"--{k}={v}" for k, v in run.overrides.items()]
+        run_cmd(cmd, out / "logs" / f"train_{run.name}.log")
+        atomic_write_json(run_dir / DONE, asdict(run))
+        timer(f"train/{run.name}", time.perf_counter() - t0)
+
+
+def policy_paths(out: Path, evaluate: dict[str, str]) -> dict[str, Path]:
+    return {label: checkpoint_dir(out, run) for label, run in evaluate.items()}
+
+
+def offline(paths: dict[str, Path], probe: Path, out: Path, timer: Timer) -> None:
+    res = out / "offline" / "offline_error.json"
+    if res.exists() and set(json.loads(res.read_text())["policies"]) == set(paths):
+        return
+    t0 = time.perf_counter()
+    cmd = [bin_script("lpaf-offline-error"), f"--dataset.root={probe}", "--dataset.repo_id=local/probe",
+           f"--output-dir={out / 'offline'}", f"--labels={','.join(paths)}"]
+    cmd += [f"--policy.path={p}" for p in paths.values()]
+    run_cmd(cmd, out / "logs" / "offline.log")
+    timer("offline", time.perf_counter() - t0)
+
+
+def sweep(task: str, b: Budget, paths: dict[str, Path], out: Path, seed: int, timer: Timer) -> None:
+    t0 = time.perf_counter()
+    cmd = [bin_script("lpaf-sweep"), f"--env.type={task}", f"--output-dir={out / 'sweep'}",
+           f"--azimuths={','.join(str(a) for a in sweep_azimuths(b))}", f"--n-episodes={b.sweep_episodes}",
+           f"--seed={seed + 200_000}", f"--labels={','.join(paths)}"]
+    cmd += [f"--policy.path={p}" for p in paths.values()]
+    run_cmd(cmd, out / "logs" / "sweep.log")  # the sweep skips the viewpoints it has already evaluated
+    timer("sweep", time.perf_counter() - t0)
+
+
+def report(task: str, budget: str, out: Path, evaluate: dict[str, str], seed: int) -> Path:
+    """summary.json + results.md from the sweep and offline outputs (no number that they did not produce)."""
+    sweep_res = json.loads((out / "sweep" / "results.json").read_text())
+    offline_res = json.loads((out / "offline" / "offline_error.json").read_text())
+    timings = json.loads((out / "timings.json").read_text())
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                            cwd=CONFIGS_DIR.parent).stdout.strip() or "unknown"
+    summary = {"task": task, "budget": budget, "budget_settings": asdict(BUDGETS[budget]), "seed": seed,
+               "commit": commit, "command": f"lpaf-reproduce --task {task} --budget {budget} --seed {seed}",
+               "policies": evaluate, "sweep": sweep_res, "offline": offline_res, "timings_s": timings}
+    atomic_write_json(out / "summary.json", summary)
+    md = [f"# {task}, budget `{budget}` (seed {seed}, commit {commit})", "",
+          f"Command: `{summary['command']}`", ""]
+    for name in ("bins.md", "table.md"):
+        p = out / "sweep" / name
+        if p.exists():
+            md += [p.read_text(), ""]
+    md += ["## Wall time (s)", "", "| part | seconds |", "|---|---|"]
+    md += [f"| {k} | {v} |" for k, v in timings.items()]
+    atomic_write_text(out / "results.md", "\n".join(md) + "\n")
+    return out / "results.md"
+
+
+PARTS = ("record", "train", "offline", "sweep", "report")
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="lpaf-reproduce", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--task", default="buttons3d", choices=("buttons3d", "pusht3d"), help="simulation (default buttons3d)")
+    p.add_argument("--budget", default="small", choices=sorted(BUDGETS),
+                   help="smoke: minutes, for CI; small: about an hour on 2 CPU cores; full: the README numbers")
+    p.add_argument("--output-dir", default=None, help="everything goes here (default runs/<task>_<budget>)")
+    p.add_argument("--seed", type=int, default=0, help="seed for recording, training and the sweep's episodes")
+    p.add_argument("--ablations", action="store_true", help="also train and evaluate the paper's ablations")
+    p.add_argument("--parts", default=",".join(PARTS), help=f"comma-separated subset of {','.join(PARTS)}")
+    return p.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse_args(argv)
+    parts = [x for x in args.parts.split(",") if x]
+    unknown = set(parts) - set(PARTS)
+    if unknown:
+        raise SystemExit(f"--parts: unknown {sorted(unknown)}, expected a subset of {list(PARTS)}")
+    b = BUDGETS[args.budget]
+    out = Path(args.output_dir or f"runs/{args.task}_{args.budget}")
+    out.mkdir(parents=True, exist_ok=True)
+    timer = Timer(out / "timings.json")
+    runs, evaluate = plan_runs(b, args.ablations)
+    data, probe = out / "data" / "train", out / "data" / "probe"
+    if "record" in parts:
+        data, probe = record(args.task, b, out, args.seed, timer)
+    if "train" in parts:
+        train(args.task, b, runs, data, out, args.seed, timer)
+    paths = policy_paths(out, evaluate)
+    if "offline" in parts:
+        offline(paths, probe, out, timer)
+    if "sweep" in parts:
+        sweep(args.task, b, paths, out, args.seed, timer)
+    if "report" in parts:
+        print(f"wrote {report(args.task, args.budget, out, evaluate, args.seed)}")
+    print("timings (s): " + json.dumps(timer.data))
+
+
+if __name__ == "__main__":
+    main()
