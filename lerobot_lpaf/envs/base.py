@@ -1,0 +1,236 @@
+"""Common gymnasium behaviour of the moved-camera table tasks (PushT-3D, Buttons-3D).
+
+Observation (BRIEF contract)::
+
+    {"pixels": {"global": uint8 (H, W, 3), "wrist": uint8 (H, W, 3)},   # "wrist" absent if disabled
+     "agent_pos": float32 (2,)}                                          # pusher centre, gym-pusht px
+
+Action: float32 (2,), the pusher's absolute target position in gym-pusht pixels (0..512). ``info`` always has
+``is_success`` (bool) and ``task`` (the instruction, also ``env.unwrapped.task_description``).
+
+Determinism: every episode has an integer ``episode_seed`` (the ``seed`` given to ``reset``, or one drawn from
+the env's generator otherwise); the initial state and the per-episode camera sample derive only from it, so
+the same seed gives the same episode and the same frames.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+
+from lerobot_lpaf.envs.camera import CameraPose, check_camera_range, check_camera_value
+from lerobot_lpaf.envs.scene import (
+    CONTROL_HZ,
+    DEFAULT_WRIST_FOVY_DEG,
+    GLOBAL_CAMERA,
+    WORKSPACE_PX,
+    WRIST_CAMERA,
+    TableScene,
+    WristCameraSpec,
+)
+
+_CAMERA_RNG_SALT = 0x0CA3E7A  # separates the camera sample from the task's initial-state sample
+
+
+class TableTopEnv(gym.Env):
+    """Base class: scene, cameras, observation/action spaces, seeding, rendering.
+
+    Subclasses define ``_objects_xml()``, ``_reset_task(episode_seed)``, ``_evaluate()`` and
+    ``task_description``.
+
+    Args:
+        image_size: side of the square observation images, pixels (default 96).
+        camera_azimuth, camera_elevation, camera_distance, camera_fovy: global camera pose
+            (see :class:`~lerobot_lpaf.envs.camera.CameraPose`); degrees / metres.
+        wrist_fovy: vertical field of view of the wrist camera, degrees.
+        wrist_enabled: include the wrist camera (``pixels["wrist"]``).
+        camera_azimuth_range, camera_elevation_range, camera_distance_range, camera_fovy_range: optional
+            ``(lo, hi)``; when given, that parameter is drawn uniformly per episode from the episode seed
+            (augmentation baselines) instead of the fixed value.
+        render_size: side of the ``render()`` image (global camera), pixels; default max(256, image_size).
+        render_mode: only "rgb_array".
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
+
+    def __init__(
+        self,
+        image_size: int = 96,
+        camera_azimuth: float = 0.0,
+        camera_elevation: float = 55.0,
+        camera_distance: float = 0.9,
+        camera_fovy: float = 45.0,
+        wrist_fovy: float = DEFAULT_WRIST_FOVY_DEG,
+        wrist_enabled: bool = True,
+        camera_azimuth_range: tuple[float, float] | None = None,
+        camera_elevation_range: tuple[float, float] | None = None,
+        camera_distance_range: tuple[float, float] | None = None,
+        camera_fovy_range: tuple[float, float] | None = None,
+        render_size: int | None = None,
+        render_mode: str | None = "rgb_array",
+    ) -> None:
+        super().__init__()
+        name = type(self).__name__
+        if (
+            isinstance(image_size, bool)
+            or not isinstance(image_size, (int, np.integer))
+            or not (16 <= image_size <= 1024)
+        ):
+            raise ValueError(f"{name}.image_size must be an int in [16, 1024] pixels, found {image_size!r}")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"{name}.render_mode must be 'rgb_array' or None, found {render_mode!r}")
+        self.image_size = int(image_size)
+        self.render_size = int(render_size) if render_size is not None else max(256, self.image_size)
+        self.render_mode = render_mode
+        # Validates every value (ValueError naming the field); per-episode ranges are validated alike.
+        pose_args = {
+            "azimuth_deg": ("camera_azimuth", camera_azimuth),
+            "elevation_deg": ("camera_elevation", camera_elevation),
+            "distance_m": ("camera_distance", camera_distance),
+            "fovy_deg": ("camera_fovy", camera_fovy),
+        }
+        for kind, (arg, value) in pose_args.items():
+            check_camera_value(f"{name}.{arg}", kind, value)
+        self._base_pose = CameraPose(**{kind: value for kind, (_, value) in pose_args.items()})
+        self._camera_ranges = {
+            kind: check_camera_range(f"{name}.{arg}", kind, bounds)
+            for kind, arg, bounds in (
+                ("azimuth_deg", "camera_azimuth_range", camera_azimuth_range),
+                ("elevation_deg", "camera_elevation_range", camera_elevation_range),
+                ("distance_m", "camera_distance_range", camera_distance_range),
+                ("fovy_deg", "camera_fovy_range", camera_fovy_range),
+            )
+        }
+        self.wrist_enabled = bool(wrist_enabled)
+        self.sim = TableScene(
+            self._objects_xml(),
+            self._base_pose,
+            WristCameraSpec(
+                fovy_deg=check_camera_value(f"{name}.wrist_fovy", "fovy_deg", wrist_fovy),
+                enabled=self.wrist_enabled,
+            ),
+            max_render_size=max(self.image_size, self.render_size),
+        )
+        image_space = spaces.Box(0, 255, (self.image_size, self.image_size, 3), dtype=np.uint8)
+        pixels = {GLOBAL_CAMERA: image_space}
+        if self.wrist_enabled:
+            pixels[WRIST_CAMERA] = image_space
+        self.observation_space = spaces.Dict(
+            {
+                "pixels": spaces.Dict(pixels),
+                "agent_pos": spaces.Box(0.0, WORKSPACE_PX, (2,), dtype=np.float32),
+            }
+        )
+        self.action_space = spaces.Box(0.0, WORKSPACE_PX, (2,), dtype=np.float32)
+        self.episode_seed: int | None = None
+        self.task_description = ""
+
+    # --- to be defined by tasks ---------------------------------------------------------------------------
+    def _objects_xml(self) -> str:
+        raise NotImplementedError
+
+    def _reset_task(self, episode_seed: int, options: dict) -> None:
+        """Place the task's objects and the pusher for a new episode (write ``self.sim.data``)."""
+        raise NotImplementedError
+
+    def _evaluate(self) -> tuple[float, bool, dict[str, Any]]:
+        """(reward, terminated, task-specific info) for the current state; called after each step."""
+        raise NotImplementedError
+
+    # --- gymnasium API ------------------------------------------------------------------------------------
+    @property
+    def task(self) -> str:
+        """Alias of ``task_description`` (lerobot checks for both attributes)."""
+        return self.task_description
+
+    @property
+    def camera_pose(self) -> CameraPose:
+        """The current global camera pose."""
+        return self.sim.global_pose
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        episode_seed = int(seed) if seed is not None else int(self.np_random.integers(0, 2**31 - 1))
+        self.episode_seed = episode_seed
+        self.sim.set_global_pose(self._sample_camera_pose(episode_seed))
+        self._reset_task(episode_seed, options or {})
+        mujoco.mj_forward(self.sim.model, self.sim.data)
+        _, _, task_info = self._evaluate()
+        return self._get_obs(), self._info(False, task_info)
+
+    def step(self, action: np.ndarray):
+        action = np.asarray(action, dtype=np.float64).reshape(-1)
+        if action.shape != (2,) or not np.all(np.isfinite(action)):
+            raise ValueError(
+                f"action must be 2 finite numbers (pusher target x, y in px, 0..512), found {action!r}"
+            )
+        self.sim.control_step(action)
+        reward, terminated, task_info = self._evaluate()
+        return (
+            self._get_obs(),
+            float(reward),
+            bool(terminated),
+            False,
+            self._info(bool(task_info.pop("is_success")), task_info),
+        )
+
+    def render(self) -> np.ndarray:
+        """RGB uint8 (render_size, render_size, 3) image of the global camera."""
+        return self.sim.render(GLOBAL_CAMERA, self.render_size)
+
+    def render_global_views(
+        self, poses: Mapping[str, CameraPose], size: int | None = None
+    ) -> dict[str, np.ndarray]:
+        """The current state seen from extra global camera poses at this instant.
+
+        Args:
+            poses: name -> CameraPose.
+            size: image side in pixels (default: the observation ``image_size``).
+        Returns:
+            name -> RGB uint8 (size, size, 3). The env's own camera pose is restored afterwards.
+        """
+        size = self.image_size if size is None else int(size)
+        current = self.sim.global_pose
+        views: dict[str, np.ndarray] = {}
+        try:
+            for name, pose in poses.items():
+                if not isinstance(pose, CameraPose):
+                    raise TypeError(
+                        f"render_global_views expects CameraPose values, found {type(pose)} for {name!r}"
+                    )
+                self.sim.set_global_pose(pose)
+                views[name] = self.sim.render(GLOBAL_CAMERA, size)
+        finally:
+            self.sim.set_global_pose(current)
+        return views
+
+    def close(self) -> None:
+        self.sim.close()
+
+    # --- helpers ------------------------------------------------------------------------------------------
+    def _sample_camera_pose(self, episode_seed: int) -> CameraPose:
+        if all(bounds is None for bounds in self._camera_ranges.values()):
+            return self._base_pose
+        rng = np.random.default_rng([episode_seed, _CAMERA_RNG_SALT])
+        changes = {}
+        for field, bounds in self._camera_ranges.items():
+            if bounds is not None:
+                changes[field] = float(rng.uniform(bounds[0], bounds[1]))
+        return self._base_pose.replace(**changes)
+
+    def _get_obs(self) -> dict[str, Any]:
+        pixels = {GLOBAL_CAMERA: self.sim.render(GLOBAL_CAMERA, self.image_size)}
+        if self.wrist_enabled:
+            pixels[WRIST_CAMERA] = self.sim.render(WRIST_CAMERA, self.image_size)
+        return {"pixels": pixels, "agent_pos": self.sim.pusher_px().astype(np.float32)}
+
+    def _info(self, is_success: bool, task_info: dict[str, Any]) -> dict[str, Any]:
+        info = {k: v for k, v in task_info.items() if k != "is_success"}
+        info["is_success"] = bool(is_success)
+        info["task"] = self.task_description
+        return info

@@ -1,0 +1,169 @@
+"""LeRobot env configs ``pusht3d`` and ``buttons3d`` (``--env.type=pusht3d`` in lerobot-eval / lerobot-train).
+
+Both build ``gym.make("lerobot_lpaf/<task>", **gym_kwargs)`` through lerobot's ``make_env`` (sync or async
+vector env). lerobot maps the observation ``pixels/global`` -> ``observation.images.global``,
+``pixels/wrist`` -> ``observation.images.wrist``, ``agent_pos`` -> ``observation.state``.
+Camera parameters are validated when the config is built, so a bad ``--env.camera_elevation=95`` fails at
+parse time with a message naming the field, the expected range and the value found.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from lerobot.configs import FeatureType, PolicyFeature
+from lerobot.envs.configs import EnvConfig
+from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
+
+from lerobot_lpaf.envs.camera import CameraPose, check_camera_range, check_camera_value
+from lerobot_lpaf.envs.scene import DEFAULT_WRIST_FOVY_DEG
+
+GLOBAL_PIXELS = "pixels/global"
+WRIST_PIXELS = "pixels/wrist"
+
+
+@dataclass
+class TableTopEnvConfig(EnvConfig):
+    """Fields shared by the lerobot-lpaf table tasks (not registered itself)."""
+
+    # Gymnasium task name under the ``lerobot_lpaf/`` namespace.
+    task: str | None = None
+    # Control rate (Hz): one env step = 20 physics steps of 5 ms.
+    fps: int = 10
+    # Time limit in env steps (gymnasium TimeLimit, ``max_episode_steps``).
+    episode_length: int = 300
+    # Side of the square observation images (global and wrist), pixels.
+    image_size: int = 96
+    # Side of ``render()`` frames (videos written by lerobot-eval), pixels.
+    render_size: int = 256
+    # Global camera azimuth around the table, degrees; 0 = reference view (camera in front of the table),
+    # positive = counter-clockwise seen from above.
+    camera_azimuth: float = 0.0
+    # Global camera elevation above the table plane, degrees, in (0, 90).
+    camera_elevation: float = 55.0
+    # Distance of the global camera from the table centre, metres, in (0.4, 5].
+    camera_distance: float = 0.9
+    # Vertical field of view of the global camera, degrees, in (5, 150).
+    camera_fovy: float = 45.0
+    # Vertical field of view of the wrist camera (rides on the pusher, looks ahead and down), degrees.
+    wrist_fovy: float = DEFAULT_WRIST_FOVY_DEG
+    # Render the wrist camera (``observation.images.wrist``).
+    wrist_enabled: bool = True
+    # Per-episode azimuth randomisation (lo, hi) in degrees, drawn from the episode seed; None = fixed.
+    camera_azimuth_range: tuple[float, float] | None = None
+    # Per-episode elevation randomisation (lo, hi) in degrees; None = fixed.
+    camera_elevation_range: tuple[float, float] | None = None
+    # Per-episode distance randomisation (lo, hi) in metres; None = fixed.
+    camera_distance_range: tuple[float, float] | None = None
+    # Per-episode fovy randomisation (lo, hi) in degrees; None = fixed.
+    camera_fovy_range: tuple[float, float] | None = None
+    features: dict[str, PolicyFeature] = field(default_factory=dict)
+    features_map: dict[str, str] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if (
+            isinstance(self.image_size, bool)
+            or not isinstance(self.image_size, int)
+            or not (16 <= self.image_size <= 1024)
+        ):
+            raise ValueError(
+                f"--env.image_size must be an int in [16, 1024] pixels, found {self.image_size!r}"
+            )
+        if (
+            isinstance(self.episode_length, bool)
+            or not isinstance(self.episode_length, int)
+            or self.episode_length < 1
+        ):
+            raise ValueError(f"--env.episode_length must be a positive int, found {self.episode_length!r}")
+        # The same checks (and ranges) as CameraPose, with messages naming the --env field.
+        for name, kind in (
+            ("camera_azimuth", "azimuth_deg"),
+            ("camera_elevation", "elevation_deg"),
+            ("camera_distance", "distance_m"),
+            ("camera_fovy", "fovy_deg"),
+        ):
+            check_camera_value(f"--env.{name}", kind, getattr(self, name))
+            bounds = check_camera_range(f"--env.{name}_range", kind, getattr(self, f"{name}_range"))
+            setattr(self, f"{name}_range", bounds)
+        check_camera_value("--env.wrist_fovy", "fovy_deg", self.wrist_fovy)
+
+        image_shape = (self.image_size, self.image_size, 3)
+        self.features = {
+            ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(2,)),
+            "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(2,)),
+            GLOBAL_PIXELS: PolicyFeature(type=FeatureType.VISUAL, shape=image_shape),
+        }
+        self.features_map = {
+            ACTION: ACTION,
+            "agent_pos": OBS_STATE,
+            GLOBAL_PIXELS: f"{OBS_IMAGES}.global",
+        }
+        if self.wrist_enabled:
+            self.features[WRIST_PIXELS] = PolicyFeature(type=FeatureType.VISUAL, shape=image_shape)
+            self.features_map[WRIST_PIXELS] = f"{OBS_IMAGES}.wrist"
+
+    @property
+    def camera_pose(self) -> CameraPose:
+        """The (fixed part of the) global camera pose this config asks for."""
+        return CameraPose(self.camera_azimuth, self.camera_elevation, self.camera_distance, self.camera_fovy)
+
+    @property
+    def package_name(self) -> str:
+        return "lerobot_lpaf.envs"
+
+    @property
+    def gym_id(self) -> str:
+        return f"lerobot_lpaf/{self.task}"
+
+    @property
+    def gym_kwargs(self) -> dict:
+        return {
+            "image_size": self.image_size,
+            "render_size": self.render_size,
+            "camera_azimuth": self.camera_azimuth,
+            "camera_elevation": self.camera_elevation,
+            "camera_distance": self.camera_distance,
+            "camera_fovy": self.camera_fovy,
+            "wrist_fovy": self.wrist_fovy,
+            "wrist_enabled": self.wrist_enabled,
+            "camera_azimuth_range": self.camera_azimuth_range,
+            "camera_elevation_range": self.camera_elevation_range,
+            "camera_distance_range": self.camera_distance_range,
+            "camera_fovy_range": self.camera_fovy_range,
+            "max_episode_steps": self.episode_length,
+        }
+
+
+@EnvConfig.register_subclass("pusht3d")
+@dataclass
+class PushT3DEnvConfig(TableTopEnvConfig):
+    """PushT-3D (gym-pusht in MuJoCo): push the T block onto the goal; 300 steps at 10 Hz."""
+
+    task: str | None = "PushT3D-v0"
+    episode_length: int = 300
+
+
+@EnvConfig.register_subclass("buttons3d")
+@dataclass
+class Buttons3DEnvConfig(TableTopEnvConfig):
+    """Buttons-3D: press the coloured button named in the instruction; 80 steps at 10 Hz."""
+
+    task: str | None = "Buttons3D-v0"
+    episode_length: int = 80
+    # Number of coloured buttons on the table each episode (2..6).
+    n_buttons: int = 3
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if (
+            isinstance(self.n_buttons, bool)
+            or not isinstance(self.n_buttons, int)
+            or not 2 <= self.n_buttons <= 6
+        ):
+            raise ValueError(
+                f"--env (buttons3d) n_buttons must be an int in [2, 6], found {self.n_buttons!r}"
+            )
+
+    @property
+    def gym_kwargs(self) -> dict:
+        return {**super().gym_kwargs, "n_buttons": self.n_buttons}

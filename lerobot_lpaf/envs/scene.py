@@ -1,0 +1,233 @@
+"""The shared MuJoCo table scene: table, walls, a position-servoed pusher, a global and a wrist camera.
+
+Units: gym-pusht's 512 x 512 pixel workspace at 1 px = 1 mm, centred on the world origin. A gym-pusht point
+``(x, y)`` in pixels (x to the right, y down in gym-pusht's drawing) is the world point
+``((x - 256) / 1000, (256 - y) / 1000, 0)`` in metres (see :func:`px_to_world`); the reference camera
+(azimuth 0) looks from the -y side, so its image shows the workspace the way gym-pusht draws it.
+
+The pusher is a cylinder (radius 15 mm) on two slide joints whose qpos are ``(x - 256) / 1000`` and
+``(y - 256) / 1000`` (the y joint's axis points to -y), driven by position servos (kp 400, critically damped,
+force limit 30 N). Each task adds its own bodies/geoms through ``objects_xml``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from lerobot_lpaf.envs.camera import CameraPose, apply_camera_pose, check_camera_value
+
+WORKSPACE_PX = 512.0  # gym-pusht window size
+CENTRE_PX = 256.0
+PX_PER_M = 1000.0
+WALL_CENTRE_M = 0.251  # gym-pusht walls: segments at 5 px / 506 px
+WALL_INNER_M = 0.249  # inner face of the walls (gym-pusht segment radius 2 px)
+WALL_HALF_THICKNESS_M = 0.006
+WALL_HALF_HEIGHT_M = 0.015
+PUSHER_RADIUS_M = 0.015
+PUSHER_HALF_HEIGHT_M = 0.015
+PUSHER_MASS_KG = 1.0
+PUSHER_KP = 400.0  # N/m
+PUSHER_KV = 2.0 * math.sqrt(PUSHER_KP * PUSHER_MASS_KG)  # critically damped
+PUSHER_FORCE_LIMIT_N = 30.0
+TIMESTEP_S = 0.005
+SUBSTEPS = 20  # 20 x 5 ms = one 10 Hz control step
+CONTROL_HZ = 10
+FLOAT_GAP_M = 0.001  # moving bodies float this far above the table (no contact with it)
+
+# Wrist camera: rides on the pusher (translates with it, never rotates), looks forward (+y, away from the
+# reference camera) and down at the area around and ahead of the pusher.
+WRIST_HEIGHT_M = 0.12  # above the table top
+WRIST_BACK_M = 0.0  # behind the pusher centre
+WRIST_PITCH_DEG = 30.0  # tilt of the line of sight from straight down towards +y
+DEFAULT_WRIST_FOVY_DEG = 50.0
+
+GLOBAL_CAMERA = "global"
+WRIST_CAMERA = "wrist"
+
+
+def px_to_world(xy_px: np.ndarray) -> np.ndarray:
+    """gym-pusht pixels (..., 2) -> world metres (..., 2) on the table plane."""
+    xy_px = np.asarray(xy_px, dtype=np.float64)
+    return np.stack([(xy_px[..., 0] - CENTRE_PX) / PX_PER_M, (CENTRE_PX - xy_px[..., 1]) / PX_PER_M], axis=-1)
+
+
+def px_to_qpos(xy_px: np.ndarray) -> np.ndarray:
+    """gym-pusht pixels (..., 2) -> slide-joint qpos (..., 2) of the pusher (both axes: (v - 256) / 1000)."""
+    return (np.asarray(xy_px, dtype=np.float64) - CENTRE_PX) / PX_PER_M
+
+
+def qpos_to_px(qpos: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`px_to_qpos`."""
+    return np.asarray(qpos, dtype=np.float64) * PX_PER_M + CENTRE_PX
+
+
+def _fmt(values) -> str:
+    return " ".join(f"{float(v):.6g}" for v in values)
+
+
+@dataclass(frozen=True)
+class WristCameraSpec:
+    """The wrist camera. ``fovy_deg`` in (5, 150); ``enabled=False`` leaves it out of the scene."""
+
+    fovy_deg: float = DEFAULT_WRIST_FOVY_DEG
+    enabled: bool = True
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "fovy_deg", check_camera_value("wrist_fovy", "fovy_deg", self.fovy_deg))
+
+
+def build_scene_xml(
+    objects_xml: str,
+    global_pose: CameraPose,
+    wrist: WristCameraSpec,
+    offscreen_size: int,
+    model_name: str = "lpaf_table",
+) -> str:
+    """MJCF of the table scene with the task's bodies/geoms (``objects_xml``, world-body children) added."""
+    w = WALL_INNER_M + WALL_HALF_THICKNESS_M  # wall box centre
+    half_len = WALL_INNER_M + 2 * WALL_HALF_THICKNESS_M
+    walls = [
+        ("wall_px", (w, 0.0), (WALL_HALF_THICKNESS_M, half_len)),
+        ("wall_nx", (-w, 0.0), (WALL_HALF_THICKNESS_M, half_len)),
+        ("wall_py", (0.0, w), (half_len, WALL_HALF_THICKNESS_M)),
+        ("wall_ny", (0.0, -w), (half_len, WALL_HALF_THICKNESS_M)),
+    ]
+    wall_xml = "\n".join(
+        f'    <geom name="{name}" type="box" pos="{_fmt((*pos, WALL_HALF_HEIGHT_M))}" '
+        f'size="{_fmt((*size, WALL_HALF_HEIGHT_M))}" material="wall" contype="1" conaffinity="1"/>'
+        for name, pos, size in walls
+    )
+    pitch = math.radians(WRIST_PITCH_DEG)
+    pusher_z = FLOAT_GAP_M + PUSHER_HALF_HEIGHT_M
+    wrist_xml = (
+        f'      <camera name="{WRIST_CAMERA}" mode="fixed" '
+        f'pos="{_fmt((0.0, -WRIST_BACK_M, WRIST_HEIGHT_M - pusher_z))}" '
+        f'xyaxes="1 0 0 0 {math.cos(pitch):.6g} {math.sin(pitch):.6g}" fovy="{wrist.fovy_deg:.6g}"/>'
+        if wrist.enabled
+        else ""
+    )
+    limit = WALL_INNER_M  # joint range only as a safety net; the walls stop the pusher first
+    return f"""<mujoco model="{model_name}">
+  <compiler angle="radian" autolimits="true"/>
+  <option timestep="{TIMESTEP_S}" integrator="implicitfast" gravity="0 0 -9.81"/>
+  <visual>
+    <global offwidth="{offscreen_size}" offheight="{offscreen_size}"/>
+    <quality shadowsize="0" offsamples="0"/>
+    <headlight ambient="0.45 0.45 0.45" diffuse="0.5 0.5 0.5" specular="0 0 0"/>
+    <map znear="0.02" zfar="20"/>
+  </visual>
+  <asset>
+    <material name="floor" rgba="0.30 0.32 0.36 1" specular="0" shininess="0"/>
+    <material name="table" rgba="0.93 0.93 0.90 1" specular="0" shininess="0"/>
+    <material name="wall" rgba="0.45 0.30 0.20 1" specular="0" shininess="0"/>
+    <material name="pusher" rgba="0.25 0.41 0.88 1" specular="0.1"/>
+  </asset>
+  <worldbody>
+    <light name="top" directional="true" pos="0 0 2" dir="0 0 -1" castshadow="false" diffuse="0.35 0.35 0.35"
+           specular="0 0 0"/>
+    <geom name="floor" type="plane" pos="0 0 -0.03" size="3 3 0.1" material="floor" contype="0" conaffinity="0"/>
+    <geom name="table" type="box" pos="0 0 -0.015" size="{_fmt((half_len + 0.02, half_len + 0.02, 0.015))}"
+          material="table" contype="0" conaffinity="0"/>
+{wall_xml}
+    <camera name="{GLOBAL_CAMERA}" mode="fixed" pos="{_fmt(global_pose.position())}"
+            quat="{_fmt(global_pose.quaternion())}" fovy="{global_pose.fovy_deg:.6g}"/>
+{objects_xml}
+    <body name="pusher" pos="0 0 {pusher_z:.6g}">
+      <joint name="pusher_x" type="slide" axis="1 0 0" range="{-limit} {limit}"/>
+      <joint name="pusher_y" type="slide" axis="0 -1 0" range="{-limit} {limit}"/>
+      <geom name="pusher" type="cylinder" size="{PUSHER_RADIUS_M} {PUSHER_HALF_HEIGHT_M}" mass="{PUSHER_MASS_KG}"
+            material="pusher" friction="1 0.005 0.0001" contype="1" conaffinity="1"/>
+{wrist_xml}
+    </body>
+  </worldbody>
+  <actuator>
+    <position name="pusher_x" joint="pusher_x" kp="{PUSHER_KP}" kv="{PUSHER_KV:.6g}"
+              forcerange="{-PUSHER_FORCE_LIMIT_N} {PUSHER_FORCE_LIMIT_N}"/>
+    <position name="pusher_y" joint="pusher_y" kp="{PUSHER_KP}" kv="{PUSHER_KV:.6g}"
+              forcerange="{-PUSHER_FORCE_LIMIT_N} {PUSHER_FORCE_LIMIT_N}"/>
+  </actuator>
+</mujoco>
+"""
+
+
+class TableScene:
+    """A compiled table scene: model, data, pusher helpers and one reused renderer per image size.
+
+    Args:
+        objects_xml: the task's MJCF (world-body children).
+        global_pose: initial global camera pose.
+        wrist: the wrist camera spec.
+        max_render_size: largest image side that will be rendered (sizes the offscreen buffer).
+    """
+
+    def __init__(
+        self, objects_xml: str, global_pose: CameraPose, wrist: WristCameraSpec, max_render_size: int
+    ) -> None:
+        self.xml = build_scene_xml(objects_xml, global_pose, wrist, offscreen_size=max_render_size)
+        self.model = mujoco.MjModel.from_xml_string(self.xml)
+        self.data = mujoco.MjData(self.model)
+        self.wrist = wrist
+        self.global_cam_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, GLOBAL_CAMERA)
+        self.wrist_cam_id = (
+            mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, WRIST_CAMERA) if wrist.enabled else -1
+        )
+        jx = self.model.joint("pusher_x")
+        jy = self.model.joint("pusher_y")
+        self.pusher_qpos_adr = np.array([jx.qposadr[0], jy.qposadr[0]])
+        self.pusher_dof_adr = np.array([jx.dofadr[0], jy.dofadr[0]])
+        self.global_pose = global_pose
+        self._renderers: dict[int, mujoco.Renderer] = {}
+        self._max_render_size = max_render_size
+
+    # --- pusher -------------------------------------------------------------------------------------------
+    def pusher_px(self, data: mujoco.MjData | None = None) -> np.ndarray:
+        """Pusher centre in gym-pusht pixels, (2,) float64."""
+        data = self.data if data is None else data
+        return qpos_to_px(data.qpos[self.pusher_qpos_adr])
+
+    def set_pusher_px(self, xy_px: np.ndarray, data: mujoco.MjData | None = None) -> None:
+        """Teleport the pusher (zero velocity) and set its servo target to the same place."""
+        data = self.data if data is None else data
+        q = px_to_qpos(xy_px)
+        data.qpos[self.pusher_qpos_adr] = q
+        data.qvel[self.pusher_dof_adr] = 0.0
+        data.ctrl[:2] = q
+
+    def control_step(self, target_px: np.ndarray, data: mujoco.MjData | None = None) -> None:
+        """One 10 Hz control step: servo target = ``target_px`` (clipped to 0..512), 20 x 5 ms physics."""
+        data = self.data if data is None else data
+        data.ctrl[:2] = px_to_qpos(np.clip(target_px, 0.0, WORKSPACE_PX))
+        mujoco.mj_step(self.model, data, nstep=SUBSTEPS)
+
+    # --- cameras ------------------------------------------------------------------------------------------
+    def set_global_pose(self, pose: CameraPose) -> None:
+        apply_camera_pose(self.model, self.data, self.global_cam_id, pose)
+        self.global_pose = pose
+
+    def renderer(self, size: int) -> mujoco.Renderer:
+        """The renderer for ``size`` x ``size`` images (created once, then reused)."""
+        if size > self._max_render_size:
+            raise ValueError(
+                f"render size must be <= {self._max_render_size} px for this scene, found {size}"
+            )
+        if size not in self._renderers:
+            self._renderers[size] = mujoco.Renderer(self.model, height=size, width=size)
+        return self._renderers[size]
+
+    def render(self, camera: str, size: int) -> np.ndarray:
+        """RGB uint8 (size, size, 3) image of the current state from camera ``camera``."""
+        if camera == WRIST_CAMERA and not self.wrist.enabled:
+            raise ValueError("the wrist camera is disabled in this scene (wrist_enabled=False)")
+        cam_id = self.global_cam_id if camera == GLOBAL_CAMERA else self.wrist_cam_id
+        renderer = self.renderer(size)
+        renderer.update_scene(self.data, camera=cam_id)
+        return renderer.render()
+
+    def close(self) -> None:
+        for renderer in self._renderers.values():
+            renderer.close()
+        self._renderers.clear()
