@@ -1,0 +1,205 @@
+"""Multi-view selection for the LPAF training stages.
+
+Why a plain class called by the policy, not a processor step: when stage 2 starts with
+``--policy.path=<stage1>/pretrained_model``, lerobot-train reloads the preprocessor pipeline saved by stage 1
+and only overrides its default steps (device, normalizer, rename), so a stage-aware processor step would run
+with the *stage-1* settings. The policy config, in contrast, is replaced at every stage and travels in
+``config.json``. So the view selection is configured by fields of :class:`~lerobot_lpaf.policy.LpafConfig`
+and applied at the top of the policy's training ``forward``, after normalisation (the auxiliary streams are
+ordinary ``input_features``, so the normalizer handles them too; at inference they are simply absent).
+
+What it does, per training stage:
+
+- ``action``: the global input is the reference view; with ``view_mixing`` a random global stream
+  (reference or any auxiliary) per sample (the DiffusionVLA multi-view data-mixing baseline).
+- ``fusion`` / ``joint``: per sample, a reference/reference pair with probability ``reference_pair_prob``,
+  else a reference/auxiliary pair with the auxiliary view drawn uniformly among the views the
+  :class:`~lerobot_lpaf.multiview.curriculum.ViewCurriculum` enables at the current step.
+
+The random choices come from a ``torch.Generator`` seeded from (seed, stage, step) (:func:`view_generator`), so
+a run, and a resumed run, draw the same views.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from .camera_meta import CameraStreamMeta
+from .curriculum import ViewCurriculum
+
+STAGES = ("action", "fusion", "joint")
+
+
+@dataclass(frozen=True)
+class CameraRoles:
+    """Which image feature is which camera. ``auxiliary_angles`` is aligned with ``auxiliary``."""
+
+    reference: str
+    auxiliary: tuple[str, ...]
+    wrist: tuple[str, ...]
+    auxiliary_angles: tuple[float | None, ...]
+    reference_angle: float
+
+    @property
+    def global_keys(self) -> tuple[str, ...]:
+        return (self.reference, *self.auxiliary)
+
+
+def resolve_camera_roles(
+    image_keys: Sequence[str],
+    camera_meta: Mapping[str, CameraStreamMeta] | None = None,
+    *,
+    reference: str | None = None,
+    auxiliary: Sequence[str] | None = None,
+    wrist: Sequence[str] | None = None,
+    auxiliary_angles: Sequence[float] | None = None,
+    reference_angle: float | None = None,
+) -> CameraRoles:
+    """Resolve camera roles: explicit values first, then the dataset's ``lpaf_cameras.json`` (``camera_meta``),
+    then "first image feature = reference, every other image = extra (wrist-like) view".
+
+    Raises:
+        ValueError: no image keys, a key in two roles, or a configured key that is not an image feature.
+    """
+    image_keys = list(image_keys)
+    if not image_keys:
+        raise ValueError("No image feature to assign camera roles to.")
+    meta = {k: v for k, v in (camera_meta or {}).items() if k in image_keys}
+    for name, keys in (("reference", [reference] if reference else []), ("auxiliary", auxiliary or []),
+                       ("wrist", wrist or [])):
+        unknown = [k for k in keys if k not in image_keys]
+        if unknown:
+            raise ValueError(f"{name} camera keys {unknown} are not image features; found {image_keys}.")
+
+    if reference is None:
+        refs = [k for k in image_keys if k in meta and meta[k].role == "reference"]
+        reference = refs[0] if refs else image_keys[0]
+    if auxiliary is None:
+        auxiliary = [k for k in image_keys if k in meta and meta[k].role == "auxiliary" and k != reference]
+    auxiliary = list(auxiliary)
+    if wrist is None:
+        wrist = [k for k in image_keys if k != reference and k not in auxiliary]
+    wrist = list(wrist)
+    roles_of = {reference: ["reference"]}
+    for k in auxiliary:
+        roles_of.setdefault(k, []).append("auxiliary")
+    for k in wrist:
+        roles_of.setdefault(k, []).append("wrist")
+    twice = {k: r for k, r in roles_of.items() if len(r) > 1}
+    if twice:
+        raise ValueError(f"camera keys given more than one role: {twice}.")
+
+    if auxiliary_angles is None:
+        angles = tuple(meta[k].azimuth_deg if k in meta else None for k in auxiliary)
+    else:
+        if len(auxiliary_angles) != len(auxiliary):
+            raise ValueError(
+                f"one angle per auxiliary key expected: keys {auxiliary}, angles {list(auxiliary_angles)}."
+            )
+        angles = tuple(float(a) for a in auxiliary_angles)
+    if reference_angle is None:
+        ref_meta = meta.get(reference)
+        reference_angle = ref_meta.azimuth_deg if ref_meta and ref_meta.azimuth_deg is not None else 0.0
+    return CameraRoles(reference, tuple(auxiliary), tuple(wrist), angles, float(reference_angle))
+
+
+def view_generator(seed: int, stage: str, step: int) -> torch.Generator:
+    """CPU generator for the view choice of one training step, a pure function of (seed, stage, step)."""
+    return torch.Generator().manual_seed((seed * 1_000_003 + STAGES.index(stage) * 10_007 + step) % (2**63))
+
+
+@dataclass
+class ViewSelection:
+    """The global images of one training batch.
+
+    Attributes:
+        inputs: (B, C, H, W) the global view fed to the encoder + fusion (reference or auxiliary).
+        reference: (B, C, H, W) the reference view of the same instants (alignment target).
+        view_index: (B,) index into ``keys`` of each sample's input view (0 = reference).
+        keys: the candidate keys, reference first.
+    """
+
+    inputs: Tensor
+    reference: Tensor
+    view_index: Tensor
+    keys: tuple[str, ...]
+
+
+class MultiviewTransform:
+    """Chooses, per sample, which global camera stream a training step uses (see module docstring).
+
+    Args:
+        roles: Resolved camera roles.
+        stage: ``action``, ``fusion`` or ``joint``.
+        curriculum: The auxiliary-view curriculum (stages fusion/joint).
+        view_mixing: Stage ``action`` only: random global stream per sample.
+        reference_pair_prob: Stages fusion/joint: probability of a reference/reference pair.
+    """
+
+    def __init__(self, roles: CameraRoles, stage: str, curriculum: ViewCurriculum, view_mixing: bool = False,
+                 reference_pair_prob: float = 0.0):
+        if stage not in STAGES:
+            raise ValueError(f"stage must be one of {list(STAGES)}, found {stage!r}.")
+        if stage != "action" and not roles.auxiliary:
+            raise ValueError(
+                f"stage {stage!r} trains on reference/auxiliary view pairs but no auxiliary global camera is "
+                "known: record the dataset with lpaf-record (meta/lpaf_cameras.json) or set "
+                "--policy.auxiliary_image_keys."
+            )
+        if view_mixing and not roles.auxiliary:
+            raise ValueError("view_mixing needs auxiliary global cameras; none is known for this dataset.")
+        self.roles = roles
+        self.stage = stage
+        self.curriculum = curriculum
+        self.view_mixing = view_mixing
+        self.reference_pair_prob = reference_pair_prob
+
+    def candidate_keys(self, step: int) -> tuple[str, ...]:
+        """The global streams samples may be drawn from at ``step``, reference first."""
+        if self.stage == "action":
+            return self.roles.global_keys if self.view_mixing else (self.roles.reference,)
+        return (self.roles.reference, *self.curriculum.active_views(step))
+
+    def required_keys(self) -> tuple[str, ...]:
+        """Streams the batch must hold for this stage (all auxiliary views, whatever the curriculum says)."""
+        if self.stage == "action" and not self.view_mixing:
+            return (self.roles.reference,)
+        return self.roles.global_keys
+
+    def check_batch(self, batch: Mapping[str, Tensor]) -> None:
+        missing = [k for k in self.required_keys() if k not in batch]
+        if missing:
+            found = sorted(k for k in batch if k.startswith("observation.image"))
+            raise KeyError(
+                f"training stage {self.stage!r}{' with view_mixing' if self.view_mixing else ''} needs the global "
+                f"camera streams {list(self.required_keys())}; missing {missing}; image keys found: {found}."
+            )
+        shapes = {k: tuple(batch[k].shape) for k in self.required_keys()}
+        if len(set(shapes.values())) > 1:
+            raise ValueError(f"global camera streams must have the same image size, found {shapes}.")
+
+    def select(self, batch: Mapping[str, Tensor], step: int, generator: torch.Generator) -> ViewSelection:
+        """Pick each sample's input view. ``batch`` holds (B, C, H, W) images under their feature keys."""
+        self.check_batch(batch)
+        keys = self.candidate_keys(step)
+        reference = batch[self.roles.reference]
+        bsize = reference.shape[0]
+        if len(keys) == 1:
+            index = torch.zeros(bsize, dtype=torch.long)
+        elif self.stage == "action":  # view mixing: uniform over every global stream
+            index = torch.randint(0, len(keys), (bsize,), generator=generator)
+        else:
+            aux = torch.randint(1, len(keys), (bsize,), generator=generator)
+            ref_pair = torch.rand(bsize, generator=generator) < self.reference_pair_prob
+            index = torch.where(ref_pair, torch.zeros_like(aux), aux)
+        if len(keys) == 1:
+            inputs = reference
+        else:
+            stacked = torch.stack([batch[k] for k in keys])  # (K, B, C, H, W)
+            index_dev = index.to(stacked.device)
+            inputs = stacked[index_dev, torch.arange(bsize, device=stacked.device)]  # (B, C, H, W)
+        return ViewSelection(inputs=inputs, reference=reference, view_index=index, keys=keys)

@@ -1,0 +1,165 @@
+"""Encoders of the lpaf policy: images -> token sequences, task tokens -> a language token, state -> a token.
+
+- :class:`ViTEncoder`: a small Vision Transformer (patch embedding, learned position embedding, pre-norm
+  transformer blocks) that trains from scratch on a CPU at 96x96.
+- :class:`TimmEncoder`: a pretrained timm model (ViT or CNN) as a token encoder; weights must load or it
+  raises (never a silent random init).
+- :class:`LanguageEncoder`: masked mean of embedded hashed-word ids (see ``processor_lpaf``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F  # noqa: N812
+from torch import Tensor, nn
+
+
+class ViTBlock(nn.Module):
+    """Pre-norm transformer block: x + MHA(LN(x)), then x + MLP(LN(x))."""
+
+    def __init__(self, dim: int, heads: int, mlp_ratio: float):
+        super().__init__()
+        self.norm1 = nn.LayerNorm(dim)
+        self.attn = nn.MultiheadAttention(dim, heads, batch_first=True)
+        self.norm2 = nn.LayerNorm(dim)
+        hidden = int(dim * mlp_ratio)
+        self.mlp = nn.Sequential(nn.Linear(dim, hidden), nn.GELU(), nn.Linear(hidden, dim))
+
+    def forward(self, x: Tensor) -> Tensor:  # (B, N, D) -> (B, N, D)
+        h = self.norm1(x)
+        x = x + self.attn(h, h, h, need_weights=False)[0]
+        return x + self.mlp(self.norm2(x))
+
+
+class ViTEncoder(nn.Module):
+    """Small ViT producing one token per image patch.
+
+    Args:
+        image_size: (H, W) of the images the position embedding is made for; other sizes divisible by the
+            patch size are accepted (the position embedding is interpolated).
+        patch_size: Square patch size.
+        width, depth, heads, mlp_ratio: Transformer sizes.
+
+    Input (B, 3, H, W) float images (normalised by the processor); output (B, N, width) with
+    N = (H / patch) * (W / patch).
+    """
+
+    def __init__(self, image_size: tuple[int, int], patch_size: int, width: int, depth: int, heads: int,
+                 mlp_ratio: float):
+        super().__init__()
+        self.patch_size = patch_size
+        self.grid = (image_size[0] // patch_size, image_size[1] // patch_size)
+        self.out_dim = width
+        self.patch_embed = nn.Conv2d(3, width, kernel_size=patch_size, stride=patch_size)
+        self.pos_embed = nn.Parameter(torch.randn(1, self.grid[0] * self.grid[1], width) * 0.02)
+        self.blocks = nn.ModuleList([ViTBlock(width, heads, mlp_ratio) for _ in range(depth)])
+        self.norm = nn.LayerNorm(width)
+
+    def _pos_embed(self, grid: tuple[int, int]) -> Tensor:
+        if grid == self.grid:
+            return self.pos_embed
+        pos = self.pos_embed.reshape(1, *self.grid, -1).permute(0, 3, 1, 2)  # (1, D, gh, gw)
+        pos = F.interpolate(pos, size=grid, mode="bilinear", align_corners=False)
+        return pos.permute(0, 2, 3, 1).reshape(1, grid[0] * grid[1], -1)
+
+    def num_tokens(self, image_size: tuple[int, int]) -> int:
+        return (image_size[0] // self.patch_size) * (image_size[1] // self.patch_size)
+
+    def forward(self, images: Tensor) -> Tensor:  # (B, 3, H, W) -> (B, N, D)
+        x = self.patch_embed(images)  # (B, D, gh, gw)
+        grid = (x.shape[2], x.shape[3])
+        x = x.flatten(2).transpose(1, 2) + self._pos_embed(grid)  # (B, N, D)
+        for block in self.blocks:
+            x = block(x)
+        return self.norm(x)
+
+
+class TimmEncoder(nn.Module):
+    """A timm model used as a token encoder (ViTs: patch tokens without prefix tokens; CNNs: the last feature
+    map flattened to tokens).
+
+    Args:
+        pretrained: timm model name, ``hf-hub:`` id, local directory (timm ``config.json`` + weights) or a
+            local weights file (then ``arch`` names the timm architecture).
+        arch: timm architecture name for a local weights file.
+        image_size: (H, W) of the input images (ViT position embeddings are resampled by timm).
+
+    Raises:
+        ImportError: timm is not installed.
+        FileNotFoundError / RuntimeError: the weights cannot be found or loaded.
+    """
+
+    def __init__(self, pretrained: str, arch: str | None, image_size: tuple[int, int]):
+        super().__init__()
+        try:
+            import timm
+        except ImportError as err:
+            raise ImportError(
+                f"vision_pretrained={pretrained!r} needs timm: pip install 'lerobot_policy_lpaf[pretrained]' "
+                "(or pip install 'timm>=1.0')."
+            ) from err
+        kwargs = {"num_classes": 0}
+        path = Path(pretrained).expanduser()
+        looks_local = pretrained.startswith((".", "/", "~")) or path.exists()
+        if looks_local:
+            if not path.exists():
+                raise FileNotFoundError(f"vision_pretrained={pretrained!r}: no such file or directory.")
+            if path.is_dir():
+                name = f"local-dir:{path.resolve()}"
+                overlay = None
+            else:
+                if arch is None:
+                    raise ValueError(
+                        f"vision_pretrained={pretrained!r} is a weights file: set vision_timm_model to its timm "
+                        "architecture (e.g. vit_tiny_patch16_224)."
+                    )
+                name, overlay = arch, {"file": str(path.resolve())}
+        else:
+            name, overlay = pretrained, None
+        if overlay is not None:
+            kwargs["pretrained_cfg_overlay"] = overlay
+        try:
+            try:
+                self.model = timm.create_model(name, pretrained=True, img_size=image_size, **kwargs)
+            except TypeError as err:  # CNNs take no img_size
+                if "img_size" not in str(err):
+                    raise
+                self.model = timm.create_model(name, pretrained=True, **kwargs)
+        except Exception as err:  # timm raises many types; re-raise with the cause and a hint
+            raise RuntimeError(
+                f"Could not load pretrained vision weights {pretrained!r} with timm ({type(err).__name__}: "
+                f"{err}). Offline, pass a local weights file (+ vision_timm_model) or a local timm directory."
+            ) from err
+        self.num_prefix_tokens = int(getattr(self.model, "num_prefix_tokens", 0))
+        with torch.no_grad():
+            probe = self.forward(torch.zeros(1, 3, *image_size))
+        self.out_dim = probe.shape[-1]
+        self._num_tokens = probe.shape[1]
+
+    def num_tokens(self, image_size: tuple[int, int]) -> int:
+        return self._num_tokens
+
+    def forward(self, images: Tensor) -> Tensor:  # (B, 3, H, W) -> (B, N, D)
+        feats = self.model.forward_features(images)
+        if feats.ndim == 4:  # CNN: (B, C, h, w)
+            return feats.flatten(2).transpose(1, 2)
+        return feats[:, self.num_prefix_tokens :]
+
+
+class LanguageEncoder(nn.Module):
+    """Embeds hashed word ids and averages them over the unpadded words: (B, L) ids + (B, L) mask -> (B, 1, D).
+
+    A task without words (all padding) gives a zero vector.
+    """
+
+    def __init__(self, vocab_size: int, dim: int):
+        super().__init__()
+        self.embed = nn.Embedding(vocab_size, dim, padding_idx=0)
+
+    def forward(self, tokens: Tensor, mask: Tensor) -> Tensor:
+        emb = self.embed(tokens)  # (B, L, D)
+        mask = mask.to(emb.dtype).unsqueeze(-1)  # (B, L, 1)
+        mean = (emb * mask).sum(1) / mask.sum(1).clamp(min=1.0)  # (B, D)
+        return mean.unsqueeze(1)

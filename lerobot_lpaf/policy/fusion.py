@@ -1,0 +1,94 @@
+"""Fusion modules of LPAF: map the encoder tokens of a global view (+ the wrist tokens next to them) into the
+latent space of the reference view. Every module maps (B, N, D) -> (B, N, D) and starts as the identity, so a
+stage-1 policy behaves the same with or without it.
+
+- ``mlp`` (:class:`MLPFusion`, the paper): LLaVA-style per-token two-layer MLP, residual, zero-initialised
+  output layer.
+- ``mixer`` (:class:`MixerFusion`, ours): one MLP-Mixer block (token-mixing MLP across the N tokens, then a
+  channel-mixing MLP), residual, zero-initialised outputs. Unlike a per-token MLP it can move information
+  between patch positions, which a change of viewpoint does.
+- ``affine`` (:class:`AffineFusion`, FTM baseline): per-channel scale and shift, initialised to 1 and 0.
+- ``none`` (:class:`nn.Identity`): no fusion.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import torch
+from torch import Tensor, nn
+
+if TYPE_CHECKING:
+    from .configuration_lpaf import LpafConfig
+
+
+class MLPFusion(nn.Module):
+    """x + W2 GELU(W1 LN(x)) applied to every token; W2 starts at zero."""
+
+    def __init__(self, dim: int, hidden_dim: int):
+        super().__init__()
+        self.norm = nn.LayerNorm(dim)
+        self.fc1 = nn.Linear(dim, hidden_dim)
+        self.act = nn.GELU()
+        self.fc2 = nn.Linear(hidden_dim, dim)
+        nn.init.zeros_(self.fc2.weight)
+        nn.init.zeros_(self.fc2.bias)
+
+    def forward(self, tokens: Tensor) -> Tensor:  # (B, N, D) -> (B, N, D)
+        return tokens + self.fc2(self.act(self.fc1(self.norm(tokens))))
+
+
+class MixerFusion(nn.Module):
+    """One MLP-Mixer block: x + TokenMLP(LN(x)^T)^T, then x + ChannelMLP(LN(x)); both outputs start at zero.
+
+    Args:
+        num_tokens: N, the (fixed) number of tokens the token-mixing MLP mixes.
+        dim: D, the token width.
+        token_hidden_dim: Hidden size of the token-mixing MLP.
+        channel_hidden_dim: Hidden size of the channel-mixing MLP.
+    """
+
+    def __init__(self, num_tokens: int, dim: int, token_hidden_dim: int, channel_hidden_dim: int):
+        super().__init__()
+        self.num_tokens = num_tokens
+        self.token_norm = nn.LayerNorm(dim)
+        self.token_mlp = nn.Sequential(
+            nn.Linear(num_tokens, token_hidden_dim), nn.GELU(), nn.Linear(token_hidden_dim, num_tokens)
+        )
+        self.channel = MLPFusion(dim, channel_hidden_dim)
+        nn.init.zeros_(self.token_mlp[2].weight)
+        nn.init.zeros_(self.token_mlp[2].bias)
+
+    def forward(self, tokens: Tensor) -> Tensor:  # (B, N, D) -> (B, N, D)
+        if tokens.shape[1] != self.num_tokens:
+            raise ValueError(
+                f"mixer fusion was built for {self.num_tokens} tokens, got {tokens.shape[1]} "
+                "(the image sizes or cameras differ from the ones the policy was built with)."
+            )
+        mixed = self.token_mlp(self.token_norm(tokens).transpose(1, 2)).transpose(1, 2)  # (B, N, D)
+        return self.channel(tokens + mixed)
+
+
+class AffineFusion(nn.Module):
+    """Per-channel scale and shift: x * scale + shift, scale = 1 and shift = 0 at init (2 x D params)."""
+
+    def __init__(self, dim: int):
+        super().__init__()
+        self.scale = nn.Parameter(torch.ones(dim))
+        self.shift = nn.Parameter(torch.zeros(dim))
+
+    def forward(self, tokens: Tensor) -> Tensor:  # (B, N, D) -> (B, N, D)
+        return tokens * self.scale + self.shift
+
+
+def make_fusion(config: LpafConfig, num_tokens: int, dim: int) -> nn.Module:
+    """Build the fusion module named by ``config.fusion_type`` for sequences of ``num_tokens`` x ``dim``."""
+    if config.fusion_type == "mlp":
+        return MLPFusion(dim, config.fusion_hidden_dim)
+    if config.fusion_type == "mixer":
+        return MixerFusion(num_tokens, dim, config.fusion_token_hidden_dim, config.fusion_hidden_dim)
+    if config.fusion_type == "affine":
+        return AffineFusion(dim)
+    if config.fusion_type == "none":
+        return nn.Identity()
+    raise ValueError(f"fusion_type must be one of mlp, mixer, affine, none; found {config.fusion_type!r}.")

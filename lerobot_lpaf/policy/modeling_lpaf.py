@@ -1,0 +1,448 @@
+"""The ``lpaf`` policy: VLA-LPAF (Lightweight Perspective-Adaptive Fusion) for LeRobot.
+
+Architecture (per observation)::
+
+    global image ─┐                                   ┌─ language token (hashed task words)
+    wrist images ─┴─ vision encoder ─ + camera embed ─ fusion ─ projection ─┼─ state token ─ action decoder
+                     (B, N, Dv) tokens                 (B, N, Dv)  (B, N, D) └──────────────── (B, T, A)
+
+The fusion module maps the tokens of a global view seen from anywhere into the latent space of the
+*reference* view; it starts as the identity and runs at inference on every global image, the reference
+included. Training happens in three stages (``config.training_stage``), each a ``lerobot-train`` run chained
+by ``--policy.path``; see :mod:`lerobot_lpaf.policy.configuration_lpaf`.
+
+Where the stage logic lives: in this policy and its config, not in a processor step. When stage 2 starts from
+``--policy.path=<stage1>/pretrained_model``, lerobot-train reloads the *stage-1* preprocessor pipeline and only
+overrides its default steps, whereas the policy config is replaced per stage and saved in ``config.json``. So
+the multi-view selection (:class:`~lerobot_lpaf.multiview.transform.MultiviewTransform`) is applied at the top
+of the training :meth:`LpafPolicy.forward`.
+
+Where the curriculum position lives: in the persistent buffer ``curriculum_position = (stage id, step)``,
+saved in ``model.safetensors`` with every checkpoint (so ``--resume=true`` restores it) and advanced in
+:meth:`LpafPolicy.update`, which lerobot-train calls after every optimizer step. A checkpoint of another stage
+(stage 2 starting from stage-1 weights) carries another stage id, which resets the position to 0.
+
+Which parameters train (:meth:`LpafPolicy.get_optim_params`, also applied to ``requires_grad``):
+``action``: everything but the fusion module (and the encoder when frozen); ``fusion``: the fusion module only;
+``joint``: fusion + the rest (encoder unless frozen), or the fusion only with ``freeze_policy``.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+import torch
+import torch.nn.functional as F  # noqa: N812
+from huggingface_hub import ModelCard, ModelCardData
+from lerobot.configs import PreTrainedConfig
+from lerobot.policies.pretrained import PreTrainedPolicy, _build_card_context
+from lerobot.policies.utils import log_model_loading_keys
+from lerobot.utils.constants import ACTION, OBS_LANGUAGE_ATTENTION_MASK, OBS_LANGUAGE_TOKENS, OBS_STATE
+from lerobot.utils.device_utils import resolve_safetensors_device
+from safetensors.torch import load_file
+from torch import Tensor, nn
+
+from lerobot_lpaf.multiview.camera_meta import read_camera_meta
+from lerobot_lpaf.multiview.curriculum import ViewCurriculum
+from lerobot_lpaf.multiview.transform import (
+    CameraRoles,
+    MultiviewTransform,
+    resolve_camera_roles,
+    view_generator,
+)
+
+from .configuration_lpaf import FUSION_TYPES, TRAINING_STAGES, LpafConfig
+from .encoders import LanguageEncoder, TimmEncoder, ViTEncoder
+from .fusion import make_fusion
+from .head import ActionChunkHead, l1_chunk_loss
+
+STAGE_CHECKPOINT_HINT = {
+    "fusion": "stage 'fusion' trains only the fusion module and needs a stage-1 checkpoint: pass "
+    "--policy.path=<run>/checkpoints/last/pretrained_model",
+    "joint": "stage 'joint' fine-tunes fusion + policy from a stage-2 checkpoint: pass "
+    "--policy.path=<run>/checkpoints/last/pretrained_model",
+}
+
+
+def alignment_loss(fused: Tensor, target: Tensor, kind: str) -> Tensor:
+    """Paper eq. 4 between fused tokens and (stop-gradient) reference tokens, both (B, N, D).
+
+    ``cos``: mean over tokens of 1 - cosine similarity; ``mse``: mean squared error.
+    """
+    target = target.detach()
+    if kind == "cos":
+        return (1.0 - F.cosine_similarity(fused, target, dim=-1)).mean()
+    if kind == "mse":
+        return F.mse_loss(fused, target)
+    raise ValueError(f"alignment_loss must be 'cos' or 'mse', found {kind!r}.")
+
+
+class LpafPolicy(PreTrainedPolicy):
+    """VLA-LPAF policy (see module docstring).
+
+    Args:
+        config: The policy config (``input_features`` / ``output_features`` filled in).
+        dataset_stats: Unused (normalisation is done by the processor pipeline); accepted for lerobot.
+        dataset_meta: Dataset metadata; its ``root`` is read for ``meta/lpaf_cameras.json`` when the camera
+            roles are not set in the config. The resolved roles are written back into the config.
+    """
+
+    config_class = LpafConfig
+    name = "lpaf"
+
+    def __init__(self, config: LpafConfig, dataset_stats: dict | None = None, dataset_meta: Any = None,
+                 **kwargs: Any):
+        if not isinstance(config, LpafConfig):
+            raise TypeError(
+                f"LpafPolicy needs an LpafConfig, found {type(config).__name__} (policy type "
+                f"{getattr(config, 'type', '?')!r})."
+            )
+        super().__init__(config)
+        if config.training_stage != "action" and not config.pretrained_path:
+            raise ValueError(STAGE_CHECKPOINT_HINT[config.training_stage])
+
+        meta = dataset_meta if dataset_meta is not None else getattr(config, "_runtime_dataset_meta", None)
+        self.roles = self._resolve_roles(config, getattr(meta, "root", None))
+        config.validate_features()
+
+        # --- vision encoder, one for every camera --------------------------------------------------------
+        _, height, width = config.image_features[self.roles.reference].shape
+        if config.vision_pretrained:
+            self.vision = TimmEncoder(config.vision_pretrained, config.vision_timm_model, (height, width))
+        else:
+            self.vision = ViTEncoder((height, width), config.vision_patch_size, config.vision_width,
+                                     config.vision_depth, config.vision_heads, config.vision_mlp_ratio)
+        vdim = self.vision.out_dim
+        token_counts = [self.vision.num_tokens((height, width))]
+        token_counts += [self.vision.num_tokens(tuple(config.image_features[k].shape[1:])) for k in self.roles.wrist]
+        self.num_visual_tokens = sum(token_counts)
+        self.token_counts = token_counts
+        # One learned embedding per camera slot (slot 0 = the global view), added before the fusion so that
+        # it can tell global tokens from wrist tokens.
+        self.camera_embed = nn.Parameter(torch.randn(len(token_counts), vdim) * 0.02)
+
+        # --- fusion ------------------------------------------------------------------------------------
+        self.fusion = make_fusion(config, self.num_visual_tokens, vdim)
+
+        # --- policy: projection, language, state, action head -------------------------------------------
+        dim = config.dim_model
+        self.visual_proj = nn.Linear(vdim, dim)
+        self.visual_pos = nn.Parameter(torch.randn(1, self.num_visual_tokens, dim) * 0.02)
+        self.language = LanguageEncoder(config.language_vocab_size, dim)
+        self.state_proj = nn.Linear(config.state_feature_dim, dim) if config.state_feature_dim else None
+        self.head = ActionChunkHead(dim, config.n_heads, config.dim_feedforward, config.n_decoder_layers,
+                                    config.chunk_size, config.action_feature.shape[0], config.dropout)
+
+        # --- persistent training state -------------------------------------------------------------------
+        self.register_buffer("fusion_type_id", torch.tensor(FUSION_TYPES.index(config.fusion_type)))
+        self.register_buffer(
+            "curriculum_position", torch.tensor([TRAINING_STAGES.index(config.training_stage), 0])
+        )
+
+        self.curriculum = ViewCurriculum(self.roles.auxiliary, self.roles.auxiliary_angles,
+                                         self.roles.reference_angle, config.curriculum,
+                                         config.curriculum_steps_per_view)
+        self.multiview = MultiviewTransform(self.roles, config.training_stage, self.curriculum,
+                                            config.view_mixing, config.reference_pair_prob)
+        self._apply_stage_freezing()
+        self.reset()
+
+    # ------------------------------------------------------------------------------------------------------
+    # Set-up helpers
+    # ------------------------------------------------------------------------------------------------------
+    @staticmethod
+    def _resolve_roles(config: LpafConfig, dataset_root: str | Path | None) -> CameraRoles:
+        """Resolve the camera roles and write them back into ``config`` (so they travel in config.json)."""
+        image_keys = config.visual_keys
+        if not image_keys:
+            config.validate_features()  # raises the "no image feature" error
+        roles = resolve_camera_roles(
+            image_keys,
+            read_camera_meta(dataset_root),
+            reference=config.reference_image_key,
+            auxiliary=config.auxiliary_image_keys,
+            wrist=config.wrist_image_keys,
+            auxiliary_angles=config.auxiliary_view_angles,
+            reference_angle=config.reference_view_angle,
+        )
+        config.reference_image_key = roles.reference
+        config.auxiliary_image_keys = list(roles.auxiliary)
+        config.wrist_image_keys = list(roles.wrist)
+        if all(a is not None for a in roles.auxiliary_angles):
+            config.auxiliary_view_angles = [float(a) for a in roles.auxiliary_angles]
+        config.reference_view_angle = roles.reference_angle
+        return roles
+
+    def _module_group(self, param_name: str) -> str:
+        if param_name.startswith("fusion."):
+            return "fusion"
+        if param_name.startswith("vision."):
+            return "vision"
+        return "policy"
+
+    def trainable_groups(self) -> set[str]:
+        """Parameter groups ('vision', 'fusion', 'policy') the current stage trains."""
+        cfg = self.config
+        vision = set() if cfg.vision_frozen else {"vision"}
+        if cfg.training_stage == "action":
+            return {"policy"} | vision
+        if cfg.training_stage == "fusion" or cfg.freeze_policy:
+            return {"fusion"}
+        return {"fusion", "policy"} | vision
+
+    def _apply_stage_freezing(self) -> None:
+        groups = self.trainable_groups()
+        for name, param in self.named_parameters():
+            param.requires_grad_(self._module_group(name) in groups)
+
+    def get_optim_params(self) -> list[dict]:
+        """The parameters the current training stage trains (one AdamW group)."""
+        groups = self.trainable_groups()
+        return [{"params": [p for n, p in self.named_parameters() if self._module_group(n) in groups]}]
+
+    # ------------------------------------------------------------------------------------------------------
+    # Shared model pieces
+    # ------------------------------------------------------------------------------------------------------
+    def encode_views(self, global_images: Tensor, batch: dict[str, Tensor]) -> Tensor:
+        """Un-fused encoder tokens of [global view, wrist views]: (B, 3, H, W) + batch -> (B, N, Dv)."""
+        images = [global_images] + [batch[k] for k in self.roles.wrist]
+        track = torch.is_grad_enabled() and any(p.requires_grad for p in self.vision.parameters())
+        with torch.set_grad_enabled(track):
+            if all(img.shape == images[0].shape for img in images):
+                tokens = self.vision(torch.cat(images)).chunk(len(images))  # one encoder call
+            else:
+                tokens = [self.vision(img) for img in images]
+        return torch.cat([t + self.camera_embed[i] for i, t in enumerate(tokens)], dim=1)
+
+    def decode_actions(self, fused: Tensor, batch: dict[str, Tensor]) -> Tensor:
+        """Fused tokens (B, N, Dv) + language/state of the batch -> normalised action chunk (B, T, A)."""
+        bsize = fused.shape[0]
+        memory = [self.visual_proj(fused) + self.visual_pos]  # (B, N, D)
+        if OBS_LANGUAGE_TOKENS in batch:
+            mask = batch.get(OBS_LANGUAGE_ATTENTION_MASK, batch[OBS_LANGUAGE_TOKENS] != 0)
+            memory.append(self.language(batch[OBS_LANGUAGE_TOKENS].long(), mask))  # (B, 1, D)
+        else:  # no task given: the embedding of an empty instruction
+            memory.append(fused.new_zeros(bsize, 1, self.config.dim_model))
+        if self.state_proj is not None:
+            memory.append(self.state_proj(batch[OBS_STATE]).unsqueeze(1))  # (B, 1, D)
+        return self.head(torch.cat(memory, dim=1))
+
+    # ------------------------------------------------------------------------------------------------------
+    # Inference path
+    # ------------------------------------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Clear the action queue (call at every environment reset)."""
+        self._action_queue: deque[Tensor] = deque(maxlen=self.config.n_action_steps)
+
+    def _check_inference_batch(self, batch: dict[str, Tensor]) -> None:
+        needed = [self.roles.reference, *self.roles.wrist]
+        if self.state_proj is not None:
+            needed.append(OBS_STATE)
+        missing = [k for k in needed if k not in batch]
+        if missing:
+            raise KeyError(
+                f"lpaf needs the observation keys {needed} (the global camera under the reference key, plus "
+                f"wrist cameras and state); missing {missing}; found {sorted(batch)}."
+            )
+
+    @torch.no_grad()
+    def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs: Any) -> Tensor:
+        """Normalised action chunk (B, chunk_size, A) for an observation batch. The global image under the
+        reference key may come from any viewpoint: it goes through the fusion like every global image."""
+        self._check_inference_batch(batch)
+        tokens = self.encode_views(batch[self.roles.reference], batch)
+        return self.decode_actions(self.fusion(tokens), batch)
+
+    @torch.no_grad()
+    def select_action(self, batch: dict[str, Tensor], **kwargs: Any) -> Tensor:
+        """Next normalised action (B, A), from a queue refilled with the first ``n_action_steps`` actions of
+        a new chunk whenever it runs empty."""
+        if len(self._action_queue) == 0:
+            chunk = self.predict_action_chunk(batch)[:, : self.config.n_action_steps]  # (B, n, A)
+            self._action_queue.extend(chunk.transpose(0, 1))
+        return self._action_queue.popleft()
+
+    # ------------------------------------------------------------------------------------------------------
+    # Training path
+    # ------------------------------------------------------------------------------------------------------
+    @property
+    def stage_id(self) -> int:
+        return TRAINING_STAGES.index(self.config.training_stage)
+
+    @property
+    def curriculum_step(self) -> int:
+        """Optimizer steps done in the current stage (0 when the buffer comes from another stage)."""
+        stage, step = (int(v) for v in self.curriculum_position.tolist())
+        return step if stage == self.stage_id else 0
+
+    def update(self) -> None:
+        """Advance the curriculum position; lerobot-train calls this after every optimizer step."""
+        step = self.curriculum_step + 1
+        self.curriculum_position.copy_(torch.tensor([self.stage_id, step]))
+
+    def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, float]]:
+        """Training loss of the current stage on a normalised batch.
+
+        ``action``: L1 action loss (reference view, or a random global view with ``view_mixing``);
+        ``fusion``: alignment loss only; ``joint``: action loss through the fusion on reference/auxiliary
+        inputs + ``alignment_weight`` x alignment loss. Returns (loss, dict of python floats).
+        """
+        cfg = self.config
+        step = self.curriculum_step
+        sel = self.multiview.select(batch, step, view_generator(cfg.multiview_seed, cfg.training_stage, step))
+        info: dict[str, float] = {
+            "curriculum_step": float(step),
+            "active_views": float(len(sel.keys)),
+            "reference_share": float((sel.view_index == 0).float().mean()),
+        }
+        if cfg.training_stage == "fusion":
+            with torch.no_grad():
+                target = self.encode_views(sel.reference, batch)
+                inputs = target if bool((sel.view_index == 0).all()) else self.encode_views(sel.inputs, batch)
+            loss = alignment_loss(self.fusion(inputs), target, cfg.alignment_loss)
+            info["alignment_loss"] = loss.item()
+            return loss, info
+
+        fused = self.fusion(self.encode_views(sel.inputs, batch))
+        pred = self.decode_actions(fused, batch)
+        action_loss = l1_chunk_loss(pred, batch[ACTION], batch.get("action_is_pad"))
+        info["action_loss"] = action_loss.item()
+        loss = action_loss
+        if cfg.training_stage == "joint":
+            with torch.no_grad():
+                target = self.encode_views(sel.reference, batch)
+            align = alignment_loss(fused, target, cfg.alignment_loss)
+            info["alignment_loss"] = align.item()
+            loss = action_loss + cfg.alignment_weight * align
+        return loss, info
+
+    # ------------------------------------------------------------------------------------------------------
+    # Checkpoints and Hub
+    # ------------------------------------------------------------------------------------------------------
+    @classmethod
+    def from_pretrained(cls, pretrained_name_or_path: str | Path, *, config: PreTrainedConfig | None = None,
+                        **kwargs: Any) -> LpafPolicy:
+        """Load an lpaf checkpoint (local directory or Hub id). Raises ValueError for a checkpoint of another
+        policy type and for a fusion type that differs from the checkpoint's trained fusion."""
+        if config is None:
+            hub_keys = ("force_download", "resume_download", "proxies", "token", "cache_dir",
+                        "local_files_only", "revision")
+            config = PreTrainedConfig.from_pretrained(
+                pretrained_name_or_path, **{k: kwargs[k] for k in hub_keys if k in kwargs}
+            )
+        if not isinstance(config, LpafConfig):
+            raise ValueError(
+                f"{pretrained_name_or_path} holds a {config.type!r} policy checkpoint; LpafPolicy loads 'lpaf' "
+                "checkpoints only."
+            )
+        if not config.pretrained_path:
+            config.pretrained_path = Path(pretrained_name_or_path)
+        return super().from_pretrained(pretrained_name_or_path, config=config, **kwargs)
+
+    @classmethod
+    def _load_as_safetensor(cls, model: LpafPolicy, model_file: str, map_location: str,
+                            strict: bool) -> LpafPolicy:
+        state = load_file(model_file, device=str(resolve_safetensors_device(map_location)))
+        if "fusion_type_id" not in state:
+            raise ValueError(f"{model_file} is not an lpaf checkpoint (no 'fusion_type_id' entry).")
+        saved_fusion = FUSION_TYPES[int(state["fusion_type_id"])]
+        if saved_fusion != model.config.fusion_type:
+            saved_stage = TRAINING_STAGES[int(state["curriculum_position"][0])]
+            if saved_stage != "action":
+                raise ValueError(
+                    f"{model_file} was trained with fusion_type={saved_fusion!r} (last stage "
+                    f"{saved_stage!r}) but the config asks for fusion_type={model.config.fusion_type!r}: keep "
+                    f"--policy.fusion_type={saved_fusion} or restart from a stage-1 checkpoint."
+                )
+            # A stage-1 checkpoint never trained its (identity) fusion: start the new type fresh.
+            logging.info(f"lpaf: stage-1 checkpoint with fusion {saved_fusion!r}; new {model.config.fusion_type!r}"
+                         " fusion module starts as the identity.")
+            state = {k: v for k, v in state.items() if not k.startswith("fusion.") and k != "fusion_type_id"}
+        missing, unexpected = model.load_state_dict(state, strict=False)
+        if model.config.fusion_type != saved_fusion:
+            missing = [k for k in missing if not k.startswith("fusion.") and k != "fusion_type_id"]
+        if strict and (missing or unexpected):
+            raise RuntimeError(f"{model_file}: missing keys {missing}, unexpected keys {unexpected}")
+        log_model_loading_keys(missing, unexpected)
+        return model
+
+    def generate_model_card(self, dataset_repo_id: str, model_type: str, license: str | None,
+                            tags: list[str] | None, cfg: Any = None, dataset_meta: Any = None) -> ModelCard:
+        """Model card describing LPAF, the training stage, the fusion and the camera roles."""
+        card_data = ModelCardData(
+            license=license or "apache-2.0",
+            library_name="lerobot",
+            pipeline_tag="robotics",
+            tags=sorted(set(tags or []) | {"robotics", "lerobot", "lpaf", "multi-view", "viewpoint-robust"}),
+            model_name=model_type,
+            datasets=dataset_repo_id,
+        )
+        context = _build_card_context(cfg, dataset_meta, self.config.input_features, self.config.output_features)
+        context.update(
+            policy_repo_id=getattr(self.config, "repo_id", None),
+            dataset_repo_id=dataset_repo_id,
+            stage=self.config.training_stage,
+            stage_number=self.stage_id + 1,
+            curriculum_step=self.curriculum_step,
+            fusion_type=self.config.fusion_type,
+            fusion_params=sum(p.numel() for p in self.fusion.parameters()),
+            total_params=sum(p.numel() for p in self.parameters()),
+            alignment_loss=self.config.alignment_loss,
+            curriculum=self.config.curriculum,
+            curriculum_groups=[list(g) for g in self.curriculum.groups],
+            roles=self.roles,
+            vision=self.config.vision_pretrained or f"ViT from scratch (patch {self.config.vision_patch_size}, "
+            f"width {self.config.vision_width}, depth {self.config.vision_depth})",
+        )
+        card = ModelCard.from_template(card_data, template_str=MODEL_CARD_TEMPLATE, **context)
+        card.validate()
+        return card
+
+
+MODEL_CARD_TEMPLATE = """---
+{{ card_data }}
+---
+
+# LPAF policy ({{ model_name }}) — stage {{ stage_number }} of 3: `{{ stage }}`
+
+This is a **VLA-LPAF** policy (Lightweight Perspective-Adaptive Fusion, ICCV 2025) trained with
+[LeRobot](https://github.com/huggingface/lerobot) and the `lerobot_policy_lpaf` plugin. A lightweight fusion
+module maps the vision-encoder tokens of a global camera placed anywhere into the latent space of the
+*reference* camera the policy was trained on, so the policy keeps working when the global camera moves.
+
+## How it was trained
+
+LPAF trains in three `lerobot-train` stages chained with `--policy.path`:
+
+1. `action`: action loss (L1 on action chunks) on the reference global view + wrist cameras.
+2. `fusion`: only the fusion module trains, with the alignment loss (`{{ alignment_loss }}`) between the
+   encoder tokens of the reference view and the fused tokens of an auxiliary view of the same instant;
+   auxiliary views are added `{{ curriculum }}` (groups by angular distance: {{ curriculum_groups }}).
+3. `joint`: action loss through the fusion + alignment loss.
+
+This checkpoint is at the end of stage **{{ stage }}** ({{ curriculum_step }} optimizer steps in this stage).
+
+- Fusion: `{{ fusion_type }}` ({{ fusion_params }} parameters of {{ total_params }})
+- Vision encoder: {{ vision }}
+- Reference camera: `{{ roles.reference }}` (azimuth {{ roles.reference_angle }} deg)
+- Auxiliary cameras (training only): {% for k in roles.auxiliary %}`{{ k }}` {% endfor %}
+- Wrist / extra cameras: {% for k in roles.wrist %}`{{ k }}` {% endfor %}
+{% if dataset %}- Dataset: `{{ dataset.repo_id }}` ({{ dataset.episodes }} episodes, {{ dataset.frames }} frames,
+  {{ dataset.fps }} fps){% endif %}
+{% if training %}- Steps: {{ training.steps }}, batch size {{ training.batch_size }}, optimizer {{ training.optimizer }},
+  lr {{ training.lr }}, seed {{ training.seed }}, LeRobot {{ training.lerobot_version }}{% endif %}
+
+At inference only the reference key (holding the global image, from any viewpoint) and the wrist cameras
+are needed.
+
+## Use
+
+```bash
+pip install lerobot_policy_lpaf
+lerobot-eval --policy.path={{ policy_repo_id | default("<hf_user>/<repo_id>", true) }} \\
+  --env.type=<pusht3d|buttons3d> --eval.n_episodes=50
+```
+"""
