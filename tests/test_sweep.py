@@ -194,3 +194,188 @@ def test_nan_safe():
         )["success_rate"]
     )
     json.dumps(_fake_entry("A", 0, [True]))  # entries are JSON-able
+
+
+# ----------------------------------------------------------------------------------------------------------
+# End to end: a tiny real checkpoint through lerobot-eval's rollout code
+# ----------------------------------------------------------------------------------------------------------
+
+IMAGE = 32  # env image side for the tests
+STEPS = 8  # env episode_length for the tests
+
+
+def make_tiny_checkpoint(out: Path, image_size: int = IMAGE) -> Path:
+    """A small LeRobot in-tree ACT policy (ResNet-18 from scratch, 1 layer, chunk 4) saved like lerobot-train
+    saves a pretrained_model: config.json, model.safetensors, pre/post-processor files with stats."""
+    import torch
+    from lerobot.configs.types import FeatureType, PolicyFeature
+    from lerobot.policies.act.configuration_act import ACTConfig
+    from lerobot.policies.act.modeling_act import ACTPolicy
+    from lerobot.policies.act.processor_act import make_act_pre_post_processors
+
+    image = PolicyFeature(FeatureType.VISUAL, (3, image_size, image_size))
+    cfg = ACTConfig(
+        input_features={
+            "observation.images.global": image,
+            "observation.images.wrist": image,
+            "observation.state": PolicyFeature(FeatureType.STATE, (2,)),
+        },
+        output_features={"action": PolicyFeature(FeatureType.ACTION, (2,))},
+        device="cpu",
+        chunk_size=4,
+        n_action_steps=4,
+        dim_model=32,
+        n_heads=2,
+        dim_feedforward=64,
+        n_encoder_layers=1,
+        n_decoder_layers=1,
+        use_vae=False,
+        pretrained_backbone_weights=None,
+        push_to_hub=False,
+    )
+    torch.manual_seed(0)
+    policy = ACTPolicy(cfg)
+    vec = {"mean": torch.full((2,), 256.0), "std": torch.full((2,), 100.0)}
+    rgb = {
+        "mean": torch.tensor([0.485, 0.456, 0.406]).view(3, 1, 1),
+        "std": torch.tensor([0.229, 0.224, 0.225]).view(3, 1, 1),
+    }
+    stats = {
+        "observation.state": vec,
+        "action": vec,
+        "observation.images.global": rgb,
+        "observation.images.wrist": rgb,
+    }
+    pre, post = make_act_pre_post_processors(cfg, dataset_stats=stats)
+    for obj in (policy, pre, post):
+        obj.save_pretrained(out)
+    return out
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory) -> Path:
+    return make_tiny_checkpoint(
+        tmp_path_factory.mktemp("ckpt") / "run_a" / "checkpoints" / "000010" / "pretrained_model"
+    )
+
+
+def _argv(ckpt: Path, out: Path, azimuths: str, n: int = 2, *extra: str) -> list[str]:
+    return [
+        f"--policy.path={ckpt}",
+        "--env.type=pusht3d",
+        f"--azimuths={azimuths}",
+        f"--n-episodes={n}",
+        "--seed=7",
+        f"--output-dir={out}",
+        f"--env.episode_length={STEPS}",
+        f"--env.image_size={IMAGE}",
+        "--policy.device=cpu",
+        *extra,
+    ]
+
+
+@pytest.fixture
+def count_rollouts(monkeypatch):
+    """Count the calls of lerobot-eval's eval_policy (one per evaluated cell) and the seeds it is given."""
+    from lerobot.scripts import lerobot_eval
+
+    calls: list[dict] = []
+    real = lerobot_eval.eval_policy
+
+    def counting(*args, **kwargs):
+        calls.append({"start_seed": kwargs["start_seed"], "n_episodes": kwargs["n_episodes"]})
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(lerobot_eval, "eval_policy", counting)
+    return calls
+
+
+def test_sweep_end_to_end_and_resume(checkpoint: Path, tmp_path: Path, count_rollouts):
+    out = tmp_path / "sweep"
+    entries = sw.run_sweep(_argv(checkpoint, out, "-45,0"))
+    assert len(count_rollouts) == 2 and all(c == {"start_seed": 7, "n_episodes": 2} for c in count_rollouts)
+    assert [e["azimuth_deg"] for e in entries] == [-45.0, 0.0]
+    assert all(e["label"] == "run_a@000010" and e["policy_type"] == "act" for e in entries)
+
+    # results.json: one entry per cell, consistent counts, intervals and seeds; the env really moved.
+    data = json.loads((out / sw.RESULTS_JSON).read_text())
+    assert data["format"] == sw.RESULTS_FORMAT and len(data["entries"]) == 2
+    for e in data["entries"]:
+        assert e["n_episodes"] == 2 == len(e["successes"]) == len(e["max_rewards"])
+        assert e["seeds"] == [7, 8]
+        assert e["n_success"] == sum(e["successes"])
+        assert (e["ci95_low"], e["ci95_high"]) == pytest.approx(wilson_interval(e["n_success"], 2))
+        assert e["env"]["camera_azimuth"] == e["azimuth_deg"] and e["env"]["episode_length"] == STEPS
+        assert 0.0 <= e["mean_max_reward"] <= 1.0
+        assert e["mean_max_reward"] == pytest.approx(sum(e["max_rewards"]) / 2)
+    with open(out / sw.RESULTS_CSV) as f:
+        rows = list(csv.DictReader(f))
+    assert [float(r["azimuth_deg"]) for r in rows] == [-45.0, 0.0]
+    assert [int(r["n_success"]) for r in rows] == [e["n_success"] for e in entries]
+    assert "| run_a@000010 | [0, 30] | 1 |" in (out / sw.TABLE_MD).read_text()
+    assert "| run_a@000010 | (30, 60] | 1 |" in (out / sw.TABLE_MD).read_text()
+    assert (out / sw.PLOT_PNG).read_bytes()[:4] == b"\x89PNG"
+
+    # Re-run with one more viewpoint: only the new one is evaluated, old entries are kept unchanged.
+    count_rollouts.clear()
+    again = sw.run_sweep(_argv(checkpoint, out, "-45,0,90"))
+    assert len(count_rollouts) == 1
+    assert again[:2] == entries
+    assert len(json.loads((out / sw.RESULTS_JSON).read_text())["entries"]) == 3
+    with open(out / sw.RESULTS_CSV) as f:
+        assert len(list(csv.DictReader(f))) == 3
+
+    # Same command again: nothing to do. Other episode counts are other cells.
+    count_rollouts.clear()
+    sw.run_sweep(_argv(checkpoint, out, "-45,0,90"))
+    assert count_rollouts == []
+    sw.run_sweep(_argv(checkpoint, out, "0", 3))
+    assert len(count_rollouts) == 1 and count_rollouts[0]["n_episodes"] == 3
+
+
+def test_sweep_two_policies_same_seeds_batched(checkpoint: Path, tmp_path: Path):
+    """Two labels for identical weights at different paths see the same initial states: equal results,
+    whatever the vector-env batch size; videos are written when asked for."""
+    import shutil
+
+    twin = tmp_path / "twin"
+    shutil.copytree(checkpoint, twin)
+    out = tmp_path / "sweep"
+    argv = _argv(checkpoint, out, "30", 3, "--eval.batch_size=2", "--max-videos=1", "--labels=a,b")
+    argv[0] = f"--policy.path={checkpoint},{twin}"
+    entries = sw.run_sweep(argv)
+    a, b = entries
+    assert (a["label"], b["label"]) == ("a", "b")
+    assert a["max_rewards"] == b["max_rewards"] and a["successes"] == b["successes"]
+    assert a["key"] != b["key"]
+    assert len(a["video_paths"]) == 1 and Path(a["video_paths"][0]).stat().st_size > 0
+
+    # The batch size is not part of the key and does not change what a seed gives.
+    solo = sw.run_sweep([*argv[:1], *_argv(checkpoint, tmp_path / "solo", "30", 3, "--labels=a,b")[1:]])
+    assert [e["max_rewards"] for e in solo] == [a["max_rewards"], b["max_rewards"]]
+
+
+def test_sweep_bad_policy_path(tmp_path: Path, capsys):
+    with pytest.raises(SystemExit):
+        sw.run_sweep(_argv(tmp_path / "missing", tmp_path / "o", "0"))
+    err = capsys.readouterr().err
+    assert "--policy.path: expected a pretrained_model directory" in err
+
+
+def test_sweep_cli_help():
+    import subprocess
+    import sys
+
+    r = subprocess.run(
+        [sys.executable, "-m", "lerobot_lpaf.tools.sweep", "--help"], capture_output=True, text=True
+    )
+    assert r.returncode == 0
+    for opt in (
+        "--policy.path",
+        "--azimuths",
+        "--elevations",
+        "--n-episodes",
+        "--eval.batch_size",
+        "--labels",
+    ):
+        assert opt in r.stdout

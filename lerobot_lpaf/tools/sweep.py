@@ -40,6 +40,7 @@ from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+from unittest import mock
 
 from lerobot_lpaf.tools.stats import wilson_interval
 
@@ -497,12 +498,16 @@ class LoadedPolicy:
     postprocessor: Any
 
 
-def load_policy(path: str, label: str, env_cfg: Any, device: str | None, rename_map: dict) -> LoadedPolicy:
-    """Load a policy like lerobot-eval does: config from ``path``, ``make_policy`` with the env config,
-    the saved processors with the device / rename overrides lerobot-eval passes."""
+def load_policy_config(path: str, device: str | None) -> Any:
+    """The policy's saved config, as lerobot-eval reads it (``PreTrainedConfig.from_pretrained``)."""
     from lerobot.configs.policies import PreTrainedConfig
-    from lerobot.policies import make_policy, make_pre_post_processors
 
+    local = Path(path)
+    if local.exists() and not (local / "config.json").is_file():
+        raise ValueError(
+            f"--policy.path: expected a pretrained_model directory with config.json, model.safetensors and "
+            f"processor files, found a {'directory' if local.is_dir() else 'file'} without config.json: {path}"
+        )
     try:
         cfg = PreTrainedConfig.from_pretrained(path)
     except Exception as err:  # noqa: BLE001 - re-raised with the path and what is expected
@@ -512,7 +517,15 @@ def load_policy(path: str, label: str, env_cfg: Any, device: str | None, rename_
         ) from err
     if device:
         cfg.device = device
-    cfg.pretrained_path = Path(path) if Path(path).exists() else path
+    cfg.pretrained_path = local if local.exists() else path
+    return cfg
+
+
+def load_policy(path: str, label: str, cfg: Any, env_cfg: Any, rename_map: dict) -> LoadedPolicy:
+    """Load a policy like lerobot-eval does: ``make_policy`` with the env config, then the saved processors
+    with the device / rename overrides lerobot-eval passes."""
+    from lerobot.policies import make_policy, make_pre_post_processors
+
     policy = make_policy(cfg=cfg, env_cfg=env_cfg, rename_map=rename_map)
     policy.eval()
     preprocessor, postprocessor = make_pre_post_processors(
@@ -535,6 +548,7 @@ def evaluate_cell(
     use_async_envs: bool,
     max_videos: int,
     videos_dir: Path | None,
+    rollout_progress: bool = False,
 ) -> dict:
     """Run ``n_episodes`` rollouts of one policy in one env config with lerobot-eval's ``eval_policy``."""
     import torch
@@ -551,7 +565,13 @@ def evaluate_cell(
         env_pre, env_post = make_env_pre_post_processors(env_cfg=env_cfg, policy_cfg=lp.policy.config)
         device_type = torch.device(str(lp.policy.config.device)).type
         amp = torch.autocast(device_type=device_type) if lp.policy.config.use_amp else nullcontext()
-        with torch.no_grad(), amp:
+        # lerobot-eval's per-rollout bars are hidden (unless asked for) by its own switch, `inside_slurm`.
+        quiet = (
+            nullcontext()
+            if rollout_progress
+            else mock.patch.object(lerobot_eval, "inside_slurm", lambda: True)
+        )
+        with torch.no_grad(), amp, quiet:
             info = lerobot_eval.eval_policy(
                 env=vec_envs[0],
                 policy=lp.policy,
@@ -656,6 +676,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="rollout videos saved per (policy, viewpoint) under <output-dir>/videos (0: none).",
     )
     p.add_argument("--force", action="store_true", help="re-evaluate cells already in results.json.")
+    p.add_argument(
+        "--rollout-progress",
+        action="store_true",
+        help="also show lerobot-eval's per-rollout progress bars (hidden by default under the sweep's bar).",
+    )
     return p
 
 
@@ -696,6 +721,7 @@ def run_sweep(
         base_env = make_base_env_config(args.env_type, env_overrides)
         viewpoints = [Viewpoint(a, e) for e in elevations for a in azimuths]
         env_cfgs = {vp: with_viewpoint(base_env, vp) for vp in viewpoints}
+        policy_cfgs = [load_policy_config(p, args.device) for p in paths]
     except (ValueError, json.JSONDecodeError) as err:
         parser.error(str(err))
 
@@ -728,7 +754,7 @@ def run_sweep(
             continue
         if loaded is None or loaded.path != paths[i]:
             loaded = None  # free the previous policy first
-            loaded = load_policy(paths[i], labels[i], base_env, args.device, rename_map)
+            loaded = load_policy(paths[i], labels[i], policy_cfgs[i], base_env, rename_map)
         videos_dir = output_dir / "videos" / re.sub(r"[^A-Za-z0-9_.@+-]", "_", labels[i]) / vp.name
         t0 = time.perf_counter()
         info = evaluate_cell(
@@ -740,6 +766,7 @@ def run_sweep(
             args.use_async_envs,
             args.max_videos,
             videos_dir,
+            args.rollout_progress,
         )
         entry = make_entry(
             key=key,
