@@ -204,7 +204,68 @@ IMAGE = 32  # env image side for the tests
 STEPS = 8  # env episode_length for the tests
 
 
-def make_tiny_checkpoint(out: Path, image_size: int = IMAGE) -> Path:
+def _stats() -> dict:
+    import torch
+
+    vec = {"mean": torch.full((2,), 256.0), "std": torch.full((2,), 100.0)}
+    rgb = {
+        "mean": torch.tensor([0.485, 0.456, 0.406]).view(3, 1, 1),
+        "std": torch.tensor([0.229, 0.224, 0.225]).view(3, 1, 1),
+    }
+    return {
+        "observation.state": vec,
+        "action": vec,
+        "observation.images.global": rgb,
+        "observation.images.wrist": rgb,
+    }
+
+
+def _env_features(image_size: int) -> dict:
+    from lerobot.configs.types import FeatureType, PolicyFeature
+
+    image = PolicyFeature(FeatureType.VISUAL, (3, image_size, image_size))
+    return {
+        "observation.images.global": image,
+        "observation.images.wrist": image,
+        "observation.state": PolicyFeature(FeatureType.STATE, (2,)),
+    }
+
+
+def make_tiny_lpaf_checkpoint(out: Path, image_size: int = IMAGE) -> Path:
+    """A tiny untrained ``lpaf`` policy (1-block ViT, patch 8) saved like lerobot-train saves a
+    pretrained_model: config.json, model.safetensors, pre/post-processor files with normalisation stats."""
+    import torch
+    from lerobot.configs.types import FeatureType, PolicyFeature
+
+    from lerobot_lpaf.policy import LpafConfig, LpafPolicy, make_lpaf_pre_post_processors
+
+    cfg = LpafConfig(
+        vision_patch_size=8,
+        vision_width=32,
+        vision_depth=1,
+        vision_heads=2,
+        dim_model=32,
+        n_heads=2,
+        dim_feedforward=64,
+        n_decoder_layers=1,
+        fusion_hidden_dim=16,
+        fusion_token_hidden_dim=16,
+        chunk_size=4,
+        n_action_steps=4,
+        device="cpu",
+        push_to_hub=False,
+    )
+    cfg.input_features = _env_features(image_size)
+    cfg.output_features = {"action": PolicyFeature(FeatureType.ACTION, (2,))}
+    torch.manual_seed(0)
+    policy = LpafPolicy(cfg)
+    pre, post = make_lpaf_pre_post_processors(cfg, dataset_stats=_stats())
+    for obj in (policy, pre, post):
+        obj.save_pretrained(out)
+    return out
+
+
+def make_tiny_act_checkpoint(out: Path, image_size: int = IMAGE) -> Path:
     """A small LeRobot in-tree ACT policy (ResNet-18 from scratch, 1 layer, chunk 4) saved like lerobot-train
     saves a pretrained_model: config.json, model.safetensors, pre/post-processor files with stats."""
     import torch
@@ -213,13 +274,8 @@ def make_tiny_checkpoint(out: Path, image_size: int = IMAGE) -> Path:
     from lerobot.policies.act.modeling_act import ACTPolicy
     from lerobot.policies.act.processor_act import make_act_pre_post_processors
 
-    image = PolicyFeature(FeatureType.VISUAL, (3, image_size, image_size))
     cfg = ACTConfig(
-        input_features={
-            "observation.images.global": image,
-            "observation.images.wrist": image,
-            "observation.state": PolicyFeature(FeatureType.STATE, (2,)),
-        },
+        input_features=_env_features(image_size),
         output_features={"action": PolicyFeature(FeatureType.ACTION, (2,))},
         device="cpu",
         chunk_size=4,
@@ -254,7 +310,7 @@ def make_tiny_checkpoint(out: Path, image_size: int = IMAGE) -> Path:
 
 @pytest.fixture(scope="module")
 def checkpoint(tmp_path_factory) -> Path:
-    return make_tiny_checkpoint(
+    return make_tiny_lpaf_checkpoint(
         tmp_path_factory.mktemp("ckpt") / "run_a" / "checkpoints" / "000010" / "pretrained_model"
     )
 
@@ -295,7 +351,7 @@ def test_sweep_end_to_end_and_resume(checkpoint: Path, tmp_path: Path, count_rol
     entries = sw.run_sweep(_argv(checkpoint, out, "-45,0"))
     assert len(count_rollouts) == 2 and all(c == {"start_seed": 7, "n_episodes": 2} for c in count_rollouts)
     assert [e["azimuth_deg"] for e in entries] == [-45.0, 0.0]
-    assert all(e["label"] == "run_a@000010" and e["policy_type"] == "act" for e in entries)
+    assert all(e["label"] == "run_a@000010" and e["policy_type"] == "lpaf" for e in entries)
 
     # results.json: one entry per cell, consistent counts, intervals and seeds; the env really moved.
     data = json.loads((out / sw.RESULTS_JSON).read_text())
@@ -333,26 +389,29 @@ def test_sweep_end_to_end_and_resume(checkpoint: Path, tmp_path: Path, count_rol
     assert len(count_rollouts) == 1 and count_rollouts[0]["n_episodes"] == 3
 
 
-def test_sweep_two_policies_same_seeds_batched(checkpoint: Path, tmp_path: Path):
-    """Two labels for identical weights at different paths see the same initial states: equal results,
-    whatever the vector-env batch size; videos are written when asked for."""
+def test_sweep_several_policies_same_seeds_batched(checkpoint: Path, tmp_path: Path):
+    """Identical weights at two paths see the same initial states: equal results, whatever the vector-env
+    batch size; an in-tree ACT checkpoint is evaluated alongside; videos are written when asked for."""
     import shutil
 
     twin = tmp_path / "twin"
     shutil.copytree(checkpoint, twin)
+    act = make_tiny_act_checkpoint(tmp_path / "act")
     out = tmp_path / "sweep"
-    argv = _argv(checkpoint, out, "30", 3, "--eval.batch_size=2", "--max-videos=1", "--labels=a,b")
+    argv = _argv(checkpoint, out, "30", 3, "--eval.batch_size=2", "--max-videos=1", "--labels=a,b,act")
     argv[0] = f"--policy.path={checkpoint},{twin}"
+    argv.insert(1, f"--policy.path={act}")
     entries = sw.run_sweep(argv)
-    a, b = entries
-    assert (a["label"], b["label"]) == ("a", "b")
+    a, b, c = entries
+    assert (a["label"], b["label"], c["label"], c["policy_type"]) == ("a", "b", "act", "act")
+    assert c["seeds"] == a["seeds"] == [7, 8, 9]
     assert a["max_rewards"] == b["max_rewards"] and a["successes"] == b["successes"]
     assert a["key"] != b["key"]
     assert len(a["video_paths"]) == 1 and Path(a["video_paths"][0]).stat().st_size > 0
 
     # The batch size is not part of the key and does not change what a seed gives.
-    solo = sw.run_sweep([*argv[:1], *_argv(checkpoint, tmp_path / "solo", "30", 3, "--labels=a,b")[1:]])
-    assert [e["max_rewards"] for e in solo] == [a["max_rewards"], b["max_rewards"]]
+    solo = sw.run_sweep([*argv[:2], *_argv(checkpoint, tmp_path / "solo", "30", 3, "--labels=a,b,act")[1:]])
+    assert [e["max_rewards"] for e in solo] == [a["max_rewards"], b["max_rewards"], c["max_rewards"]]
 
 
 def test_sweep_bad_policy_path(tmp_path: Path, capsys):
