@@ -17,7 +17,7 @@ BUTTONS3D_ID = "lerobot_lpaf/Buttons3D-v0"
 if PUSHT3D_ID not in registry:
     register(id=PUSHT3D_ID, entry_point="lerobot_lpaf.envs.pusht3d:PushT3DEnv", max_episode_steps=300)
 if BUTTONS3D_ID not in registry:
-    register(id=BUTTONS3D_ID, entry_point="lerobot_lpaf.envs.buttons3d:Buttons3DEnv", max_episode_steps=80)
+    register(id=BUTTONS3D_ID, entry_point="lerobot_lpaf.envs.buttons3d:Buttons3DEnv", max_episode_steps=60)
 
 from lerobot_lpaf.envs import configs  # noqa: E402, F401  (registers the LeRobot env types)
 from lerobot_lpaf.envs.camera import CameraPose  # noqa: E402

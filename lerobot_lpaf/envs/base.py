@@ -28,6 +28,7 @@ from lerobot_lpaf.envs.scene import (
     CONTROL_HZ,
     DEFAULT_WRIST_FOVY_DEG,
     GLOBAL_CAMERA,
+    PUSHER_RGBA,
     WORKSPACE_PX,
     WRIST_CAMERA,
     TableScene,
@@ -57,6 +58,7 @@ class TableTopEnv(gym.Env):
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
+    pusher_rgba: tuple[float, float, float, float] = PUSHER_RGBA
 
     def __init__(
         self,
@@ -115,6 +117,7 @@ class TableTopEnv(gym.Env):
                 enabled=self.wrist_enabled,
             ),
             max_render_size=max(self.image_size, self.render_size),
+            pusher_rgba=self.pusher_rgba,
         )
         image_space = spaces.Box(0, 255, (self.image_size, self.image_size, 3), dtype=np.uint8)
         pixels = {GLOBAL_CAMERA: image_space}

@@ -146,10 +146,10 @@ class PushT3DEnvConfig(TableTopEnvConfig):
 @EnvConfig.register_subclass("buttons3d")
 @dataclass
 class Buttons3DEnvConfig(TableTopEnvConfig):
-    """Buttons-3D: press the coloured button named in the instruction; 80 steps at 10 Hz."""
+    """Buttons-3D: press the coloured button named in the instruction; 60 steps at 10 Hz."""
 
     task: str | None = "Buttons3D-v0"
-    episode_length: int = 80
+    episode_length: int = 60
     # Number of coloured buttons on the table each episode (2..6).
     n_buttons: int = 3
 

@@ -36,6 +36,7 @@ PUSHER_FORCE_LIMIT_N = 30.0
 TIMESTEP_S = 0.005
 SUBSTEPS = 20  # 20 x 5 ms = one 10 Hz control step
 CONTROL_HZ = 10
+PUSHER_RGBA = (0.25, 0.41, 0.88, 1.0)  # gym-pusht RoyalBlue
 FLOAT_GAP_M = 0.001  # moving bodies float this far above the table (no contact with it)
 
 # Wrist camera: rides on the pusher (translates with it, never rotates), looks forward (+y, away from the
@@ -86,6 +87,7 @@ def build_scene_xml(
     wrist: WristCameraSpec,
     offscreen_size: int,
     model_name: str = "lpaf_table",
+    pusher_rgba: tuple[float, float, float, float] = PUSHER_RGBA,
 ) -> str:
     """MJCF of the table scene with the task's bodies/geoms (``objects_xml``, world-body children) added."""
     w = WALL_INNER_M + WALL_HALF_THICKNESS_M  # wall box centre
@@ -124,7 +126,7 @@ def build_scene_xml(
     <material name="floor" rgba="0.30 0.32 0.36 1" specular="0" shininess="0"/>
     <material name="table" rgba="0.93 0.93 0.90 1" specular="0" shininess="0"/>
     <material name="wall" rgba="0.45 0.30 0.20 1" specular="0" shininess="0"/>
-    <material name="pusher" rgba="0.25 0.41 0.88 1" specular="0.1"/>
+    <material name="pusher" rgba="{_fmt(pusher_rgba)}" specular="0.1"/>
   </asset>
   <worldbody>
     <light name="top" directional="true" pos="0 0 2" dir="0 0 -1" castshadow="false" diffuse="0.35 0.35 0.35"
@@ -162,12 +164,20 @@ class TableScene:
         global_pose: initial global camera pose.
         wrist: the wrist camera spec.
         max_render_size: largest image side that will be rendered (sizes the offscreen buffer).
+        pusher_rgba: colour of the pusher.
     """
 
     def __init__(
-        self, objects_xml: str, global_pose: CameraPose, wrist: WristCameraSpec, max_render_size: int
+        self,
+        objects_xml: str,
+        global_pose: CameraPose,
+        wrist: WristCameraSpec,
+        max_render_size: int,
+        pusher_rgba: tuple[float, float, float, float] = PUSHER_RGBA,
     ) -> None:
-        self.xml = build_scene_xml(objects_xml, global_pose, wrist, offscreen_size=max_render_size)
+        self.xml = build_scene_xml(
+            objects_xml, global_pose, wrist, offscreen_size=max_render_size, pusher_rgba=pusher_rgba
+        )
         self.model = mujoco.MjModel.from_xml_string(self.xml)
         self.data = mujoco.MjData(self.model)
         self.wrist = wrist
