@@ -1,0 +1,336 @@
+"""lpaf-record: real expert episodes of both tasks into real LeRobotDatasets on disk (tiny images), appending,
+interruption by signals, bad arguments, and the dataset's use by lerobot-dataset-viz / delta_timestamps."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from lerobot_lpaf.multiview.camera_meta import read_camera_meta
+from lerobot_lpaf.tools import record as rec
+
+IMAGE = 32
+REPO = "lpaf_tests/record"
+
+
+def _load(root: Path, **kwargs):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    return LeRobotDataset(REPO, root=root, **kwargs)
+
+
+def _argv(root: Path, task: str, n: int, *extra: str) -> list[str]:
+    return [
+        f"--task={task}",
+        f"--repo-id={REPO}",
+        f"--root={root}",
+        f"--num-episodes={n}",
+        f"--image-size={IMAGE}",
+        *extra,
+    ]
+
+
+def test_aux_stream_names():
+    assert rec.aux_stream_key(45) == "observation.images.global_p45"
+    assert rec.aux_stream_key(-90.0) == "observation.images.global_m90"
+    assert rec.aux_stream_key(22.5) == "observation.images.global_p22_5"
+    assert rec.aux_stream_key(-7.25) == "observation.images.global_m7_25"
+    assert rec.parse_azimuths("") == []
+    assert rec.parse_azimuths("-90, -45,45,90") == [-90.0, -45.0, 45.0, 90.0]
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory) -> dict[str, tuple[Path, rec.RecordSummary]]:
+    """One small dataset per task: pusht3d with 2 episodes, the default aux cameras and a non-default
+    elevation; buttons3d with 3 episodes, two aux cameras, no wrist camera, reference at 10 deg."""
+    base = tmp_path_factory.mktemp("rec")
+    out = {}
+    root = base / "pusht3d"
+    out["pusht3d"] = (root, rec.record(_argv(root, "pusht3d", 2, "--elevation=50", "--seed=3")))
+    root = base / "buttons3d"
+    out["buttons3d"] = (
+        root,
+        rec.record(
+            _argv(root, "buttons3d", 3, "--aux-azimuths=-30,60", "--reference-azimuth=10", "--no-wrist")
+        ),
+    )
+    return out
+
+
+EXPECTED_STREAMS = {
+    "pusht3d": {
+        "observation.images.global": ("reference", 0.0),
+        "observation.images.global_m90": ("auxiliary", -90.0),
+        "observation.images.global_m45": ("auxiliary", -45.0),
+        "observation.images.global_p45": ("auxiliary", 45.0),
+        "observation.images.global_p90": ("auxiliary", 90.0),
+        "observation.images.wrist": ("wrist", None),
+    },
+    "buttons3d": {
+        "observation.images.global": ("reference", 10.0),
+        "observation.images.global_m30": ("auxiliary", -30.0),
+        "observation.images.global_p60": ("auxiliary", 60.0),
+    },
+}
+
+
+@pytest.mark.parametrize("task", ["pusht3d", "buttons3d"])
+def test_recorded_dataset(recorded, task):
+    root, summary = recorded[task]
+    n = 2 if task == "pusht3d" else 3
+    assert (summary.saved, summary.total_episodes, summary.interrupted) == (n, n, False)
+    ds = _load(root)
+    assert ds.num_episodes == n and ds.num_frames == summary.frames and ds.fps == rec.FPS
+    expected = EXPECTED_STREAMS[task]
+    assert sorted(ds.meta.camera_keys) == sorted(expected)
+    assert ds.meta.video_keys == []  # image storage by default
+    for key in expected:
+        assert tuple(ds.features[key]["shape"]) == (IMAGE, IMAGE, 3)
+    assert tuple(ds.features["observation.state"]["shape"]) == (2,)
+    assert tuple(ds.features["action"]["shape"]) == (2,)
+
+    # Camera metadata matches the arguments.
+    meta = read_camera_meta(root)
+    assert {k: (m.role, m.azimuth_deg) for k, m in meta.items()} == expected
+    for m in meta.values():
+        if m.role != "wrist":
+            assert m.elevation_deg == (50.0 if task == "pusht3d" else 55.0)
+            assert m.distance_m == pytest.approx(0.9) and m.fovy_deg == pytest.approx(45.0)
+        else:
+            assert m.fovy_deg is not None and m.fovy_deg > 0
+
+    # Each frame: views of the same instant differ from one another; the scene moves over time.
+    item, later = ds[3], ds[min(25, ds.meta.episodes[0]["length"] - 1)]
+    globals_ = [k for k in expected if k != "observation.images.wrist"]
+    for i, a in enumerate(globals_):
+        assert item[a].shape == (3, IMAGE, IMAGE) and item[a].dtype == torch.float32
+        for b in globals_[i + 1 :]:
+            assert (item[a] - item[b]).abs().mean() > 1e-3, f"{a} and {b} are the same image"
+    assert not torch.equal(item["observation.state"], later["observation.state"])
+    assert not torch.equal(item["observation.images.global"], later["observation.images.global"])
+    assert ("observation.images.wrist" in item) == (task == "pusht3d")
+
+    # Task string, actions and states in the workspace, actions lead the state.
+    assert isinstance(item["task"], str) and len(item["task"]) > 5
+    states = torch.stack([ds[i]["observation.state"] for i in range(ds.num_frames)])
+    actions = torch.stack([ds[i]["action"] for i in range(ds.num_frames)])
+    assert torch.isfinite(actions).all() and (actions >= 0).all() and (actions <= 512).all()
+    assert (states >= 0).all() and (states <= 512).all()
+    assert states.std(0).min() > 1.0  # the pusher moves
+    ep_len = ds.meta.episodes[0]["length"]
+    # The pusher servoes towards its target: state t+1 is closer to action t than state t was (on average).
+    d_now = (actions[: ep_len - 1] - states[: ep_len - 1]).norm(dim=1)
+    d_next = (actions[: ep_len - 1] - states[1:ep_len]).norm(dim=1)
+    assert d_next.mean() < d_now.mean()
+
+    # Provenance log: seeds and lengths of the saved episodes.
+    log = json.loads((root / rec.RECORD_LOG_FILE).read_text())
+    first = 3 if task == "pusht3d" else 0
+    assert [e["seed"] for e in log["episodes"]][0] == first
+    assert [e["length"] for e in log["episodes"]] == [ds.meta.episodes[i]["length"] for i in range(n)]
+    assert all(e["success"] for e in log["episodes"])
+
+
+def test_action_chunks_with_delta_timestamps(recorded):
+    root, _ = recorded["pusht3d"]
+    plain = _load(root)
+    ds = _load(root, delta_timestamps={"action": [i / rec.FPS for i in range(6)]})
+    last = plain.meta.episodes[0]["length"] - 1
+    chunk = ds[0]["action"]
+    assert chunk.shape == (6, 2)
+    for i in range(6):
+        assert torch.equal(chunk[i], plain[i]["action"])
+    end = ds[last]  # the chunk of an episode's last frame is padded, not taken from the next episode
+    assert end["action_is_pad"].tolist() == [False] + [True] * 5
+
+
+def test_lerobot_dataset_viz(recorded, tmp_path):
+    """lerobot-dataset-viz's loading path (its LeRobotDataset call and DataLoader) on one episode; the full
+    CLI with ``--save 1`` (no display) when its optional dependency rerun-sdk is installed."""
+    root, _ = recorded["pusht3d"]
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    ds = LeRobotDataset(REPO, episodes=[1], root=root, tolerance_s=1e-4)
+    batches = list(torch.utils.data.DataLoader(ds, batch_size=32, num_workers=0))
+    assert sum(len(b["index"]) for b in batches) == ds.meta.episodes[1]["length"]
+    assert all((b["episode_index"] == 1).all() for b in batches)
+    try:
+        import rerun  # noqa: F401
+    except ImportError:
+        pytest.skip("rerun-sdk (lerobot[viz]) not installed: the .rrd export was not run")
+    r = subprocess.run(
+        [str(Path(sys.executable).parent / "lerobot-dataset-viz"), f"--repo-id={REPO}", f"--root={root}",
+         "--episode-index=1", "--save=1", f"--output-dir={tmp_path}", "--num-workers=0"],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert any(p.suffix == ".rrd" and p.stat().st_size > 0 for p in tmp_path.iterdir())
+
+
+def _episode_rows(root: Path, episode: int) -> tuple[np.ndarray, np.ndarray]:
+    ds = _load(root, episodes=[episode])
+    return (
+        np.stack([ds[i]["observation.state"].numpy() for i in range(len(ds))]),
+        np.stack([ds[i]["observation.images.global"].numpy() for i in range(len(ds))]),
+    )
+
+
+def test_append_keeps_old_episodes(tmp_path, capsys):
+    root = tmp_path / "ds"
+    argv = _argv(root, "buttons3d", 2, "--aux-azimuths=45")
+    rec.record(argv)
+    before = _episode_rows(root, 1)
+
+    with pytest.raises(SystemExit):  # refuses without --append, writes nothing
+        rec.record(argv)
+    assert "already holds a LeRobotDataset; pass --append" in capsys.readouterr().err
+    assert _load(root).num_episodes == 2
+
+    summary = rec.record([*argv, "--append"])
+    assert summary.appended and summary.saved == 2 and summary.total_episodes == 4
+    ds = _load(root)
+    assert ds.num_episodes == 4
+    after = _episode_rows(root, 1)
+    assert np.array_equal(before[0], after[0]) and np.array_equal(before[1], after[1])
+    log = json.loads((root / rec.RECORD_LOG_FILE).read_text())
+    assert [e["seed"] for e in log["episodes"]] == [0, 1, 2, 3]  # seeds continue, no duplicated episode
+    assert [e["episode_index"] for e in log["episodes"]] == [0, 1, 2, 3]
+
+    # Appending with other streams is refused with what differs; the dataset is untouched.
+    with pytest.raises(ValueError, match="does not match this recording.*global_p90"):
+        rec.record(_argv(root, "buttons3d", 1, "--aux-azimuths=90", "--append"))
+    with pytest.raises(ValueError, match="already recorded in this dataset"):
+        rec.record([*argv, "--append", "--seed=1"])
+    assert _load(root).num_episodes == 4
+
+
+def test_failed_expert_episodes_are_dropped_or_kept(tmp_path):
+    # 2 steps are too few for the expert to press a button: every episode fails.
+    root = tmp_path / "drop"
+    s = rec.record(_argv(root, "buttons3d", 2, "--aux-azimuths=", "--max-steps=2", "--max-attempts=3"))
+    assert (s.saved, s.failed, s.attempted) == (0, 3, 3)
+    assert not root.exists()  # no empty dataset is left behind
+    root = tmp_path / "keep"
+    s = rec.record(_argv(root, "buttons3d", 2, "--aux-azimuths=", "--max-steps=2", "--keep-failed"))
+    assert (s.saved, s.failed) == (2, 0)
+    ds = _load(root)
+    assert ds.num_frames == 4 and ds.meta.camera_keys == [
+        "observation.images.global",
+        "observation.images.wrist",
+    ]
+    log = json.loads((root / rec.RECORD_LOG_FILE).read_text())
+    assert [e["success"] for e in log["episodes"]] == [False, False]
+
+
+@pytest.mark.parametrize(("task", "sig"), [("pusht3d", signal.SIGTERM), ("buttons3d", signal.SIGINT)])
+def test_signal_mid_recording_keeps_finished_episodes(tmp_path, task, sig):
+    """A signal during recording: exit code 130, the dataset loads and holds every finished episode."""
+    root = tmp_path / "ds"
+    cmd = [
+        sys.executable,
+        "-m",
+        "lerobot_lpaf.tools.record",
+        *_argv(root, task, 500, "--aux-azimuths=-45,45"),
+    ]
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ}
+    )
+    log_path = root / rec.RECORD_LOG_FILE
+    deadline = time.monotonic() + 240
+    n_before = 0
+    try:
+        while time.monotonic() < deadline and proc.poll() is None:
+            if log_path.is_file():
+                try:
+                    n_before = len(json.loads(log_path.read_text())["episodes"])
+                except (json.JSONDecodeError, KeyError):
+                    n_before = 0
+                if n_before >= 2:
+                    break
+            time.sleep(0.05)
+        assert proc.poll() is None, proc.communicate()[1][-3000:]
+        assert n_before >= 2, "the recorder did not finish 2 episodes in time"
+        proc.send_signal(sig)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err[-3000:]
+    assert "interrupted" in out
+    ds = _load(root)
+    log = json.loads(log_path.read_text())
+    assert ds.num_episodes == len(log["episodes"]) >= n_before
+    assert ds.num_episodes < 500
+    ds[len(ds) - 1]  # the last frame decodes
+    assert ds.meta.episodes[ds.num_episodes - 1]["length"] == log["episodes"][-1]["length"]
+    assert not list(root.glob("images/**/*.png")), "temporary images of the dropped episode were left"
+    # The interrupted dataset can be appended to.
+    s = rec.record(_argv(root, task, 1, "--aux-azimuths=-45,45", "--append"))
+    assert _load(root).num_episodes == ds.num_episodes + 1 == s.total_episodes
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--task=pushT"], "--task: expected one of pusht3d, buttons3d, found 'pushT'"),
+        (["--aux-azimuths=45,abc"], "--aux-azimuths: expected a comma list of angles in degrees"),
+        (["--aux-azimuths=45,45"], "repeated angle"),
+        (["--aux-azimuths=0,45"], "is the reference azimuth already"),
+        (["--elevation=95"], "elevation_deg must be in the open interval (0, 90)"),
+        (["--num-episodes=0"], "--num-episodes: expected an integer >= 1"),
+    ],
+)
+def test_bad_arguments(tmp_path, capsys, extra, message):
+    root = tmp_path / "ds"
+    with pytest.raises(SystemExit) as exc:
+        rec.record([*_argv(root, "pusht3d", 1), *extra])
+    assert exc.value.code == 2
+    assert message in capsys.readouterr().err
+    assert not root.exists()
+
+
+def test_refuses_non_dataset_folder(tmp_path, capsys):
+    root = tmp_path / "notes"
+    root.mkdir()
+    (root / "keep.txt").write_text("precious")
+    with pytest.raises(SystemExit):
+        rec.record(_argv(root, "buttons3d", 1))
+    assert "is not a LeRobotDataset (no meta/info.json) and not empty" in capsys.readouterr().err
+    assert [p.name for p in root.iterdir()] == ["keep.txt"] and (root / "keep.txt").read_text() == "precious"
+
+
+def test_cli_help():
+    r = subprocess.run(
+        [sys.executable, "-m", "lerobot_lpaf.tools.record", "--help"], capture_output=True, text=True
+    )
+    assert r.returncode == 0
+    for opt in ("--task", "--aux-azimuths", "--reference-azimuth", "--video", "--images", "--only-successful",
+                "--append", "--max-steps", "--num-episodes", "--seed", "--image-size"):  # fmt: skip
+        assert opt in r.stdout
+
+
+def test_stop_guard_defers_signals_during_writes():
+    guard = rec.StopGuard().install()
+    try:
+        reached_end_of_write = False
+        with pytest.raises(KeyboardInterrupt), guard.deferred():
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.05)  # the handler has run by now and must not have raised
+            reached_end_of_write = True
+        assert reached_end_of_write
+        guard.signal_received = None
+        with pytest.raises(KeyboardInterrupt):  # outside a deferred section the signal interrupts at once
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(1.0)
+    finally:
+        guard.uninstall()
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
