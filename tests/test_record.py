@@ -334,3 +334,17 @@ def test_stop_guard_defers_signals_during_writes():
     finally:
         guard.uninstall()
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+
+
+def test_video_storage_matches_images(tmp_path):
+    """--video stores every stream as MP4; decoded frames match the PNG-stored ones of the same seeds."""
+    argv = ["--aux-azimuths=45", "--seed=5"]
+    rec.record(_argv(tmp_path / "img", "buttons3d", 1, *argv))
+    rec.record(_argv(tmp_path / "vid", "buttons3d", 1, *argv, "--video"))
+    img, vid = _load(tmp_path / "img"), _load(tmp_path / "vid")
+    assert img.meta.video_keys == [] and sorted(vid.meta.video_keys) == sorted(img.meta.camera_keys)
+    assert len(img) == len(vid)
+    for i in (0, len(img) - 1):
+        for key in img.meta.camera_keys:
+            assert (img[i][key] - vid[i][key]).abs().mean() < 0.05, key  # lossy codec, same picture
+        assert torch.equal(img[i]["action"], vid[i]["action"])

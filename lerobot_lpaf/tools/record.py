@@ -178,10 +178,16 @@ def env_config_kwargs(settings: RecordSettings) -> dict[str, Any]:
     return kwargs
 
 
-def build_features(settings: RecordSettings, state_dim: int = 2, action_dim: int = 2) -> dict[str, dict]:
-    """LeRobotDataset feature spec: image streams (H, W, 3), state and action vectors."""
+def build_features(
+    settings: RecordSettings, use_videos: bool = False, state_dim: int = 2, action_dim: int = 2
+) -> dict[str, dict]:
+    """LeRobotDataset feature spec: camera streams (H, W, 3) as ``image`` or ``video``, state and action."""
     h, w = settings.image_size
-    image = {"dtype": "image", "shape": (h, w, 3), "names": ["height", "width", "channels"]}
+    image = {
+        "dtype": "video" if use_videos else "image",
+        "shape": (h, w, 3),
+        "names": ["height", "width", "channels"],
+    }
     features: dict[str, dict] = {REFERENCE_KEY: dict(image)}
     for a in settings.aux_azimuths_deg:
         features[aux_stream_key(a)] = dict(image)
@@ -342,9 +348,11 @@ def run_episode(env, expert, seed: int, aux_poses: dict[str, Any], wrist: bool) 
 
 
 def write_episode(dataset, episode: Episode) -> None:
+    """Write a finished episode. Videos are encoded in this process (``parallel_encoding=False``): a Ctrl-C
+    sent to the whole process group would otherwise kill encoder workers halfway through an episode."""
     for frame in episode.frames:
         dataset.add_frame(dict(frame))
-    dataset.save_episode()
+    dataset.save_episode(parallel_encoding=False)
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -548,7 +556,7 @@ def record(argv: Sequence[str] | None = None) -> RecordSummary:
     try:
         env, env_cfg = make_env(settings)
         expert = make_expert(env)
-        features = build_features(settings)
+        features = build_features(settings, args.video)
         aux_poses = {
             aux_stream_key(a): CameraPose(a, settings.elevation_deg, settings.distance_m, settings.fovy_deg)
             for a in settings.aux_azimuths_deg
