@@ -1,1 +1,11 @@
-"""(filled in by its module owners)"""
+"""Console tools of lerobot-lpaf (declared in pyproject.toml ``[project.scripts]``).
+
+- ``lpaf-record`` (:mod:`.record`): scripted-expert episodes with a reference global camera, auxiliary global
+  cameras rendered at the same instant and a wrist camera, into a LeRobotDataset v3 + ``meta/lpaf_cameras.json``.
+- ``lpaf-sweep`` (:mod:`.sweep`): closed-loop success of one or several policies over a grid of global-camera
+  viewpoints through lerobot-eval's rollout code; resumable results, Wilson intervals, table and plot.
+- ``lpaf-offline-error`` (:mod:`.offline_error`), ``lpaf-heatmap``, ``lpaf-reproduce`` (:mod:`.reproduce`).
+
+Shared helpers: :mod:`.stats` (Wilson score interval), :mod:`.io` (atomic writes).
+Nothing is imported here, so ``import lerobot_lpaf.tools.<tool>`` stays light.
+"""

@@ -522,6 +522,8 @@ class RecordSummary:
     seconds: float = 0.0
     interrupted: bool = False
     appended: bool = False
+    rollout_s: float = 0.0  # expert planning, simulation and rendering
+    write_s: float = 0.0  # add_frame + save_episode (image files, parquet, stats)
     episode_seeds: list[int] = field(default_factory=list)
 
 
@@ -593,11 +595,15 @@ def record(argv: Sequence[str] | None = None) -> RecordSummary:
         )
         seed = first_seed
         while summary.saved < args.num_episodes and summary.attempted < max_attempts:
+            t_ep = time.perf_counter()
             episode = run_episode(env, expert, seed, aux_poses, settings.wrist)
+            summary.rollout_s += time.perf_counter() - t_ep
             summary.attempted += 1
             if episode.success or not args.only_successful:
                 with guard.deferred():
+                    t_write = time.perf_counter()
                     write_episode(dataset, episode)
+                    summary.write_s += time.perf_counter() - t_write
                     summary.saved += 1
                     summary.frames += len(episode.frames)
                     summary.episode_seeds.append(seed)
@@ -682,7 +688,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     state = "interrupted" if s.interrupted else "done"
     print(
         f"lpaf-record {state}: saved {s.saved} episodes ({s.frames} frames), dropped {s.failed} failed expert "
-        f"episodes of {s.attempted} attempted, in {s.seconds:.1f} s ({rate:.1f} episodes/min); dataset now "
+        f"episodes of {s.attempted} attempted, in {s.seconds:.1f} s ({rate:.1f} episodes/min; rollouts "
+        f"{s.rollout_s:.1f} s, writing {s.write_s:.1f} s); dataset now "
         f"holds {s.total_episodes} episodes at {s.root}" + (" (appended)" if s.appended else "")
     )
     if s.interrupted:
