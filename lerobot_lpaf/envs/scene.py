@@ -26,7 +26,7 @@ PX_PER_M = 1000.0
 WALL_CENTRE_M = 0.251  # gym-pusht walls: segments at 5 px / 506 px
 WALL_INNER_M = 0.249  # inner face of the walls (gym-pusht segment radius 2 px)
 WALL_HALF_THICKNESS_M = 0.006
-WALL_HALF_HEIGHT_M = 0.015
+WALL_HALF_HEIGHT_M = 0.008
 PUSHER_RADIUS_M = 0.015
 PUSHER_HALF_HEIGHT_M = 0.015
 PUSHER_MASS_KG = 1.0
@@ -37,6 +37,8 @@ TIMESTEP_S = 0.005
 SUBSTEPS = 20  # 20 x 5 ms = one 10 Hz control step
 CONTROL_HZ = 10
 PUSHER_RGBA = (0.25, 0.41, 0.88, 1.0)  # gym-pusht RoyalBlue
+CONTACT_SOLREF = "0.01 1"
+CONTACT_SOLIMP = "0.95 0.99 0.001"
 FLOAT_GAP_M = 0.001  # moving bodies float this far above the table (no contact with it)
 
 # Wrist camera: rides on the pusher (translates with it, never rotates), looks forward (+y, away from the
@@ -128,6 +130,10 @@ def build_scene_xml(
     <material name="wall" rgba="0.45 0.30 0.20 1" specular="0" shininess="0"/>
     <material name="pusher" rgba="{_fmt(pusher_rgba)}" specular="0.1"/>
   </asset>
+  <default>
+    <!-- Stiff contacts (timeconst = 2 x timestep): < 1 mm penetration under the full 30 N servo force. -->
+    <geom solref="{CONTACT_SOLREF}" solimp="{CONTACT_SOLIMP}"/>
+  </default>
   <worldbody>
     <light name="top" directional="true" pos="0 0 2" dir="0 0 -1" castshadow="false" diffuse="0.35 0.35 0.35"
            specular="0 0 0"/>
