@@ -149,3 +149,24 @@ def dataset_batch(root: Path, chunk_size: int, batch_size: int = 4, seed: int = 
     gen = torch.Generator().manual_seed(seed)
     loader = torch.utils.data.DataLoader(ds, batch_size=batch_size, shuffle=True, generator=gen)
     return next(iter(loader))
+
+
+def processed_batch(cfg, meta, root: Path, batch_size: int = 4, seed: int = 0) -> dict:
+    """A dataset batch passed through the lpaf preprocessor (tokenised task, normalised)."""
+    from lerobot_lpaf.policy import make_lpaf_pre_post_processors
+
+    pre, _ = make_lpaf_pre_post_processors(cfg, dataset_stats=meta.stats)
+    return pre(dataset_batch(root, cfg.chunk_size, batch_size, seed))
+
+
+def make_policy(meta, stage: str = "action", pretrained_path: str | None = None, **overrides):
+    """A tiny LpafPolicy on the synthetic dataset's features (seeded)."""
+    import torch
+
+    from lerobot_lpaf.policy import LpafPolicy
+
+    cfg = make_config(meta, training_stage=stage, **overrides)
+    if pretrained_path is not None:
+        cfg.pretrained_path = Path(pretrained_path)
+    torch.manual_seed(0)
+    return LpafPolicy(cfg, dataset_meta=meta)

@@ -1,0 +1,91 @@
+"""Cost of each LPAF fusion type: parameters and CPU latency of ``select_action`` (96x96, global + wrist).
+
+Every call resets the action queue first, so each ``select_action`` runs the whole model (encoder, fusion,
+decoder). To isolate the fusion's cost, one policy instance is timed with its ``fusion`` module swapped for
+each type's (interleaved over several rounds, same weights everywhere else) and compared with ``none``.
+Parameter counts come from a policy built with each fusion type. Usage::
+
+    python examples/bench_fusion_cost.py [--size 96] [--iters 20] [--rounds 40] [--threads N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+
+import torch
+from lerobot.configs import FeatureType, PolicyFeature
+from lerobot.utils.constants import ACTION, OBS_LANGUAGE_ATTENTION_MASK, OBS_LANGUAGE_TOKENS, OBS_STATE
+
+from lerobot_lpaf.policy import LpafConfig, LpafPolicy
+
+FUSIONS = ("none", "mlp", "mixer", "affine")
+
+
+def build(fusion: str, size: int) -> LpafPolicy:
+    cfg = LpafConfig(fusion_type=fusion, device="cpu", push_to_hub=False)
+    cfg.input_features = {
+        "observation.images.global": PolicyFeature(FeatureType.VISUAL, (3, size, size)),
+        "observation.images.wrist": PolicyFeature(FeatureType.VISUAL, (3, size, size)),
+        OBS_STATE: PolicyFeature(FeatureType.STATE, (2,)),
+    }
+    cfg.output_features = {ACTION: PolicyFeature(FeatureType.ACTION, (2,))}
+    torch.manual_seed(0)
+    return LpafPolicy(cfg).eval()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--size", type=int, default=96)
+    parser.add_argument("--iters", type=int, default=20, help="calls per timed block")
+    parser.add_argument("--rounds", type=int, default=40, help="interleaved blocks per fusion type")
+    parser.add_argument("--threads", type=int, default=torch.get_num_threads())
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    print("command:", " ".join(["python", *sys.argv]))
+    print(f"torch {torch.__version__}, {args.threads} threads, image {args.size}x{args.size}, global + wrist, batch 1")
+
+    obs = {
+        "observation.images.global": torch.rand(1, 3, args.size, args.size),
+        "observation.images.wrist": torch.rand(1, 3, args.size, args.size),
+        OBS_STATE: torch.rand(1, 2),
+        OBS_LANGUAGE_TOKENS: torch.randint(1, 1024, (1, 16)),
+        OBS_LANGUAGE_ATTENTION_MASK: torch.ones(1, 16, dtype=torch.bool),
+    }
+    policies = {f: build(f, args.size) for f in FUSIONS}
+    params = {f: (sum(p.numel() for p in pol.parameters()), sum(p.numel() for p in pol.fusion.parameters()))
+              for f, pol in policies.items()}
+    timed = build("none", args.size)
+    modules = {f: p.fusion for f, p in policies.items()}
+    times: dict[str, list[float]] = {f: [] for f in FUSIONS}
+    with torch.inference_mode():
+        for module in modules.values():  # warm-up
+            timed.fusion = module
+            for _ in range(20):
+                timed.reset()
+                timed.select_action(obs)
+        for _ in range(args.rounds):
+            for fusion, module in modules.items():
+                timed.fusion = module
+                start = time.perf_counter()
+                for _ in range(args.iters):
+                    timed.reset()
+                    timed.select_action(obs)
+                times[fusion].append((time.perf_counter() - start) / args.iters * 1e3)
+
+    base_params = params["none"][0]
+    base_ms = statistics.median(times["none"])
+    print(f"\n{'fusion':8s} {'params':>10s} {'fusion params':>14s} {'% of none':>10s} {'ms/call':>8s} "
+          f"{'extra latency':>14s}")
+    for fusion in FUSIONS:
+        total, fparams = params[fusion]
+        ms = statistics.median(times[fusion])
+        print(f"{fusion:8s} {total:10d} {fparams:14d} {100 * fparams / base_params:9.2f}% {ms:8.3f} "
+              f"{100 * (ms / base_ms - 1):+13.1f}%")
+    print("\n(median over interleaved blocks of the mean ms per select_action call; targets: mlp <= 2% params, <= 5% latency)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,111 @@
+"""Unit tests of the lpaf building blocks: fusion modules, alignment loss, tokenizer, config validation."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from lerobot_lpaf.policy import LpafConfig
+from lerobot_lpaf.policy.fusion import AffineFusion, MixerFusion, MLPFusion, make_fusion
+from lerobot_lpaf.policy.modeling_lpaf import alignment_loss
+from lerobot_lpaf.policy.processor_lpaf import hash_words
+
+
+@pytest.mark.parametrize("fusion_type", ["mlp", "mixer", "affine", "none"])
+def test_fusion_starts_as_identity(fusion_type):
+    cfg = LpafConfig(fusion_type=fusion_type, fusion_hidden_dim=8, fusion_token_hidden_dim=8, device="cpu")
+    fusion = make_fusion(cfg, num_tokens=6, dim=16)
+    tokens = torch.randn(3, 6, 16)
+    torch.testing.assert_close(fusion(tokens), tokens, rtol=0, atol=0)
+    params = sum(p.numel() for p in fusion.parameters())
+    assert (params > 0) == (fusion_type != "none")
+
+
+def test_fusion_types_and_sizes():
+    cfg = LpafConfig(fusion_hidden_dim=8, fusion_token_hidden_dim=4, device="cpu")
+    assert isinstance(make_fusion(cfg, 6, 16), MLPFusion)
+    cfg.fusion_type = "mixer"
+    assert isinstance(make_fusion(cfg, 6, 16), MixerFusion)
+    cfg.fusion_type = "affine"
+    affine = make_fusion(cfg, 6, 16)
+    assert isinstance(affine, AffineFusion) and sum(p.numel() for p in affine.parameters()) == 32
+
+
+def _perturb(module: torch.nn.Module) -> None:
+    torch.manual_seed(0)
+    with torch.no_grad():
+        for p in module.parameters():
+            p.add_(torch.randn_like(p) * 0.5)
+
+
+def test_mixer_moves_information_between_tokens_mlp_cannot():
+    """Changing token 0 changes the mixer's output at token 3; a per-token MLP's output at 3 stays put."""
+    tokens = torch.randn(1, 6, 16)
+    changed = tokens.clone()
+    changed[:, 0] = torch.randn(16)
+    mixer, mlp = MixerFusion(6, 16, 8, 8), MLPFusion(16, 8)
+    _perturb(mixer)
+    _perturb(mlp)
+    assert not torch.allclose(mixer(tokens)[:, 3], mixer(changed)[:, 3])
+    torch.testing.assert_close(mlp(tokens)[:, 3], mlp(changed)[:, 3])
+
+
+def test_mixer_rejects_wrong_token_count():
+    with pytest.raises(ValueError, match="built for 6 tokens, got 5"):
+        MixerFusion(6, 16, 8, 8)(torch.randn(1, 5, 16))
+
+
+def test_alignment_loss_values():
+    a = torch.randn(2, 5, 8)
+    assert alignment_loss(a, a.clone(), "cos").item() == pytest.approx(0.0, abs=1e-6)
+    assert alignment_loss(-a, a, "cos").item() == pytest.approx(2.0, abs=1e-6)
+    assert alignment_loss(3 * a, a, "cos").item() == pytest.approx(0.0, abs=1e-6)  # scale-invariant
+    assert alignment_loss(a + 1.0, a, "mse").item() == pytest.approx(1.0, abs=1e-6)
+    b = torch.randn(2, 5, 8, requires_grad=True)
+    alignment_loss(b, b, "cos").backward()  # target side is stop-gradient
+    with pytest.raises(ValueError, match="'cos' or 'mse'"):
+        alignment_loss(a, a, "l1")
+
+
+def test_hash_tokenizer_is_stable_and_masked():
+    ids, mask = hash_words("Press the RED button!", vocab_size=64, max_length=6)
+    assert ids == hash_words("press the red button", 64, 6)[0]
+    assert mask == [True] * 4 + [False] * 2
+    assert ids[4:] == [0, 0] and all(1 <= i < 64 for i in ids[:4])
+    assert hash_words("a b c d e f g h", 64, 3)[1] == [True] * 3
+    assert hash_words("", 64, 3) == ([0, 0, 0], [False] * 3)
+
+
+@pytest.mark.parametrize(
+    "field,value,allowed",
+    [
+        ("fusion_type", "attention", "mlp"),
+        ("alignment_loss", "l1", "cos"),
+        ("training_stage", "stage2", "action"),
+        ("curriculum", "random", "progressive"),
+    ],
+)
+def test_config_rejects_unknown_choices(field, value, allowed):
+    with pytest.raises(ValueError, match=rf"`{field}` must be one of \[.*'{allowed}'.*\], found '{value}'"):
+        LpafConfig(**{field: value}, device="cpu")
+
+
+def test_config_rejects_bad_values():
+    with pytest.raises(ValueError, match="n_action_steps"):
+        LpafConfig(chunk_size=4, n_action_steps=5, device="cpu")
+    with pytest.raises(ValueError, match="reference_pair_prob"):
+        LpafConfig(reference_pair_prob=1.5, device="cpu")
+    with pytest.raises(ValueError, match="view_mixing"):
+        LpafConfig(view_mixing=True, training_stage="fusion", device="cpu")
+    with pytest.raises(ValueError, match="one angle per auxiliary key"):
+        LpafConfig(auxiliary_image_keys=["a", "b"], auxiliary_view_angles=[45.0], device="cpu")
+
+
+def test_config_presets_and_delta_indices():
+    cfg = LpafConfig(chunk_size=5, n_action_steps=3, optimizer_lr=1e-3, device="cpu")
+    assert cfg.action_delta_indices == [0, 1, 2, 3, 4]
+    assert cfg.observation_delta_indices is None and cfg.reward_delta_indices is None
+    assert cfg.get_optimizer_preset().lr == 1e-3
+    assert cfg.vision_frozen is False
+    assert LpafConfig(vision_pretrained="x", device="cpu").vision_frozen is True
+    assert LpafConfig(vision_pretrained="x", freeze_vision_encoder=False, device="cpu").vision_frozen is False

@@ -1,0 +1,130 @@
+"""Training path of the lpaf policy: which parameters each stage trains, the losses per stage, and the
+curriculum position buffer."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from conftest import make_policy, processed_batch
+from lerobot.optim import AdamWConfig
+
+GROUPS = ("vision", "fusion", "policy")
+
+
+def _snapshot(policy):
+    return {n: p.detach().clone() for n, p in policy.named_parameters()}
+
+
+def _changed_groups(policy, before):
+    changed = set()
+    for name, param in policy.named_parameters():
+        if not torch.equal(param.detach(), before[name]):
+            changed.add(policy._module_group(name))
+    return changed
+
+
+def _perturb_fusion(policy):
+    """Move the fusion away from its zero init so every fusion parameter gets a gradient."""
+    with torch.no_grad():
+        for p in policy.fusion.parameters():
+            p.add_(torch.randn_like(p) * 0.01)
+
+
+@pytest.mark.parametrize(
+    "stage,overrides,expected",
+    [
+        ("action", {}, {"vision", "policy"}),
+        ("action", {"freeze_vision_encoder": True}, {"policy"}),
+        ("fusion", {}, {"fusion"}),
+        ("joint", {}, {"vision", "fusion", "policy"}),
+        ("joint", {"freeze_vision_encoder": True}, {"fusion", "policy"}),
+        ("joint", {"freeze_policy": True}, {"fusion"}),
+    ],
+)
+def test_stage_trains_exactly_its_parameters(mv_meta, mv_root, stage, overrides, expected):
+    policy = make_policy(mv_meta, stage, pretrained_path=None if stage == "action" else "unused",
+                         fusion_type="mlp", reference_pair_prob=0.5, **overrides)
+    policy.train()
+    _perturb_fusion(policy)
+    assert policy.trainable_groups() == expected
+    for name, param in policy.named_parameters():
+        assert param.requires_grad == (policy._module_group(name) in expected), name
+    optimizer = AdamWConfig(lr=1e-2, weight_decay=0.0).build(policy.get_optim_params())
+    optim_ids = {id(p) for g in optimizer.param_groups for p in g["params"]}
+    assert optim_ids == {id(p) for n, p in policy.named_parameters() if policy._module_group(n) in expected}
+
+    before = _snapshot(policy)
+    batch = processed_batch(policy.config, mv_meta, mv_root, batch_size=8)
+    loss, info = policy.forward(batch)
+    loss.backward()
+    optimizer.step()
+    assert _changed_groups(policy, before) == expected
+    assert all(isinstance(v, float) for v in info.values())
+
+
+def test_losses_per_stage(mv_meta, mv_root):
+    action = make_policy(mv_meta, "action")
+    batch = processed_batch(action.config, mv_meta, mv_root, batch_size=8)
+    _, info = action.forward(batch)
+    assert set(info) >= {"action_loss"} and "alignment_loss" not in info
+
+    fusion = make_policy(mv_meta, "fusion", pretrained_path="unused", reference_pair_prob=0.0)
+    fusion.load_state_dict(action.state_dict(), strict=False)
+    loss, info = fusion.forward(batch)
+    assert "action_loss" not in info and loss.item() == pytest.approx(info["alignment_loss"])
+    assert loss.item() > 0.01  # auxiliary views differ from the reference
+
+    # Reference/reference pairs: the identity fusion is already aligned (loss 0).
+    ref_only = make_policy(mv_meta, "fusion", pretrained_path="unused", reference_pair_prob=1.0)
+    assert ref_only.forward(batch)[0].item() == pytest.approx(0.0, abs=1e-6)
+
+    joint = make_policy(mv_meta, "joint", pretrained_path="unused", alignment_weight=0.5, alignment_loss="mse")
+    loss, info = joint.forward(batch)
+    assert loss.item() == pytest.approx(info["action_loss"] + 0.5 * info["alignment_loss"], rel=1e-5)
+
+
+def test_view_mixing_trains_on_auxiliary_views(mv_meta, mv_root):
+    policy = make_policy(mv_meta, "action", view_mixing=True)
+    batch = processed_batch(policy.config, mv_meta, mv_root, batch_size=16)
+    _, info = policy.forward(batch)
+    assert info["active_views"] == 5.0 and info["reference_share"] < 1.0
+
+
+def test_forward_does_not_mutate_batch(mv_meta, mv_root):
+    policy = make_policy(mv_meta, "joint", pretrained_path="unused")
+    batch = processed_batch(policy.config, mv_meta, mv_root)
+    copy = {k: v.clone() if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
+    policy.forward(batch)
+    assert set(batch) == set(copy)
+    assert all(torch.equal(batch[k], copy[k]) for k in batch if isinstance(batch[k], torch.Tensor))
+
+
+def test_missing_auxiliary_streams_in_fusion_stage(mv_meta, mv_root):
+    policy = make_policy(mv_meta, "fusion", pretrained_path="unused")
+    batch = processed_batch(policy.config, mv_meta, mv_root)
+    del batch["observation.images.global_m90"]
+    with pytest.raises(KeyError, match=r"training stage 'fusion' needs the global camera streams .*missing "
+                                       r"\['observation.images.global_m90'\]; image keys found: "):
+        policy.forward(batch)
+
+
+def test_curriculum_position_advances_and_survives_save_load(mv_meta, mv_root, tmp_path):
+    from lerobot_lpaf.policy import LpafPolicy
+
+    policy = make_policy(mv_meta, "fusion", pretrained_path="unused", curriculum_steps_per_view=3)
+    batch = processed_batch(policy.config, mv_meta, mv_root, batch_size=8)
+    assert policy.forward(batch)[1]["active_views"] == 3.0  # reference + the +-45 group
+    for _ in range(7):
+        policy.update()
+    assert policy.curriculum_step == 7
+    assert policy.forward(batch)[1]["active_views"] == 5.0  # +-90 added at step 3
+    policy.save_pretrained(tmp_path / "ckpt")
+
+    loaded = LpafPolicy.from_pretrained(tmp_path / "ckpt")
+    assert loaded.curriculum_step == 7 and loaded.curriculum_position.tolist() == [1, 7]
+    # A new stage started from this checkpoint starts its own curriculum at 0.
+    loaded.config.training_stage = "joint"
+    joint = LpafPolicy.from_pretrained(tmp_path / "ckpt", config=loaded.config)
+    assert joint.curriculum_step == 0
+    joint.update()
+    assert joint.curriculum_position.tolist() == [2, 1]
