@@ -438,3 +438,23 @@ def test_sweep_cli_help():
         "--labels",
     ):
         assert opt in r.stdout
+
+
+def test_sweep_cell_equals_lerobot_eval(checkpoint: Path, tmp_path: Path):
+    """A sweep cell gives episode for episode what ``lerobot-eval`` gives with the camera moved by hand."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "eval"
+    r = subprocess.run(
+        [str(Path(sys.executable).parent / "lerobot-eval"), f"--policy.path={checkpoint}", "--env.type=pusht3d",
+         "--env.camera_azimuth=60", f"--env.image_size={IMAGE}", f"--env.episode_length={STEPS}",
+         "--eval.n_episodes=3", "--eval.batch_size=1", "--seed=7", "--policy.device=cpu", f"--output_dir={out}"],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr[-3000:]
+    metrics = json.loads((out / "eval_info.json").read_text())["per_task"][0]["metrics"]
+    (entry,) = sw.run_sweep(_argv(checkpoint, tmp_path / "sweep", "60", 3))
+    assert entry["max_rewards"] == pytest.approx(metrics["max_rewards"], abs=1e-12)
+    assert entry["successes"] == metrics["successes"]
+    assert entry["mean_sum_reward"] == pytest.approx(sum(metrics["sum_rewards"]) / 3, abs=1e-12)
