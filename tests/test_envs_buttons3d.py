@@ -1,0 +1,108 @@
+"""Buttons-3D: layout, instruction, press logic, visibility (global vs wrist), determinism, expert."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from lerobot_lpaf.envs.buttons3d import BUTTON_RADIUS_PX, MIN_BUTTON_SPACING_PX, Buttons3DEnv
+from lerobot_lpaf.envs.camera import CameraPose
+from lerobot_lpaf.envs.experts import make_expert
+
+SIZE = 96
+
+
+@pytest.fixture(scope="module")
+def env():
+    env = Buttons3DEnv(image_size=SIZE)
+    yield env
+    env.close()
+
+
+def _button_pixels(env, renderer, camera_id) -> np.ndarray:
+    """Pixels each button covers in a segmentation render of camera ``camera_id``, (n_buttons,)."""
+    renderer.update_scene(env.sim.data, camera=camera_id)
+    seg = renderer.render()[..., 0]
+    return np.array([(seg == gid).sum() for gid in env._geom_ids])
+
+
+def test_layout_instruction_and_observation(env):
+    for seed in range(20):
+        obs, info = env.reset(seed=seed)
+        assert set(obs["pixels"]) == {"global", "wrist"} and obs["agent_pos"].dtype == np.float32
+        gaps = np.linalg.norm(env.button_px[:, None] - env.button_px[None], axis=-1)
+        assert gaps[~np.eye(env.n_buttons, dtype=bool)].min() >= MIN_BUTTON_SPACING_PX
+        assert np.linalg.norm(env.button_px - obs["agent_pos"], axis=-1).min() > BUTTON_RADIUS_PX + 30
+        assert len(set(env.button_colors)) == env.n_buttons
+        assert env.task_description == f"Press the {env.target_color} button." == info["task"]
+        assert env.target_color in env.button_colors
+    # Colours, targets and places vary across episodes.
+    descriptions = {env.reset(seed=s)[1]["task"] for s in range(20)}
+    assert len(descriptions) >= 3
+
+
+def test_right_button_succeeds_wrong_button_fails(env):
+    env.reset(seed=4)
+    wrong = (env.target_index + 1) % env.n_buttons
+    for index, expect_success in ((env.target_index, True), (wrong, False)):
+        env.reset(seed=4)
+        centre = env.button_px[index]
+        env.sim.set_pusher_px(centre + np.array([BUTTON_RADIUS_PX + 20.0, 0.0]))
+        mujoco.mj_forward(env.sim.model, env.sim.data)
+        _, reward, terminated, _, info = env.step(centre.astype(np.float32))
+        assert terminated
+        assert info["is_success"] is expect_success and info["pressed_wrong"] is (not expect_success)
+        assert reward == (1.0 if expect_success else 0.0)
+    # Not touching any button: nothing ends.
+    env.reset(seed=4)
+    _, reward, terminated, _, info = env.step(env.sim.pusher_px().astype(np.float32))
+    assert not terminated and not info["is_success"] and reward == 0.0
+
+
+def test_buttons_visible_globally_but_not_all_in_wrist(env):
+    renderer = mujoco.Renderer(env.sim.model, SIZE, SIZE)
+    renderer.enable_segmentation_rendering()
+    wrist_saw_all = 0
+    for seed in range(8):
+        env.reset(seed=seed)
+        for azimuth in (-180.0, -90.0, -45.0, 0.0, 45.0, 90.0, 135.0):
+            env.sim.set_global_pose(CameraPose(azimuth))
+            pixels = _button_pixels(env, renderer, env.sim.global_cam_id)
+            assert pixels.min() >= 15, f"seed {seed} azimuth {azimuth}: button pixels {pixels}"
+        wrist_saw_all += int((_button_pixels(env, renderer, env.sim.wrist_cam_id) > 0).all())
+    assert wrist_saw_all == 0  # the layout is only visible in the global view
+    renderer.close()
+
+
+def test_determinism_and_validation():
+    a, b = Buttons3DEnv(image_size=32), Buttons3DEnv(image_size=32)
+    obs_a, _ = a.reset(seed=9)
+    obs_b, _ = b.reset(seed=9)
+    np.testing.assert_array_equal(obs_a["pixels"]["global"], obs_b["pixels"]["global"])
+    np.testing.assert_array_equal(a.button_px, b.button_px)
+    assert a.task_description == b.task_description
+    a.reset(seed=10)
+    assert not np.array_equal(a.button_px, b.button_px)
+    a.close()
+    b.close()
+    with pytest.raises(ValueError, match="n_buttons"):
+        Buttons3DEnv(n_buttons=5)  # the default palette has 4 colours
+    with pytest.raises(ValueError, match="colors"):
+        Buttons3DEnv(colors=("red", "magenta"))
+    env = Buttons3DEnv(image_size=32, n_buttons=6, colors=("red", "green", "blue", "yellow", "purple", "orange"))
+    env.reset(seed=0)
+    assert len(env.button_colors) == 6
+    env.close()
+
+
+def test_expert_presses_the_named_button(env):
+    expert = make_expert(env)
+    for seed in range(10):
+        env.reset(seed=seed)
+        expert.reset(env)
+        for _ in range(60):
+            _, _, terminated, _, info = env.step(expert.act(env))
+            if terminated:
+                break
+        assert info["is_success"], f"seed {seed}"

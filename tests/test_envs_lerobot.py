@@ -1,0 +1,109 @@
+"""The env types through lerobot's own machinery: EnvConfig parsing/validation, make_env (sync and async
+vector envs), preprocess_observation, gym registration."""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+
+import draccus
+import gymnasium as gym
+import numpy as np
+import pytest
+from lerobot.configs import FeatureType
+from lerobot.envs.configs import EnvConfig
+from lerobot.envs.factory import make_env, make_env_config
+from lerobot.envs.utils import env_to_policy_features, preprocess_observation
+from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
+
+import lerobot_lpaf.envs
+from lerobot_lpaf.envs import BUTTONS3D_ID, PUSHT3D_ID
+from lerobot_lpaf.envs.camera import CameraPose
+
+
+@dataclass
+class _Cli:
+    env: EnvConfig
+
+
+@pytest.mark.parametrize(("env_type", "steps"), [("pusht3d", 300), ("buttons3d", 60)])
+def test_config_defaults_features_and_kwargs(env_type, steps):
+    cfg = make_env_config(env_type, image_size=64)
+    assert cfg.fps == 10 and cfg.episode_length == steps
+    assert cfg.package_name == "lerobot_lpaf.envs"
+    assert cfg.gym_id == {"pusht3d": PUSHT3D_ID, "buttons3d": BUTTONS3D_ID}[env_type]
+    assert cfg.gym_kwargs["max_episode_steps"] == steps
+    assert cfg.camera_pose == CameraPose(0.0)
+    policy_features = env_to_policy_features(cfg)
+    assert policy_features[f"{OBS_IMAGES}.global"].shape == (3, 64, 64)
+    assert policy_features[f"{OBS_IMAGES}.wrist"].type is FeatureType.VISUAL
+    assert policy_features[OBS_STATE].shape == (2,) and policy_features[ACTION].shape == (2,)
+    no_wrist = make_env_config(env_type, wrist_enabled=False)
+    assert f"{OBS_IMAGES}.wrist" not in env_to_policy_features(no_wrist)
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "fragment"),
+    [
+        ("camera_elevation", 95.0, "--env.camera_elevation must be in the open interval (0, 90)"),
+        ("camera_elevation", 0.0, "--env.camera_elevation"),
+        ("camera_distance", 0.2, "--env.camera_distance must be in (0.4, 5]"),
+        ("camera_fovy", 170.0, "--env.camera_fovy"),
+        ("camera_azimuth", 720.0, "--env.camera_azimuth"),
+        ("camera_azimuth", float("nan"), "finite"),
+        ("wrist_fovy", 3.0, "--env.wrist_fovy"),
+        ("camera_azimuth_range", (90.0, -90.0), "lo <= hi"),
+        ("camera_elevation_range", (30.0, 100.0), "--env.camera_elevation_range[1]"),
+        ("camera_distance_range", (0.1, 1.0), "--env.camera_distance_range[0]"),
+        ("camera_fovy_range", (40.0,), "pair"),
+        ("image_size", 4, "--env.image_size"),
+        ("episode_length", 0, "--env.episode_length"),
+    ],
+)
+def test_config_rejects_bad_values(field, value, fragment):
+    for env_type in ("pusht3d", "buttons3d"):
+        with pytest.raises(ValueError) as err:
+            make_env_config(env_type, **{field: value})
+        assert fragment in str(err.value)
+
+
+def test_cli_parsing_validates_at_config_time():
+    cfg = draccus.parse(_Cli, args=["--env.type=buttons3d", "--env.camera_azimuth_range=[-90,90]"]).env
+    assert cfg.camera_azimuth_range == (-90.0, 90.0) and cfg.gym_kwargs["camera_azimuth_range"] == (-90.0, 90.0)
+    with pytest.raises(draccus.utils.ParsingError) as err:
+        draccus.parse(_Cli, args=["--env.type=pusht3d", "--env.camera_elevation=95"])
+    assert "--env.camera_elevation must be in" in str(err.value.__cause__)
+
+
+def test_registration_is_idempotent():
+    importlib.reload(lerobot_lpaf.envs)
+    assert PUSHT3D_ID in gym.registry and BUTTONS3D_ID in gym.registry
+    assert EnvConfig.get_choice_class("pusht3d").__name__ == "PushT3DEnvConfig"
+
+
+@pytest.mark.parametrize("env_type", ["pusht3d", "buttons3d"])
+@pytest.mark.parametrize("use_async", [False, True])
+def test_make_env_vector_envs(env_type, use_async):
+    cfg = make_env_config(env_type, image_size=32, episode_length=4)
+    envs = make_env(cfg, n_envs=2, use_async_envs=use_async)
+    vec = envs[env_type][0]
+    try:
+        assert isinstance(vec, gym.vector.AsyncVectorEnv if use_async else gym.vector.SyncVectorEnv)
+        obs, _ = vec.reset(seed=[0, 1])
+        batch = preprocess_observation(obs)
+        assert set(batch) == {f"{OBS_IMAGES}.global", f"{OBS_IMAGES}.wrist", OBS_STATE}
+        assert tuple(batch[f"{OBS_IMAGES}.global"].shape) == (2, 3, 32, 32)
+        assert 0.0 <= float(batch[f"{OBS_IMAGES}.wrist"].min()) <= float(batch[f"{OBS_IMAGES}.wrist"].max()) <= 1.0
+        assert tuple(batch[OBS_STATE].shape) == (2, 2)
+        tasks = list(vec.call("task_description"))
+        assert len(tasks) == 2 and all(isinstance(t, str) and t for t in tasks)
+        assert vec.call("_max_episode_steps")[0] == 4
+        frames = vec.call("render")
+        assert frames[0].dtype == np.uint8 and frames[0].ndim == 3
+        truncated = np.zeros(2, dtype=bool)
+        for _ in range(4):
+            _, _, terminated, truncated, info = vec.step(obs["agent_pos"])
+        assert np.all(truncated | terminated)
+        assert "is_success" in info or "final_info" in info
+    finally:
+        vec.close()
