@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 
 from lerobot_lpaf.multiview.camera_meta import CameraStreamMeta, read_camera_meta, write_camera_meta
+from lerobot_lpaf.tools.cli import HelpFormatter
 
 TASKS = ("pusht3d", "buttons3d")
 FPS = 10
@@ -368,7 +369,7 @@ def build_parser() -> argparse.ArgumentParser:
             "camera, auxiliary global cameras rendered at the same instant, a wrist camera, state and action. "
             "Ctrl-C / SIGTERM keeps every finished episode; an existing dataset is never overwritten."
         ),
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=HelpFormatter,
     )
     p.add_argument("--task", required=True, help=f"env type to record: one of {', '.join(TASKS)}.")
     p.add_argument(

@@ -42,6 +42,7 @@ from pathlib import Path
 from typing import Any
 from unittest import mock
 
+from lerobot_lpaf.tools.cli import HelpFormatter
 from lerobot_lpaf.tools.stats import wilson_interval
 
 RESULTS_JSON = "results.json"
@@ -603,7 +604,7 @@ def build_parser() -> argparse.ArgumentParser:
             "success-vs-azimuth plot. Resumable: re-running skips cells already in results.json. "
             "Env settings other than the viewpoint are passed as --env.<field>=<value> (as in lerobot-eval)."
         ),
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=HelpFormatter,
     )
     p.add_argument(
         "--policy.path",
@@ -640,7 +641,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="episodes per (policy, viewpoint). Episode i uses seed+i at every viewpoint and for every policy.",
     )
     p.add_argument(
-        "--seed", type=int, default=1000, help="seed of the first episode (lerobot-eval's default)."
+        "--seed", type=int, default=1000, help="seed of the first episode, as lerobot-eval's --seed."
     )
     p.add_argument(
         "--eval.batch_size",
