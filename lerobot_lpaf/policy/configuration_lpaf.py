@@ -40,83 +40,16 @@ class LpafConfig(PreTrainedConfig):
     """Configuration of the LPAF policy: a small ViT encoder, a lightweight fusion module over the visual
     tokens, a hashed-word language embedding and an ACT-style action-chunk decoder.
 
-    Args:
-        n_obs_steps: Number of observation steps given to the policy (only 1 is supported).
-        chunk_size: Number of future actions predicted per model call (the action chunk).
-        n_action_steps: Number of actions of each chunk executed before the model is queried again
-            (<= chunk_size).
-        normalization_mapping: Normalisation mode per feature type (VISUAL, STATE, ACTION); used by the
-            normalizer / unnormalizer steps of the processor pipelines.
-
-        vision_patch_size: Patch size of the built-in ViT (image height and width must be divisible by it).
-        vision_width: Token width of the built-in ViT.
-        vision_depth: Number of pre-norm transformer blocks of the built-in ViT.
-        vision_heads: Attention heads of the built-in ViT (must divide vision_width).
-        vision_mlp_ratio: Hidden size of the ViT blocks' MLP as a multiple of vision_width.
-        vision_pretrained: Pretrained vision encoder loaded with timm instead of the built-in ViT: a timm model
-            name (``vit_tiny_patch16_224.augreg_in21k``, weights from timm's cache), an ``hf-hub:org/name`` id,
-            a local directory holding a timm ``config.json`` + weights, or a local weights file
-            (``.safetensors`` / ``.pth`` / ``.bin``, then ``vision_timm_model`` names the architecture).
-            Needs the optional extra ``pip install 'lerobot_policy_lpaf[pretrained]'`` (timm). None: the
-            built-in ViT from scratch.
-        vision_timm_model: timm architecture name when ``vision_pretrained`` is a local weights file.
-        freeze_vision_encoder: Keep the vision encoder frozen in every stage. None: True with a pretrained
-            encoder (the paper freezes its ViT), False from scratch (a random encoder must learn in stage 1).
-
-        dim_model: Width of the policy (decoder, language, state and projected visual tokens).
-        n_heads: Attention heads of the action decoder.
-        dim_feedforward: Hidden size of the action decoder's feed-forward layers.
-        n_decoder_layers: Number of transformer decoder layers of the action head.
-        dropout: Dropout in the action decoder.
-        language_vocab_size: Size of the hashed word vocabulary of the task tokenizer (id 0 is padding).
-        language_max_tokens: Number of words of the task kept by the tokenizer (padded / truncated).
-
-        fusion_type: Fusion module applied to the concatenated global + wrist encoder tokens. ``mlp``: the
-            paper's LLaVA-style per-token two-layer MLP; ``mixer``: an MLP-Mixer block (token- and
-            channel-mixing, can move information between patch positions); ``affine``: per-channel scale and
-            shift (FTM baseline); ``none``: identity (no fusion). All start as the identity.
-        fusion_hidden_dim: Hidden size of the ``mlp`` fusion and of the ``mixer`` channel-mixing MLP.
-        fusion_token_hidden_dim: Hidden size of the ``mixer`` token-mixing MLP.
-        alignment_loss: Alignment loss between reference tokens and fused auxiliary tokens (paper eq. 4):
-            ``cos`` (1 - cosine similarity per token, averaged; the paper's best) or ``mse``.
-        alignment_weight: Weight of the alignment loss in stage ``joint`` (total = action + w x alignment).
-
-        training_stage: ``action`` (stage 1), ``fusion`` (stage 2) or ``joint`` (stage 3); see module
-            docstring. ``fusion`` and ``joint`` need a checkpoint (``--policy.path``).
-        freeze_policy: In stage ``joint``, train only the fusion module (the paper's "w/ freeze" ablation).
-        view_mixing: In stage ``action``, train on a random global stream (reference or auxiliary) per sample
-            instead of the reference view: the DiffusionVLA multi-view data-mixing baseline.
-        reference_pair_prob: Share of stage fusion/joint samples whose input is the reference view itself,
-            so that the fusion stays the identity on the reference view.
-        curriculum: How auxiliary views enter stages fusion/joint: ``progressive`` (groups of views by
-            increasing |azimuth - reference azimuth|, e.g. +-45 then +-90) or ``one_pass`` (all at once).
-        curriculum_steps_per_view: Optimizer steps between adding the next group of auxiliary views
-            (``progressive`` only).
-        multiview_seed: Seed of the per-sample view choice (combined with the stage and step, so a run and
-            its resumption draw the same views).
-
-        reference_image_key: Image feature of the reference global camera. None: from the dataset's
-            ``meta/lpaf_cameras.json``, else the first image feature.
-        auxiliary_image_keys: Image features of the auxiliary global cameras (training only; absent at
-            inference). None: from ``lpaf_cameras.json``, else none.
-        wrist_image_keys: Image features always given to the policy next to the global view (wrist and other
-            extra cameras). None: from ``lpaf_cameras.json``, else every image feature that is neither the
-            reference nor auxiliary.
-        auxiliary_view_angles: Azimuth (degrees) of each auxiliary camera, in the order of
-            ``auxiliary_image_keys``. None: from ``lpaf_cameras.json``; views without an angle form the last
-            curriculum group.
-        reference_view_angle: Azimuth (degrees) of the reference camera. None: from ``lpaf_cameras.json``,
-            else 0.
-
-        optimizer_lr: AdamW learning rate (lerobot-train's policy preset).
-        optimizer_weight_decay: AdamW weight decay.
-        optimizer_grad_clip_norm: Gradient clipping norm.
+    Every field is documented by the comment above it; ``lerobot-train --policy.type=lpaf --help`` shows them.
     """
 
-    # Inputs / outputs.
+    # Observation steps given to the policy (only 1 is supported: no observation history).
     n_obs_steps: int = 1
+    # Future actions predicted per model call (the action chunk).
     chunk_size: int = 10
+    # Actions of each chunk executed before the model is queried again (1..chunk_size).
     n_action_steps: int = 10
+    # Normalisation mode per feature type (VISUAL, STATE, ACTION), used by the normalizer steps.
     normalization_mapping: dict[str, NormalizationMode] = field(
         default_factory=lambda: {
             "VISUAL": NormalizationMode.MEAN_STD,
@@ -125,51 +58,94 @@ class LpafConfig(PreTrainedConfig):
         }
     )
 
-    # Vision encoder.
+    # Patch size of the built-in ViT (image height and width must be divisible by it).
     vision_patch_size: int = 12
+    # Token width of the built-in ViT.
     vision_width: int = 128
+    # Number of pre-norm transformer blocks of the built-in ViT.
     vision_depth: int = 3
+    # Attention heads of the built-in ViT (must divide vision_width).
     vision_heads: int = 4
+    # Hidden size of the ViT blocks' MLP, as a multiple of vision_width.
     vision_mlp_ratio: float = 2.0
+    # Pretrained timm encoder instead of the built-in ViT: a timm model name (weights from timm's cache), an
+    # hf-hub:org/name id, a local timm directory (config.json + weights) or a local weights file
+    # (.safetensors/.pth/.bin; then set vision_timm_model). Needs the extra `pip install
+    # 'lerobot_policy_lpaf[pretrained]'` (timm). None: the built-in ViT, trained from scratch.
     vision_pretrained: str | None = None
+    # timm architecture name when vision_pretrained is a local weights file (e.g. vit_tiny_patch16_224).
     vision_timm_model: str | None = None
+    # Keep the vision encoder frozen in every stage. None: frozen with a pretrained encoder (as in the
+    # paper), trained from scratch otherwise (a random encoder must learn in stage 1).
     freeze_vision_encoder: bool | None = None
 
-    # Policy (language, state, action head).
+    # Width of the policy (decoder, language, state and projected visual tokens).
     dim_model: int = 128
+    # Attention heads of the action decoder (must divide dim_model).
     n_heads: int = 4
+    # Hidden size of the action decoder's feed-forward layers.
     dim_feedforward: int = 256
+    # Transformer decoder layers of the action head.
     n_decoder_layers: int = 2
+    # Dropout in the action decoder.
     dropout: float = 0.0
+    # Size of the hashed word vocabulary of the task tokenizer (id 0 is padding).
     language_vocab_size: int = 1024
+    # Words of the task kept by the tokenizer (padded / truncated).
     language_max_tokens: int = 16
 
-    # Fusion.
+    # Fusion over the concatenated global + wrist encoder tokens, all starting as the identity: mlp (the
+    # paper: LLaVA-style per-token 2-layer MLP), mixer (MLP-Mixer block: token- and channel-mixing, can move
+    # information between patch positions), affine (per-channel scale+shift, FTM baseline), none.
     fusion_type: str = "mlp"
+    # Hidden size of the mlp fusion and of the mixer's channel-mixing MLP.
     fusion_hidden_dim: int = 64
+    # Hidden size of the mixer's token-mixing MLP.
     fusion_token_hidden_dim: int = 64
+    # Alignment loss between reference tokens and fused auxiliary tokens (paper eq. 4): cos (1 - cosine
+    # similarity per token, averaged; the paper's best) or mse.
     alignment_loss: str = "cos"
+    # Weight of the alignment loss in stage joint (loss = action + alignment_weight * alignment).
     alignment_weight: float = 1.0
 
-    # Training stage and multi-view data.
+    # action (stage 1: action loss on the reference view), fusion (stage 2: only the fusion trains, alignment
+    # loss) or joint (stage 3: action + alignment). fusion and joint need --policy.path=<previous stage>.
     training_stage: str = "action"
+    # Stage joint: train only the fusion module (the paper's "w/ freeze" ablation).
     freeze_policy: bool = False
+    # Stage action: train on a random global stream (reference or auxiliary) per sample instead of the
+    # reference view (the DiffusionVLA multi-view data-mixing baseline).
     view_mixing: bool = False
+    # Stages fusion/joint: share of samples that are reference/reference pairs, so the fusion stays the
+    # identity on the reference view.
     reference_pair_prob: float = 0.2
+    # How auxiliary views enter stages fusion/joint: progressive (groups by increasing |azimuth - reference
+    # azimuth|, e.g. +-45 then +-90) or one_pass (all at once).
     curriculum: str = "progressive"
+    # Optimizer steps between adding the next group of auxiliary views (progressive curriculum).
     curriculum_steps_per_view: int = 500
+    # Seed of the per-sample view choice (combined with stage and step: a resumed run draws the same views).
     multiview_seed: int = 0
 
-    # Camera roles (None = auto from the dataset's lpaf_cameras.json).
+    # Image feature of the reference global camera. None: lpaf_cameras.json, else the first image feature.
     reference_image_key: str | None = None
+    # Image features of the auxiliary global cameras (training only, absent at inference). None:
+    # lpaf_cameras.json, else none.
     auxiliary_image_keys: list[str] | None = None
+    # Image features always fed next to the global view (wrist and other extra cameras). None: every image
+    # feature that is neither the reference nor auxiliary.
     wrist_image_keys: list[str] | None = None
+    # Azimuth (deg) of each auxiliary camera, in the order of auxiliary_image_keys. None: lpaf_cameras.json;
+    # views without a known angle form the last curriculum group.
     auxiliary_view_angles: list[float] | None = None
+    # Azimuth (deg) of the reference camera. None: lpaf_cameras.json, else 0.
     reference_view_angle: float | None = None
 
-    # Optimizer preset.
+    # AdamW learning rate.
     optimizer_lr: float = 3e-4
+    # AdamW weight decay.
     optimizer_weight_decay: float = 1e-4
+    # Gradient clipping norm.
     optimizer_grad_clip_norm: float = 10.0
 
     def __post_init__(self) -> None:
