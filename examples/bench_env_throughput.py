@@ -3,8 +3,11 @@
 For each image size: a single env in this process (one core), with the time split into physics (20 x 5 ms
 MuJoCo steps + success check) and rendering (two cameras); then lerobot's ``make_env`` vector envs
 (SyncVectorEnv in this process, AsyncVectorEnv with one worker per env) stepping ``--n-envs`` envs.
+Each figure is the median of ``--repeats`` runs.
 
-    python examples/bench_env_throughput.py --sizes 96 128 --steps 600 --n-envs 2
+    python examples/bench_env_throughput.py --sizes 96 128 --steps 600 --n-envs 2 --repeats 3
+
+Mesa's llvmpipe rasteriser may use several threads; set LP_NUM_THREADS=1 to measure one core strictly.
 """
 
 from __future__ import annotations
@@ -85,14 +88,27 @@ def main() -> None:
     parser.add_argument("--sizes", nargs="+", type=int, default=[96, 128])
     parser.add_argument("--steps", type=int, default=600, help="env steps per measurement (per env)")
     parser.add_argument("--n-envs", type=int, default=2)
+    parser.add_argument("--repeats", type=int, default=3, help="report the median of this many runs")
     args = parser.parse_args()
     print("command:", shlex.join([sys.executable, *sys.argv]))
     print(f"MUJOCO_GL={os.environ.get('MUJOCO_GL')}, cores={os.cpu_count()}, cameras: global + wrist")
     for env_type in args.envs:
         for size in args.sizes:
-            single = bench_single(env_type, size, args.steps)
-            sync = bench_vector(env_type, size, args.steps, args.n_envs, use_async=False)
-            asyn = bench_vector(env_type, size, args.steps, args.n_envs, use_async=True)
+            runs = [bench_single(env_type, size, args.steps) for _ in range(args.repeats)]
+            single = {key: float(np.median([r[key] for r in runs])) for key in runs[0]}
+            sync = float(
+                np.median(
+                    [
+                        bench_vector(env_type, size, args.steps, args.n_envs, False)
+                        for _ in range(args.repeats)
+                    ]
+                )
+            )
+            asyn = float(
+                np.median(
+                    [bench_vector(env_type, size, args.steps, args.n_envs, True) for _ in range(args.repeats)]
+                )
+            )
             print(
                 f"{env_type} {size}x{size}: single env {single['steps_per_s']:.0f} steps/s "
                 f"(physics {single['physics_ms']:.2f} ms = {single['physics_frac']:.0%}, "

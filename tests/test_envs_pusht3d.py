@@ -5,6 +5,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
+from shapely.geometry import Point
 
 from lerobot_lpaf.envs import PUSHT3D_ID
 from lerobot_lpaf.envs.camera import CameraPose
@@ -62,6 +63,16 @@ def test_initial_state_distribution_is_gym_pushts(env):
         angle = rs.randn() * 2 * np.pi - np.pi
         np.testing.assert_allclose(obs["agent_pos"], expected[:2], atol=1e-3)
         np.testing.assert_allclose(env.block_pose(), [*expected[2:], angle], atol=1e-9)
+    # Seed 91 draws the pusher inside the T: the block is moved the shortest way out, angle unchanged.
+    obs, _ = env.reset(seed=91)
+    rs = np.random.RandomState(seed=91)
+    drawn = np.array([rs.randint(50, 450) for _ in range(2)] + [rs.randint(100, 400) for _ in range(2)], float)
+    angle = rs.randn() * 2 * np.pi - np.pi
+    assert t_geometry(np.array([*drawn[2:], angle])).contains(Point(drawn[:2]))
+    pose = env.block_pose()
+    np.testing.assert_allclose(obs["agent_pos"], drawn[:2], atol=1e-3)
+    assert pose[2] == pytest.approx(angle) and 0 < np.linalg.norm(pose[:2] - drawn[2:]) < 45
+    assert t_geometry(pose).distance(Point(drawn[:2])) == pytest.approx(15.5, abs=0.05)
 
 
 def test_coverage_success_and_reward(env):

@@ -246,14 +246,18 @@ class PushTExpert:
         entry = start - direction * (self.clearance_px + 6.0)
         path: list[np.ndarray] = []
         here = pusher.copy()
-        if keep_out.contains(Point(here)):  # first back away from the block
-            nearest = np.array(nearest_points(block, Point(here))[0].coords[0])
-            away = here - nearest
+        if keep_out.contains(Point(here)):  # first back away from the block (or out of it: gym-pusht's
+            # initial states can put the pusher inside the T)
+            inside = block.contains(Point(here))
+            nearest = np.array(nearest_points(block.exterior, Point(here))[0].coords[0])
+            away = (nearest - here) if inside else (here - nearest)
             norm = float(np.linalg.norm(away))
             away = away / norm if norm > 1e-6 else np.array([0.0, -1.0])
-            gap = PUSHER_RADIUS_PX + self.clearance_px + 3.0 - norm
-            here = np.clip(here + away * max(gap, 0.0), REACH_LO, REACH_HI)
-            path.append(here)
+            margin = PUSHER_RADIUS_PX + self.clearance_px + 3.0
+            gap = norm + margin if inside else margin - norm
+            target = np.clip(here + away * gap, REACH_LO, REACH_HI)
+            path.extend(_steps_towards(here, target, self.nav_step_px))
+            here = target
             if keep_out.contains(Point(here)):
                 return None
         waypoints = self._visibility_path(here, entry, keep_out)

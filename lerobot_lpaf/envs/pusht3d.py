@@ -4,7 +4,9 @@ Same task as gym-pusht 0.1.8 (units: px = mm, 0..512): push the T block (120 x 3
 goal T at (256, 256, pi/4). Success when the goal coverage (area of block ∩ goal / goal area, shapely) exceeds
 0.95; reward ``clip(coverage / 0.95, 0, 1)``; the episode terminates on success (lerobot's EnvConfig adds the
 300-step time limit). Initial state as gym-pusht: ``RandomState(seed)`` draws the pusher in [50, 450)^2, the
-block origin in [100, 400)^2 and its angle ``randn() * 2 pi - pi``.
+block origin in [100, 400)^2 and its angle ``randn() * 2 pi - pi``; when that draw puts the pusher inside the
+block, the block is moved the shortest way out of it (what gym-pusht's first physics step does; see
+:func:`separate_block`).
 
 Physics: the block moves on planar joints (x, y slides + yaw hinge through its centre of gravity, gym-pusht's
 (0, 45) px in block coordinates) floating 1 mm above the table. Floor friction is emulated by joint damping
@@ -23,10 +25,11 @@ from typing import Any
 import mujoco
 import numpy as np
 import shapely
-from shapely.geometry import Polygon
+from shapely.geometry import Point, Polygon
+from shapely.ops import nearest_points
 
 from lerobot_lpaf.envs.base import TableTopEnv
-from lerobot_lpaf.envs.scene import FLOAT_GAP_M, PX_PER_M, px_to_world
+from lerobot_lpaf.envs.scene import FLOAT_GAP_M, PUSHER_RADIUS_M, PX_PER_M, px_to_world
 
 # T geometry in gym-pusht block coordinates (px): bar and stem as (centre, half extents).
 T_SHAPES_PX = (((0.0, 15.0), (60.0, 15.0)), ((0.0, 75.0), (15.0, 45.0)))
@@ -67,6 +70,34 @@ def t_geometry(pose: np.ndarray) -> shapely.Geometry:
 def goal_coverage(block_pose: np.ndarray, goal_geometry: shapely.Geometry) -> float:
     """Area of (block ∩ goal) / goal area."""
     return float(t_geometry(block_pose).intersection(goal_geometry).area / goal_geometry.area)
+
+
+def separate_block(agent_px: np.ndarray, block_pose: np.ndarray, clearance_px: float = 0.5) -> np.ndarray:
+    """Block pose moved the shortest way out of the pusher when gym-pusht's draw makes them overlap.
+
+    gym-pusht samples pusher and block independently, so ~8% of its initial states overlap; pymunk's kinematic
+    agent then shoves the block out during the first step. A MuJoCo cylinder started inside a box can instead
+    stay interlocked with it, so the same resolution is applied here at reset: the block is translated (angle
+    unchanged) until the pusher disc is ``clearance_px`` clear of it. Non-overlapping states are unchanged.
+    """
+    pose = np.array(block_pose, dtype=np.float64)
+    agent = Point(agent_px)
+    radius = PUSHER_RADIUS_M * PX_PER_M + clearance_px
+    for _ in range(4):  # the T is concave: re-check after each move
+        block = t_geometry(pose)
+        dist = block.distance(agent)
+        if dist >= radius - 1e-9:
+            break
+        if block.contains(agent):
+            nearest = np.array(nearest_points(block.boundary, agent)[0].coords[0])
+            offset = np.asarray(agent_px) - nearest
+            move = offset / max(np.linalg.norm(offset), 1e-9) * (np.linalg.norm(offset) + radius)
+        else:
+            nearest = np.array(nearest_points(block, agent)[0].coords[0])
+            offset = nearest - np.asarray(agent_px)
+            move = offset / max(np.linalg.norm(offset), 1e-9) * (radius - dist)
+        pose[:2] += move
+    return pose
 
 
 def _yaw_quat(world_yaw: float) -> str:
@@ -176,7 +207,7 @@ class PushT3DEnv(TableTopEnv):
             )
         mujoco.mj_resetData(self.sim.model, self.sim.data)
         self.sim.set_pusher_px(state[:2])
-        self.set_block_pose(state[2:])
+        self.set_block_pose(separate_block(state[:2], state[2:]))
 
     def _evaluate(self) -> tuple[float, bool, dict[str, Any]]:
         coverage = self.coverage()
