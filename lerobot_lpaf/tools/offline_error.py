@@ -17,7 +17,6 @@ frame count) and ``offline_error.png`` (error vs azimuth, one curve per policy).
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import time
 from pathlib import Path
