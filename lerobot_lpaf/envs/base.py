@@ -23,7 +23,14 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from lerobot_lpaf.envs.camera import CameraPose, check_camera_range, check_camera_value
+from lerobot_lpaf.envs.camera import (
+    DEFAULT_DISTANCE_M,
+    DEFAULT_ELEVATION_DEG,
+    DEFAULT_FOVY_DEG,
+    CameraPose,
+    check_camera_range,
+    check_camera_value,
+)
 from lerobot_lpaf.envs.scene import (
     CONTROL_HZ,
     DEFAULT_WRIST_FOVY_DEG,
@@ -64,9 +71,9 @@ class TableTopEnv(gym.Env):
         self,
         image_size: int = 96,
         camera_azimuth: float = 0.0,
-        camera_elevation: float = 55.0,
-        camera_distance: float = 0.9,
-        camera_fovy: float = 45.0,
+        camera_elevation: float = DEFAULT_ELEVATION_DEG,
+        camera_distance: float = DEFAULT_DISTANCE_M,
+        camera_fovy: float = DEFAULT_FOVY_DEG,
         wrist_fovy: float = DEFAULT_WRIST_FOVY_DEG,
         wrist_enabled: bool = True,
         camera_azimuth_range: tuple[float, float] | None = None,

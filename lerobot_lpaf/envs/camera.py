@@ -31,6 +31,11 @@ ELEVATION_RANGE_DEG = (0.0, 90.0)  # open: 0 looks along the table top, 90 makes
 DISTANCE_RANGE_M = (0.4, 5.0)  # (open, closed]: nearer than 0.4 m the camera is inside the walled table area
 FOVY_RANGE_DEG = (5.0, 150.0)  # open
 
+# Defaults: frame the whole walled workspace, corners included, at every azimuth.
+DEFAULT_ELEVATION_DEG = 55.0
+DEFAULT_DISTANCE_M = 0.9
+DEFAULT_FOVY_DEG = 45.0
+
 # The camera's look-at point: the table centre.
 TABLE_CENTRE = np.zeros(3)
 
@@ -102,9 +107,9 @@ class CameraPose:
     """
 
     azimuth_deg: float
-    elevation_deg: float = 55.0
-    distance_m: float = 0.9
-    fovy_deg: float = 45.0
+    elevation_deg: float = DEFAULT_ELEVATION_DEG
+    distance_m: float = DEFAULT_DISTANCE_M
+    fovy_deg: float = DEFAULT_FOVY_DEG
 
     def __post_init__(self) -> None:
         for name in ("azimuth_deg", "elevation_deg", "distance_m", "fovy_deg"):

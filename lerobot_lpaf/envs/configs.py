@@ -15,7 +15,14 @@ from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
 from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
 
-from lerobot_lpaf.envs.camera import CameraPose, check_camera_range, check_camera_value
+from lerobot_lpaf.envs.camera import (
+    DEFAULT_DISTANCE_M,
+    DEFAULT_ELEVATION_DEG,
+    DEFAULT_FOVY_DEG,
+    CameraPose,
+    check_camera_range,
+    check_camera_value,
+)
 from lerobot_lpaf.envs.scene import DEFAULT_WRIST_FOVY_DEG
 
 GLOBAL_PIXELS = "pixels/global"
@@ -40,11 +47,11 @@ class TableTopEnvConfig(EnvConfig):
     # positive = counter-clockwise seen from above.
     camera_azimuth: float = 0.0
     # Global camera elevation above the table plane, degrees, in (0, 90).
-    camera_elevation: float = 55.0
+    camera_elevation: float = DEFAULT_ELEVATION_DEG
     # Distance of the global camera from the table centre, metres, in (0.4, 5].
-    camera_distance: float = 0.9
+    camera_distance: float = DEFAULT_DISTANCE_M
     # Vertical field of view of the global camera, degrees, in (5, 150).
-    camera_fovy: float = 45.0
+    camera_fovy: float = DEFAULT_FOVY_DEG
     # Vertical field of view of the wrist camera (rides on the pusher, looks ahead and down), degrees.
     wrist_fovy: float = DEFAULT_WRIST_FOVY_DEG
     # Render the wrist camera (``observation.images.wrist``).
