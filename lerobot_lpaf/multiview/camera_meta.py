@@ -6,7 +6,7 @@ its role and camera pose::
 
     {
       "observation.images.global":     {"role": "reference", "azimuth_deg": 0.0,   "elevation_deg": 55.0,
-                                        "distance_m": 0.8, "fovy_deg": 45.0},
+                                        "distance_m": 0.9, "fovy_deg": 45.0},
       "observation.images.global_p45": {"role": "auxiliary", "azimuth_deg": 45.0, ...},
       "observation.images.wrist":      {"role": "wrist", "fovy_deg": 70.0}
     }
