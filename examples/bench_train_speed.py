@@ -8,12 +8,13 @@ median of the rest is reported as samples/s = batch / (updt_s + data_s). The wal
 process start-up) is printed too. Usage::
 
     python examples/bench_train_speed.py [--work /tmp/lpaf_bench] [--lpaf-steps 200] [--act-steps 20]
-        [--num-workers 0] [--batch-size 32] [--lpaf-arg=--policy.vision_depth=2 ...]
+        [--num-workers 0] [--batch-size 32] [--threads 0] [--lpaf-arg=--policy.vision_depth=2 ...]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import shutil
 import statistics
@@ -72,7 +73,11 @@ def run_train(name: str, args: argparse.Namespace, policy_args: list[str], steps
     ]
     print("\n$ " + " ".join(cmd), flush=True)
     start = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True)
+    env = dict(os.environ)
+    if args.threads:
+        env["OMP_NUM_THREADS"] = str(args.threads)  # torch intra-op threads of lerobot-train
+        print(f"  (OMP_NUM_THREADS={args.threads})")
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
     wall = time.perf_counter() - start
     if proc.returncode != 0:
         print(proc.stdout[-3000:], proc.stderr[-3000:])
@@ -103,6 +108,8 @@ def main() -> None:
     parser.add_argument("--act-steps", type=int, default=20)
     parser.add_argument("--lpaf-arg", action="append", default=[], help="extra lerobot-train flag for lpaf")
     parser.add_argument("--skip-act", action="store_true")
+    parser.add_argument("--threads", type=int, default=0,
+                        help="OMP_NUM_THREADS for both runs (0: torch's default); 1 is steadier on a busy machine")
     args = parser.parse_args()
     print("command:", " ".join(["python", *sys.argv]))
 
@@ -120,7 +127,7 @@ def main() -> None:
                                   "--policy.chunk_size=20", "--policy.n_action_steps=20"], args.act_steps)
     print(f"\nlpaf {lpaf['sps']:.1f} samples/s vs ACT (ResNet-18 from scratch) {act['sps']:.1f} samples/s: "
           f"{lpaf['sps'] / act['sps']:.1f}x (target >= 10x); batch {args.batch_size}, "
-          f"num_workers {args.num_workers}, {args.size}x{args.size} global + wrist")
+          f"num_workers {args.num_workers}, threads {args.threads or 'default'}, {args.size}x{args.size} global + wrist")
 
 
 if __name__ == "__main__":
