@@ -60,7 +60,7 @@ class Budget:
 BUDGETS = {
     "smoke": Budget(episodes=4, probe_episodes=2, steps=20, stage_split=(0.5, 0.2, 0.3), batch_size=8,
                     sweep_step_deg=90, sweep_episodes=2, save_freq=10),
-    "small": Budget(episodes=40, probe_episodes=8, steps=1000, stage_split=(0.5, 0.2, 0.3), batch_size=64,
+    "small": Budget(episodes=300, probe_episodes=10, steps=1500, stage_split=(0.5, 0.2, 0.3), batch_size=64,
                     sweep_step_deg=30, sweep_episodes=20, save_freq=250),
     "full": Budget(episodes=200, probe_episodes=20, steps=4000, stage_split=(0.5, 0.2, 0.3), batch_size=64,
                    sweep_step_deg=10, sweep_episodes=50, save_freq=500),
@@ -84,6 +84,9 @@ def plan_runs(b: Budget, ablations: bool) -> tuple[list[Run], dict[str, str]]:
     s1 = max(1, round(b.steps * b.stage_split[0]))
     s2 = max(1, round(b.steps * b.stage_split[1]))
     s3 = max(1, b.steps - s1 - s2)
+    if s1 % b.save_freq:
+        raise ValueError(f"stage-1 length {s1} must be a multiple of save_freq {b.save_freq}: the fusion policies "
+                         "start from the reference run's checkpoint at that step")
     runs = [
         Run("reference", "stage1_action", b.steps),
         Run("mixing", "stage1_action", b.steps, overrides={"policy.view_mixing": "true"}),
@@ -92,8 +95,10 @@ def plan_runs(b: Budget, ablations: bool) -> tuple[list[Run], dict[str, str]]:
 
     def chain(label: str, fusion: str, s2_over: dict[str, str] | None = None,
               s3_over: dict[str, str] | None = None, stage1: str = "reference") -> None:
+        # Two curriculum groups (+-45, then +-90): the second joins halfway through stage 2.
         runs.append(Run(f"{label}_s2", "stage2_fusion", s2, init=stage1, init_step=s1,
-                        overrides={"policy.fusion_type": fusion, **(s2_over or {})}))
+                        overrides={"policy.fusion_type": fusion,
+                                   "policy.curriculum_steps_per_view": str(max(1, s2 // 2)), **(s2_over or {})}))
         runs.append(Run(f"{label}_s3", "stage3_joint", s3, init=f"{label}_s2", overrides=dict(s3_over or {})))
         evaluate[label] = f"{label}_s3"
 
