@@ -1,0 +1,82 @@
+"""lpaf-reproduce: the step accounting of the experiment plan, and the whole pipeline at the smoke budget
+(record -> 3-stage lerobot-train chains -> paired-view offline error -> sweep -> report), re-run idempotently."""
+
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from lerobot_lpaf.tools.reproduce import BUDGETS, Budget, plan_runs
+
+
+@pytest.mark.parametrize("budget", sorted(BUDGETS))
+def test_every_policy_gets_the_same_number_of_gradient_steps(budget):
+    b = BUDGETS[budget]
+    runs, evaluate = plan_runs(b, ablations=True)
+    by_name = {r.name: r for r in runs}
+
+    def total_steps(name: str) -> int:
+        run = by_name[name]
+        if run.init is None:
+            return run.steps
+        init_steps = run.init_step if run.init_step is not None else total_steps(run.init)
+        return run.steps + init_steps
+
+    assert {label: total_steps(final) for label, final in evaluate.items()} == dict.fromkeys(evaluate, b.steps)
+    # Every run starts from a run planned before it, at a step that run saves a checkpoint at.
+    order = [r.name for r in runs]
+    for r in runs:
+        if r.init is not None:
+            assert order.index(r.init) < order.index(r.name)
+            if r.init_step is not None:
+                assert r.init_step % b.save_freq == 0 and r.init_step <= by_name[r.init].steps
+    assert set(evaluate) >= {"reference", "mixing", "affine", "lpaf_mlp", "lpaf_mixer"}
+
+
+def test_misaligned_stage1_checkpoint_is_rejected():
+    b = Budget(episodes=1, probe_episodes=1, steps=100, stage_split=(0.5, 0.2, 0.3), batch_size=2,
+               sweep_step_deg=90, sweep_episodes=1, save_freq=30)
+    with pytest.raises(ValueError, match="multiple of save_freq"):
+        plan_runs(b, ablations=False)
+
+
+@pytest.mark.slow
+def test_smoke_budget_end_to_end_and_idempotent(tmp_path):
+    out = tmp_path / "repro"
+    cmd = [str(Path(sys.executable).parent / "lpaf-reproduce"), "--task=buttons3d", "--budget=smoke",
+           f"--output-dir={out}"]
+    env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=900)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+
+    labels = ["reference", "mixing", "affine", "lpaf_mlp", "lpaf_mixer"]
+    summary = json.loads((out / "summary.json").read_text())
+    assert list(summary["policies"]) == labels
+    timings = summary["timings_s"]
+    assert {"record", "offline", "sweep"} <= set(timings) and all(f"train/{r}" in timings for r in
+                                                                   ("reference", "mixing", "lpaf_mlp_s3"))
+    # The paired-view offline error: every policy at every probe azimuth, finite, on the same frames.
+    offline = json.loads((out / "offline" / "offline_error.json").read_text())
+    azimuths = {"-90", "0", "90"}
+    for label in labels:
+        per_az = offline["results"][label]
+        assert set(per_az) == azimuths
+        assert all(math.isfinite(r["mean"]) and r["mean"] >= 0 for r in per_az.values())
+        assert len({r["frames"] for r in per_az.values()}) == 1
+    # A fusion policy is not the reference policy: stages 2-3 changed its predictions.
+    assert offline["results"]["lpaf_mlp"] != offline["results"]["reference"]
+    assert (out / "offline" / "offline_error.png").stat().st_size > 0
+    assert (out / "sweep" / "success_vs_azimuth.png").stat().st_size > 0
+    assert "success rate" in (out / "results.md").read_text()
+
+    # Re-running does no work twice: no new training, recording or sweep rollouts.
+    logs_before = {p.name: p.stat().st_size for p in (out / "logs").iterdir()}
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "lerobot-train" not in proc.stdout and "lpaf-record" not in proc.stdout
+    train_logs = {n: s for n, s in logs_before.items() if n.startswith(("train_", "record_"))}
+    assert train_logs and all((out / "logs" / n).stat().st_size == s for n, s in train_logs.items())
