@@ -60,8 +60,8 @@ class Budget:
 BUDGETS = {
     "smoke": Budget(episodes=4, probe_episodes=2, steps=20, stage_split=(0.5, 0.2, 0.3), batch_size=8,
                     sweep_step_deg=90, sweep_episodes=2, save_freq=10),
-    "small": Budget(episodes=300, probe_episodes=10, steps=1500, stage_split=(0.5, 0.2, 0.3), batch_size=64,
-                    sweep_step_deg=30, sweep_episodes=20, save_freq=250),
+    "small": Budget(episodes=300, probe_episodes=10, steps=800, stage_split=(0.5, 0.2, 0.3), batch_size=64,
+                    sweep_step_deg=30, sweep_episodes=20, save_freq=200),
     "full": Budget(episodes=200, probe_episodes=20, steps=4000, stage_split=(0.5, 0.2, 0.3), batch_size=64,
                    sweep_step_deg=10, sweep_episodes=50, save_freq=500),
 }
@@ -263,7 +263,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--task", default="buttons3d", choices=("buttons3d", "pusht3d"), help="simulation (default buttons3d)")
     p.add_argument("--budget", default="small", choices=sorted(BUDGETS),
-                   help="smoke: minutes, for CI; small: about an hour on 2 CPU cores; full: the README numbers")
+                   help="smoke: minutes, for CI; small: about 45 minutes on 2 CPU cores; full: the README numbers")
     p.add_argument("--output-dir", default=None, help="everything goes here (default runs/<task>_<budget>)")
     p.add_argument("--seed", type=int, default=0, help="seed for recording, training and the sweep's episodes")
     p.add_argument("--ablations", action="store_true", help="also train and evaluate the paper's ablations")
