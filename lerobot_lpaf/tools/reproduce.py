@@ -38,6 +38,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from lerobot_lpaf.tools.io import atomic_write_json, atomic_write_text
+from lerobot_lpaf.tools.stats import wilson_interval
 
 CONFIGS_DIR = Path(__file__).resolve().parents[2] / "configs"
 DONE = "LPAF_DONE.json"
@@ -232,6 +233,54 @@ def sweep(task: str, b: Budget, paths: dict[str, Path], out: Path, seed: int, ti
     timer("sweep", time.perf_counter() - t0)
 
 
+TRAINING_AZIMUTHS = (-90, -45, 0, 45, 90)
+
+
+def _rate(entries: list[dict]) -> str:
+    """'61.0% [51.2, 70.0] (61/100)' over a set of sweep entries (pooled episodes)."""
+    k = sum(e["n_success"] for e in entries)
+    n = sum(e["n_episodes"] for e in entries)
+    if n == 0:
+        return "-"
+    lo, hi = wilson_interval(k, n)
+    return f"{100 * k / n:.1f}% [{100 * lo:.1f}, {100 * hi:.1f}] ({k}/{n})"
+
+
+def summary_tables(sweep_res: dict, offline_res: dict, labels: list[str]) -> list[str]:
+    """Markdown tables: success by group of azimuths, success per azimuth, offline error per azimuth."""
+    entries = [e for e in sweep_res["entries"] if e["label"] in labels]
+    azimuths = sorted({e["azimuth_deg"] for e in entries})
+    groups = {
+        "reference view (0)": lambda a: a == 0,
+        "mean over all": lambda a: True,
+        "[0,30]": lambda a: abs(a) <= 30,
+        "(30,60]": lambda a: 30 < abs(a) <= 60,
+        "(60,90]": lambda a: 60 < abs(a) <= 90,
+        "between training views": lambda a: a not in TRAINING_AZIMUTHS,
+    }
+    md = ["### Success rate (pooled episodes, 95% Wilson interval)", "",
+          "| policy | " + " | ".join(groups) + " |", "|---" * (len(groups) + 1) + "|"]
+    for lab in labels:
+        own = [e for e in entries if e["label"] == lab]
+        md.append(f"| {lab} | " + " | ".join(_rate([e for e in own if f(e["azimuth_deg"])]) for f in groups.values())
+                  + " |")
+    md += ["", "### Success rate per azimuth", "",
+           "| policy | " + " | ".join(f"{a:+.0f}" for a in azimuths) + " |", "|---" * (len(azimuths) + 1) + "|"]
+    for lab in labels:
+        by_az = {e["azimuth_deg"]: e for e in entries if e["label"] == lab}
+        md.append(f"| {lab} | " + " | ".join(f"{100 * by_az[a]['success_rate']:.0f}%" if a in by_az else "-"
+                                              for a in azimuths) + " |")
+    off = offline_res["results"]
+    off_az = sorted({float(a) for lab in labels if lab in off for a in off[lab]})
+    md += ["", f"### Paired-view offline error (mean L2 over a {offline_res['horizon']}-step chunk, action units; "
+           f"{offline_res['frames']} held-out frames)", "",
+           "| policy | " + " | ".join(f"{a:+.0f}" for a in off_az) + " |", "|---" * (len(off_az) + 1) + "|"]
+    for lab in labels:
+        if lab in off:
+            md.append(f"| {lab} | " + " | ".join(f"{off[lab][f'{a:g}']['mean']:.1f}" for a in off_az) + " |")
+    return md
+
+
 def report(task: str, budget: str, out: Path, evaluate: dict[str, str], seed: int) -> Path:
     """summary.json + results.md from the sweep and offline outputs (no number that they did not produce)."""
     sweep_res = json.loads((out / "sweep" / "results.json").read_text())
@@ -239,20 +288,39 @@ def report(task: str, budget: str, out: Path, evaluate: dict[str, str], seed: in
     timings = json.loads((out / "timings.json").read_text())
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
                             cwd=CONFIGS_DIR.parent).stdout.strip() or "unknown"
-    summary = {"task": task, "budget": budget, "budget_settings": asdict(BUDGETS[budget]), "seed": seed,
+    b = BUDGETS[budget]
+    summary = {"task": task, "budget": budget, "budget_settings": asdict(b), "seed": seed,
                "commit": commit, "command": f"lpaf-reproduce --task {task} --budget {budget} --seed {seed}",
                "policies": evaluate, "sweep": sweep_res, "offline": offline_res, "timings_s": timings}
     atomic_write_json(out / "summary.json", summary)
-    md = [f"# {task}, budget `{budget}` (seed {seed}, commit {commit})", "",
-          f"Command: `{summary['command']}`", ""]
-    for name in ("bins.md", "table.md"):
-        p = out / "sweep" / name
-        if p.exists():
-            md += [p.read_text(), ""]
-    md += ["## Wall time (s)", "", "| part | seconds |", "|---|---|"]
+    md = [f"## {task}, budget `{budget}` (seed {seed}, commit {commit})", "",
+          f"Command: `{summary['command']}`. {b.episodes} training episodes, {b.steps} gradient steps of batch "
+          f"{b.batch_size} per policy, {b.sweep_episodes} episodes per viewpoint (seeds {seed + 200_000}+).", ""]
+    md += summary_tables(sweep_res, offline_res, list(evaluate))
+    md += ["", "### Wall time (s)", "", "| part | seconds |", "|---|---|"]
     md += [f"| {k} | {v} |" for k, v in timings.items()]
     atomic_write_text(out / "results.md", "\n".join(md) + "\n")
     return out / "results.md"
+
+
+def publish(out: Path, dest: Path, readme: Path | None) -> None:
+    """Copy the result data and plots to ``dest`` (committed with the repo) and, with ``readme``, replace the
+    README's results block (between ``<!-- RESULTS:START -->`` and ``<!-- RESULTS:END -->``) by results.md."""
+    dest.mkdir(parents=True, exist_ok=True)
+    for src in (out / "summary.json", out / "results.md", out / "sweep" / "results.csv",
+                out / "sweep" / "success_vs_azimuth.png", out / "offline" / "offline_error.png"):
+        shutil.copy2(src, dest / src.name)
+    if readme is None:
+        return
+    text = readme.read_text()
+    startm, endm = "<!-- RESULTS:START -->", "<!-- RESULTS:END -->"
+    if startm not in text or endm not in text:
+        raise ValueError(f"{readme} has no {startm} ... {endm} block to replace")
+    rel = dest.resolve().relative_to(readme.resolve().parent)
+    body = (out / "results.md").read_text().replace("## ", "### ", 1)
+    block = (f"{startm}\n{body}\n![success vs azimuth]({rel}/success_vs_azimuth.png)\n"
+             f"![paired-view offline error]({rel}/offline_error.png)\n{endm}")
+    atomic_write_text(readme, text[: text.index(startm)] + block + text[text.index(endm) + len(endm):])
 
 
 PARTS = ("record", "train", "offline", "sweep", "report")
@@ -268,6 +336,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--seed", type=int, default=0, help="seed for recording, training and the sweep's episodes")
     p.add_argument("--ablations", action="store_true", help="also train and evaluate the paper's ablations")
     p.add_argument("--parts", default=",".join(PARTS), help=f"comma-separated subset of {','.join(PARTS)}")
+    p.add_argument("--publish", default=None,
+                   help="after the report, copy result data and plots to this folder (e.g. examples/results/X)")
+    p.add_argument("--readme", default=None,
+                   help="with --publish: replace this README's <!-- RESULTS:START/END --> block by the report")
     return p.parse_args(argv)
 
 
@@ -294,6 +366,9 @@ def main(argv: list[str] | None = None) -> None:
         sweep(args.task, b, paths, out, args.seed, timer)
     if "report" in parts:
         print(f"wrote {report(args.task, args.budget, out, evaluate, args.seed)}")
+    if args.publish:
+        publish(out, Path(args.publish), Path(args.readme) if args.readme else None)
+        print(f"published to {args.publish}" + (f" and {args.readme}" if args.readme else ""))
     print("timings (s): " + json.dumps(timer.data))
 
 
