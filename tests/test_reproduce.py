@@ -78,5 +78,6 @@ def test_smoke_budget_end_to_end_and_idempotent(tmp_path):
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "lerobot-train" not in proc.stdout and "lpaf-record" not in proc.stdout
+    assert "lpaf-sweep" not in proc.stdout and "lpaf-offline-error" not in proc.stdout
     train_logs = {n: s for n, s in logs_before.items() if n.startswith(("train_", "record_"))}
     assert train_logs and all((out / "logs" / n).stat().st_size == s for n, s in train_logs.items())

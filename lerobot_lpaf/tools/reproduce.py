@@ -224,12 +224,18 @@ def offline(paths: dict[str, Path], probe: Path, out: Path, timer: Timer) -> Non
 
 
 def sweep(task: str, b: Budget, paths: dict[str, Path], out: Path, seed: int, timer: Timer) -> None:
+    done = out / "sweep" / DONE
+    plan = {"policies": {k: str(v) for k, v in paths.items()}, "azimuths": sweep_azimuths(b),
+            "episodes": b.sweep_episodes, "seed": seed + 200_000}
+    if done.exists() and json.loads(done.read_text()) == plan:
+        return
     t0 = time.perf_counter()
     cmd = [bin_script("lpaf-sweep"), f"--env.type={task}", f"--output-dir={out / 'sweep'}",
            f"--azimuths={','.join(str(a) for a in sweep_azimuths(b))}", f"--n-episodes={b.sweep_episodes}",
            f"--seed={seed + 200_000}", f"--labels={','.join(paths)}"]
     cmd += [f"--policy.path={p}" for p in paths.values()]
-    run_cmd(cmd, out / "logs" / "sweep.log")  # the sweep skips the viewpoints it has already evaluated
+    run_cmd(cmd, out / "logs" / "sweep.log")  # an interrupted sweep skips the viewpoints it has evaluated
+    atomic_write_json(done, plan)
     timer("sweep", time.perf_counter() - t0)
 
 
