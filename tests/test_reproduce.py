@@ -71,7 +71,8 @@ def test_smoke_budget_end_to_end_and_idempotent(tmp_path):
     assert offline["results"]["lpaf_mlp"] != offline["results"]["reference"]
     assert (out / "offline" / "offline_error.png").stat().st_size > 0
     assert (out / "sweep" / "success_vs_azimuth.png").stat().st_size > 0
-    assert "success rate" in (out / "results.md").read_text()
+    report = (out / "results.md").read_text()
+    assert "### Success rate (pooled episodes" in report and "| lpaf_mixer |" in report
 
     # Re-running does no work twice: no new training, recording or sweep rollouts.
     logs_before = {p.name: p.stat().st_size for p in (out / "logs").iterdir()}
