@@ -46,6 +46,7 @@ from torch import Tensor
 from lerobot_lpaf.multiview.camera_meta import CAMERA_META_FILE, CameraStreamMeta, read_camera_meta
 from lerobot_lpaf.tools.cli import HelpFormatter
 from lerobot_lpaf.tools.io import atomic_write_json
+from lerobot_lpaf.tools.loading import load_policy as load_saved_policy
 
 HEATMAP_JSON = "heatmap.json"
 RESULTS_FORMAT = "lpaf-heatmap/1"
@@ -62,28 +63,13 @@ _ITEM_BOOKKEEPING = ("index", "episode_index", "frame_index", "timestamp", "task
 
 
 def load_policy(path: str, device: str = "cpu") -> tuple[Any, Any]:
-    """(policy in eval mode, saved preprocessor) of an lpaf ``pretrained_model`` directory or Hub id, loaded as
-    lerobot does (``PreTrainedConfig.from_pretrained`` + ``get_policy_class`` + ``make_pre_post_processors``).
+    """(policy in eval mode, saved preprocessor) of an lpaf ``pretrained_model`` directory or Hub id.
 
     Raises:
-        ValueError: the checkpoint holds a policy of another type than ``lpaf``.
+        ValueError: the checkpoint holds a policy of another type than ``lpaf`` (the tool reads the fusion
+            module and the encoder tokens of LPAF).
     """
-    from lerobot.configs.policies import PreTrainedConfig
-    from lerobot.policies.factory import get_policy_class, make_pre_post_processors
-
-    cfg = PreTrainedConfig.from_pretrained(path)
-    if cfg.type != "lpaf":
-        raise ValueError(
-            f"--policy.path={path} holds a {cfg.type!r} policy; lpaf-heatmap needs an 'lpaf' policy (it reads "
-            "the fusion module and the encoder tokens of LPAF)."
-        )
-    cfg.pretrained_path = path
-    cfg.device = device
-    policy = get_policy_class(cfg.type).from_pretrained(path, config=cfg)
-    policy.to(device).eval()
-    pre, _ = make_pre_post_processors(
-        cfg, pretrained_path=path, preprocessor_overrides={"device_processor": {"device": device}}
-    )
+    policy, pre, _ = load_saved_policy(path, device, required_type="lpaf", tool="lpaf-heatmap")
     return policy, pre
 
 

@@ -23,14 +23,13 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from lerobot.configs.policies import PreTrainedConfig
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
-from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 from lerobot.utils.constants import ACTION, OBS_STATE
 from tqdm import tqdm
 
 from lerobot_lpaf.multiview.camera_meta import read_camera_meta
 from lerobot_lpaf.tools.io import atomic_write_json, policy_label
+from lerobot_lpaf.tools.loading import load_policy
 
 ACTION_PAD = f"{ACTION}_is_pad"
 
@@ -48,19 +47,6 @@ def global_streams_by_azimuth(root: Path) -> tuple[str, dict[float, str]]:
         raise ValueError(f"expected exactly one reference stream in {root}, found {refs}")
     streams = {float(m.azimuth_deg): k for k, m in meta.items() if m.role in ("reference", "auxiliary")}
     return refs[0], dict(sorted(streams.items()))
-
-
-def load_policy(path: str, device: str):
-    """Policy, preprocessor and postprocessor from a ``pretrained_model`` dir or Hub id, in eval mode."""
-    cfg = PreTrainedConfig.from_pretrained(path)
-    cfg.pretrained_path = path
-    cfg.device = device
-    policy = get_policy_class(cfg.type).from_pretrained(path, config=cfg)
-    policy.to(device).eval()
-    pre, post = make_pre_post_processors(
-        cfg, pretrained_path=path, preprocessor_overrides={"device_processor": {"device": device}}
-    )
-    return policy, pre, post
 
 
 @torch.no_grad()
