@@ -58,6 +58,7 @@ class Probe(nn.Module):
 
 ENCODERS = {
     "vit_p12": lambda: ViTEncoder((96, 96), 12, 128, 3, 4, 2.0),  # lpaf's default encoder
+    "vit_p12_conv": lambda: ViTEncoder((96, 96), 12, 128, 3, 4, 2.0, stem="conv"),  # --policy.vision_stem=conv
     "convstem": lambda: ConvStem(),
 }
 

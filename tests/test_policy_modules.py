@@ -1,6 +1,9 @@
+
 """Unit tests of the lpaf building blocks: fusion modules, alignment loss, tokenizer, config validation."""
 
 from __future__ import annotations
+
+import math
 
 import pytest
 import torch
@@ -83,6 +86,7 @@ def test_hash_tokenizer_is_stable_and_masked():
         ("alignment_loss", "l1", "cos"),
         ("training_stage", "stage2", "action"),
         ("curriculum", "random", "progressive"),
+        ("vision_stem", "resnet", "patch"),
     ],
 )
 def test_config_rejects_unknown_choices(field, value, allowed):
@@ -109,3 +113,17 @@ def test_config_presets_and_delta_indices():
     assert cfg.vision_frozen is False
     assert LpafConfig(vision_pretrained="x", device="cpu").vision_frozen is True
     assert LpafConfig(vision_pretrained="x", freeze_vision_encoder=False, device="cpu").vision_frozen is False
+
+
+@pytest.mark.parametrize("patch", [8, 12, 16])
+def test_conv_stem_keeps_the_patch_grid(patch):
+    from lerobot_lpaf.policy.encoders import ViTEncoder, conv_stem
+
+    stem = conv_stem(patch, 64)
+    strides = [m.stride[0] for m in stem if isinstance(m, torch.nn.Conv2d)]
+    assert math.prod(strides) == patch and all(k.kernel_size[0] == 3 for k in stem if isinstance(k, torch.nn.Conv2d))
+    enc = ViTEncoder((96, 96), patch, 64, 1, 4, 2.0, stem="conv")
+    tokens = enc(torch.rand(2, 3, 96, 96))
+    assert tokens.shape == (2, (96 // patch) ** 2, 64) == (2, enc.num_tokens((96, 96)), 64)
+    with pytest.raises(ValueError, match="vision stem must be one of"):
+        ViTEncoder((96, 96), patch, 64, 1, 4, 2.0, stem="resnet")

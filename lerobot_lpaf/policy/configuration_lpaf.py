@@ -27,6 +27,7 @@ FUSION_TYPES = ("mlp", "mixer", "affine", "none")
 ALIGNMENT_LOSSES = ("cos", "mse")
 TRAINING_STAGES = ("action", "fusion", "joint")
 CURRICULA = ("progressive", "one_pass")
+VISION_STEMS = ("patch", "conv")
 
 
 def _check_choice(name: str, value: str, allowed: tuple[str, ...]) -> None:
@@ -60,6 +61,9 @@ class LpafConfig(PreTrainedConfig):
 
     # Patch size of the built-in ViT (image height and width must be divisible by it).
     vision_patch_size: int = 12
+    # Stem of the built-in ViT: `patch` (one patch-size convolution, the classic ViT) or `conv` (3x3 convolutions
+    # with the same total stride; learns far better from scratch on small data: examples/probe_button_localisation.py).
+    vision_stem: str = "patch"
     # Token width of the built-in ViT.
     vision_width: int = 128
     # Number of pre-norm transformer blocks of the built-in ViT.
@@ -154,6 +158,7 @@ class LpafConfig(PreTrainedConfig):
         _check_choice("alignment_loss", self.alignment_loss, ALIGNMENT_LOSSES)
         _check_choice("training_stage", self.training_stage, TRAINING_STAGES)
         _check_choice("curriculum", self.curriculum, CURRICULA)
+        _check_choice("vision_stem", self.vision_stem, VISION_STEMS)
         if self.n_obs_steps != 1:
             raise ValueError(f"`n_obs_steps` must be 1 (no observation history), found {self.n_obs_steps}.")
         if not 1 <= self.n_action_steps <= self.chunk_size:

@@ -54,26 +54,55 @@ class ViTBlock(nn.Module):
         return x + self.mlp(self.norm2(x))
 
 
+def conv_stem(patch_size: int, width: int) -> nn.Sequential:
+    """3x3 convolutions whose strides multiply to ``patch_size`` (2, 2, ..., then the remaining factor), widths
+    doubling from 32 up to ``width``: (B, 3, H, W) -> (B, width, H / patch, W / patch)."""
+    strides, rest = [], patch_size
+    while rest % 2 == 0 and rest > 1:
+        strides.append(2)
+        rest //= 2
+    if rest > 1:
+        strides.append(rest)
+    layers: list[nn.Module] = []
+    in_ch = 3
+    for i, stride in enumerate(strides):
+        last = i == len(strides) - 1
+        out_ch = width if last else min(width, 32 * 2**i)
+        layers.append(nn.Conv2d(in_ch, out_ch, kernel_size=max(3, stride), stride=stride,
+                                padding=1 if stride == 2 else 0))
+        if not last:
+            layers.append(nn.GELU())
+        in_ch = out_ch
+    return nn.Sequential(*layers)
+
+
 class ViTEncoder(nn.Module):
     """Small ViT producing one token per image patch.
 
     Args:
         image_size: (H, W) of the images the position embedding is made for; other sizes divisible by the
             patch size are accepted (the position embedding is interpolated).
-        patch_size: Square patch size.
+        patch_size: Square patch size (the total stride of the stem).
         width, depth, heads, mlp_ratio: Transformer sizes.
+        stem: ``patch`` (one patch_size x patch_size convolution, the classic ViT) or ``conv`` (a stack of
+            3x3 convolutions with the same total stride: early convolutions, Xiao et al. 2021).
 
     Input (B, 3, H, W) float images (normalised by the processor); output (B, N, width) with
     N = (H / patch) * (W / patch).
     """
 
     def __init__(self, image_size: tuple[int, int], patch_size: int, width: int, depth: int, heads: int,
-                 mlp_ratio: float):
+                 mlp_ratio: float, stem: str = "patch"):
         super().__init__()
         self.patch_size = patch_size
         self.grid = (image_size[0] // patch_size, image_size[1] // patch_size)
         self.out_dim = width
-        self.patch_embed = nn.Conv2d(3, width, kernel_size=patch_size, stride=patch_size)
+        if stem == "patch":
+            self.patch_embed = nn.Conv2d(3, width, kernel_size=patch_size, stride=patch_size)
+        elif stem == "conv":
+            self.patch_embed = conv_stem(patch_size, width)
+        else:
+            raise ValueError(f"vision stem must be one of ['patch', 'conv'], found {stem!r}")
         self.pos_embed = nn.Parameter(torch.randn(1, self.grid[0] * self.grid[1], width) * 0.02)
         self.blocks = nn.ModuleList([ViTBlock(width, heads, mlp_ratio) for _ in range(depth)])
         self.norm = nn.LayerNorm(width)

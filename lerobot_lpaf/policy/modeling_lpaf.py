@@ -114,7 +114,8 @@ class LpafPolicy(PreTrainedPolicy):
             self.vision = TimmEncoder(config.vision_pretrained, config.vision_timm_model, (height, width))
         else:
             self.vision = ViTEncoder((height, width), config.vision_patch_size, config.vision_width,
-                                     config.vision_depth, config.vision_heads, config.vision_mlp_ratio)
+                                     config.vision_depth, config.vision_heads, config.vision_mlp_ratio,
+                                     stem=config.vision_stem)
         vdim = self.vision.out_dim
         token_counts = [self.vision.num_tokens((height, width))]
         token_counts += [self.vision.num_tokens(tuple(config.image_features[k].shape[1:])) for k in self.roles.wrist]
