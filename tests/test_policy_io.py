@@ -269,3 +269,15 @@ def test_policy_via_lerobot_factory_on_dataset_batch(mv_root):
         action = policy.select_action(_inference_only(preprocessor(batch)))
     assert action.shape == (2, 2)
     assert Path(dataset.meta.root) == Path(mv_root)
+
+
+def test_incomplete_checkpoint_is_refused_not_half_loaded(mv_meta, tmp_path):
+    from safetensors.torch import load_file, save_file
+
+    make_policy(mv_meta).save_pretrained(tmp_path / "ckpt")
+    weights = tmp_path / "ckpt" / "model.safetensors"
+    state = load_file(weights)
+    del state["vision.blocks.0.attn.qkv.weight"]  # e.g. saved by an older layout of the encoder
+    save_file(state, weights)
+    with pytest.raises(RuntimeError, match=r"does not match this lpaf model: missing keys \['vision.blocks.0.attn"):
+        LpafPolicy.from_pretrained(tmp_path / "ckpt")

@@ -365,8 +365,13 @@ class LpafPolicy(PreTrainedPolicy):
         missing, unexpected = model.load_state_dict(state, strict=False)
         if model.config.fusion_type != saved_fusion:
             missing = [k for k in missing if not k.startswith("fusion.") and k != "fusion_type_id"]
-        if strict and (missing or unexpected):
-            raise RuntimeError(f"{model_file}: missing keys {missing}, unexpected keys {unexpected}")
+        if missing or unexpected:  # always strict: a partly loaded lpaf policy would act on random weights
+            raise RuntimeError(
+                f"{model_file} does not match this lpaf model: missing keys {missing[:8]}"
+                f"{' ...' if len(missing) > 8 else ''}, unexpected keys {unexpected[:8]}"
+                f"{' ...' if len(unexpected) > 8 else ''}. It was saved by another version of lerobot_lpaf or "
+                "with other model sizes (vision_*, dim_model, n_decoder_layers...) than the config asks for."
+            )
         log_model_loading_keys(missing, unexpected)
         return model
 
