@@ -45,7 +45,7 @@ from torch import Tensor
 
 from lerobot_lpaf.multiview.camera_meta import CAMERA_META_FILE, CameraStreamMeta, read_camera_meta
 from lerobot_lpaf.tools.cli import HelpFormatter
-from lerobot_lpaf.tools.io import atomic_write_json
+from lerobot_lpaf.tools.io import atomic_save_figure, atomic_write_json
 from lerobot_lpaf.tools.loading import load_policy as load_saved_policy
 
 HEATMAP_JSON = "heatmap.json"
@@ -300,12 +300,7 @@ def plot_frame(maps: FrameMaps, reference_key: str, path: Path, alpha: float = 0
         ax.set_xticks([])
         ax.set_yticks([])
     fig.suptitle(f"frame {maps.frame} (episode {maps.episode_index})", fontsize=10)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    fig.savefig(tmp, dpi=dpi, format="png")
-    plt.close(fig)
-    tmp.replace(path)
-    return path
+    return atomic_save_figure(fig, path, dpi=dpi)
 
 
 # ----------------------------------------------------------------------------------------------------------

@@ -19,6 +19,19 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
     return path
 
 
+def atomic_save_figure(fig: Any, path: str | Path, **savefig_kwargs: Any) -> Path:
+    """Save a matplotlib figure as PNG through a temp file and an atomic rename, then close it."""
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    fig.savefig(tmp, format="png", **savefig_kwargs)
+    plt.close(fig)
+    tmp.replace(path)
+    return path
+
+
 def atomic_write_json(path: str | Path, payload: Any) -> Path:
     """JSON version of :func:`atomic_write_text` (indented, keys kept in insertion order)."""
     return atomic_write_text(path, json.dumps(payload, indent=2) + "\n")

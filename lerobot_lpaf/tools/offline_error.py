@@ -28,7 +28,7 @@ from lerobot.utils.constants import ACTION, OBS_STATE
 from tqdm import tqdm
 
 from lerobot_lpaf.multiview.camera_meta import read_camera_meta
-from lerobot_lpaf.tools.io import atomic_write_json, policy_label
+from lerobot_lpaf.tools.io import atomic_save_figure, atomic_write_json, policy_label
 from lerobot_lpaf.tools.loading import load_policy
 
 ACTION_PAD = f"{ACTION}_is_pad"
@@ -114,10 +114,7 @@ def plot(results: dict[str, dict[float, dict[str, float]]], path: Path, title: s
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    tmp = path.with_suffix(".tmp.png")
-    fig.savefig(tmp, dpi=120)
-    plt.close(fig)
-    tmp.replace(path)
+    atomic_save_figure(fig, path, dpi=120)
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:

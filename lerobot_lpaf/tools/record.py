@@ -26,7 +26,6 @@ import contextlib
 import json
 import logging
 import math
-import os
 import shutil
 import signal
 import sys
@@ -40,6 +39,7 @@ import numpy as np
 
 from lerobot_lpaf.multiview.camera_meta import CameraStreamMeta, read_camera_meta, write_camera_meta
 from lerobot_lpaf.tools.cli import HelpFormatter
+from lerobot_lpaf.tools.io import atomic_write_json
 
 TASKS = ("pusht3d", "buttons3d")
 FPS = 10
@@ -298,12 +298,6 @@ def open_dataset(
         image_writer_threads=4,
     )
     return dataset, False, None
-
-
-def _atomic_write_json(path: Path, payload: Any) -> None:
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(json.dumps(payload, indent=2))
-    os.replace(tmp, path)
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -617,7 +611,7 @@ def record(argv: Sequence[str] | None = None) -> RecordSummary:
                         }
                     )
                     log["next_seed"] = seed + 1
-                    _atomic_write_json(root / RECORD_LOG_FILE, log)
+                    atomic_write_json(root / RECORD_LOG_FILE, log)
                 bar.update(1)
             else:
                 summary.failed += 1
@@ -644,7 +638,7 @@ def record(argv: Sequence[str] | None = None) -> RecordSummary:
                     # Nothing was recorded into the directory this run made: leave no empty dataset behind.
                     shutil.rmtree(root, ignore_errors=True)
                 elif log is not None:
-                    _atomic_write_json(root / RECORD_LOG_FILE, log)
+                    atomic_write_json(root / RECORD_LOG_FILE, log)
             if env is not None:
                 env.close()
         guard.uninstall()

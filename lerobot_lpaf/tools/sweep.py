@@ -43,6 +43,7 @@ from typing import Any
 from unittest import mock
 
 from lerobot_lpaf.tools.cli import HelpFormatter
+from lerobot_lpaf.tools.io import atomic_save_figure, atomic_write_text
 from lerobot_lpaf.tools.stats import wilson_interval
 
 RESULTS_JSON = "results.json"
@@ -254,12 +255,6 @@ def cell_key(policy_id: dict, env: dict, vp: Viewpoint, n_episodes: int, seed: i
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:20]
 
 
-def _atomic_write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 class ResultStore:
     """``results.json``: a dict key -> cell entry, rewritten atomically (temp file + rename) on every put."""
 
@@ -284,7 +279,7 @@ class ResultStore:
         self.entries[entry["key"]] = entry
         self.path.parent.mkdir(parents=True, exist_ok=True)
         body = {"format": RESULTS_FORMAT, "entries": list(self.entries.values())}
-        _atomic_write_text(self.path, json.dumps(body, indent=2))
+        atomic_write_text(self.path, json.dumps(body, indent=2))
 
 
 def make_entry(
@@ -471,15 +466,12 @@ def plot_success(entries: Sequence[dict], path: Path, title: str) -> None:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}.png")
-    fig.savefig(tmp)
-    plt.close(fig)
-    os.replace(tmp, path)
+    atomic_save_figure(fig, path)
 
 
 def write_reports(entries: Sequence[dict], output_dir: Path, title: str) -> None:
     write_csv(entries, output_dir / RESULTS_CSV)
-    _atomic_write_text(output_dir / TABLE_MD, markdown_table(entries, title))
+    atomic_write_text(output_dir / TABLE_MD, markdown_table(entries, title))
     if entries:
         plot_success(entries, output_dir / PLOT_PNG, title)
 
