@@ -60,6 +60,10 @@ ENCODERS = {
     "vit_p12": lambda: ViTEncoder((96, 96), 12, 128, 3, 4, 2.0),  # lpaf's default encoder
     "vit_p12_conv": lambda: ViTEncoder((96, 96), 12, 128, 3, 4, 2.0, stem="conv"),  # --policy.vision_stem=conv
     "convstem": lambda: ConvStem(),
+    # conv stem to a 12x12 grid (patch 8), then 0 or 1 transformer blocks: --policy.vision_patch_size=8
+    # --policy.vision_stem=conv --policy.vision_depth=0|1
+    "vit_p8_conv_d0": lambda: ViTEncoder((96, 96), 8, 128, 0, 4, 2.0, stem="conv"),
+    "vit_p8_conv_d1": lambda: ViTEncoder((96, 96), 8, 128, 1, 4, 2.0, stem="conv"),
 }
 
 

@@ -59,15 +59,17 @@ class LpafConfig(PreTrainedConfig):
         }
     )
 
-    # Patch size of the built-in ViT (image height and width must be divisible by it).
-    vision_patch_size: int = 12
-    # Stem of the built-in ViT: `patch` (one patch-size convolution, the classic ViT) or `conv` (3x3 convolutions
-    # with the same total stride; learns far better from scratch on small data: examples/probe_button_localisation.py).
-    vision_stem: str = "patch"
+    # Total stride of the built-in encoder: one token per patch (image height and width must be divisible by it;
+    # 8 gives a 12x12 token grid at 96x96, fine enough to find small objects).
+    vision_patch_size: int = 8
+    # Stem of the built-in encoder: `conv` (4x4 patchify then 3x3 convolutions with the same total stride) or
+    # `patch` (one patch-size convolution, the classic ViT). The default conv stem with vision_depth=0 is a small
+    # CNN; a patchify ViT from scratch does not learn to localise here (examples/probe_button_localisation.py).
+    vision_stem: str = "conv"
     # Token width of the built-in ViT.
     vision_width: int = 128
-    # Number of pre-norm transformer blocks of the built-in ViT.
-    vision_depth: int = 3
+    # Pre-norm transformer blocks after the stem (0: a plain CNN encoder, the default: fastest to train on a CPU).
+    vision_depth: int = 0
     # Attention heads of the built-in ViT (must divide vision_width).
     vision_heads: int = 4
     # Hidden size of the ViT blocks' MLP, as a multiple of vision_width.
@@ -89,8 +91,9 @@ class LpafConfig(PreTrainedConfig):
     n_heads: int = 4
     # Hidden size of the action decoder's feed-forward layers.
     dim_feedforward: int = 256
-    # Transformer decoder layers of the action head.
-    n_decoder_layers: int = 2
+    # Transformer decoder layers of the action head (its queries are conditioned on language and state, so one
+    # layer can already attend to the named object).
+    n_decoder_layers: int = 1
     # Dropout in the action decoder.
     dropout: float = 0.0
     # Size of the hashed word vocabulary of the task tokenizer (id 0 is padding).

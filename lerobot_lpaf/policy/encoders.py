@@ -55,24 +55,27 @@ class ViTBlock(nn.Module):
 
 
 def conv_stem(patch_size: int, width: int) -> nn.Sequential:
-    """3x3 convolutions whose strides multiply to ``patch_size`` (2, 2, ..., then the remaining factor), widths
-    doubling from 32 up to ``width``: (B, 3, H, W) -> (B, width, H / patch, W / patch)."""
-    strides, rest = [], patch_size
+    """A 4x4 patchify convolution (stride 4, width / 2 channels), then 3x3 convolutions of stride 2 (or the
+    remaining factor) up to ``width`` channels: (B, 3, H, W) -> (B, width, H / patch, W / patch).
+
+    Patchifying first keeps the stem cheap on a CPU: at 96x96 and patch 8 it trains about 3.5x faster than
+    three stride-2 3x3 convolutions (their 48x48 first feature map dominates the cost).
+    """
+    if patch_size % 4:
+        raise ValueError(f"the conv stem needs a patch size divisible by 4, found vision_patch_size={patch_size}")
+    strides, rest = [], patch_size // 4
     while rest % 2 == 0 and rest > 1:
         strides.append(2)
         rest //= 2
     if rest > 1:
         strides.append(rest)
-    layers: list[nn.Module] = []
-    in_ch = 3
-    for i, stride in enumerate(strides):
-        last = i == len(strides) - 1
-        out_ch = width if last else min(width, 32 * 2**i)
-        layers.append(nn.Conv2d(in_ch, out_ch, kernel_size=max(3, stride), stride=stride,
-                                padding=1 if stride == 2 else 0))
-        if not last:
-            layers.append(nn.GELU())
-        in_ch = out_ch
+    first = width if not strides else width // 2
+    layers: list[nn.Module] = [nn.Conv2d(3, first, kernel_size=4, stride=4)]
+    in_ch = first
+    for stride in strides:
+        layers += [nn.GELU(), nn.Conv2d(in_ch, width, kernel_size=max(3, stride), stride=stride,
+                                        padding=1 if stride == 2 else 0)]
+        in_ch = width
     return nn.Sequential(*layers)
 
 
@@ -84,8 +87,10 @@ class ViTEncoder(nn.Module):
             patch size are accepted (the position embedding is interpolated).
         patch_size: Square patch size (the total stride of the stem).
         width, depth, heads, mlp_ratio: Transformer sizes.
-        stem: ``patch`` (one patch_size x patch_size convolution, the classic ViT) or ``conv`` (a stack of
-            3x3 convolutions with the same total stride: early convolutions, Xiao et al. 2021).
+        stem: ``patch`` (one patch_size x patch_size convolution, the classic ViT) or ``conv`` (a small
+            convolution stack with the same total stride, see :func:`conv_stem`; early convolutions, Xiao et
+            al. 2021). With ``depth=0`` and the conv stem the encoder is a plain CNN with a position
+            embedding, the default: it learns to localise objects from scratch far faster than a ViT.
 
     Input (B, 3, H, W) float images (normalised by the processor); output (B, N, width) with
     N = (H / patch) * (W / patch).

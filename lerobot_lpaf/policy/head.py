@@ -1,6 +1,6 @@
 """Action-chunk head of the lpaf policy: an ACT-style transformer decoder in which ``chunk_size`` learned
-queries cross-attend to the memory [fused visual tokens, language token, state token] and each query is
-decoded to one action of the chunk. Trained with an L1 loss (ACT's reconstruction loss, without the VAE)."""
+queries, shifted by a per-sample context token (language + state), cross-attend to the memory [fused visual
+tokens, language token, state token] and each query is decoded to one action of the chunk. Trained with an L1 loss (ACT's reconstruction loss, without the VAE)."""
 
 from __future__ import annotations
 
@@ -31,8 +31,11 @@ class ActionChunkHead(nn.Module):
         self.decoder = nn.TransformerDecoder(layer, layers, norm=nn.LayerNorm(dim))
         self.out = nn.Linear(dim, action_dim)
 
-    def forward(self, memory: Tensor) -> Tensor:  # (B, M, D) -> (B, T, A)
+    def forward(self, memory: Tensor, context: Tensor | None = None) -> Tensor:
+        """(B, M, D) memory and an optional (B, 1, D) context added to every query -> (B, T, A) actions."""
         queries = self.queries.expand(memory.shape[0], -1, -1)  # (B, T, D)
+        if context is not None:
+            queries = queries + context  # (B, T, D)
         return self.out(self.decoder(queries, memory))
 
 

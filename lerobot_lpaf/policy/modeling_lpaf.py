@@ -219,7 +219,10 @@ class LpafPolicy(PreTrainedPolicy):
         return torch.cat([t + self.camera_embed[i] for i, t in enumerate(tokens)], dim=1)
 
     def decode_actions(self, fused: Tensor, batch: dict[str, Tensor]) -> Tensor:
-        """Fused tokens (B, N, Dv) + language/state of the batch -> normalised action chunk (B, T, A)."""
+        """Fused tokens (B, N, Dv) + language/state of the batch -> normalised action chunk (B, T, A).
+
+        Memory: [projected visual tokens + position, language token, state token]; the queries are conditioned
+        on the sum of the language and state tokens."""
         bsize = fused.shape[0]
         memory = [self.visual_proj(fused) + self.visual_pos]  # (B, N, D)
         if OBS_LANGUAGE_TOKENS in batch:
@@ -229,7 +232,9 @@ class LpafPolicy(PreTrainedPolicy):
             memory.append(fused.new_zeros(bsize, 1, self.config.dim_model))
         if self.state_proj is not None:
             memory.append(self.state_proj(batch[OBS_STATE]).unsqueeze(1))  # (B, 1, D)
-        return self.head(torch.cat(memory, dim=1))
+        # The language and state tokens also condition the queries, so that already the first cross-attention
+        # can look for the named object instead of a task-independent pattern.
+        return self.head(torch.cat(memory, dim=1), context=sum(memory[1:]))  # (B, T, A)
 
     # ------------------------------------------------------------------------------------------------------
     # Inference path

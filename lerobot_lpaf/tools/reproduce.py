@@ -16,6 +16,7 @@ stopped; a training run that was cut off resumes from its last checkpoint with `
 Policies (main comparison):
   reference   stage 1 only, trained for the whole budget (the paper's baseline)
   mixing      no fusion, action loss on a random global stream per sample (multi-view data mixing)
+  wrist_only  the wrist camera alone (no global view): how much the global view is needed at all
   affine      FTM-style per-channel affine fusion, stages 2+3 on the reference run's stage-1 checkpoint
   lpaf_mlp    the paper's per-token MLP fusion, stages 1-3
   lpaf_mixer  ours: token+channel-mixing MLP fusion, stages 1-3
@@ -63,8 +64,8 @@ BUDGETS = {
                     sweep_step_deg=90, sweep_episodes=2, save_freq=10),
     "small": Budget(episodes=300, probe_episodes=10, steps=800, stage_split=(0.5, 0.2, 0.3), batch_size=64,
                     sweep_step_deg=30, sweep_episodes=20, save_freq=200),
-    "full": Budget(episodes=200, probe_episodes=20, steps=4000, stage_split=(0.5, 0.2, 0.3), batch_size=64,
-                   sweep_step_deg=10, sweep_episodes=50, save_freq=500),
+    "full": Budget(episodes=2000, probe_episodes=20, steps=1200, stage_split=(0.5, 0.2, 0.3), batch_size=64,
+                   sweep_step_deg=10, sweep_episodes=50, save_freq=300),
 }
 
 
@@ -91,8 +92,12 @@ def plan_runs(b: Budget, ablations: bool) -> tuple[list[Run], dict[str, str]]:
     runs = [
         Run("reference", "stage1_action", b.steps),
         Run("mixing", "stage1_action", b.steps, overrides={"policy.view_mixing": "true"}),
+        # The wrist camera alone (no global view at all): what the global view adds over it.
+        Run("wrist_only", "stage1_action", b.steps,
+            overrides={"policy.reference_image_key": "observation.images.wrist", "policy.wrist_image_keys": "[]",
+                       "policy.auxiliary_image_keys": "[]"}),
     ]
-    evaluate = {"reference": "reference", "mixing": "mixing"}
+    evaluate = {"reference": "reference", "mixing": "mixing", "wrist_only": "wrist_only"}
 
     def chain(label: str, fusion: str, s2_over: dict[str, str] | None = None,
               s3_over: dict[str, str] | None = None, stage1: str = "reference") -> None:
