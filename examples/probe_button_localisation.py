@@ -7,7 +7,7 @@ predicting the mean target. A probe that fits its training layouts but does no b
 has memorised layouts instead of learning to find a colour: the policy needs more distinct layouts (episodes) or
 a stronger inductive bias before a viewpoint sweep can say anything.
 
-    python examples/probe_button_localisation.py --root data/buttons3d_mv --encoder convstem --steps 1500 --lr 1e-3
+    python examples/probe_button_localisation.py --root data/buttons3d_mv --encoder lpaf_default --steps 1500 --lr 1e-3
 
 Prints the held-out error (px), the predict-the-mean error and the final training loss.
 """
@@ -57,13 +57,13 @@ class Probe(nn.Module):
 
 
 ENCODERS = {
-    "vit_p12": lambda: ViTEncoder((96, 96), 12, 128, 3, 4, 2.0),  # lpaf's default encoder
-    "vit_p12_conv": lambda: ViTEncoder((96, 96), 12, 128, 3, 4, 2.0, stem="conv"),  # --policy.vision_stem=conv
+    # lpaf's default encoder: 4x4 patchify + 3x3 stride-2 conv to a 12x12 grid, no transformer blocks
+    "lpaf_default": lambda: ViTEncoder((96, 96), 8, 128, 0, 4, 2.0, stem="conv"),
+    # the earlier default: a patchify ViT, patch 12 (8x8 grid), 3 blocks (--policy.vision_stem=patch
+    # --policy.vision_patch_size=12 --policy.vision_depth=3)
+    "vit_p12": lambda: ViTEncoder((96, 96), 12, 128, 3, 4, 2.0, stem="patch"),
+    # three stride-2 3x3 convolutions (12x12 grid): the first encoder that passed this probe
     "convstem": lambda: ConvStem(),
-    # conv stem to a 12x12 grid (patch 8), then 0 or 1 transformer blocks: --policy.vision_patch_size=8
-    # --policy.vision_stem=conv --policy.vision_depth=0|1
-    "vit_p8_conv_d0": lambda: ViTEncoder((96, 96), 8, 128, 0, 4, 2.0, stem="conv"),
-    "vit_p8_conv_d1": lambda: ViTEncoder((96, 96), 8, 128, 1, 4, 2.0, stem="conv"),
 }
 
 
@@ -71,12 +71,15 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--root", required=True, help="a buttons3d dataset recorded by lpaf-record")
     p.add_argument("--repo-id", default="local/probe", help="its repo id")
-    p.add_argument("--encoder", choices=sorted(ENCODERS), default="convstem", help="encoder to probe")
+    p.add_argument("--encoder", choices=sorted(ENCODERS), default="lpaf_default", help="encoder to probe")
     p.add_argument("--steps", type=int, default=1500, help="training steps (batch 64)")
     p.add_argument("--lr", type=float, default=1e-3, help="AdamW learning rate")
     p.add_argument("--seed", type=int, default=0, help="torch seed")
+    p.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     args = p.parse_args()
     torch.manual_seed(args.seed)
+    if args.threads:
+        torch.set_num_threads(args.threads)
 
     ds = LeRobotDataset(args.repo_id, root=args.root)
     hf = ds.hf_dataset.with_format(None)

@@ -168,7 +168,7 @@ def test_validate_features_errors(mv_meta):
     with pytest.raises(ValueError, match="global camera streams .* must have the same image size"):
         LpafPolicy(cfg, dataset_meta=mv_meta)
     with pytest.raises(ValueError, match="not divisible by vision_patch_size=7"):
-        LpafPolicy(make_config(mv_meta, vision_patch_size=7))
+        LpafPolicy(make_config(mv_meta, vision_patch_size=7, vision_stem="patch"))
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -228,6 +228,10 @@ def test_policy_defaults_construct():
     cfg.input_features, cfg.output_features = _dummy_features()
     policy = LpafPolicy(cfg)
     assert policy.roles.reference == "observation.images.laptop" and policy.roles.auxiliary == ()
+    # 84x84 is not a multiple of the default patch 8: the conv stem gives an 11x11 grid and the model runs.
+    assert policy.token_counts == [121]
+    batch = {"observation.images.laptop": torch.rand(2, 3, 84, 84), "observation.state": torch.rand(2, 6)}
+    assert policy.predict_action_chunk(batch).shape == (2, cfg.chunk_size, 6)
 
 
 def test_save_and_load_pretrained_parameters(tmp_path):

@@ -120,10 +120,19 @@ def test_conv_stem_keeps_the_patch_grid(patch):
     from lerobot_lpaf.policy.encoders import ViTEncoder, conv_stem
 
     stem = conv_stem(patch, 64)
-    strides = [m.stride[0] for m in stem if isinstance(m, torch.nn.Conv2d)]
-    assert math.prod(strides) == patch and all(k.kernel_size[0] == 3 for k in stem if isinstance(k, torch.nn.Conv2d))
-    enc = ViTEncoder((96, 96), patch, 64, 1, 4, 2.0, stem="conv")
-    tokens = enc(torch.rand(2, 3, 96, 96))
-    assert tokens.shape == (2, (96 // patch) ** 2, 64) == (2, enc.num_tokens((96, 96)), 64)
+    convs = [m for m in stem if isinstance(m, torch.nn.Conv2d)]
+    assert math.prod(c.stride[0] for c in convs) == patch
+    assert convs[0].kernel_size == convs[0].stride == (4, 4)  # patchify first
+    assert all(c.kernel_size[0] == max(3, c.stride[0]) for c in convs[1:]) and convs[-1].out_channels == 64
+    for depth in (0, 1):  # depth 0 = the default plain CNN
+        enc = ViTEncoder((96, 96), patch, 64, depth, 4, 2.0, stem="conv")
+        tokens = enc(torch.rand(2, 3, 96, 96))
+        assert tokens.shape == (2, (96 // patch) ** 2, 64) == (2, enc.num_tokens((96, 96)), 64)
     with pytest.raises(ValueError, match="vision stem must be one of"):
         ViTEncoder((96, 96), patch, 64, 1, 4, 2.0, stem="resnet")
+
+
+def test_conv_stem_needs_a_patch_divisible_by_4():
+    with pytest.raises(ValueError, match="conv stem needs a patch size divisible by 4, found vision_patch_size=6"):
+        LpafConfig(vision_patch_size=6, device="cpu")
+    assert LpafConfig(vision_patch_size=6, vision_stem="patch", device="cpu").vision_patch_size == 6

@@ -34,7 +34,7 @@ def test_every_policy_gets_the_same_number_of_gradient_steps(budget):
             assert order.index(r.init) < order.index(r.name)
             if r.init_step is not None:
                 assert r.init_step % b.save_freq == 0 and r.init_step <= by_name[r.init].steps
-    assert set(evaluate) >= {"reference", "mixing", "affine", "lpaf_mlp", "lpaf_mixer"}
+    assert set(evaluate) >= {"reference", "mixing", "wrist_only", "affine", "lpaf_mlp", "lpaf_mixer"}
 
 
 def test_misaligned_stage1_checkpoint_is_rejected():
@@ -53,7 +53,7 @@ def test_smoke_budget_end_to_end_and_idempotent(tmp_path):
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=900)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
 
-    labels = ["reference", "mixing", "affine", "lpaf_mlp", "lpaf_mixer"]
+    labels = ["reference", "mixing", "wrist_only", "affine", "lpaf_mlp", "lpaf_mixer"]
     summary = json.loads((out / "summary.json").read_text())
     assert list(summary["policies"]) == labels
     timings = summary["timings_s"]
@@ -73,11 +73,29 @@ def test_smoke_budget_end_to_end_and_idempotent(tmp_path):
     assert (out / "sweep" / "success_vs_azimuth.png").stat().st_size > 0
     report = (out / "results.md").read_text()
     assert "### Success rate (pooled episodes" in report and "| lpaf_mixer |" in report
+    # The wrist-only policy never sees the global camera: its offline error is the same at every azimuth.
+    wrist = offline["results"]["wrist_only"]
+    assert len({round(r["mean"], 6) for r in wrist.values()}) == 1
+    # Heatmaps of both fusion policies on a held-out frame, at the sweep's +-90 views.
+    for label in ("lpaf_mlp", "lpaf_mixer"):
+        heat = json.loads((out / "heatmap" / label / "heatmap.json").read_text())
+        assert heat["frames"][0]["frame"] == 0
+        assert set(heat["frames"][0]["streams"]) == {"observation.images.global_m90", "observation.images.global_p90"}
 
-    # Re-running does no work twice: no new training, recording or sweep rollouts.
+    # Re-running does no work twice: no new training, recording or sweep rollouts. It publishes the results.
     logs_before = {p.name: p.stat().st_size for p in (out / "logs").iterdir()}
-    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
+    readme = tmp_path / "README.md"
+    readme.write_text("# title\n<!-- RESULTS:START -->\nold\n<!-- RESULTS:END -->\ntail\n")
+    publish = [f"--publish={tmp_path / 'results'}", f"--readme={readme}"]
+    proc = subprocess.run(cmd + publish, capture_output=True, text=True, env=env, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
+    text = readme.read_text()
+    assert "old" not in text and text.startswith("# title\n") and text.endswith("tail\n")
+    assert "| lpaf_mlp |" in text and "](results/success_vs_azimuth.png)" in text
+    for name in ("summary.json", "results.csv", "success_vs_azimuth.png", "heatmap_lpaf_mlp_frame_000000.png"):
+        assert (tmp_path / "results" / name).stat().st_size > 0
+        if name.endswith(".png"):
+            assert f"](results/{name})" in text
     assert "lerobot-train" not in proc.stdout and "lpaf-record" not in proc.stdout
     assert "lpaf-sweep" not in proc.stdout and "lpaf-offline-error" not in proc.stdout
     train_logs = {n: s for n, s in logs_before.items() if n.startswith(("train_", "record_"))}

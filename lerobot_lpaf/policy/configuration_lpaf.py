@@ -38,7 +38,7 @@ def _check_choice(name: str, value: str, allowed: tuple[str, ...]) -> None:
 @PreTrainedConfig.register_subclass("lpaf")
 @dataclass
 class LpafConfig(PreTrainedConfig):
-    """Configuration of the LPAF policy: a small ViT encoder, a lightweight fusion module over the visual
+    """Configuration of the LPAF policy: a small CNN/ViT encoder, a lightweight fusion module over the visual
     tokens, a hashed-word language embedding and an ACT-style action-chunk decoder.
 
     Every field is documented by the comment above it; ``lerobot-train --policy.type=lpaf --help`` shows them.
@@ -66,18 +66,18 @@ class LpafConfig(PreTrainedConfig):
     # `patch` (one patch-size convolution, the classic ViT). The default conv stem with vision_depth=0 is a small
     # CNN; a patchify ViT from scratch does not learn to localise here (examples/probe_button_localisation.py).
     vision_stem: str = "conv"
-    # Token width of the built-in ViT.
+    # Token width of the built-in encoder.
     vision_width: int = 128
     # Pre-norm transformer blocks after the stem (0: a plain CNN encoder, the default: fastest to train on a CPU).
     vision_depth: int = 0
-    # Attention heads of the built-in ViT (must divide vision_width).
+    # Attention heads of the encoder's transformer blocks (must divide vision_width).
     vision_heads: int = 4
-    # Hidden size of the ViT blocks' MLP, as a multiple of vision_width.
+    # Hidden size of the encoder blocks' MLP, as a multiple of vision_width.
     vision_mlp_ratio: float = 2.0
-    # Pretrained timm encoder instead of the built-in ViT: a timm model name (weights from timm's cache), an
+    # Pretrained timm encoder instead of the built-in one: a timm model name (weights from timm's cache), an
     # hf-hub:org/name id, a local timm directory (config.json + weights) or a local weights file
     # (.safetensors/.pth/.bin; then set vision_timm_model). Needs the extra `pip install
-    # 'lerobot_policy_lpaf[pretrained]'` (timm). None: the built-in ViT, trained from scratch.
+    # 'lerobot_policy_lpaf[pretrained]'` (timm). None: the built-in encoder, trained from scratch.
     vision_pretrained: str | None = None
     # timm architecture name when vision_pretrained is a local weights file (e.g. vit_tiny_patch16_224).
     vision_timm_model: str | None = None
@@ -162,6 +162,12 @@ class LpafConfig(PreTrainedConfig):
         _check_choice("training_stage", self.training_stage, TRAINING_STAGES)
         _check_choice("curriculum", self.curriculum, CURRICULA)
         _check_choice("vision_stem", self.vision_stem, VISION_STEMS)
+        if self.vision_stem == "conv" and self.vision_pretrained is None and self.vision_patch_size % 4:
+            raise ValueError(
+                "the conv stem (vision_stem='conv') starts with a 4x4 patchify convolution: the conv stem needs a "
+                f"patch size divisible by 4, found vision_patch_size={self.vision_patch_size} (or use "
+                "vision_stem='patch')."
+            )
         if self.n_obs_steps != 1:
             raise ValueError(f"`n_obs_steps` must be 1 (no observation history), found {self.n_obs_steps}.")
         if not 1 <= self.n_action_steps <= self.chunk_size:
@@ -235,7 +241,7 @@ class LpafConfig(PreTrainedConfig):
             raise ValueError(
                 f"All global camera streams (reference + auxiliary) must have the same image size, found {shapes}."
             )
-        if self.vision_pretrained is None:
+        if self.vision_pretrained is None and self.vision_stem == "patch":
             for key, ft in images.items():
                 _, h, w = ft.shape
                 if h % self.vision_patch_size or w % self.vision_patch_size:

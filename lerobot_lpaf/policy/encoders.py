@@ -83,8 +83,8 @@ class ViTEncoder(nn.Module):
     """Small ViT producing one token per image patch.
 
     Args:
-        image_size: (H, W) of the images the position embedding is made for; other sizes divisible by the
-            patch size are accepted (the position embedding is interpolated).
+        image_size: (H, W) of the images the position embedding is made for; other sizes are accepted (the
+            position embedding is interpolated to their token grid).
         patch_size: Square patch size (the total stride of the stem).
         width, depth, heads, mlp_ratio: Transformer sizes.
         stem: ``patch`` (one patch_size x patch_size convolution, the classic ViT) or ``conv`` (a small
@@ -93,14 +93,13 @@ class ViTEncoder(nn.Module):
             embedding, the default: it learns to localise objects from scratch far faster than a ViT.
 
     Input (B, 3, H, W) float images (normalised by the processor); output (B, N, width) with
-    N = (H / patch) * (W / patch).
+    N = (H / patch) * (W / patch) (rounded up by the conv stem's padding when H or W is not a multiple).
     """
 
     def __init__(self, image_size: tuple[int, int], patch_size: int, width: int, depth: int, heads: int,
                  mlp_ratio: float, stem: str = "patch"):
         super().__init__()
         self.patch_size = patch_size
-        self.grid = (image_size[0] // patch_size, image_size[1] // patch_size)
         self.out_dim = width
         if stem == "patch":
             self.patch_embed = nn.Conv2d(3, width, kernel_size=patch_size, stride=patch_size)
@@ -108,6 +107,8 @@ class ViTEncoder(nn.Module):
             self.patch_embed = conv_stem(patch_size, width)
         else:
             raise ValueError(f"vision stem must be one of ['patch', 'conv'], found {stem!r}")
+        self._image_size = tuple(image_size)
+        self.grid = self._token_grid(self._image_size)
         self.pos_embed = nn.Parameter(torch.randn(1, self.grid[0] * self.grid[1], width) * 0.02)
         self.blocks = nn.ModuleList([ViTBlock(width, heads, mlp_ratio) for _ in range(depth)])
         self.norm = nn.LayerNorm(width)
@@ -119,8 +120,16 @@ class ViTEncoder(nn.Module):
         pos = F.interpolate(pos, size=grid, mode="bilinear", align_corners=False)
         return pos.permute(0, 2, 3, 1).reshape(1, grid[0] * grid[1], -1)
 
+    @torch.no_grad()
+    def _token_grid(self, image_size: tuple[int, int]) -> tuple[int, int]:
+        """(gh, gw) token grid the stem gives for an image size (the conv stem also takes sizes that are not a
+        multiple of the patch size, e.g. 84x84 -> 11x11 at patch 8)."""
+        out = self.patch_embed(torch.zeros(1, 3, *image_size))
+        return (out.shape[2], out.shape[3])
+
     def num_tokens(self, image_size: tuple[int, int]) -> int:
-        return (image_size[0] // self.patch_size) * (image_size[1] // self.patch_size)
+        gh, gw = self.grid if tuple(image_size) == self._image_size else self._token_grid(image_size)
+        return gh * gw
 
     def forward(self, images: Tensor) -> Tensor:  # (B, 3, H, W) -> (B, N, D)
         x = self.patch_embed(images)  # (B, D, gh, gw)

@@ -405,8 +405,9 @@ class LpafPolicy(PreTrainedPolicy):
             curriculum=self.config.curriculum,
             curriculum_groups=[list(g) for g in self.curriculum.groups],
             roles=self.roles,
-            vision=self.config.vision_pretrained or f"ViT from scratch (patch {self.config.vision_patch_size}, "
-            f"width {self.config.vision_width}, depth {self.config.vision_depth})",
+            vision=self.config.vision_pretrained or f"{self.config.vision_stem}-stem encoder from scratch (patch "
+            f"{self.config.vision_patch_size}, width {self.config.vision_width}, {self.config.vision_depth} "
+            "transformer blocks)",
         )
         card = ModelCard.from_template(card_data, template_str=MODEL_CARD_TEMPLATE, **context)
         card.validate()

@@ -10,8 +10,9 @@ stopped; a training run that was cut off resumes from its last checkpoint with `
 2. ``train``   : every policy through the real ``lerobot-train`` with the stage configs in ``configs/<task>/``
                  (same encoder and the same total number of gradient steps for every policy);
 3. ``offline`` : the paired-view offline action error per azimuth (``lpaf-offline-error``);
-4. ``sweep``   : closed-loop success per azimuth with lerobot-eval's rollout code (``lpaf-sweep``);
-5. ``report``  : ``summary.json`` and ``results.md`` (tables, ablations) from the outputs above.
+4. ``heatmap`` : latent-similarity heatmaps of the fusion policies on a held-out frame (``lpaf-heatmap``);
+5. ``sweep``   : closed-loop success per azimuth with lerobot-eval's rollout code (``lpaf-sweep``);
+6. ``report``  : ``summary.json`` and ``results.md`` (tables, ablations) from the outputs above.
 
 Policies (main comparison):
   reference   stage 1 only, trained for the whole budget (the paper's baseline)
@@ -244,6 +245,27 @@ def sweep(task: str, b: Budget, paths: dict[str, Path], out: Path, seed: int, ti
     timer("sweep", time.perf_counter() - t0)
 
 
+HEATMAP_POLICIES = ("lpaf_mlp", "lpaf_mixer")
+HEATMAP_AZIMUTHS = (-90, -40, 40, 90)  # two held-out viewpoints between the training views, two training views
+
+
+def heatmaps(b: Budget, paths: dict[str, Path], probe: Path, out: Path, timer: Timer) -> None:
+    """Latent-similarity heatmaps (paper Fig. 3) of the fusion policies on the first frame of a held-out probe
+    episode, for the azimuths of ``HEATMAP_AZIMUTHS`` the probe dataset has."""
+    from lerobot_lpaf.tools.record import aux_stream_key
+
+    keys = [aux_stream_key(a).rsplit(".", 1)[-1] for a in HEATMAP_AZIMUTHS if a in sweep_azimuths(b)]
+    t0 = time.perf_counter()
+    for label in HEATMAP_POLICIES:
+        dest = out / "heatmap" / label
+        if label not in paths or (dest / "heatmap.json").exists():
+            continue
+        run_cmd([bin_script("lpaf-heatmap"), f"--policy.path={paths[label]}", f"--dataset.root={probe}",
+                 "--dataset.repo_id=local/probe", "--frames=0", f"--aux-keys={','.join(keys)}",
+                 f"--output-dir={dest}"], out / "logs" / f"heatmap_{label}.log")
+    timer("heatmap", time.perf_counter() - t0)
+
+
 TRAINING_AZIMUTHS = (-90, -45, 0, 45, 90)
 
 
@@ -321,6 +343,9 @@ def publish(out: Path, dest: Path, readme: Path | None) -> None:
     for src in (out / "summary.json", out / "results.md", out / "sweep" / "results.csv",
                 out / "sweep" / "success_vs_azimuth.png", out / "offline" / "offline_error.png"):
         shutil.copy2(src, dest / src.name)
+    figures = sorted((out / "heatmap").glob("*/heatmap_frame_*.png"))
+    for src in figures:  # lpaf_mlp/heatmap_frame_000000.png -> heatmap_lpaf_mlp_frame_000000.png
+        shutil.copy2(src, dest / f"heatmap_{src.parent.name}_{src.name.removeprefix('heatmap_')}")
     if readme is None:
         return
     text = readme.read_text()
@@ -329,12 +354,17 @@ def publish(out: Path, dest: Path, readme: Path | None) -> None:
         raise ValueError(f"{readme} has no {startm} ... {endm} block to replace")
     rel = dest.resolve().relative_to(readme.resolve().parent)
     body = (out / "results.md").read_text().replace("## ", "### ", 1)
+    heat = "".join(f"![latent similarity, {f.parent.name}]({rel}/heatmap_{f.parent.name}_"
+                   f"{f.name.removeprefix('heatmap_')})\n" for f in figures)
+    if heat:
+        heat = ("\nLatent similarity between the reference view's tokens and each auxiliary view's tokens, without "
+                "and with the fusion (held-out frame; `lpaf-heatmap`):\n\n" + heat)
     block = (f"{startm}\n{body}\n![success vs azimuth]({rel}/success_vs_azimuth.png)\n"
-             f"![paired-view offline error]({rel}/offline_error.png)\n{endm}")
+             f"![paired-view offline error]({rel}/offline_error.png)\n{heat}{endm}")
     atomic_write_text(readme, text[: text.index(startm)] + block + text[text.index(endm) + len(endm):])
 
 
-PARTS = ("record", "train", "offline", "sweep", "report")
+PARTS = ("record", "train", "offline", "heatmap", "sweep", "report")
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -373,6 +403,8 @@ def main(argv: list[str] | None = None) -> None:
     paths = policy_paths(out, evaluate)
     if "offline" in parts:
         offline(paths, probe, out, timer)
+    if "heatmap" in parts:
+        heatmaps(b, paths, probe, out, timer)
     if "sweep" in parts:
         sweep(args.task, b, paths, out, args.seed, timer)
     if "report" in parts:
