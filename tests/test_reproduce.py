@@ -100,3 +100,30 @@ def test_smoke_budget_end_to_end_and_idempotent(tmp_path):
     assert "lpaf-sweep" not in proc.stdout and "lpaf-offline-error" not in proc.stdout
     train_logs = {n: s for n, s in logs_before.items() if n.startswith(("train_", "record_"))}
     assert train_logs and all((out / "logs" / n).stat().st_size == s for n, s in train_logs.items())
+
+
+def test_ablation_subsets_plan_only_what_is_asked():
+    b = BUDGETS["full"]
+    _, main = plan_runs(b, ablations=set())
+    _, some = plan_runs(b, ablations={"mse", "frozen"})
+    assert set(some) - set(main) == {"lpaf_mlp_mse", "lpaf_mlp_frozen"}
+    _, every = plan_runs(b, ablations=True)
+    assert {"lpaf_mlp_onepass", "reference_nowrist", "lpaf_mlp_nowrist"} <= set(every)
+    with pytest.raises(ValueError, match=r"unknown ablations \['wrist'\]"):
+        plan_runs(b, ablations={"wrist"})
+
+
+def test_ablation_table_pools_each_variant_over_azimuths():
+    from lerobot_lpaf.tools.reproduce import ablation_tables
+
+    def entry(label, az, k):
+        return {"label": label, "azimuth_deg": az, "n_success": k, "n_episodes": 10}
+
+    sweep = {"entries": [entry("lpaf_mlp", 0, 9), entry("lpaf_mlp", 90, 3), entry("lpaf_mlp_mse", 0, 8),
+                         entry("lpaf_mlp_mse", 90, 1), entry("reference", 0, 10)]}
+    md = ablation_tables(sweep, ["reference", "lpaf_mlp", "lpaf_mlp_mse"])
+    rows = [r for r in md if r.startswith("| alignment loss")]
+    assert rows[0].startswith("| alignment loss | cos (lpaf_mlp) | 60.0% [") and "(12/20) | 30.0% [" in rows[0]
+    assert rows[1].startswith("| alignment loss | mse | 45.0% [") and rows[1].endswith("(1/10) |")
+    assert not any(r.startswith("| wrist camera") for r in md)  # no variant without the wrist was run
+    assert ablation_tables(sweep, ["reference", "lpaf_mlp"]) == []

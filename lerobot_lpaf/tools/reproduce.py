@@ -82,8 +82,17 @@ class Run:
     overrides: dict[str, str] = field(default_factory=dict)
 
 
-def plan_runs(b: Budget, ablations: bool) -> tuple[list[Run], dict[str, str]]:
-    """The training runs in dependency order, and {policy label: final run name} for evaluation."""
+ABLATIONS = ("mse", "onepass", "frozen", "nowrist")
+
+
+def plan_runs(b: Budget, ablations: bool | set[str] | frozenset[str]) -> tuple[list[Run], dict[str, str]]:
+    """The training runs in dependency order, and {policy label: final run name} for evaluation.
+
+    ``ablations``: True for all of ``ABLATIONS``, or the subset to plan."""
+    chosen = set(ABLATIONS) if ablations is True else set(ablations or ())
+    unknown = chosen - set(ABLATIONS)
+    if unknown:
+        raise ValueError(f"unknown ablations {sorted(unknown)}, expected a subset of {list(ABLATIONS)}")
     s1 = max(1, round(b.steps * b.stage_split[0]))
     s2 = max(1, round(b.steps * b.stage_split[1]))
     s3 = max(1, b.steps - s1 - s2)
@@ -112,12 +121,15 @@ def plan_runs(b: Budget, ablations: bool) -> tuple[list[Run], dict[str, str]]:
     chain("affine", "affine")
     chain("lpaf_mlp", "mlp")
     chain("lpaf_mixer", "mixer")
-    if ablations:
+    if "mse" in chosen:
         chain("lpaf_mlp_mse", "mlp", {"policy.alignment_loss": "mse"}, {"policy.alignment_loss": "mse"})
+    if "onepass" in chosen:
         chain("lpaf_mlp_onepass", "mlp", {"policy.curriculum": "one_pass"}, {"policy.curriculum": "one_pass"})
+    if "frozen" in chosen:
         runs.append(Run("lpaf_mlp_frozen_s3", "stage3_joint", s3, init="lpaf_mlp_s2",
                         overrides={"policy.freeze_policy": "true"}))
         evaluate["lpaf_mlp_frozen"] = "lpaf_mlp_frozen_s3"
+    if "nowrist" in chosen:
         nowrist = {"policy.wrist_image_keys": "[]"}
         runs.append(Run("reference_nowrist", "stage1_action", b.steps, overrides=nowrist))
         evaluate["reference_nowrist"] = "reference_nowrist"
@@ -147,15 +159,26 @@ def run_cmd(cmd: list[str], log: Path) -> None:
 
 
 class Timer:
-    """Wall time per part, kept in ``timings.json`` across re-runs."""
+    """Wall time per part, kept in ``timings.json`` across re-runs.
+
+    Each write re-reads the file and merges this process's parts into it, so that two invocations on one
+    output folder (e.g. ``--ablations --parts train`` while the main sweep runs) keep each other's entries.
+    """
 
     def __init__(self, path: Path) -> None:
         self.path = path
-        self.data = json.loads(path.read_text()) if path.exists() else {}
+        self.own: dict[str, float] = {}
+
+    @property
+    def data(self) -> dict[str, float]:
+        return json.loads(self.path.read_text()) if self.path.exists() else {}
 
     def __call__(self, part: str, seconds: float) -> None:
-        self.data[part] = round(self.data.get(part, 0.0) + seconds, 1)
-        atomic_write_json(self.path, self.data)
+        data = self.data
+        if part not in self.own:  # a part timed by an earlier run of the command accumulates
+            self.own[part] = data.get(part, 0.0)
+        self.own[part] = round(self.own[part] + seconds, 1)
+        atomic_write_json(self.path, {**data, **self.own})
         print(f"[{part}] {seconds:.0f}s", flush=True)
 
 
@@ -314,7 +337,34 @@ def summary_tables(sweep_res: dict, offline_res: dict, labels: list[str]) -> lis
     return md
 
 
-def report(task: str, budget: str, out: Path, evaluate: dict[str, str], seed: int) -> Path:
+# The paper's ablations (Tables 3-5 and the wrist study): variant name -> policy label, the first row the baseline.
+ABLATION_TABLES = {
+    "alignment loss": {"cos (lpaf_mlp)": "lpaf_mlp", "mse": "lpaf_mlp_mse"},
+    "auxiliary views in stage 2": {"progressive (lpaf_mlp)": "lpaf_mlp", "one pass": "lpaf_mlp_onepass"},
+    "policy in stage 3": {"trainable (lpaf_mlp)": "lpaf_mlp", "frozen": "lpaf_mlp_frozen"},
+    "wrist camera": {"with (lpaf_mlp)": "lpaf_mlp", "without (lpaf_mlp)": "lpaf_mlp_nowrist",
+                     "with (reference)": "reference", "without (reference)": "reference_nowrist"},
+}
+
+
+def ablation_tables(sweep_res: dict, labels: list[str]) -> list[str]:
+    """The paper-style ablation table: mean success over all azimuths (and the (60,90] bin) per variant."""
+    rows = []
+    for study, variants in ABLATION_TABLES.items():
+        present = {name: lab for name, lab in variants.items() if lab in labels}
+        baselines = {"reference", "lpaf_mlp"}  # policies of the main comparison
+        if not set(present.values()) - baselines:  # none of this study's ablation runs was evaluated
+            continue
+        for name, lab in present.items():
+            own = [e for e in sweep_res["entries"] if e["label"] == lab]
+            rows.append(f"| {study} | {name} | {_rate(own)} | {_rate([e for e in own if abs(e['azimuth_deg']) > 60])} |")
+    if not rows:
+        return []
+    return ["", "### Ablations (mean success over all azimuths, pooled episodes, 95% Wilson interval)", "",
+            "| study | variant | mean over all | (60,90] |", "|---|---|---|---|", *rows]
+
+
+def report(task: str, budget: str, out: Path, evaluate: dict[str, str], seed: int, ablations: str = "") -> Path:
     """summary.json + results.md from the sweep and offline outputs (no number that they did not produce)."""
     sweep_res = json.loads((out / "sweep" / "results.json").read_text())
     offline_res = json.loads((out / "offline" / "offline_error.json").read_text())
@@ -323,13 +373,15 @@ def report(task: str, budget: str, out: Path, evaluate: dict[str, str], seed: in
                             cwd=CONFIGS_DIR.parent).stdout.strip() or "unknown"
     b = BUDGETS[budget]
     summary = {"task": task, "budget": budget, "budget_settings": asdict(b), "seed": seed,
-               "commit": commit, "command": f"lpaf-reproduce --task {task} --budget {budget} --seed {seed}",
+               "commit": commit, "command": f"lpaf-reproduce --task {task} --budget {budget} --seed {seed}"
+               + (f" --ablations {ablations}" if ablations else ""),
                "policies": evaluate, "sweep": sweep_res, "offline": offline_res, "timings_s": timings}
     atomic_write_json(out / "summary.json", summary)
     md = [f"## {task}, budget `{budget}` (seed {seed}, commit {commit})", "",
           f"Command: `{summary['command']}`. {b.episodes} training episodes, {b.steps} gradient steps of batch "
           f"{b.batch_size} per policy, {b.sweep_episodes} episodes per viewpoint (seeds {seed + 200_000}+).", ""]
     md += summary_tables(sweep_res, offline_res, list(evaluate))
+    md += ablation_tables(sweep_res, list(evaluate))
     md += ["", "### Wall time (s)", "", "| part | seconds |", "|---|---|"]
     md += [f"| {k} | {v} |" for k, v in timings.items()]
     atomic_write_text(out / "results.md", "\n".join(md) + "\n")
@@ -375,7 +427,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                    help="smoke: minutes, for CI; small: about 45 minutes on 2 CPU cores; full: the README numbers")
     p.add_argument("--output-dir", default=None, help="everything goes here (default runs/<task>_<budget>)")
     p.add_argument("--seed", type=int, default=0, help="seed for recording, training and the sweep's episodes")
-    p.add_argument("--ablations", action="store_true", help="also train and evaluate the paper's ablations")
+    p.add_argument("--ablations", nargs="?", const=",".join(ABLATIONS), default="",
+                   help=f"also train and evaluate the paper's ablations: all of them, or a comma list of "
+                   f"{','.join(ABLATIONS)} (mse: mse alignment loss; onepass: all auxiliary views at once; frozen: "
+                   "stage 3 with the policy frozen; nowrist: reference and lpaf_mlp without the wrist camera)")
     p.add_argument("--parts", default=",".join(PARTS), help=f"comma-separated subset of {','.join(PARTS)}")
     p.add_argument("--publish", default=None,
                    help="after the report, copy result data and plots to this folder (e.g. examples/results/X)")
@@ -394,7 +449,10 @@ def main(argv: list[str] | None = None) -> None:
     out = Path(args.output_dir or f"runs/{args.task}_{args.budget}")
     out.mkdir(parents=True, exist_ok=True)
     timer = Timer(out / "timings.json")
-    runs, evaluate = plan_runs(b, args.ablations)
+    try:
+        runs, evaluate = plan_runs(b, {x for x in args.ablations.split(",") if x})
+    except ValueError as err:
+        raise SystemExit(f"--ablations: {err}") from err
     data, probe = out / "data" / "train", out / "data" / "probe"
     if "record" in parts:
         data, probe = record(args.task, b, out, args.seed, timer)
@@ -408,7 +466,7 @@ def main(argv: list[str] | None = None) -> None:
     if "sweep" in parts:
         sweep(args.task, b, paths, out, args.seed, timer)
     if "report" in parts:
-        print(f"wrote {report(args.task, args.budget, out, evaluate, args.seed)}")
+        print(f"wrote {report(args.task, args.budget, out, evaluate, args.seed, args.ablations)}")
     if args.publish:
         publish(out, Path(args.publish), Path(args.readme) if args.readme else None)
         print(f"published to {args.publish}" + (f" and {args.readme}" if args.readme else ""))
