@@ -14,7 +14,7 @@ from lerobot_lpaf.policy.modeling_lpaf import alignment_loss
 from lerobot_lpaf.policy.processor_lpaf import hash_words
 
 
-@pytest.mark.parametrize("fusion_type", ["mlp", "mixer", "affine", "none"])
+@pytest.mark.parametrize("fusion_type", ["mlp", "mixer", "attention", "affine", "none"])
 def test_fusion_starts_as_identity(fusion_type):
     cfg = LpafConfig(fusion_type=fusion_type, fusion_hidden_dim=8, fusion_token_hidden_dim=8, device="cpu")
     fusion = make_fusion(cfg, num_tokens=6, dim=16)
@@ -82,7 +82,7 @@ def test_hash_tokenizer_is_stable_and_masked():
 @pytest.mark.parametrize(
     "field,value,allowed",
     [
-        ("fusion_type", "attention", "mlp"),
+        ("fusion_type", "transformer", "mlp"),
         ("alignment_loss", "l1", "cos"),
         ("training_stage", "stage2", "action"),
         ("curriculum", "random", "progressive"),
@@ -136,3 +136,22 @@ def test_conv_stem_needs_a_patch_divisible_by_4():
     with pytest.raises(ValueError, match="conv stem needs a patch size divisible by 4, found vision_patch_size=6"):
         LpafConfig(vision_patch_size=6, device="cpu")
     assert LpafConfig(vision_patch_size=6, vision_stem="patch", device="cpu").vision_patch_size == 6
+
+
+def test_attention_fusion_routes_content_between_positions():
+    """Unlike the per-token MLP, the attention fusion's output at one patch depends on the input at other patches,
+    and how much it fetches from each depends on the input (not a fixed map like the mixer's)."""
+    from lerobot_lpaf.policy.fusion import AttentionFusion
+
+    torch.manual_seed(0)
+    attention, mlp = AttentionFusion(num_tokens=4, dim=8, hidden_dim=16, heads=2), MLPFusion(8, 16)
+    for fusion in (attention, mlp):  # leave the identity: random output layers
+        out_layer = fusion.out if fusion is attention else fusion.fc2
+        torch.nn.init.normal_(out_layer.weight)
+    x = torch.randn(1, 4, 8)
+    moved = x.clone()
+    moved[:, 3] += torch.randn(8)  # change only the last patch
+    assert not torch.allclose(attention(x)[:, 0], attention(moved)[:, 0])
+    assert torch.allclose(mlp(x)[:, 0], mlp(moved)[:, 0])
+    with pytest.raises(ValueError, match="built for 4 tokens, got 3"):
+        attention(x[:, :3])

@@ -53,7 +53,7 @@ def test_smoke_budget_end_to_end_and_idempotent(tmp_path):
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=900)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
 
-    labels = ["reference", "mixing", "wrist_only", "affine", "lpaf_mlp", "lpaf_mixer"]
+    labels = ["reference", "mixing", "wrist_only", "affine", "lpaf_mlp", "lpaf_mixer", "lpaf_attn"]
     summary = json.loads((out / "summary.json").read_text())
     assert list(summary["policies"]) == labels
     timings = summary["timings_s"]

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from lerobot.configs import FeatureType, NormalizationMode, PreTrainedConfig
 from lerobot.optim import AdamWConfig
 
-FUSION_TYPES = ("mlp", "mixer", "affine", "none")
+FUSION_TYPES = ("mlp", "mixer", "affine", "none", "attention")  # append only: the index is saved in checkpoints
 ALIGNMENT_LOSSES = ("cos", "mse")
 TRAINING_STAGES = ("action", "fusion", "joint")
 CURRICULA = ("progressive", "one_pass")
@@ -103,9 +103,10 @@ class LpafConfig(PreTrainedConfig):
 
     # Fusion over the concatenated global + wrist encoder tokens, all starting as the identity: mlp (the
     # paper: LLaVA-style per-token 2-layer MLP), mixer (MLP-Mixer block: token- and channel-mixing, can move
-    # information between patch positions), affine (per-channel scale+shift, FTM baseline), none.
+    # information between patch positions with one fixed map), attention (ours: input-dependent token routing,
+    # queries with a learned per-position offset), affine (per-channel scale+shift, FTM baseline), none.
     fusion_type: str = "mlp"
-    # Hidden size of the mlp fusion and of the mixer's channel-mixing MLP.
+    # Hidden size of the mlp fusion, of the mixer's channel-mixing MLP and of the attention fusion's q/k/v.
     fusion_hidden_dim: int = 64
     # Hidden size of the mixer's token-mixing MLP.
     fusion_token_hidden_dim: int = 64

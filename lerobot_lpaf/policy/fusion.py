@@ -7,6 +7,8 @@ stage-1 policy behaves the same with or without it.
 - ``mixer`` (:class:`MixerFusion`, ours): one MLP-Mixer block (token-mixing MLP across the N tokens, then a
   channel-mixing MLP), residual, zero-initialised outputs. Unlike a per-token MLP it can move information
   between patch positions, which a change of viewpoint does.
+- ``attention`` (:class:`AttentionFusion`, ours): input-dependent token routing, a self-attention whose queries
+  carry a learned per-position offset, residual, zero-initialised output.
 - ``affine`` (:class:`AffineFusion`, FTM baseline): per-channel scale and shift, initialised to 1 and 0.
 - ``none`` (:class:`nn.Identity`): no fusion.
 """
@@ -16,6 +18,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import torch
+import torch.nn.functional as F  # noqa: N812
 from torch import Tensor, nn
 
 if TYPE_CHECKING:
@@ -69,6 +72,49 @@ class MixerFusion(nn.Module):
         return self.channel(tokens + mixed)
 
 
+class AttentionFusion(nn.Module):
+    """Input-dependent token routing: x + W_o Attention(q = LN(x) W_q + P, k = LN(x) W_k, v = LN(x) W_v).
+
+    Each output position ``i`` has a learned query offset ``P_i``, so it can fetch the content that a change of
+    viewpoint moved to another patch; unlike the mixer's fixed token-mixing map, where it looks depends on the
+    input. W_o starts at zero (identity at init).
+
+    Args:
+        num_tokens: N, the (fixed) number of tokens (one learned query offset each).
+        dim: D, the token width.
+        hidden_dim: Width of the queries, keys and values.
+        heads: Attention heads (must divide hidden_dim).
+    """
+
+    def __init__(self, num_tokens: int, dim: int, hidden_dim: int, heads: int = 4):
+        super().__init__()
+        if hidden_dim % heads:
+            raise ValueError(f"attention fusion width {hidden_dim} must be divisible by its {heads} heads")
+        self.num_tokens, self.heads = num_tokens, heads
+        self.norm = nn.LayerNorm(dim)
+        self.qkv = nn.Linear(dim, 3 * hidden_dim)
+        self.query_pos = nn.Parameter(torch.randn(1, num_tokens, hidden_dim) * 0.02)
+        self.out = nn.Linear(hidden_dim, dim)
+        nn.init.zeros_(self.out.weight)
+        nn.init.zeros_(self.out.bias)
+
+    def forward(self, tokens: Tensor) -> Tensor:  # (B, N, D) -> (B, N, D)
+        b, n, _ = tokens.shape
+        if n != self.num_tokens:
+            raise ValueError(
+                f"attention fusion was built for {self.num_tokens} tokens, got {n} "
+                "(the image sizes or cameras differ from the ones the policy was built with)."
+            )
+        q, k, v = self.qkv(self.norm(tokens)).chunk(3, dim=-1)  # 3 x (B, N, H)
+        q = q + self.query_pos
+
+        def split(t: Tensor) -> Tensor:  # (B, N, H) -> (B, heads, N, H / heads)
+            return t.view(b, n, self.heads, -1).transpose(1, 2)
+
+        routed = F.scaled_dot_product_attention(split(q), split(k), split(v))  # (B, heads, N, H / heads)
+        return tokens + self.out(routed.transpose(1, 2).reshape(b, n, -1))
+
+
 class AffineFusion(nn.Module):
     """Per-channel scale and shift: x * scale + shift, scale = 1 and shift = 0 at init (2 x D params)."""
 
@@ -87,8 +133,10 @@ def make_fusion(config: LpafConfig, num_tokens: int, dim: int) -> nn.Module:
         return MLPFusion(dim, config.fusion_hidden_dim)
     if config.fusion_type == "mixer":
         return MixerFusion(num_tokens, dim, config.fusion_token_hidden_dim, config.fusion_hidden_dim)
+    if config.fusion_type == "attention":
+        return AttentionFusion(num_tokens, dim, config.fusion_hidden_dim)
     if config.fusion_type == "affine":
         return AffineFusion(dim)
     if config.fusion_type == "none":
         return nn.Identity()
-    raise ValueError(f"fusion_type must be one of mlp, mixer, affine, none; found {config.fusion_type!r}.")
+    raise ValueError(f"fusion_type must be one of mlp, mixer, attention, affine, none; found {config.fusion_type!r}.")

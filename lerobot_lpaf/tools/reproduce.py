@@ -21,6 +21,7 @@ Policies (main comparison):
   affine      FTM-style per-channel affine fusion, stages 2+3 on the reference run's stage-1 checkpoint
   lpaf_mlp    the paper's per-token MLP fusion, stages 1-3
   lpaf_mixer  ours: token+channel-mixing MLP fusion, stages 1-3
+  lpaf_attn   ours: attention fusion (input-dependent token routing), stages 1-3
 Ablations (``--ablations``): mse alignment, one-pass view curriculum, stage 3 with the policy frozen, and
 without the wrist camera (reference and lpaf_mlp).
 
@@ -134,6 +135,8 @@ def plan_runs(b: Budget, ablations: bool | set[str] | frozenset[str]) -> tuple[l
         runs.append(Run("reference_nowrist", "stage1_action", b.steps, overrides=nowrist))
         evaluate["reference_nowrist"] = "reference_nowrist"
         chain("lpaf_mlp_nowrist", "mlp", nowrist, nowrist, stage1="reference_nowrist")
+    # Ours, planned last: input-dependent token routing (what a per-token or fixed-mixing map lacks).
+    chain("lpaf_attn", "attention")
     return runs, evaluate
 
 
