@@ -21,7 +21,7 @@ from lerobot.utils.constants import ACTION, OBS_LANGUAGE_ATTENTION_MASK, OBS_LAN
 
 from lerobot_lpaf.policy import LpafConfig, LpafPolicy
 
-FUSIONS = ("none", "mlp", "mixer", "affine")
+FUSIONS = ("none", "mlp", "mixer", "attention", "affine")
 
 
 def build(fusion: str, size: int) -> LpafPolicy:
