@@ -14,20 +14,13 @@ import statistics
 import time
 
 import torch
+from probe_button_localisation import ENCODERS  # the sibling script: the same encoder variants as the probe
 from torch import nn
 
-from lerobot_lpaf.policy.encoders import ViTEncoder
-
-
-def three_stride2_convs(width: int = 128) -> nn.Module:
-    return nn.Sequential(nn.Conv2d(3, 32, 3, 2, 1), nn.GELU(), nn.Conv2d(32, 64, 3, 2, 1), nn.GELU(),
-                         nn.Conv2d(64, width, 3, 2, 1))
-
-
 VARIANTS = {
-    "lpaf default (patchify-4 + conv s2, depth 0)": lambda: ViTEncoder((96, 96), 8, 128, 0, 4, 2.0, stem="conv"),
-    "three stride-2 3x3 convs": three_stride2_convs,
-    "patchify ViT p12, 3 blocks (earlier default)": lambda: ViTEncoder((96, 96), 12, 128, 3, 4, 2.0, stem="patch"),
+    "lpaf default (patchify-4 + conv s2, depth 0)": ENCODERS["lpaf_default"],
+    "three stride-2 3x3 convs": ENCODERS["convstem"],
+    "patchify ViT p12, 3 blocks (earlier default)": ENCODERS["vit_p12"],
 }
 
 

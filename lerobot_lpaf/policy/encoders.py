@@ -15,6 +15,8 @@ import torch
 import torch.nn.functional as F  # noqa: N812
 from torch import Tensor, nn
 
+from .configuration_lpaf import VISION_STEMS
+
 
 class SelfAttention(nn.Module):
     """Multi-head self-attention with one fused qkv projection and ``scaled_dot_product_attention``.
@@ -58,8 +60,8 @@ def conv_stem(patch_size: int, width: int) -> nn.Sequential:
     """A 4x4 patchify convolution (stride 4, width / 2 channels), then 3x3 convolutions of stride 2 (or the
     remaining factor) up to ``width`` channels: (B, 3, H, W) -> (B, width, H / patch, W / patch).
 
-    Patchifying first keeps the stem cheap on a CPU: at 96x96 and patch 8 it trains about 3.5x faster than
-    three stride-2 3x3 convolutions (their 48x48 first feature map dominates the cost).
+    Patchifying first keeps the stem cheap on a CPU: at 96x96 and patch 8 a training step costs about half that of
+    three stride-2 3x3 convolutions (their 48x48 first feature map dominates; examples/bench_encoder_stems.py).
     """
     if patch_size % 4:
         raise ValueError(f"the conv stem needs a patch size divisible by 4, found vision_patch_size={patch_size}")
@@ -99,16 +101,14 @@ class ViTEncoder(nn.Module):
     def __init__(self, image_size: tuple[int, int], patch_size: int, width: int, depth: int, heads: int,
                  mlp_ratio: float, stem: str = "patch"):
         super().__init__()
-        self.patch_size = patch_size
         self.out_dim = width
         if stem == "patch":
             self.patch_embed = nn.Conv2d(3, width, kernel_size=patch_size, stride=patch_size)
         elif stem == "conv":
             self.patch_embed = conv_stem(patch_size, width)
         else:
-            raise ValueError(f"vision stem must be one of ['patch', 'conv'], found {stem!r}")
-        self._image_size = tuple(image_size)
-        self.grid = self._token_grid(self._image_size)
+            raise ValueError(f"vision stem must be one of {list(VISION_STEMS)}, found {stem!r}")
+        self.grid = self._token_grid(image_size)
         self.pos_embed = nn.Parameter(torch.randn(1, self.grid[0] * self.grid[1], width) * 0.02)
         self.blocks = nn.ModuleList([ViTBlock(width, heads, mlp_ratio) for _ in range(depth)])
         self.norm = nn.LayerNorm(width)
@@ -128,7 +128,7 @@ class ViTEncoder(nn.Module):
         return (out.shape[2], out.shape[3])
 
     def num_tokens(self, image_size: tuple[int, int]) -> int:
-        gh, gw = self.grid if tuple(image_size) == self._image_size else self._token_grid(image_size)
+        gh, gw = self._token_grid(image_size)
         return gh * gw
 
     def forward(self, images: Tensor) -> Tensor:  # (B, 3, H, W) -> (B, N, D)

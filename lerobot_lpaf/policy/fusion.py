@@ -15,14 +15,11 @@ stage-1 policy behaves the same with or without it.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import torch
 import torch.nn.functional as F  # noqa: N812
 from torch import Tensor, nn
 
-if TYPE_CHECKING:
-    from .configuration_lpaf import LpafConfig
+from .configuration_lpaf import FUSION_TYPES, LpafConfig
 
 
 class MLPFusion(nn.Module):
@@ -139,4 +136,4 @@ def make_fusion(config: LpafConfig, num_tokens: int, dim: int) -> nn.Module:
         return AffineFusion(dim)
     if config.fusion_type == "none":
         return nn.Identity()
-    raise ValueError(f"fusion_type must be one of mlp, mixer, attention, affine, none; found {config.fusion_type!r}.")
+    raise ValueError(f"fusion_type must be one of {list(FUSION_TYPES)}, found {config.fusion_type!r}.")

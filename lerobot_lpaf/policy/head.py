@@ -1,6 +1,7 @@
 """Action-chunk head of the lpaf policy: an ACT-style transformer decoder in which ``chunk_size`` learned
 queries, shifted by a per-sample context token (language + state), cross-attend to the memory [fused visual
-tokens, language token, state token] and each query is decoded to one action of the chunk. Trained with an L1 loss (ACT's reconstruction loss, without the VAE)."""
+tokens, language token, state token] and each query is decoded to one action of the chunk. Trained with an L1
+loss (ACT's reconstruction loss, without the VAE)."""
 
 from __future__ import annotations
 

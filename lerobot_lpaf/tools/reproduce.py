@@ -41,6 +41,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from lerobot_lpaf.tools.io import atomic_write_json, atomic_write_text
+from lerobot_lpaf.tools.record import aux_stream_key
 from lerobot_lpaf.tools.stats import wilson_interval
 
 CONFIGS_DIR = Path(__file__).resolve().parents[2] / "configs"
@@ -278,9 +279,7 @@ HEATMAP_AZIMUTHS = (-90, -40, 40, 90)  # two held-out viewpoints between the tra
 def heatmaps(b: Budget, paths: dict[str, Path], probe: Path, out: Path, timer: Timer) -> None:
     """Latent-similarity heatmaps (paper Fig. 3) of the fusion policies on the first frame of a held-out probe
     episode, for the azimuths of ``HEATMAP_AZIMUTHS`` the probe dataset has."""
-    from lerobot_lpaf.tools.record import aux_stream_key
-
-    keys = [aux_stream_key(a).rsplit(".", 1)[-1] for a in HEATMAP_AZIMUTHS if a in sweep_azimuths(b)]
+    keys = [aux_stream_key(a) for a in HEATMAP_AZIMUTHS if a in sweep_azimuths(b)]
     t0 = time.perf_counter()
     for label in HEATMAP_POLICIES:
         dest = out / "heatmap" / label
@@ -350,17 +349,20 @@ ABLATION_TABLES = {
 }
 
 
+ABLATION_BASELINES = {"reference", "lpaf_mlp"}  # the main-comparison policies the ablations are compared with
+
+
 def ablation_tables(sweep_res: dict, labels: list[str]) -> list[str]:
     """The paper-style ablation table: mean success over all azimuths (and the (60,90] bin) per variant."""
     rows = []
     for study, variants in ABLATION_TABLES.items():
         present = {name: lab for name, lab in variants.items() if lab in labels}
-        baselines = {"reference", "lpaf_mlp"}  # policies of the main comparison
-        if not set(present.values()) - baselines:  # none of this study's ablation runs was evaluated
+        if not set(present.values()) - ABLATION_BASELINES:  # none of this study's ablation runs was evaluated
             continue
         for name, lab in present.items():
             own = [e for e in sweep_res["entries"] if e["label"] == lab]
-            rows.append(f"| {study} | {name} | {_rate(own)} | {_rate([e for e in own if abs(e['azimuth_deg']) > 60])} |")
+            far = [e for e in own if abs(e["azimuth_deg"]) > 60]
+            rows.append(f"| {study} | {name} | {_rate(own)} | {_rate(far)} |")
     if not rows:
         return []
     return ["", "### Ablations (mean success over all azimuths, pooled episodes, 95% Wilson interval)", "",
@@ -398,9 +400,11 @@ def publish(out: Path, dest: Path, readme: Path | None) -> None:
     for src in (out / "summary.json", out / "results.md", out / "sweep" / "results.csv",
                 out / "sweep" / "success_vs_azimuth.png", out / "offline" / "offline_error.png"):
         shutil.copy2(src, dest / src.name)
-    figures = sorted((out / "heatmap").glob("*/heatmap_frame_*.png"))
-    for src in figures:  # lpaf_mlp/heatmap_frame_000000.png -> heatmap_lpaf_mlp_frame_000000.png
-        shutil.copy2(src, dest / f"heatmap_{src.parent.name}_{src.name.removeprefix('heatmap_')}")
+    # <policy>/heatmap_frame_000000.png -> heatmap_<policy>_frame_000000.png
+    figures = {f"heatmap_{src.parent.name}_{src.name.removeprefix('heatmap_')}": src
+               for src in sorted((out / "heatmap").glob("*/heatmap_frame_*.png"))}
+    for name, src in figures.items():
+        shutil.copy2(src, dest / name)
     if readme is None:
         return
     text = readme.read_text()
@@ -409,8 +413,7 @@ def publish(out: Path, dest: Path, readme: Path | None) -> None:
         raise ValueError(f"{readme} has no {startm} ... {endm} block to replace")
     rel = dest.resolve().relative_to(readme.resolve().parent)
     body = (out / "results.md").read_text().replace("## ", "### ", 1)
-    heat = "".join(f"![latent similarity, {f.parent.name}]({rel}/heatmap_{f.parent.name}_"
-                   f"{f.name.removeprefix('heatmap_')})\n" for f in figures)
+    heat = "".join(f"![latent similarity, {src.parent.name}]({rel}/{name})\n" for name, src in figures.items())
     if heat:
         heat = ("\nLatent similarity between the reference view's tokens and each auxiliary view's tokens, without "
                 "and with the fusion (held-out frame; `lpaf-heatmap`):\n\n" + heat)
