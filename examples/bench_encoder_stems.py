@@ -39,7 +39,9 @@ def step_ms(model: nn.Module, images: torch.Tensor, repeats: int) -> float:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--batch", type=int, default=128, help="images per step (a batch of 64 with global + wrist)")
+    p.add_argument(
+        "--batch", type=int, default=128, help="images per step (a batch of 64 with global + wrist)"
+    )
     p.add_argument("--repeats", type=int, default=5, help="timed steps per variant (median reported)")
     p.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     args = p.parse_args()
@@ -49,8 +51,10 @@ def main() -> None:
     images = torch.randn(args.batch, 3, 96, 96)
     results = {name: step_ms(make(), images, args.repeats) for name, make in VARIANTS.items()}
     base = next(iter(results.values()))
-    print(f"command: python examples/bench_encoder_stems.py --batch {args.batch} --repeats {args.repeats} "
-          f"--threads {args.threads} (torch threads: {torch.get_num_threads()})")
+    print(
+        f"command: python examples/bench_encoder_stems.py --batch {args.batch} --repeats {args.repeats} "
+        f"--threads {args.threads} (torch threads: {torch.get_num_threads()})"
+    )
     for name, ms in results.items():
         print(f"{name:48s} {ms:8.0f} ms/step  {ms / base:5.2f}x the default")
 

@@ -5,7 +5,7 @@ decoder). To isolate the fusion's cost, one policy instance is timed with its ``
 each type's (interleaved over several rounds, same weights everywhere else) and compared with ``none``.
 Parameter counts come from a policy built with each fusion type. Usage::
 
-    python examples/bench_fusion_cost.py [--size 96] [--iters 20] [--rounds 40] [--threads N]
+    python examples/bench_fusion_cost.py [--size 96] [--iters 20] [--rounds 40] [--threads N] [--fusion-hidden-dim 64]
 """
 
 from __future__ import annotations
@@ -24,8 +24,8 @@ from lerobot_lpaf.policy import LpafConfig, LpafPolicy
 FUSIONS = ("none", "mlp", "mixer", "attention", "affine")
 
 
-def build(fusion: str, size: int) -> LpafPolicy:
-    cfg = LpafConfig(fusion_type=fusion, device="cpu", push_to_hub=False)
+def build(fusion: str, size: int, hidden_dim: int = 64) -> LpafPolicy:
+    cfg = LpafConfig(fusion_type=fusion, fusion_hidden_dim=hidden_dim, device="cpu", push_to_hub=False)
     cfg.input_features = {
         "observation.images.global": PolicyFeature(FeatureType.VISUAL, (3, size, size)),
         "observation.images.wrist": PolicyFeature(FeatureType.VISUAL, (3, size, size)),
@@ -42,10 +42,15 @@ def main() -> None:
     parser.add_argument("--iters", type=int, default=20, help="calls per timed block")
     parser.add_argument("--rounds", type=int, default=40, help="interleaved blocks per fusion type")
     parser.add_argument("--threads", type=int, default=torch.get_num_threads())
+    parser.add_argument(
+        "--fusion-hidden-dim", type=int, default=64, help="policy.fusion_hidden_dim of every fusion"
+    )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     print("command:", " ".join(["python", *sys.argv]))
-    print(f"torch {torch.__version__}, {args.threads} threads, image {args.size}x{args.size}, global + wrist, batch 1")
+    print(
+        f"torch {torch.__version__}, {args.threads} threads, image {args.size}x{args.size}, global + wrist, batch 1"
+    )
 
     obs = {
         "observation.images.global": torch.rand(1, 3, args.size, args.size),
@@ -54,9 +59,12 @@ def main() -> None:
         OBS_LANGUAGE_TOKENS: torch.randint(1, 1024, (1, 16)),
         OBS_LANGUAGE_ATTENTION_MASK: torch.ones(1, 16, dtype=torch.bool),
     }
-    policies = {f: build(f, args.size) for f in FUSIONS}
-    params = {f: (sum(p.numel() for p in pol.parameters()), sum(p.numel() for p in pol.fusion.parameters()))
-              for f, pol in policies.items()}
+    print(f"fusion_hidden_dim {args.fusion_hidden_dim}")
+    policies = {f: build(f, args.size, args.fusion_hidden_dim) for f in FUSIONS}
+    params = {
+        f: (sum(p.numel() for p in pol.parameters()), sum(p.numel() for p in pol.fusion.parameters()))
+        for f, pol in policies.items()
+    }
     timed = build("none", args.size)
     modules = {f: p.fusion for f, p in policies.items()}
     times: dict[str, list[float]] = {f: [] for f in FUSIONS}
@@ -77,14 +85,20 @@ def main() -> None:
 
     base_params = params["none"][0]
     base_ms = statistics.median(times["none"])
-    print(f"\n{'fusion':8s} {'params':>10s} {'fusion params':>14s} {'% of none':>10s} {'ms/call':>8s} "
-          f"{'extra latency':>14s}")
+    print(
+        f"\n{'fusion':9s} {'params':>10s} {'fusion params':>14s} {'% of none':>10s} {'ms/call':>8s} "
+        f"{'extra latency':>14s}"
+    )
     for fusion in FUSIONS:
         total, fparams = params[fusion]
         ms = statistics.median(times[fusion])
-        print(f"{fusion:8s} {total:10d} {fparams:14d} {100 * fparams / base_params:9.2f}% {ms:8.3f} "
-              f"{100 * (ms / base_ms - 1):+13.1f}%")
-    print("\n(median over interleaved blocks of the mean ms per select_action call; targets: mlp <= 2% params, <= 5% latency)")
+        print(
+            f"{fusion:9s} {total:10d} {fparams:14d} {100 * fparams / base_params:9.2f}% {ms:8.3f} "
+            f"{100 * (ms / base_ms - 1):+13.1f}%"
+        )
+    print(
+        "\n(median over interleaved blocks of the mean ms per select_action call; targets: mlp <= 2% params, <= 5% latency)"
+    )
 
 
 if __name__ == "__main__":

@@ -52,9 +52,15 @@ def make_dataset(root: Path, episodes: int, frames: int, size: int) -> None:
             pad = np.pad(img, ((size // 4,) * 2, (size // 4,) * 2, (0, 0)), mode="edge")
             wrist = pad[cy : cy + size // 2, cx : cx + size // 2].repeat(2, 0).repeat(2, 1)
             action = pos + 0.1 * (goal - pos)
-            ds.add_frame({"observation.images.global": img, "observation.images.wrist": wrist,
-                          "observation.state": (pos * 512).astype(np.float32),
-                          "action": (action * 512).astype(np.float32), "task": "push the block to the goal"})
+            ds.add_frame(
+                {
+                    "observation.images.global": img,
+                    "observation.images.wrist": wrist,
+                    "observation.state": (pos * 512).astype(np.float32),
+                    "action": (action * 512).astype(np.float32),
+                    "task": "push the block to the goal",
+                }
+            )
             pos = action
         ds.save_episode()
     ds.finalize()
@@ -65,11 +71,18 @@ def run_train(name: str, args: argparse.Namespace, policy_args: list[str], steps
     shutil.rmtree(out, ignore_errors=True)
     cmd = [
         str(Path(sys.executable).parent / "lerobot-train"),
-        f"--dataset.repo_id={REPO_ID}", f"--dataset.root={args.work / 'dataset'}",
+        f"--dataset.repo_id={REPO_ID}",
+        f"--dataset.root={args.work / 'dataset'}",
         *policy_args,
-        f"--batch_size={args.batch_size}", f"--steps={steps}", f"--log_freq={args.log_freq}",
-        f"--num_workers={args.num_workers}", "--save_checkpoint=false", "--policy.push_to_hub=false",
-        "--policy.device=cpu", "--wandb.enable=false", f"--output_dir={out}",
+        f"--batch_size={args.batch_size}",
+        f"--steps={steps}",
+        f"--log_freq={args.log_freq}",
+        f"--num_workers={args.num_workers}",
+        "--save_checkpoint=false",
+        "--policy.push_to_hub=false",
+        "--policy.device=cpu",
+        "--wandb.enable=false",
+        f"--output_dir={out}",
     ]
     print("\n$ " + " ".join(cmd), flush=True)
     start = time.perf_counter()
@@ -88,10 +101,18 @@ def run_train(name: str, args: argparse.Namespace, policy_args: list[str], steps
     rows = rows[1:]  # drop the warm-up window
     updt = statistics.median(r[0] for r in rows)
     data = statistics.median(r[1] for r in rows)
-    result = {"updt_s": updt, "data_s": data, "sps": args.batch_size / (updt + data), "wall_s": wall,
-              "steps": steps}
-    print(f"{name}: {len(rows)} log windows, median update {updt:.3f} s/step + data {data:.3f} s/step -> "
-          f"{result['sps']:.1f} samples/s; wall {wall:.1f} s for {steps} steps", flush=True)
+    result = {
+        "updt_s": updt,
+        "data_s": data,
+        "sps": args.batch_size / (updt + data),
+        "wall_s": wall,
+        "steps": steps,
+    }
+    print(
+        f"{name}: {len(rows)} log windows, median update {updt:.3f} s/step + data {data:.3f} s/step -> "
+        f"{result['sps']:.1f} samples/s; wall {wall:.1f} s for {steps} steps",
+        flush=True,
+    )
     return result
 
 
@@ -108,8 +129,12 @@ def main() -> None:
     parser.add_argument("--act-steps", type=int, default=20)
     parser.add_argument("--lpaf-arg", action="append", default=[], help="extra lerobot-train flag for lpaf")
     parser.add_argument("--skip-act", action="store_true")
-    parser.add_argument("--threads", type=int, default=0,
-                        help="OMP_NUM_THREADS for both runs (0: torch's default); 1 is steadier on a busy machine")
+    parser.add_argument(
+        "--threads",
+        type=int,
+        default=0,
+        help="OMP_NUM_THREADS for both runs (0: torch's default); 1 is steadier on a busy machine",
+    )
     args = parser.parse_args()
     print("command:", " ".join(["python", *sys.argv]))
 
@@ -117,17 +142,30 @@ def main() -> None:
         shutil.rmtree(args.work / "dataset", ignore_errors=True)
         start = time.perf_counter()
         make_dataset(args.work / "dataset", args.episodes, args.frames, args.size)
-        print(f"dataset: {args.episodes} x {args.frames} frames at {args.size}x{args.size} "
-              f"({time.perf_counter() - start:.1f} s)")
+        print(
+            f"dataset: {args.episodes} x {args.frames} frames at {args.size}x{args.size} "
+            f"({time.perf_counter() - start:.1f} s)"
+        )
 
     lpaf = run_train("lpaf", args, ["--policy.type=lpaf", *args.lpaf_arg], args.lpaf_steps)
     if args.skip_act:
         return
-    act = run_train("act", args, ["--policy.type=act", "--policy.pretrained_backbone_weights=null",
-                                  "--policy.chunk_size=20", "--policy.n_action_steps=20"], args.act_steps)
-    print(f"\nlpaf {lpaf['sps']:.1f} samples/s vs ACT (ResNet-18 from scratch) {act['sps']:.1f} samples/s: "
-          f"{lpaf['sps'] / act['sps']:.1f}x (target >= 10x); batch {args.batch_size}, "
-          f"num_workers {args.num_workers}, threads {args.threads or 'default'}, {args.size}x{args.size} global + wrist")
+    act = run_train(
+        "act",
+        args,
+        [
+            "--policy.type=act",
+            "--policy.pretrained_backbone_weights=null",
+            "--policy.chunk_size=20",
+            "--policy.n_action_steps=20",
+        ],
+        args.act_steps,
+    )
+    print(
+        f"\nlpaf {lpaf['sps']:.1f} samples/s vs ACT (ResNet-18 from scratch) {act['sps']:.1f} samples/s: "
+        f"{lpaf['sps'] / act['sps']:.1f}x (target >= 10x); batch {args.batch_size}, "
+        f"num_workers {args.num_workers}, threads {args.threads or 'default'}, {args.size}x{args.size} global + wrist"
+    )
 
 
 if __name__ == "__main__":

@@ -31,8 +31,13 @@ class ConvStem(nn.Module):
 
     def __init__(self, width: int = 128, tokens: int = 144):
         super().__init__()
-        self.net = nn.Sequential(nn.Conv2d(3, 32, 3, 2, 1), nn.GELU(), nn.Conv2d(32, 64, 3, 2, 1), nn.GELU(),
-                                 nn.Conv2d(64, width, 3, 2, 1))
+        self.net = nn.Sequential(
+            nn.Conv2d(3, 32, 3, 2, 1),
+            nn.GELU(),
+            nn.Conv2d(32, 64, 3, 2, 1),
+            nn.GELU(),
+            nn.Conv2d(64, width, 3, 2, 1),
+        )
         self.pos = nn.Parameter(torch.randn(1, tokens, width) * 0.02)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:  # (B, 3, H, W) -> (B, N, D)
@@ -108,10 +113,14 @@ def main() -> None:
     err = (pred - target[test_idx]).norm(dim=-1).mean().item()
     base = (mean - target[test_idx]).norm(dim=-1).mean().item()
     n_train, n_test = len(np.unique(ep[train.numpy()])), len(np.unique(ep[~train.numpy()]))
-    print(f"command: python examples/probe_button_localisation.py --root {args.root} --encoder {args.encoder} "
-          f"--steps {args.steps} --lr {args.lr} --seed {args.seed}")
-    print(f"{args.encoder}: {n_train} training / {n_test} held-out episodes; held-out error {err:.0f} px, "
-          f"predict-the-mean {base:.0f} px; final training loss {loss.item():.3f}; {time.perf_counter() - t0:.0f}s")
+    print(
+        f"command: python examples/probe_button_localisation.py --root {args.root} --encoder {args.encoder} "
+        f"--steps {args.steps} --lr {args.lr} --seed {args.seed}"
+    )
+    print(
+        f"{args.encoder}: {n_train} training / {n_test} held-out episodes; held-out error {err:.0f} px, "
+        f"predict-the-mean {base:.0f} px; final training loss {loss.item():.3f}; {time.perf_counter() - t0:.0f}s"
+    )
 
 
 if __name__ == "__main__":

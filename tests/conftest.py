@@ -69,15 +69,25 @@ def render_views(pos: np.ndarray, background: np.ndarray) -> dict[str, np.ndarra
     return views
 
 
-def make_multiview_dataset(root: Path, n_episodes: int = 3, n_frames: int = 16, seed: int = 0,
-                           with_meta: bool = True, global_keys: dict[str, float] | None = None):
+def make_multiview_dataset(
+    root: Path,
+    n_episodes: int = 3,
+    n_frames: int = 16,
+    seed: int = 0,
+    with_meta: bool = True,
+    global_keys: dict[str, float] | None = None,
+):
     """Record a synthetic multi-view LeRobotDataset at ``root`` and return it (read mode)."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     from lerobot_lpaf.multiview.camera_meta import CameraStreamMeta, write_camera_meta
 
     global_keys = GLOBAL_KEYS if global_keys is None else global_keys
-    image_ft = {"dtype": "image", "shape": (IMAGE_SIZE, IMAGE_SIZE, 3), "names": ["height", "width", "channels"]}
+    image_ft = {
+        "dtype": "image",
+        "shape": (IMAGE_SIZE, IMAGE_SIZE, 3),
+        "names": ["height", "width", "channels"],
+    }
     features = {k: dict(image_ft) for k in [*global_keys, WRIST_KEY]}
     features["observation.state"] = {"dtype": "float32", "shape": (2,), "names": ["x", "y"]}
     features["action"] = {"dtype": "float32", "shape": (2,), "names": ["x", "y"]}

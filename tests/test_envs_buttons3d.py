@@ -90,7 +90,9 @@ def test_determinism_and_validation():
         Buttons3DEnv(n_buttons=5)  # the default palette has 4 colours
     with pytest.raises(ValueError, match="colors"):
         Buttons3DEnv(colors=("red", "magenta"))
-    env = Buttons3DEnv(image_size=32, n_buttons=6, colors=("red", "green", "blue", "yellow", "purple", "orange"))
+    env = Buttons3DEnv(
+        image_size=32, n_buttons=6, colors=("red", "green", "blue", "yellow", "purple", "orange")
+    )
     env.reset(seed=0)
     assert len(env.button_colors) == 6
     env.close()

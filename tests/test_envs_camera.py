@@ -135,7 +135,12 @@ def test_projection_matches_render_and_frames_workspace(env, seg_renderer, azimu
     sim = env.sim
     # The table centre projects to the image centre.
     uv, _ = project_points(
-        sim.data.cam_xpos[sim.global_cam_id], sim.data.cam_xmat[sim.global_cam_id], 45.0, SIZE, SIZE, np.zeros(3)
+        sim.data.cam_xpos[sim.global_cam_id],
+        sim.data.cam_xmat[sim.global_cam_id],
+        45.0,
+        SIZE,
+        SIZE,
+        np.zeros(3),
     )
     np.testing.assert_allclose(uv[0], [SIZE / 2, SIZE / 2], atol=1e-6)
     # The projection agrees with what MuJoCo draws: block top centre -> block; points 3 cm inside the walls'

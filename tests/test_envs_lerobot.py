@@ -69,7 +69,10 @@ def test_config_rejects_bad_values(field, value, fragment):
 
 def test_cli_parsing_validates_at_config_time():
     cfg = draccus.parse(_Cli, args=["--env.type=buttons3d", "--env.camera_azimuth_range=[-90,90]"]).env
-    assert cfg.camera_azimuth_range == (-90.0, 90.0) and cfg.gym_kwargs["camera_azimuth_range"] == (-90.0, 90.0)
+    assert cfg.camera_azimuth_range == (-90.0, 90.0) and cfg.gym_kwargs["camera_azimuth_range"] == (
+        -90.0,
+        90.0,
+    )
     with pytest.raises(draccus.utils.ParsingError) as err:
         draccus.parse(_Cli, args=["--env.type=pusht3d", "--env.camera_elevation=95"])
     assert "--env.camera_elevation must be in" in str(err.value.__cause__)
@@ -93,7 +96,12 @@ def test_make_env_vector_envs(env_type, use_async):
         batch = preprocess_observation(obs)
         assert set(batch) == {f"{OBS_IMAGES}.global", f"{OBS_IMAGES}.wrist", OBS_STATE}
         assert tuple(batch[f"{OBS_IMAGES}.global"].shape) == (2, 3, 32, 32)
-        assert 0.0 <= float(batch[f"{OBS_IMAGES}.wrist"].min()) <= float(batch[f"{OBS_IMAGES}.wrist"].max()) <= 1.0
+        assert (
+            0.0
+            <= float(batch[f"{OBS_IMAGES}.wrist"].min())
+            <= float(batch[f"{OBS_IMAGES}.wrist"].max())
+            <= 1.0
+        )
         assert tuple(batch[OBS_STATE].shape) == (2, 2)
         tasks = list(vec.call("task_description"))
         assert len(tasks) == 2 and all(isinstance(t, str) and t for t in tasks)

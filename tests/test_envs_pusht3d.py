@@ -66,7 +66,9 @@ def test_initial_state_distribution_is_gym_pushts(env):
     # Seed 91 draws the pusher inside the T: the block is moved the shortest way out, angle unchanged.
     obs, _ = env.reset(seed=91)
     rs = np.random.RandomState(seed=91)
-    drawn = np.array([rs.randint(50, 450) for _ in range(2)] + [rs.randint(100, 400) for _ in range(2)], float)
+    drawn = np.array(
+        [rs.randint(50, 450) for _ in range(2)] + [rs.randint(100, 400) for _ in range(2)], float
+    )
     angle = rs.randn() * 2 * np.pi - np.pi
     assert t_geometry(np.array([*drawn[2:], angle])).contains(Point(drawn[:2]))
     pose = env.block_pose()

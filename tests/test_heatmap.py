@@ -47,8 +47,16 @@ def perturbed_ckpt(mv_meta, tmp_path_factory) -> str:
 
 
 def _run(ckpt: str, root: Path, out: Path, *extra: str) -> heatmap.HeatmapResult:
-    return heatmap.run([f"--policy.path={ckpt}", f"--dataset.root={root}", f"--dataset.repo_id={REPO_ID}",
-                        f"--output-dir={out}", "--dpi=50", *extra])  # small PNGs: fast
+    return heatmap.run(
+        [
+            f"--policy.path={ckpt}",
+            f"--dataset.root={root}",
+            f"--dataset.repo_id={REPO_ID}",
+            f"--output-dir={out}",
+            "--dpi=50",
+            *extra,
+        ]
+    )  # small PNGs: fast
 
 
 def _maps(payload: dict, key: str, which: str) -> np.ndarray:
@@ -56,8 +64,14 @@ def _maps(payload: dict, key: str, which: str) -> np.ndarray:
 
 
 def test_writes_pngs_and_json_with_every_aux_stream(identity_ckpt, mv_root, tmp_path, capsys):
-    heatmap.main([f"--policy.path={identity_ckpt}", f"--dataset.root={mv_root}", f"--output-dir={tmp_path}",
-                  "--frames=0,20,47"])
+    heatmap.main(
+        [
+            f"--policy.path={identity_ckpt}",
+            f"--dataset.root={mv_root}",
+            f"--output-dir={tmp_path}",
+            "--frames=0,20,47",
+        ]
+    )
     payload = json.loads((tmp_path / "heatmap.json").read_text())
     assert [f["frame"] for f in payload["frames"]] == [0, 20, 47]
     assert [f["episode_index"] for f in payload["frames"]] == [0, 1, 2]  # 16 frames per episode
@@ -120,9 +134,14 @@ def test_maps_match_a_direct_computation(perturbed_ckpt, mv_root, mv_meta):
     item = LeRobotDataset(REPO_ID, root=mv_root)[7]
     maps = heatmap.frame_maps(policy, pre, item, [AUX[2]])
     with torch.no_grad():
-        ref_batch = pre({"observation.images.global": item[REF][None], "observation.images.wrist":
-                         item["observation.images.wrist"][None], "observation.state": item["observation.state"][None],
-                         "task": [item["task"]]})
+        ref_batch = pre(
+            {
+                "observation.images.global": item[REF][None],
+                "observation.images.wrist": item["observation.images.wrist"][None],
+                "observation.state": item["observation.state"][None],
+                "task": [item["task"]],
+            }
+        )
         aux_batch = dict(ref_batch, **{REF: pre({REF: item[AUX[2]][None], "task": [""]})[REF]})
         ref_tokens = policy.encode_views(ref_batch[REF], ref_batch)[:, :16]
         aux_all = policy.encode_views(aux_batch[REF], aux_batch)  # (1, 32, D): 16 global + 16 wrist tokens
@@ -144,8 +163,11 @@ def test_dataset_without_camera_meta(identity_ckpt, mv_root, tmp_path):
 
 
 def test_unknown_aux_key_names_the_available_ones(identity_ckpt, mv_root, tmp_path):
-    with pytest.raises(ValueError, match=r"unknown auxiliary stream\(s\) \['observation.images.global_p30'\]; "
-                                         r"available .*global_p45.*global_m90"):
+    with pytest.raises(
+        ValueError,
+        match=r"unknown auxiliary stream\(s\) \['observation.images.global_p30'\]; "
+        r"available .*global_p45.*global_m90",
+    ):
         _run(identity_ckpt, mv_root, tmp_path, "--aux-keys=global_p30")
     with pytest.raises(ValueError, match=r"unknown auxiliary stream\(s\) \['observation.images.wrist'\]"):
         _run(identity_ckpt, mv_root, tmp_path, "--aux-keys=wrist")  # not a global view
@@ -160,14 +182,22 @@ def test_policy_of_another_type(mv_root, tmp_path):
     (tmp_path / "act").mkdir()
     act._save_pretrained(tmp_path / "act")
     with pytest.raises(SystemExit, match=r"holds a 'act' policy; lpaf-heatmap needs an 'lpaf' policy"):
-        heatmap.main([f"--policy.path={tmp_path / 'act'}", f"--dataset.root={mv_root}",
-                      f"--output-dir={tmp_path / 'out'}"])
+        heatmap.main(
+            [
+                f"--policy.path={tmp_path / 'act'}",
+                f"--dataset.root={mv_root}",
+                f"--output-dir={tmp_path / 'out'}",
+            ]
+        )
 
 
 @pytest.mark.parametrize("frames, bad", [("0,48", "48"), ("-1", "-1")])
 def test_frame_out_of_range(identity_ckpt, mv_root, tmp_path, frames, bad):
-    with pytest.raises(ValueError, match=rf"frame index {bad} is out of range: the dataset has 48 frames "
-                                         r"\(indices 0..47\)"):
+    with pytest.raises(
+        ValueError,
+        match=rf"frame index {bad} is out of range: the dataset has 48 frames "
+        r"\(indices 0..47\)",
+    ):
         _run(identity_ckpt, mv_root, tmp_path, f"--frames={frames}")
     with pytest.raises(ValueError, match="expected a comma list of frame indices"):
         _run(identity_ckpt, mv_root, tmp_path, "--frames=a,b")
@@ -185,7 +215,16 @@ def test_help_explains_each_option(capsys):
     with pytest.raises(SystemExit):
         heatmap.build_parser().parse_args(["--help"])
     text = capsys.readouterr().out
-    for option in ("--policy.path", "--dataset.root", "--dataset.repo_id", "--frames", "--aux-keys",
-                   "--output-dir", "--alpha", "--dpi", "--device"):
+    for option in (
+        "--policy.path",
+        "--dataset.root",
+        "--dataset.repo_id",
+        "--frames",
+        "--aux-keys",
+        "--output-dir",
+        "--alpha",
+        "--dpi",
+        "--device",
+    ):
         assert option in text
     assert "every auxiliary stream" in text and "evenly" in text

@@ -29,12 +29,22 @@ def fake_hub(monkeypatch):
         record["repos"].append(repo_id)
         return SimpleNamespace(repo_id=repo_id)
 
-    def upload_folder(self, *, repo_id, folder_path, allow_patterns=None, ignore_patterns=None,
-                      commit_message=None, **kwargs):
+    def upload_folder(
+        self,
+        *,
+        repo_id,
+        folder_path,
+        allow_patterns=None,
+        ignore_patterns=None,
+        commit_message=None,
+        **kwargs,
+    ):
         files = {}
         for path in Path(folder_path).rglob("*"):
             rel = path.relative_to(folder_path).as_posix()
-            if path.is_file() and (allow_patterns is None or any(fnmatch.fnmatch(rel, p) for p in allow_patterns)):
+            if path.is_file() and (
+                allow_patterns is None or any(fnmatch.fnmatch(rel, p) for p in allow_patterns)
+            ):
                 files[rel] = path.read_bytes()
         record["commits"].append({"repo_id": repo_id, "message": commit_message, "files": files})
         return SimpleNamespace(repo_url=SimpleNamespace(url=f"https://huggingface.co/{repo_id}"))
@@ -66,12 +76,27 @@ def test_push_to_hub_then_offline_download(mv_root, mv_meta, tmp_path, monkeypat
 
     out_dir = tmp_path / "run"
     flags = [f"--policy.{k}={v}" for k, v in TINY.items() if k not in ("device", "push_to_hub")]
-    monkeypatch.setattr(sys, "argv", [
-        "lerobot-train", "--policy.type=lpaf", f"--dataset.repo_id={REPO_ID}", f"--dataset.root={mv_root}",
-        "--steps=2", "--batch_size=4", "--num_workers=0", "--save_freq=2", "--log_freq=1",
-        "--policy.device=cpu", "--wandb.enable=false", "--policy.push_to_hub=true",
-        f"--policy.repo_id={HUB_REPO}", f"--output_dir={out_dir}", *flags,
-    ])
+    monkeypatch.setattr(
+        sys,
+        "argv",
+        [
+            "lerobot-train",
+            "--policy.type=lpaf",
+            f"--dataset.repo_id={REPO_ID}",
+            f"--dataset.root={mv_root}",
+            "--steps=2",
+            "--batch_size=4",
+            "--num_workers=0",
+            "--save_freq=2",
+            "--log_freq=1",
+            "--policy.device=cpu",
+            "--wandb.enable=false",
+            "--policy.push_to_hub=true",
+            f"--policy.repo_id={HUB_REPO}",
+            f"--output_dir={out_dir}",
+            *flags,
+        ],
+    )
     register_third_party_plugins()
     train()
 
@@ -80,9 +105,16 @@ def test_push_to_hub_then_offline_download(mv_root, mv_meta, tmp_path, monkeypat
     commits = fake_hub["commits"]
     assert len(commits) == 3  # policy (weights, configs, card), preprocessor, postprocessor
     files = {name: data for commit in commits for name, data in commit["files"].items()}
-    expected = {"config.json", "model.safetensors", "train_config.json", "README.md", "policy_preprocessor.json",
-                "policy_postprocessor.json", "policy_preprocessor_step_4_normalizer_processor.safetensors",
-                "policy_postprocessor_step_0_unnormalizer_processor.safetensors"}
+    expected = {
+        "config.json",
+        "model.safetensors",
+        "train_config.json",
+        "README.md",
+        "policy_preprocessor.json",
+        "policy_postprocessor.json",
+        "policy_preprocessor_step_4_normalizer_processor.safetensors",
+        "policy_postprocessor_step_0_unnormalizer_processor.safetensors",
+    }
     assert expected <= set(files), set(files)
     card = files["README.md"].decode()
     assert "VLA-LPAF" in card and "stage 1 of 3: `action`" in card and "Fusion: `mlp`" in card
@@ -109,7 +141,14 @@ def test_push_to_hub_then_offline_download(mv_root, mv_meta, tmp_path, monkeypat
         "torch.save(p.predict_action_chunk(b), sys.argv[2])\n"
     )
     env = dict(os.environ, HF_HOME=str(tmp_path / "hf_home"), HF_HUB_CACHE=str(cache), HF_HUB_OFFLINE="1")
-    proc = subprocess.run([sys.executable, "-c", script, str(tmp_path / "batch.pt"), str(tmp_path / "out.pt")],
-                          capture_output=True, text=True, env=env, timeout=180)
+    proc = subprocess.run(
+        [sys.executable, "-c", script, str(tmp_path / "batch.pt"), str(tmp_path / "out.pt")],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=180,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
-    torch.testing.assert_close(torch.load(tmp_path / "out.pt"), local.predict_action_chunk(batch), rtol=0, atol=0)
+    torch.testing.assert_close(
+        torch.load(tmp_path / "out.pt"), local.predict_action_chunk(batch), rtol=0, atol=0
+    )

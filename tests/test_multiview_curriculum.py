@@ -60,12 +60,20 @@ def test_roles_from_camera_meta_and_fallbacks(mv_root):
     plain = resolve_camera_roles(["observation.images.top", WRIST], {})
     assert plain.reference == "observation.images.top" and plain.auxiliary == () and plain.wrist == (WRIST,)
     # Config values win over metadata.
-    cfg_roles = resolve_camera_roles(keys, read_camera_meta(mv_root), reference=P45, auxiliary=[REF],
-                                     auxiliary_angles=[-45.0], reference_angle=45.0)
+    cfg_roles = resolve_camera_roles(
+        keys,
+        read_camera_meta(mv_root),
+        reference=P45,
+        auxiliary=[REF],
+        auxiliary_angles=[-45.0],
+        reference_angle=45.0,
+    )
     assert cfg_roles.reference == P45 and cfg_roles.auxiliary == (REF,) and cfg_roles.reference_angle == 45.0
     with pytest.raises(ValueError, match="more than one role"):
         resolve_camera_roles(keys, {}, reference=REF, auxiliary=[P45], wrist=[P45])
-    with pytest.raises(ValueError, match=r"auxiliary camera keys \['observation.images.nope'\] are not image"):
+    with pytest.raises(
+        ValueError, match=r"auxiliary camera keys \['observation.images.nope'\] are not image"
+    ):
         resolve_camera_roles(keys, {}, auxiliary=["observation.images.nope"])
 
 
@@ -133,7 +141,9 @@ def test_view_choice_is_reproducible():
 def test_transform_errors():
     batch = _batch(4)
     del batch[P90]
-    with pytest.raises(KeyError, match=r"needs the global camera streams .*missing \['observation.images.global_p90'\]"):
+    with pytest.raises(
+        KeyError, match=r"needs the global camera streams .*missing \['observation.images.global_p90'\]"
+    ):
         _transform("fusion").select(batch, 0, view_generator(0, "fusion", 0))
     batch = _batch(4)
     batch[P45] = torch.zeros(4, 3, 16, 16)

@@ -75,15 +75,21 @@ def test_eval_style_observation_reaches_tokenizer_and_policy(mv_meta):
     pre, post = make_lpaf_pre_post_processors(policy.config, dataset_stats=mv_meta.stats)
     rng = np.random.default_rng(0)
     env_obs = {
-        "pixels": {cam: rng.integers(0, 255, (2, IMAGE_SIZE, IMAGE_SIZE, 3), dtype=np.uint8)
-                   for cam in ("global", "wrist")},
+        "pixels": {
+            cam: rng.integers(0, 255, (2, IMAGE_SIZE, IMAGE_SIZE, 3), dtype=np.uint8)
+            for cam in ("global", "wrist")
+        },
         "agent_pos": rng.uniform(0, 1, (2, 2)).astype(np.float32),
     }
     obs = preprocess_observation(env_obs)
     obs["task"] = ["Press the red button", "push the block to the goal"]
     processed = pre(obs)
-    expected = torch.tensor([hash_words(t, policy.config.language_vocab_size, policy.config.language_max_tokens)[0]
-                             for t in obs["task"]])
+    expected = torch.tensor(
+        [
+            hash_words(t, policy.config.language_vocab_size, policy.config.language_max_tokens)[0]
+            for t in obs["task"]
+        ]
+    )
     torch.testing.assert_close(processed[OBS_LANGUAGE_TOKENS], expected)
     assert processed[OBS_LANGUAGE_ATTENTION_MASK].sum(1).tolist() == [4, 6]
     action = post(policy.select_action(processed))
@@ -100,15 +106,24 @@ def test_saved_preprocessor_rebuilds_tokenizer(mv_meta, tmp_path):
     cfg = make_config(mv_meta, language_max_tokens=5)
     pre, _ = make_lpaf_pre_post_processors(cfg, dataset_stats=mv_meta.stats)
     pre.save_pretrained(tmp_path)
-    names = [type(s).__name__ for s in PolicyProcessorPipeline.from_pretrained(
-        tmp_path, config_filename="policy_preprocessor.json").steps]
+    names = [
+        type(s).__name__
+        for s in PolicyProcessorPipeline.from_pretrained(
+            tmp_path, config_filename="policy_preprocessor.json"
+        ).steps
+    ]
     assert "LpafTaskTokenizerStep" in names
     import json
 
     saved = json.loads((tmp_path / "policy_preprocessor.json").read_text())
     regs = [s.get("registry_name") for s in saved["steps"]]
-    assert regs == ["rename_observations_processor", "to_batch_processor", "lpaf_task_tokenizer",
-                    "device_processor", "normalizer_processor"]
+    assert regs == [
+        "rename_observations_processor",
+        "to_batch_processor",
+        "lpaf_task_tokenizer",
+        "device_processor",
+        "normalizer_processor",
+    ]
     assert saved["steps"][2]["config"]["max_length"] == 5
 
 
@@ -117,8 +132,11 @@ def test_saved_preprocessor_rebuilds_tokenizer(mv_meta, tmp_path):
 # ---------------------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("stage", ["fusion", "joint"])
 def test_fusion_stages_need_a_checkpoint(mv_meta, stage):
-    with pytest.raises(ValueError, match=rf"stage '{stage}' .* pass --policy.path=<run>/checkpoints/last/"
-                                         "pretrained_model"):
+    with pytest.raises(
+        ValueError,
+        match=rf"stage '{stage}' .* pass --policy.path=<run>/checkpoints/last/"
+        "pretrained_model",
+    ):
         make_policy(mv_meta, stage)
 
 
@@ -158,10 +176,15 @@ def test_validate_features_errors(mv_meta):
     cfg.input_features = {k: v for k, v in cfg.input_features.items() if v.type is not FeatureType.VISUAL}
     with pytest.raises(ValueError, match="needs at least one image feature"):
         LpafPolicy(cfg)
-    with pytest.raises(ValueError, match=r"`reference_image_key` names image features the dataset does not have: "
-                                         r"\['observation.images.top'\]"):
+    with pytest.raises(
+        ValueError,
+        match=r"`reference_image_key` names image features the dataset does not have: "
+        r"\['observation.images.top'\]",
+    ):
         make_config(mv_meta, reference_image_key="observation.images.top").validate_features()
-    with pytest.raises(ValueError, match=r"auxiliary camera keys \['observation.images.side'\] are not image"):
+    with pytest.raises(
+        ValueError, match=r"auxiliary camera keys \['observation.images.side'\] are not image"
+    ):
         LpafPolicy(make_config(mv_meta, auxiliary_image_keys=["observation.images.side"]))
     cfg = make_config(mv_meta)
     cfg.input_features["observation.images.global_p45"] = PolicyFeature(FeatureType.VISUAL, (3, 24, 24))
@@ -182,7 +205,9 @@ def test_pretrained_timm_encoder_from_local_file(mv_meta, tmp_path):
     weights = tmp_path / "vit_tiny.safetensors"
     save_file({k: v.contiguous() for k, v in source.state_dict().items()}, str(weights))
     policy = make_policy(mv_meta, vision_pretrained=str(weights), vision_timm_model="vit_tiny_patch16_224")
-    torch.testing.assert_close(policy.vision.model.blocks[0].attn.qkv.weight, source.blocks[0].attn.qkv.weight)
+    torch.testing.assert_close(
+        policy.vision.model.blocks[0].attn.qkv.weight, source.blocks[0].attn.qkv.weight
+    )
     assert policy.vision.out_dim == 192 and policy.num_visual_tokens == 2 * (IMAGE_SIZE // 16) ** 2
     assert not any(p.requires_grad for p in policy.vision.parameters())  # frozen by default when pretrained
     assert all(p.requires_grad for p in policy.head.parameters())
@@ -191,8 +216,11 @@ def test_pretrained_timm_encoder_from_local_file(mv_meta, tmp_path):
 def test_pretrained_weights_that_cannot_load_raise(mv_meta, tmp_path):
     pytest.importorskip("timm")
     with pytest.raises(FileNotFoundError, match="no such file or directory"):
-        make_policy(mv_meta, vision_pretrained=str(tmp_path / "missing.safetensors"),
-                    vision_timm_model="vit_tiny_patch16_224")
+        make_policy(
+            mv_meta,
+            vision_pretrained=str(tmp_path / "missing.safetensors"),
+            vision_timm_model="vit_tiny_patch16_224",
+        )
     with pytest.raises(ValueError, match="set vision_timm_model"):
         (tmp_path / "w.pth").write_bytes(b"")
         make_policy(mv_meta, vision_pretrained=str(tmp_path / "w.pth"))
@@ -283,5 +311,7 @@ def test_incomplete_checkpoint_is_refused_not_half_loaded(mv_meta, tmp_path):
     state = load_file(weights)
     del state["vision.blocks.0.attn.qkv.weight"]  # e.g. saved by an older layout of the encoder
     save_file(state, weights)
-    with pytest.raises(RuntimeError, match=r"does not match this lpaf model: missing keys \['vision.blocks.0.attn"):
+    with pytest.raises(
+        RuntimeError, match=r"does not match this lpaf model: missing keys \['vision.blocks.0.attn"
+    ):
         LpafPolicy.from_pretrained(tmp_path / "ckpt")

@@ -1,4 +1,3 @@
-
 """Unit tests of the lpaf building blocks: fusion modules, alignment loss, tokenizer, config validation."""
 
 from __future__ import annotations
@@ -133,7 +132,9 @@ def test_conv_stem_keeps_the_patch_grid(patch):
 
 
 def test_conv_stem_needs_a_patch_divisible_by_4():
-    with pytest.raises(ValueError, match="conv stem needs a patch size divisible by 4, found vision_patch_size=6"):
+    with pytest.raises(
+        ValueError, match="conv stem needs a patch size divisible by 4, found vision_patch_size=6"
+    ):
         LpafConfig(vision_patch_size=6, device="cpu")
     assert LpafConfig(vision_patch_size=6, vision_stem="patch", device="cpu").vision_patch_size == 6
 

@@ -42,8 +42,14 @@ def _perturb_fusion(policy):
     ],
 )
 def test_stage_trains_exactly_its_parameters(mv_meta, mv_root, stage, overrides, expected):
-    policy = make_policy(mv_meta, stage, pretrained_path=None if stage == "action" else "unused",
-                         fusion_type="mlp", reference_pair_prob=0.5, **overrides)
+    policy = make_policy(
+        mv_meta,
+        stage,
+        pretrained_path=None if stage == "action" else "unused",
+        fusion_type="mlp",
+        reference_pair_prob=0.5,
+        **overrides,
+    )
     policy.train()
     _perturb_fusion(policy)
     assert policy.trainable_groups() == expected
@@ -78,7 +84,9 @@ def test_losses_per_stage(mv_meta, mv_root):
     ref_only = make_policy(mv_meta, "fusion", pretrained_path="unused", reference_pair_prob=1.0)
     assert ref_only.forward(batch)[0].item() == pytest.approx(0.0, abs=1e-6)
 
-    joint = make_policy(mv_meta, "joint", pretrained_path="unused", alignment_weight=0.5, alignment_loss="mse")
+    joint = make_policy(
+        mv_meta, "joint", pretrained_path="unused", alignment_weight=0.5, alignment_loss="mse"
+    )
     loss, info = joint.forward(batch)
     assert loss.item() == pytest.approx(info["action_loss"] + 0.5 * info["alignment_loss"], rel=1e-5)
 
@@ -103,8 +111,11 @@ def test_missing_auxiliary_streams_in_fusion_stage(mv_meta, mv_root):
     policy = make_policy(mv_meta, "fusion", pretrained_path="unused")
     batch = processed_batch(policy.config, mv_meta, mv_root)
     del batch["observation.images.global_m90"]
-    with pytest.raises(KeyError, match=r"training stage 'fusion' needs the global camera streams .*missing "
-                                       r"\['observation.images.global_m90'\]; image keys found: "):
+    with pytest.raises(
+        KeyError,
+        match=r"training stage 'fusion' needs the global camera streams .*missing "
+        r"\['observation.images.global_m90'\]; image keys found: ",
+    ):
         policy.forward(batch)
 
 

@@ -26,7 +26,9 @@ def test_every_policy_gets_the_same_number_of_gradient_steps(budget):
         init_steps = run.init_step if run.init_step is not None else total_steps(run.init)
         return run.steps + init_steps
 
-    assert {label: total_steps(final) for label, final in evaluate.items()} == dict.fromkeys(evaluate, b.steps)
+    assert {label: total_steps(final) for label, final in evaluate.items()} == dict.fromkeys(
+        evaluate, b.steps
+    )
     # Every run starts from a run planned before it, at a step that run saves a checkpoint at.
     order = [r.name for r in runs]
     for r in runs:
@@ -38,8 +40,16 @@ def test_every_policy_gets_the_same_number_of_gradient_steps(budget):
 
 
 def test_misaligned_stage1_checkpoint_is_rejected():
-    b = Budget(episodes=1, probe_episodes=1, steps=100, stage_split=(0.5, 0.2, 0.3), batch_size=2,
-               sweep_step_deg=90, sweep_episodes=1, save_freq=30)
+    b = Budget(
+        episodes=1,
+        probe_episodes=1,
+        steps=100,
+        stage_split=(0.5, 0.2, 0.3),
+        batch_size=2,
+        sweep_step_deg=90,
+        sweep_episodes=1,
+        save_freq=30,
+    )
     with pytest.raises(ValueError, match="multiple of save_freq"):
         plan_runs(b, ablations=False)
 
@@ -47,8 +57,12 @@ def test_misaligned_stage1_checkpoint_is_rejected():
 @pytest.mark.slow
 def test_smoke_budget_end_to_end_and_idempotent(tmp_path):
     out = tmp_path / "repro"
-    cmd = [str(Path(sys.executable).parent / "lpaf-reproduce"), "--task=buttons3d", "--budget=smoke",
-           f"--output-dir={out}"]
+    cmd = [
+        str(Path(sys.executable).parent / "lpaf-reproduce"),
+        "--task=buttons3d",
+        "--budget=smoke",
+        f"--output-dir={out}",
+    ]
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=900)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
@@ -57,8 +71,9 @@ def test_smoke_budget_end_to_end_and_idempotent(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert list(summary["policies"]) == labels
     timings = summary["timings_s"]
-    assert {"record", "offline", "sweep"} <= set(timings) and all(f"train/{r}" in timings for r in
-                                                                   ("reference", "mixing", "lpaf_mlp_s3"))
+    assert {"record", "offline", "sweep"} <= set(timings) and all(
+        f"train/{r}" in timings for r in ("reference", "mixing", "lpaf_mlp_s3")
+    )
     # The paired-view offline error: every policy at every probe azimuth, finite, on the same frames.
     offline = json.loads((out / "offline" / "offline_error.json").read_text())
     azimuths = {"-90", "0", "90"}
@@ -80,7 +95,10 @@ def test_smoke_budget_end_to_end_and_idempotent(tmp_path):
     for label in ("lpaf_mlp", "lpaf_mixer"):
         heat = json.loads((out / "heatmap" / label / "heatmap.json").read_text())
         assert heat["frames"][0]["frame"] == 0
-        assert set(heat["frames"][0]["streams"]) == {"observation.images.global_m90", "observation.images.global_p90"}
+        assert set(heat["frames"][0]["streams"]) == {
+            "observation.images.global_m90",
+            "observation.images.global_p90",
+        }
 
     # Re-running does no work twice: no new training, recording or sweep rollouts. It publishes the results.
     logs_before = {p.name: p.stat().st_size for p in (out / "logs").iterdir()}
@@ -92,7 +110,12 @@ def test_smoke_budget_end_to_end_and_idempotent(tmp_path):
     text = readme.read_text()
     assert "old" not in text and text.startswith("# title\n") and text.endswith("tail\n")
     assert "| lpaf_mlp |" in text and "](results/success_vs_azimuth.png)" in text
-    for name in ("summary.json", "results.csv", "success_vs_azimuth.png", "heatmap_lpaf_mlp_frame_000000.png"):
+    for name in (
+        "summary.json",
+        "results.csv",
+        "success_vs_azimuth.png",
+        "heatmap_lpaf_mlp_frame_000000.png",
+    ):
         assert (tmp_path / "results" / name).stat().st_size > 0
         if name.endswith(".png"):
             assert f"](results/{name})" in text
@@ -119,11 +142,20 @@ def test_ablation_table_pools_each_variant_over_azimuths():
     def entry(label, az, k):
         return {"label": label, "azimuth_deg": az, "n_success": k, "n_episodes": 10}
 
-    sweep = {"entries": [entry("lpaf_mlp", 0, 9), entry("lpaf_mlp", 90, 3), entry("lpaf_mlp_mse", 0, 8),
-                         entry("lpaf_mlp_mse", 90, 1), entry("reference", 0, 10)]}
+    sweep = {
+        "entries": [
+            entry("lpaf_mlp", 0, 9),
+            entry("lpaf_mlp", 90, 3),
+            entry("lpaf_mlp_mse", 0, 8),
+            entry("lpaf_mlp_mse", 90, 1),
+            entry("reference", 0, 10),
+        ]
+    }
     md = ablation_tables(sweep, ["reference", "lpaf_mlp", "lpaf_mlp_mse"])
     rows = [r for r in md if r.startswith("| alignment loss")]
-    assert rows[0].startswith("| alignment loss | cos (lpaf_mlp) | 60.0% [") and "(12/20) | 30.0% [" in rows[0]
+    assert (
+        rows[0].startswith("| alignment loss | cos (lpaf_mlp) | 60.0% [") and "(12/20) | 30.0% [" in rows[0]
+    )
     assert rows[1].startswith("| alignment loss | mse | 45.0% [") and rows[1].endswith("(1/10) |")
     assert not any(r.startswith("| wrist camera") for r in md)  # no variant without the wrist was run
     assert ablation_tables(sweep, ["reference", "lpaf_mlp"]) == []

@@ -19,7 +19,13 @@ pytestmark = pytest.mark.slow
 BIN = Path(sys.executable).parent
 ROOT = Path(__file__).resolve().parents[1]
 TINY_FLAGS = [f"--policy.{k}={v}" for k, v in TINY.items() if k not in ("device", "push_to_hub")]
-RUN_FLAGS = ["--batch_size=4", "--num_workers=0", "--log_freq=1", "--policy.device=cpu", "--wandb.enable=false"]
+RUN_FLAGS = [
+    "--batch_size=4",
+    "--num_workers=0",
+    "--log_freq=1",
+    "--policy.device=cpu",
+    "--wandb.enable=false",
+]
 
 
 def _run(cmd: list[str], timeout: int = 240) -> str:
@@ -36,22 +42,46 @@ def _position(ckpt: Path) -> list[int]:
 
 def test_help_lists_lpaf_fields():
     out = _run([str(BIN / "lerobot-train"), "--policy.type=lpaf", "--help"], timeout=120)
-    for flag in ("--policy.fusion_type", "--policy.training_stage", "--policy.curriculum",
-                 "--policy.alignment_loss", "--policy.reference_pair_prob", "--policy.vision_pretrained",
-                 "--policy.auxiliary_image_keys", "--policy.view_mixing", "--policy.freeze_policy"):
+    for flag in (
+        "--policy.fusion_type",
+        "--policy.training_stage",
+        "--policy.curriculum",
+        "--policy.alignment_loss",
+        "--policy.reference_pair_prob",
+        "--policy.vision_pretrained",
+        "--policy.auxiliary_image_keys",
+        "--policy.view_mixing",
+        "--policy.freeze_policy",
+    ):
         assert flag in out, flag
 
 
 def test_plain_policy_type_run(mv_root, tmp_path):
     out_dir = tmp_path / "plain"
-    log = _run([str(BIN / "lerobot-train"), "--policy.type=lpaf", f"--dataset.repo_id={REPO_ID}",
-                f"--dataset.root={mv_root}", "--steps=3", "--save_freq=3", "--policy.push_to_hub=false",
-                f"--output_dir={out_dir}", *TINY_FLAGS, *RUN_FLAGS])
+    log = _run(
+        [
+            str(BIN / "lerobot-train"),
+            "--policy.type=lpaf",
+            f"--dataset.repo_id={REPO_ID}",
+            f"--dataset.root={mv_root}",
+            "--steps=3",
+            "--save_freq=3",
+            "--policy.push_to_hub=false",
+            f"--output_dir={out_dir}",
+            *TINY_FLAGS,
+            *RUN_FLAGS,
+        ]
+    )
     assert "action_loss:" in log
     ckpt = out_dir / "checkpoints" / "last" / "pretrained_model"
     names = {p.name for p in ckpt.iterdir()}
-    assert {"config.json", "model.safetensors", "train_config.json", "policy_preprocessor.json",
-            "policy_postprocessor.json"} <= names
+    assert {
+        "config.json",
+        "model.safetensors",
+        "train_config.json",
+        "policy_preprocessor.json",
+        "policy_postprocessor.json",
+    } <= names
     cfg = json.loads((ckpt / "config.json").read_text())
     assert cfg["type"] == "lpaf" and cfg["wrist_image_keys"] == ["observation.images.wrist"]
     assert _position(ckpt) == [0, 3]
@@ -63,21 +93,48 @@ def test_three_stage_configs_chain_resume_and_eval(mv_root, tmp_path):
     train = str(BIN / "lerobot-train")
 
     s1 = tmp_path / "stage1"
-    _run([train, f"--config_path={configs / 'stage1_action.json'}", *common, *TINY_FLAGS, "--steps=3",
-          "--save_freq=3", f"--output_dir={s1}"])
+    _run(
+        [
+            train,
+            f"--config_path={configs / 'stage1_action.json'}",
+            *common,
+            *TINY_FLAGS,
+            "--steps=3",
+            "--save_freq=3",
+            f"--output_dir={s1}",
+        ]
+    )
     s1_ckpt = s1 / "checkpoints" / "last" / "pretrained_model"
 
     # Stage 2 for 2 steps, then resumed to 4: the curriculum (+-90 added at step 3) must continue.
     s2 = tmp_path / "stage2"
-    log = _run([train, f"--config_path={configs / 'stage2_fusion.json'}", f"--policy.path={s1_ckpt}", *common,
-                "--policy.curriculum_steps_per_view=3", "--steps=2", "--save_freq=2", f"--output_dir={s2}"])
+    log = _run(
+        [
+            train,
+            f"--config_path={configs / 'stage2_fusion.json'}",
+            f"--policy.path={s1_ckpt}",
+            *common,
+            "--policy.curriculum_steps_per_view=3",
+            "--steps=2",
+            "--save_freq=2",
+            f"--output_dir={s2}",
+        ]
+    )
     assert "alignment_loss:" in log and "action_loss:" not in log
     assert "num_learnable_params=" in log
     s2_cfg = json.loads((s2 / "checkpoints" / "last" / "pretrained_model" / "config.json").read_text())
     assert s2_cfg["training_stage"] == "fusion" and s2_cfg["optimizer_lr"] == pytest.approx(1e-3)
     assert _position(s2 / "checkpoints" / "last" / "pretrained_model") == [1, 2]
-    resumed = _run([train, f"--config_path={s2 / 'checkpoints' / 'last' / 'pretrained_model' / 'train_config.json'}",
-                    "--resume=true", "--steps=4", "--save_freq=2", "--log_freq=1"])
+    resumed = _run(
+        [
+            train,
+            f"--config_path={s2 / 'checkpoints' / 'last' / 'pretrained_model' / 'train_config.json'}",
+            "--resume=true",
+            "--steps=4",
+            "--save_freq=2",
+            "--log_freq=1",
+        ]
+    )
     # lerobot logs "step:N" after the N-th update; that update's forward saw curriculum position N - 1.
     pattern = r" step:(\d+) .*?curriculum_step:([\d.]+) active_views:([\d.]+)"
     logged = {step: (pos, views) for step, pos, views in re.findall(pattern, resumed)}
@@ -89,12 +146,23 @@ def test_three_stage_configs_chain_resume_and_eval(mv_root, tmp_path):
 
     # Stage 1 weights outside the fusion are untouched by stage 2.
     w1, w2 = load_file(str(s1_ckpt / "model.safetensors")), load_file(str(s2_ckpt / "model.safetensors"))
-    changed = {k.split(".")[0] for k in w1 if k not in ("curriculum_position",) and not (w1[k] == w2[k]).all()}
+    changed = {
+        k.split(".")[0] for k in w1 if k not in ("curriculum_position",) and not (w1[k] == w2[k]).all()
+    }
     assert changed == {"fusion"}
 
     s3 = tmp_path / "stage3"
-    log = _run([train, f"--config_path={configs / 'stage3_joint.json'}", f"--policy.path={s2_ckpt}", *common,
-                "--steps=2", "--save_freq=2", f"--output_dir={s3}"])
+    log = _run(
+        [
+            train,
+            f"--config_path={configs / 'stage3_joint.json'}",
+            f"--policy.path={s2_ckpt}",
+            *common,
+            "--steps=2",
+            "--save_freq=2",
+            f"--output_dir={s3}",
+        ]
+    )
     assert "alignment_loss:" in log and "action_loss:" in log
     s3_ckpt = s3 / "checkpoints" / "last" / "pretrained_model"
     assert json.loads((s3_ckpt / "config.json").read_text())["training_stage"] == "joint"
@@ -102,7 +170,17 @@ def test_three_stage_configs_chain_resume_and_eval(mv_root, tmp_path):
 
     # lerobot-eval on the env: only the env's cameras, the task string reaches the tokenizer.
     pytest.importorskip("mujoco")
-    log = _run([str(BIN / "lerobot-eval"), f"--policy.path={s3_ckpt}", "--env.type=pusht3d",
-                "--env.image_size=48", "--env.episode_length=4", "--eval.n_episodes=1", "--eval.batch_size=1",
-                "--policy.device=cpu", f"--output_dir={tmp_path / 'eval'}"])
+    log = _run(
+        [
+            str(BIN / "lerobot-eval"),
+            f"--policy.path={s3_ckpt}",
+            "--env.type=pusht3d",
+            "--env.image_size=48",
+            "--env.episode_length=4",
+            "--eval.n_episodes=1",
+            "--eval.batch_size=1",
+            "--policy.device=cpu",
+            f"--output_dir={tmp_path / 'eval'}",
+        ]
+    )
     assert "pc_success" in log and "no task in the transition" not in log

@@ -34,8 +34,14 @@ class ViewCurriculum:
         steps_per_view: Steps between enabling the next group (``progressive``).
     """
 
-    def __init__(self, keys: Sequence[str], angles: Sequence[float | None], reference_angle: float,
-                 mode: str, steps_per_view: int):
+    def __init__(
+        self,
+        keys: Sequence[str],
+        angles: Sequence[float | None],
+        reference_angle: float,
+        mode: str,
+        steps_per_view: int,
+    ):
         if mode not in CURRICULUM_MODES:
             raise ValueError(f"curriculum must be one of {list(CURRICULUM_MODES)}, found {mode!r}.")
         if len(keys) != len(angles):
@@ -63,4 +69,6 @@ class ViewCurriculum:
         return tuple(key for group in self.groups[: self.num_active_groups(step)] for key in group)
 
     def __repr__(self) -> str:
-        return f"ViewCurriculum(mode={self.mode!r}, steps_per_view={self.steps_per_view}, groups={self.groups})"
+        return (
+            f"ViewCurriculum(mode={self.mode!r}, steps_per_view={self.steps_per_view}, groups={self.groups})"
+        )

@@ -69,8 +69,11 @@ def resolve_camera_roles(
     if not image_keys:
         raise ValueError("No image feature to assign camera roles to.")
     meta = {k: v for k, v in (camera_meta or {}).items() if k in image_keys}
-    for name, keys in (("reference", [reference] if reference else []), ("auxiliary", auxiliary or []),
-                       ("wrist", wrist or [])):
+    for name, keys in (
+        ("reference", [reference] if reference else []),
+        ("auxiliary", auxiliary or []),
+        ("wrist", wrist or []),
+    ):
         unknown = [k for k in keys if k not in image_keys]
         if unknown:
             raise ValueError(f"{name} camera keys {unknown} are not image features; found {image_keys}.")
@@ -140,8 +143,14 @@ class MultiviewTransform:
         reference_pair_prob: Stages fusion/joint: probability of a reference/reference pair.
     """
 
-    def __init__(self, roles: CameraRoles, stage: str, curriculum: ViewCurriculum, view_mixing: bool = False,
-                 reference_pair_prob: float = 0.0):
+    def __init__(
+        self,
+        roles: CameraRoles,
+        stage: str,
+        curriculum: ViewCurriculum,
+        view_mixing: bool = False,
+        reference_pair_prob: float = 0.0,
+    ):
         if stage not in STAGES:
             raise ValueError(f"stage must be one of {list(STAGES)}, found {stage!r}.")
         if stage != "action" and not roles.auxiliary:

@@ -23,7 +23,13 @@ from dataclasses import dataclass, field
 from lerobot.configs import FeatureType, NormalizationMode, PreTrainedConfig
 from lerobot.optim import AdamWConfig
 
-FUSION_TYPES = ("mlp", "mixer", "affine", "none", "attention")  # append only: the index is saved in checkpoints
+FUSION_TYPES = (
+    "mlp",
+    "mixer",
+    "affine",
+    "none",
+    "attention",
+)  # append only: the index is saved in checkpoints
 ALIGNMENT_LOSSES = ("cos", "mse")
 TRAINING_STAGES = ("action", "fusion", "joint")
 CURRICULA = ("progressive", "one_pass")
@@ -251,7 +257,9 @@ class LpafConfig(PreTrainedConfig):
                         f"{self.vision_patch_size}: choose a patch size that divides both."
                     )
         if self.action_feature is None:
-            raise ValueError(f"The lpaf policy needs an 'action' output feature, found {self.output_features}.")
+            raise ValueError(
+                f"The lpaf policy needs an 'action' output feature, found {self.output_features}."
+            )
 
     @property
     def observation_delta_indices(self) -> None:

@@ -35,7 +35,9 @@ class SelfAttention(nn.Module):
 
     def forward(self, x: Tensor) -> Tensor:  # (B, N, D) -> (B, N, D)
         b, n, d = x.shape
-        q, k, v = self.qkv(x).view(b, n, 3, self.heads, d // self.heads).permute(2, 0, 3, 1, 4)  # 3 x (B, H, N, d/H)
+        q, k, v = (
+            self.qkv(x).view(b, n, 3, self.heads, d // self.heads).permute(2, 0, 3, 1, 4)
+        )  # 3 x (B, H, N, d/H)
         out = F.scaled_dot_product_attention(q, k, v)  # (B, H, N, d/H)
         return self.proj(out.transpose(1, 2).reshape(b, n, d))
 
@@ -64,7 +66,9 @@ def conv_stem(patch_size: int, width: int) -> nn.Sequential:
     three stride-2 3x3 convolutions (their 48x48 first feature map dominates; examples/bench_encoder_stems.py).
     """
     if patch_size % 4:
-        raise ValueError(f"the conv stem needs a patch size divisible by 4, found vision_patch_size={patch_size}")
+        raise ValueError(
+            f"the conv stem needs a patch size divisible by 4, found vision_patch_size={patch_size}"
+        )
     strides, rest = [], patch_size // 4
     while rest % 2 == 0 and rest > 1:
         strides.append(2)
@@ -75,8 +79,12 @@ def conv_stem(patch_size: int, width: int) -> nn.Sequential:
     layers: list[nn.Module] = [nn.Conv2d(3, first, kernel_size=4, stride=4)]
     in_ch = first
     for stride in strides:
-        layers += [nn.GELU(), nn.Conv2d(in_ch, width, kernel_size=max(3, stride), stride=stride,
-                                        padding=1 if stride == 2 else 0)]
+        layers += [
+            nn.GELU(),
+            nn.Conv2d(
+                in_ch, width, kernel_size=max(3, stride), stride=stride, padding=1 if stride == 2 else 0
+            ),
+        ]
         in_ch = width
     return nn.Sequential(*layers)
 
@@ -98,8 +106,16 @@ class ViTEncoder(nn.Module):
     N = (H / patch) * (W / patch) (rounded up by the conv stem's padding when H or W is not a multiple).
     """
 
-    def __init__(self, image_size: tuple[int, int], patch_size: int, width: int, depth: int, heads: int,
-                 mlp_ratio: float, stem: str = "patch"):
+    def __init__(
+        self,
+        image_size: tuple[int, int],
+        patch_size: int,
+        width: int,
+        depth: int,
+        heads: int,
+        mlp_ratio: float,
+        stem: str = "patch",
+    ):
         super().__init__()
         self.out_dim = width
         if stem == "patch":

@@ -65,7 +65,9 @@ class MixerFusion(nn.Module):
                 f"mixer fusion was built for {self.num_tokens} tokens, got {tokens.shape[1]} "
                 "(the image sizes or cameras differ from the ones the policy was built with)."
             )
-        mixed = self.token_mlp(self.token_norm(tokens).transpose(1, 2)).transpose(1, 2).contiguous()  # (B, N, D)
+        mixed = (
+            self.token_mlp(self.token_norm(tokens).transpose(1, 2)).transpose(1, 2).contiguous()
+        )  # (B, N, D)
         return self.channel(tokens + mixed)
 
 

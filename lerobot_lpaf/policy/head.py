@@ -22,8 +22,16 @@ class ActionChunkHead(nn.Module):
         dropout: Dropout inside the decoder layers.
     """
 
-    def __init__(self, dim: int, heads: int, ff_dim: int, layers: int, chunk_size: int, action_dim: int,
-                 dropout: float = 0.0):
+    def __init__(
+        self,
+        dim: int,
+        heads: int,
+        ff_dim: int,
+        layers: int,
+        chunk_size: int,
+        action_dim: int,
+        dropout: float = 0.0,
+    ):
         super().__init__()
         self.queries = nn.Parameter(torch.randn(1, chunk_size, dim) * 0.02)
         layer = nn.TransformerDecoderLayer(

@@ -93,8 +93,9 @@ class LpafPolicy(PreTrainedPolicy):
     config_class = LpafConfig
     name = "lpaf"
 
-    def __init__(self, config: LpafConfig, dataset_stats: dict | None = None, dataset_meta: Any = None,
-                 **kwargs: Any):
+    def __init__(
+        self, config: LpafConfig, dataset_stats: dict | None = None, dataset_meta: Any = None, **kwargs: Any
+    ):
         if not isinstance(config, LpafConfig):
             raise TypeError(
                 f"LpafPolicy needs an LpafConfig, found {type(config).__name__} (policy type "
@@ -113,12 +114,20 @@ class LpafPolicy(PreTrainedPolicy):
         if config.vision_pretrained:
             self.vision = TimmEncoder(config.vision_pretrained, config.vision_timm_model, (height, width))
         else:
-            self.vision = ViTEncoder((height, width), config.vision_patch_size, config.vision_width,
-                                     config.vision_depth, config.vision_heads, config.vision_mlp_ratio,
-                                     stem=config.vision_stem)
+            self.vision = ViTEncoder(
+                (height, width),
+                config.vision_patch_size,
+                config.vision_width,
+                config.vision_depth,
+                config.vision_heads,
+                config.vision_mlp_ratio,
+                stem=config.vision_stem,
+            )
         vdim = self.vision.out_dim
         token_counts = [self.vision.num_tokens((height, width))]
-        token_counts += [self.vision.num_tokens(tuple(config.image_features[k].shape[1:])) for k in self.roles.wrist]
+        token_counts += [
+            self.vision.num_tokens(tuple(config.image_features[k].shape[1:])) for k in self.roles.wrist
+        ]
         self.num_visual_tokens = sum(token_counts)
         self.token_counts = token_counts
         # One learned embedding per camera slot (slot 0 = the global view), added before the fusion so that
@@ -134,8 +143,15 @@ class LpafPolicy(PreTrainedPolicy):
         self.visual_pos = nn.Parameter(torch.randn(1, self.num_visual_tokens, dim) * 0.02)
         self.language = LanguageEncoder(config.language_vocab_size, dim)
         self.state_proj = nn.Linear(config.state_feature_dim, dim) if config.state_feature_dim else None
-        self.head = ActionChunkHead(dim, config.n_heads, config.dim_feedforward, config.n_decoder_layers,
-                                    config.chunk_size, config.action_feature.shape[0], config.dropout)
+        self.head = ActionChunkHead(
+            dim,
+            config.n_heads,
+            config.dim_feedforward,
+            config.n_decoder_layers,
+            config.chunk_size,
+            config.action_feature.shape[0],
+            config.dropout,
+        )
 
         # --- persistent training state -------------------------------------------------------------------
         self.register_buffer("fusion_type_id", torch.tensor(FUSION_TYPES.index(config.fusion_type)))
@@ -143,11 +159,16 @@ class LpafPolicy(PreTrainedPolicy):
             "curriculum_position", torch.tensor([TRAINING_STAGES.index(config.training_stage), 0])
         )
 
-        self.curriculum = ViewCurriculum(self.roles.auxiliary, self.roles.auxiliary_angles,
-                                         self.roles.reference_angle, config.curriculum,
-                                         config.curriculum_steps_per_view)
-        self.multiview = MultiviewTransform(self.roles, config.training_stage, self.curriculum,
-                                            config.view_mixing, config.reference_pair_prob)
+        self.curriculum = ViewCurriculum(
+            self.roles.auxiliary,
+            self.roles.auxiliary_angles,
+            self.roles.reference_angle,
+            config.curriculum,
+            config.curriculum_steps_per_view,
+        )
+        self.multiview = MultiviewTransform(
+            self.roles, config.training_stage, self.curriculum, config.view_mixing, config.reference_pair_prob
+        )
         self._apply_stage_freezing()
         self.reset()
 
@@ -329,13 +350,21 @@ class LpafPolicy(PreTrainedPolicy):
     # Checkpoints and Hub
     # ------------------------------------------------------------------------------------------------------
     @classmethod
-    def from_pretrained(cls, pretrained_name_or_path: str | Path, *, config: PreTrainedConfig | None = None,
-                        **kwargs: Any) -> LpafPolicy:
+    def from_pretrained(
+        cls, pretrained_name_or_path: str | Path, *, config: PreTrainedConfig | None = None, **kwargs: Any
+    ) -> LpafPolicy:
         """Load an lpaf checkpoint (local directory or Hub id). Raises ValueError for a checkpoint of another
         policy type and for a fusion type that differs from the checkpoint's trained fusion."""
         if config is None:
-            hub_keys = ("force_download", "resume_download", "proxies", "token", "cache_dir",
-                        "local_files_only", "revision")
+            hub_keys = (
+                "force_download",
+                "resume_download",
+                "proxies",
+                "token",
+                "cache_dir",
+                "local_files_only",
+                "revision",
+            )
             config = PreTrainedConfig.from_pretrained(
                 pretrained_name_or_path, **{k: kwargs[k] for k in hub_keys if k in kwargs}
             )
@@ -349,8 +378,9 @@ class LpafPolicy(PreTrainedPolicy):
         return super().from_pretrained(pretrained_name_or_path, config=config, **kwargs)
 
     @classmethod
-    def _load_as_safetensor(cls, model: LpafPolicy, model_file: str, map_location: str,
-                            strict: bool) -> LpafPolicy:
+    def _load_as_safetensor(
+        cls, model: LpafPolicy, model_file: str, map_location: str, strict: bool
+    ) -> LpafPolicy:
         state = load_file(model_file, device=str(resolve_safetensors_device(map_location)))
         if "fusion_type_id" not in state:
             raise ValueError(f"{model_file} is not an lpaf checkpoint (no 'fusion_type_id' entry).")
@@ -364,8 +394,10 @@ class LpafPolicy(PreTrainedPolicy):
                     f"--policy.fusion_type={saved_fusion} or restart from a stage-1 checkpoint."
                 )
             # A stage-1 checkpoint never trained its (identity) fusion: start the new type fresh.
-            logging.info(f"lpaf: stage-1 checkpoint with fusion {saved_fusion!r}; new {model.config.fusion_type!r}"
-                         " fusion module starts as the identity.")
+            logging.info(
+                f"lpaf: stage-1 checkpoint with fusion {saved_fusion!r}; new {model.config.fusion_type!r}"
+                " fusion module starts as the identity."
+            )
             state = {k: v for k, v in state.items() if not k.startswith("fusion.") and k != "fusion_type_id"}
         missing, unexpected = model.load_state_dict(state, strict=False)
         if model.config.fusion_type != saved_fusion:
@@ -380,8 +412,15 @@ class LpafPolicy(PreTrainedPolicy):
         log_model_loading_keys(missing, unexpected)
         return model
 
-    def generate_model_card(self, dataset_repo_id: str, model_type: str, license: str | None,
-                            tags: list[str] | None, cfg: Any = None, dataset_meta: Any = None) -> ModelCard:
+    def generate_model_card(
+        self,
+        dataset_repo_id: str,
+        model_type: str,
+        license: str | None,
+        tags: list[str] | None,
+        cfg: Any = None,
+        dataset_meta: Any = None,
+    ) -> ModelCard:
         """Model card describing LPAF, the training stage, the fusion and the camera roles."""
         card_data = ModelCardData(
             license=license or "apache-2.0",
@@ -391,7 +430,9 @@ class LpafPolicy(PreTrainedPolicy):
             model_name=model_type,
             datasets=dataset_repo_id,
         )
-        context = _build_card_context(cfg, dataset_meta, self.config.input_features, self.config.output_features)
+        context = _build_card_context(
+            cfg, dataset_meta, self.config.input_features, self.config.output_features
+        )
         context.update(
             policy_repo_id=getattr(self.config, "repo_id", None),
             dataset_repo_id=dataset_repo_id,
@@ -405,7 +446,8 @@ class LpafPolicy(PreTrainedPolicy):
             curriculum=self.config.curriculum,
             curriculum_groups=[list(g) for g in self.curriculum.groups],
             roles=self.roles,
-            vision=self.config.vision_pretrained or f"{self.config.vision_stem}-stem encoder from scratch (patch "
+            vision=self.config.vision_pretrained
+            or f"{self.config.vision_stem}-stem encoder from scratch (patch "
             f"{self.config.vision_patch_size}, width {self.config.vision_width}, {self.config.vision_depth} "
             "transformer blocks)",
         )

@@ -76,9 +76,12 @@ class LpafTaskTokenizerStep(ObservationProcessorStep):
         raise TypeError(f"task must be a string or a list of strings, found {type(task).__name__}: {task!r}")
 
     def observation(self, observation: dict[str, Any]) -> dict[str, Any]:
-        batch_size = next((v.shape[0] for v in observation.values() if isinstance(v, torch.Tensor) and v.ndim),
-                          1)
-        rows = [hash_words(t, self.vocab_size, self.max_length) for t in self._tasks(self.transition, batch_size)]
+        batch_size = next(
+            (v.shape[0] for v in observation.values() if isinstance(v, torch.Tensor) and v.ndim), 1
+        )
+        rows = [
+            hash_words(t, self.vocab_size, self.max_length) for t in self._tasks(self.transition, batch_size)
+        ]
         new = dict(observation)
         new[OBS_LANGUAGE_TOKENS] = torch.tensor([r[0] for r in rows], dtype=torch.long)
         new[OBS_LANGUAGE_ATTENTION_MASK] = torch.tensor([r[1] for r in rows], dtype=torch.bool)
@@ -116,4 +119,6 @@ def make_lpaf_pre_post_processors(
         steps.to_device,
         steps.normalize,
     ]
-    return make_policy_processor_pipelines(input_steps=input_steps, output_steps=[steps.unnormalize, steps.to_cpu])
+    return make_policy_processor_pipelines(
+        input_steps=input_steps, output_steps=[steps.unnormalize, steps.to_cpu]
+    )

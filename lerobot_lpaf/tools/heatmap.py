@@ -88,16 +88,20 @@ def dataset_camera_meta(root: Path) -> dict[str, CameraStreamMeta]:
     return meta
 
 
-def resolve_aux_keys(camera_meta: Mapping[str, CameraStreamMeta], requested: Sequence[str] | None,
-                     dataset_keys: Sequence[str]) -> list[str]:
+def resolve_aux_keys(
+    camera_meta: Mapping[str, CameraStreamMeta], requested: Sequence[str] | None, dataset_keys: Sequence[str]
+) -> list[str]:
     """The streams to compare with the reference: ``requested`` (each must be a global stream of the dataset:
     auxiliary, or the reference itself as a sanity check) or, when None, every auxiliary stream.
 
     Raises:
         ValueError: an unknown key (naming the available ones), or no auxiliary stream at all.
     """
-    global_streams = [k for k in dataset_keys  # in the dataset's order, as the policy sees them
-                      if k in camera_meta and camera_meta[k].role in ("reference", "auxiliary")]
+    global_streams = [
+        k
+        for k in dataset_keys  # in the dataset's order, as the policy sees them
+        if k in camera_meta and camera_meta[k].role in ("reference", "auxiliary")
+    ]
     auxiliary = [k for k in global_streams if camera_meta[k].role == "auxiliary"]
     if requested is None:
         if not auxiliary:
@@ -137,7 +141,9 @@ def parse_frames(text: str | None, num_frames: int) -> list[int]:
     try:
         frames = [int(t) for t in text.split(",") if t.strip()]
     except ValueError as err:
-        raise ValueError(f"--frames: expected a comma list of frame indices like 0,25,50, found {text!r}.") from err
+        raise ValueError(
+            f"--frames: expected a comma list of frame indices like 0,25,50, found {text!r}."
+        ) from err
     if not frames:
         raise ValueError(f"--frames: expected a comma list of frame indices like 0,25,50, found {text!r}.")
     bad = [f for f in frames if not 0 <= f < num_frames]
@@ -223,8 +229,11 @@ def frame_maps(policy: Any, pre: Any, item: Mapping[str, Any], aux_keys: Sequenc
     target = unfused[:1]  # (1, Ng, Dv) the reference view's tokens
     sim_without = F.cosine_similarity(unfused[1:], target, dim=-1).clamp(-1, 1)  # (K, Ng)
     sim_with = F.cosine_similarity(fused[1:], target, dim=-1).clamp(-1, 1)  # (K, Ng)
-    out = FrameMaps(frame=int(item["index"]), episode_index=int(item["episode_index"]),
-                    reference_image=_to_hwc(item[roles.reference]))
+    out = FrameMaps(
+        frame=int(item["index"]),
+        episode_index=int(item["episode_index"]),
+        reference_image=_to_hwc(item[roles.reference]),
+    )
     for i, key in enumerate(aux_keys):
         out.aux_images[key] = _to_hwc(item[key])
         out.without_fusion[key] = sim_without[i].reshape(grid).cpu().numpy()
@@ -282,14 +291,17 @@ def plot_frame(maps: FrameMaps, reference_key: str, path: Path, alpha: float = 0
 
     keys = list(maps.aux_images)
     scale = ScalarMappable(norm=Normalize(-1.0, 1.0), cmap="RdBu_r")  # opaque colours for the colorbar
-    fig, axes = plt.subplots(len(keys), 3, figsize=(10.5, 3.2 * len(keys)), squeeze=False, layout="constrained")
+    fig, axes = plt.subplots(
+        len(keys), 3, figsize=(10.5, 3.2 * len(keys)), squeeze=False, layout="constrained"
+    )
     hw = maps.reference_image.shape[:2]
     for row, key in enumerate(keys):
         ax = axes[row, 0]
         ax.imshow(maps.reference_image)
         ax.set_title(f"reference: {_short(reference_key)}", fontsize=9)
-        for col, (name, sims) in enumerate((("without fusion", maps.without_fusion[key]),
-                                            ("with fusion", maps.with_fusion[key])), start=1):
+        for col, (name, sims) in enumerate(
+            (("without fusion", maps.without_fusion[key]), ("with fusion", maps.with_fusion[key])), start=1
+        ):
             ax = axes[row, col]
             # Grey image underneath, so that only the map carries colour (a red object is not "high").
             ax.imshow(maps.aux_images[key] @ np.array([0.299, 0.587, 0.114]), cmap="gray", vmin=0.0, vmax=1.0)
@@ -319,20 +331,42 @@ def build_parser() -> argparse.ArgumentParser:
         "--dataset.root=data/pusht3d_mv --frames=0,25,50 --output-dir=outputs/heatmap",
         formatter_class=HelpFormatter,
     )
-    p.add_argument("--policy.path", dest="policy_path", required=True, metavar="PATH",
-                   help="the lpaf policy: a pretrained_model directory (with its saved preprocessor) or a Hub id.")
-    p.add_argument("--dataset.root", dest="root", required=True, type=Path,
-                   help="root of a multiview LeRobotDataset recorded by lpaf-record (with meta/lpaf_cameras.json).")
-    p.add_argument("--dataset.repo_id", dest="repo_id", default="local/multiview",
-                   help="repo id of that dataset (only used as its name; the data is read from --dataset.root).")
-    p.add_argument("--frames", default=None,
-                   help=f"comma list of global frame indices, e.g. 0,25,50 (default: {DEFAULT_NUM_FRAMES} evenly "
-                   "spaced over the dataset).")
-    p.add_argument("--aux-keys", default=None,
-                   help="comma list of global streams to compare with the reference, full keys or short names "
-                   "(global_p45); the reference stream itself is allowed as a sanity check (similarity 1). "
-                   "(default: every auxiliary stream of meta/lpaf_cameras.json).")
-    p.add_argument("--output-dir", required=True, type=Path, help="where the PNGs and heatmap.json are written.")
+    p.add_argument(
+        "--policy.path",
+        dest="policy_path",
+        required=True,
+        metavar="PATH",
+        help="the lpaf policy: a pretrained_model directory (with its saved preprocessor) or a Hub id.",
+    )
+    p.add_argument(
+        "--dataset.root",
+        dest="root",
+        required=True,
+        type=Path,
+        help="root of a multiview LeRobotDataset recorded by lpaf-record (with meta/lpaf_cameras.json).",
+    )
+    p.add_argument(
+        "--dataset.repo_id",
+        dest="repo_id",
+        default="local/multiview",
+        help="repo id of that dataset (only used as its name; the data is read from --dataset.root).",
+    )
+    p.add_argument(
+        "--frames",
+        default=None,
+        help=f"comma list of global frame indices, e.g. 0,25,50 (default: {DEFAULT_NUM_FRAMES} evenly "
+        "spaced over the dataset).",
+    )
+    p.add_argument(
+        "--aux-keys",
+        default=None,
+        help="comma list of global streams to compare with the reference, full keys or short names "
+        "(global_p45); the reference stream itself is allowed as a sanity check (similarity 1). "
+        "(default: every auxiliary stream of meta/lpaf_cameras.json).",
+    )
+    p.add_argument(
+        "--output-dir", required=True, type=Path, help="where the PNGs and heatmap.json are written."
+    )
     p.add_argument("--alpha", type=float, default=0.55, help="opacity of the similarity map over the image.")
     p.add_argument("--dpi", type=int, default=120, help="resolution of the PNGs.")
     p.add_argument("--device", default="cpu", help="torch device for the policy.")
@@ -364,7 +398,9 @@ def run(argv: Sequence[str] | None = None) -> HeatmapResult:
     camera_meta = dataset_camera_meta(root)
     dataset = LeRobotDataset(args.repo_id, root=root)
     features = dataset.meta.features
-    requested = None if args.aux_keys is None else [expand_key(k) for k in args.aux_keys.split(",") if k.strip()]
+    requested = (
+        None if args.aux_keys is None else [expand_key(k) for k in args.aux_keys.split(",") if k.strip()]
+    )
     aux_keys = resolve_aux_keys(camera_meta, requested, list(features))
     frames = parse_frames(args.frames, len(dataset))
 
@@ -375,29 +411,36 @@ def run(argv: Sequence[str] | None = None) -> HeatmapResult:
     images: list[Path] = []
     records: list[dict[str, Any]] = []
     grid: tuple[int, int] | None = None
-    for index in tqdm(frames, desc="lpaf-heatmap frames", unit="frame", disable=len(frames) < PROGRESS_MIN_FRAMES):
+    for index in tqdm(
+        frames, desc="lpaf-heatmap frames", unit="frame", disable=len(frames) < PROGRESS_MIN_FRAMES
+    ):
         maps = frame_maps(policy, pre, dataset[index], aux_keys)
         grid = next(iter(maps.without_fusion.values())).shape
-        png = plot_frame(maps, policy.roles.reference, out_dir / f"heatmap_frame_{index:06d}.png", args.alpha,
-                         args.dpi)
+        png = plot_frame(
+            maps, policy.roles.reference, out_dir / f"heatmap_frame_{index:06d}.png", args.alpha, args.dpi
+        )
         images.append(png)
-        records.append({
-            "frame": index,
-            "episode_index": maps.episode_index,
-            "image": png.name,
-            "streams": {
-                key: {
-                    "mean_without_fusion": float(maps.without_fusion[key].mean()),
-                    "mean_with_fusion": float(maps.with_fusion[key].mean()),
-                    "map_without_fusion": np.round(maps.without_fusion[key], 5).tolist(),
-                    "map_with_fusion": np.round(maps.with_fusion[key], 5).tolist(),
-                }
-                for key in aux_keys
-            },
-        })
+        records.append(
+            {
+                "frame": index,
+                "episode_index": maps.episode_index,
+                "image": png.name,
+                "streams": {
+                    key: {
+                        "mean_without_fusion": float(maps.without_fusion[key].mean()),
+                        "mean_with_fusion": float(maps.with_fusion[key].mean()),
+                        "map_without_fusion": np.round(maps.without_fusion[key], 5).tolist(),
+                        "map_with_fusion": np.round(maps.with_fusion[key], 5).tolist(),
+                    }
+                    for key in aux_keys
+                },
+            }
+        )
     summary = {
-        key: {m: float(np.mean([r["streams"][key][m] for r in records]))
-              for m in ("mean_without_fusion", "mean_with_fusion")}
+        key: {
+            m: float(np.mean([r["streams"][key][m] for r in records]))
+            for m in ("mean_without_fusion", "mean_with_fusion")
+        }
         for key in aux_keys
     }
     payload = {

@@ -8,8 +8,9 @@ from lerobot.configs.policies import PreTrainedConfig
 from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 
 
-def load_policy(path: str, device: str = "cpu", required_type: str | None = None,
-                tool: str = "this tool") -> tuple[Any, Any, Any]:
+def load_policy(
+    path: str, device: str = "cpu", required_type: str | None = None, tool: str = "this tool"
+) -> tuple[Any, Any, Any]:
     """(policy in eval mode, preprocessor, postprocessor) from a ``pretrained_model`` dir or a Hub id.
 
     Raises:

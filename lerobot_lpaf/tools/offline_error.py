@@ -72,9 +72,11 @@ def offline_error(
             batch = {
                 k: torch.stack([it[k] for it in items])
                 for k in items[0]
-                if isinstance(items[0][k], torch.Tensor) and k not in all_stream_keys and k != ACTION
-                and not k.endswith("_is_pad") and k not in ("index", "episode_index", "frame_index",
-                                                            "timestamp", "task_index")
+                if isinstance(items[0][k], torch.Tensor)
+                and k not in all_stream_keys
+                and k != ACTION
+                and not k.endswith("_is_pad")
+                and k not in ("index", "episode_index", "frame_index", "timestamp", "task_index")
             }
             img = torch.stack([it[key] for it in items])
             batch[reference_key] = img.float() / 255.0 if img.dtype == torch.uint8 else img
@@ -90,8 +92,11 @@ def offline_error(
     out = {}
     for az, chunks in per_az.items():
         v = np.concatenate(chunks)
-        out[az] = {"mean": float(v.mean()), "sem": float(v.std(ddof=1) / math.sqrt(len(v))) if len(v) > 1
-                   else 0.0, "frames": len(v)}
+        out[az] = {
+            "mean": float(v.mean()),
+            "sem": float(v.std(ddof=1) / math.sqrt(len(v))) if len(v) > 1 else 0.0,
+            "frames": len(v),
+        }
     return out
 
 
@@ -118,17 +123,27 @@ def plot(results: dict[str, dict[float, dict[str, float]]], path: Path, title: s
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="lpaf-offline-error", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--policy.path", dest="policy_paths", action="append", required=True,
-                   help="a pretrained_model directory or Hub id; repeat for several policies")
+    p = argparse.ArgumentParser(
+        prog="lpaf-offline-error", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument(
+        "--policy.path",
+        dest="policy_paths",
+        action="append",
+        required=True,
+        help="a pretrained_model directory or Hub id; repeat for several policies",
+    )
     p.add_argument("--labels", default=None, help="comma-separated labels, one per --policy.path")
     p.add_argument("--dataset.root", dest="root", required=True, help="probe dataset recorded by lpaf-record")
     p.add_argument("--dataset.repo_id", dest="repo_id", default="local/probe", help="its repo id")
     p.add_argument("--output-dir", required=True, help="where offline_error.json and .png are written")
     p.add_argument("--horizon", type=int, default=10, help="action steps compared per frame (default 10)")
-    p.add_argument("--max-frames", type=int, default=400,
-                   help="frames used, evenly spaced over the dataset (default 400)")
+    p.add_argument(
+        "--max-frames",
+        type=int,
+        default=400,
+        help="frames used, evenly spaced over the dataset (default 400)",
+    )
     p.add_argument("--batch-size", type=int, default=32, help="frames per forward pass (default 32)")
     p.add_argument("--device", default="cpu", help="torch device (default cpu)")
     return p.parse_args(argv)
@@ -139,13 +154,15 @@ def main(argv: list[str] | None = None) -> None:
     root = Path(args.root)
     labels = args.labels.split(",") if args.labels else [policy_label(p) for p in args.policy_paths]
     if len(labels) != len(args.policy_paths):
-        raise SystemExit(f"--labels has {len(labels)} entries, expected one per --policy.path "
-                         f"({len(args.policy_paths)})")
+        raise SystemExit(
+            f"--labels has {len(labels)} entries, expected one per --policy.path ({len(args.policy_paths)})"
+        )
     reference_key, streams = global_streams_by_azimuth(root)
     probe_meta = LeRobotDataset(args.repo_id, root=root)
     fps = probe_meta.fps
-    dataset = LeRobotDataset(args.repo_id, root=root,
-                             delta_timestamps={ACTION: [t / fps for t in range(args.horizon)]})
+    dataset = LeRobotDataset(
+        args.repo_id, root=root, delta_timestamps={ACTION: [t / fps for t in range(args.horizon)]}
+    )
     n = len(dataset)
     frames = sorted(set(np.linspace(0, n - 1, min(n, args.max_frames)).round().astype(int).tolist()))
     out_dir = Path(args.output_dir)
@@ -153,13 +170,18 @@ def main(argv: list[str] | None = None) -> None:
     results: dict[str, dict[float, dict[str, float]]] = {}
     t0 = time.perf_counter()
     for label, path in tqdm(list(zip(labels, args.policy_paths, strict=True)), desc="policies"):
-        results[label] = offline_error(path, dataset, reference_key, streams, frames, args.horizon,
-                                       args.batch_size, args.device)
+        results[label] = offline_error(
+            path, dataset, reference_key, streams, frames, args.horizon, args.batch_size, args.device
+        )
         print(f"{label}: " + "  ".join(f"{az:+.0f}:{r['mean']:.1f}" for az, r in results[label].items()))
     payload = {
-        "command": "lpaf-offline-error " + " ".join(f"--policy.path={p}" for p in args.policy_paths)
+        "command": "lpaf-offline-error "
+        + " ".join(f"--policy.path={p}" for p in args.policy_paths)
         + f" --dataset.root={root} --horizon={args.horizon} --max-frames={args.max_frames}",
-        "dataset": str(root), "frames": len(frames), "horizon": args.horizon, "state_key": OBS_STATE,
+        "dataset": str(root),
+        "frames": len(frames),
+        "horizon": args.horizon,
+        "state_key": OBS_STATE,
         "policies": dict(zip(labels, args.policy_paths, strict=True)),
         "results": {lab: {f"{az:g}": r for az, r in per.items()} for lab, per in results.items()},
     }

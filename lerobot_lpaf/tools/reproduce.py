@@ -63,12 +63,36 @@ class Budget:
 
 
 BUDGETS = {
-    "smoke": Budget(episodes=4, probe_episodes=2, steps=20, stage_split=(0.5, 0.2, 0.3), batch_size=8,
-                    sweep_step_deg=90, sweep_episodes=2, save_freq=10),
-    "small": Budget(episodes=300, probe_episodes=10, steps=800, stage_split=(0.5, 0.2, 0.3), batch_size=64,
-                    sweep_step_deg=30, sweep_episodes=20, save_freq=200),
-    "full": Budget(episodes=2000, probe_episodes=20, steps=1200, stage_split=(0.5, 0.2, 0.3), batch_size=64,
-                   sweep_step_deg=10, sweep_episodes=50, save_freq=300),
+    "smoke": Budget(
+        episodes=4,
+        probe_episodes=2,
+        steps=20,
+        stage_split=(0.5, 0.2, 0.3),
+        batch_size=8,
+        sweep_step_deg=90,
+        sweep_episodes=2,
+        save_freq=10,
+    ),
+    "small": Budget(
+        episodes=300,
+        probe_episodes=10,
+        steps=800,
+        stage_split=(0.5, 0.2, 0.3),
+        batch_size=64,
+        sweep_step_deg=30,
+        sweep_episodes=20,
+        save_freq=200,
+    ),
+    "full": Budget(
+        episodes=2000,
+        probe_episodes=20,
+        steps=1200,
+        stage_split=(0.5, 0.2, 0.3),
+        batch_size=64,
+        sweep_step_deg=10,
+        sweep_episodes=50,
+        save_freq=300,
+    ),
 }
 
 
@@ -99,24 +123,49 @@ def plan_runs(b: Budget, ablations: bool | set[str] | frozenset[str]) -> tuple[l
     s2 = max(1, round(b.steps * b.stage_split[1]))
     s3 = max(1, b.steps - s1 - s2)
     if s1 % b.save_freq:
-        raise ValueError(f"stage-1 length {s1} must be a multiple of save_freq {b.save_freq}: the fusion policies "
-                         "start from the reference run's checkpoint at that step")
+        raise ValueError(
+            f"stage-1 length {s1} must be a multiple of save_freq {b.save_freq}: the fusion policies "
+            "start from the reference run's checkpoint at that step"
+        )
     runs = [
         Run("reference", "stage1_action", b.steps),
         Run("mixing", "stage1_action", b.steps, overrides={"policy.view_mixing": "true"}),
         # The wrist camera alone (no global view at all): what the global view adds over it.
-        Run("wrist_only", "stage1_action", b.steps,
-            overrides={"policy.reference_image_key": "observation.images.wrist", "policy.wrist_image_keys": "[]",
-                       "policy.auxiliary_image_keys": "[]"}),
+        Run(
+            "wrist_only",
+            "stage1_action",
+            b.steps,
+            overrides={
+                "policy.reference_image_key": "observation.images.wrist",
+                "policy.wrist_image_keys": "[]",
+                "policy.auxiliary_image_keys": "[]",
+            },
+        ),
     ]
     evaluate = {"reference": "reference", "mixing": "mixing", "wrist_only": "wrist_only"}
 
-    def chain(label: str, fusion: str, s2_over: dict[str, str] | None = None,
-              s3_over: dict[str, str] | None = None, stage1: str = "reference") -> None:
+    def chain(
+        label: str,
+        fusion: str,
+        s2_over: dict[str, str] | None = None,
+        s3_over: dict[str, str] | None = None,
+        stage1: str = "reference",
+    ) -> None:
         # Two curriculum groups (+-45, then +-90): the second joins halfway through stage 2.
-        runs.append(Run(f"{label}_s2", "stage2_fusion", s2, init=stage1, init_step=s1,
-                        overrides={"policy.fusion_type": fusion,
-                                   "policy.curriculum_steps_per_view": str(max(1, s2 // 2)), **(s2_over or {})}))
+        runs.append(
+            Run(
+                f"{label}_s2",
+                "stage2_fusion",
+                s2,
+                init=stage1,
+                init_step=s1,
+                overrides={
+                    "policy.fusion_type": fusion,
+                    "policy.curriculum_steps_per_view": str(max(1, s2 // 2)),
+                    **(s2_over or {}),
+                },
+            )
+        )
         runs.append(Run(f"{label}_s3", "stage3_joint", s3, init=f"{label}_s2", overrides=dict(s3_over or {})))
         evaluate[label] = f"{label}_s3"
 
@@ -128,8 +177,15 @@ def plan_runs(b: Budget, ablations: bool | set[str] | frozenset[str]) -> tuple[l
     if "onepass" in chosen:
         chain("lpaf_mlp_onepass", "mlp", {"policy.curriculum": "one_pass"}, {"policy.curriculum": "one_pass"})
     if "frozen" in chosen:
-        runs.append(Run("lpaf_mlp_frozen_s3", "stage3_joint", s3, init="lpaf_mlp_s2",
-                        overrides={"policy.freeze_policy": "true"}))
+        runs.append(
+            Run(
+                "lpaf_mlp_frozen_s3",
+                "stage3_joint",
+                s3,
+                init="lpaf_mlp_s2",
+                overrides={"policy.freeze_policy": "true"},
+            )
+        )
         evaluate["lpaf_mlp_frozen"] = "lpaf_mlp_frozen_s3"
     if "nowrist" in chosen:
         nowrist = {"policy.wrist_image_keys": "[]"}
@@ -201,8 +257,18 @@ def record(task: str, b: Budget, out: Path, seed: int, timer: Timer) -> tuple[Pa
             continue
         if root.exists():  # an interrupted recording: the recorder keeps its finished episodes, start clean
             shutil.rmtree(root)
-        run_cmd([bin_script("lpaf-record"), f"--task={task}", f"--root={root}", f"--repo-id=local/{root.name}",
-                 f"--num-episodes={n}", f"--seed={s}", f"--aux-azimuths={aux}"], out / "logs" / f"record_{root.name}.log")
+        run_cmd(
+            [
+                bin_script("lpaf-record"),
+                f"--task={task}",
+                f"--root={root}",
+                f"--repo-id=local/{root.name}",
+                f"--num-episodes={n}",
+                f"--seed={s}",
+                f"--aux-azimuths={aux}",
+            ],
+            out / "logs" / f"record_{root.name}.log",
+        )
         atomic_write_json(root / DONE, {"episodes": n, "seed": s, "aux_azimuths": aux})
     timer("record", time.perf_counter() - t0)
     return data, probe
@@ -221,17 +287,31 @@ def train(task: str, b: Budget, runs: list[Run], data: Path, out: Path, seed: in
         t0 = time.perf_counter()
         last = checkpoint_dir(out, run.name)
         if (last / "train_config.json").exists():  # interrupted: continue from the last checkpoint
-            cmd = [bin_script("lerobot-train"), f"--config_path={last / 'train_config.json'}", "--resume=true"]
+            cmd = [
+                bin_script("lerobot-train"),
+                f"--config_path={last / 'train_config.json'}",
+                "--resume=true",
+            ]
         else:
             if run_dir.exists():  # died before its first checkpoint: nothing worth keeping
                 shutil.rmtree(run_dir)
             stage_cfg = CONFIGS_DIR / task / f"{run.stage}.json"
             if not stage_cfg.exists():
                 raise FileNotFoundError(f"no stage config {stage_cfg}")
-            cmd = [bin_script("lerobot-train"), f"--config_path={stage_cfg}", f"--dataset.root={data}",
-                   "--dataset.repo_id=local/train", f"--output_dir={run_dir}", f"--job_name={run.name}",
-                   f"--steps={run.steps}", f"--batch_size={b.batch_size}", f"--seed={seed}",
-                   f"--save_freq={min(b.save_freq, run.steps)}", "--policy.push_to_hub=false", "--wandb.enable=false"]
+            cmd = [
+                bin_script("lerobot-train"),
+                f"--config_path={stage_cfg}",
+                f"--dataset.root={data}",
+                "--dataset.repo_id=local/train",
+                f"--output_dir={run_dir}",
+                f"--job_name={run.name}",
+                f"--steps={run.steps}",
+                f"--batch_size={b.batch_size}",
+                f"--seed={seed}",
+                f"--save_freq={min(b.save_freq, run.steps)}",
+                "--policy.push_to_hub=false",
+                "--wandb.enable=false",
+            ]
             if run.init is not None:
                 cmd.append(f"--policy.path={checkpoint_dir(out, run.init, run.init_step)}")
             cmd += [f"--{k}={v}" for k, v in run.overrides.items()]
@@ -249,8 +329,13 @@ def offline(paths: dict[str, Path], probe: Path, out: Path, timer: Timer) -> Non
     if res.exists() and set(json.loads(res.read_text())["policies"]) == set(paths):
         return
     t0 = time.perf_counter()
-    cmd = [bin_script("lpaf-offline-error"), f"--dataset.root={probe}", "--dataset.repo_id=local/probe",
-           f"--output-dir={out / 'offline'}", f"--labels={','.join(paths)}"]
+    cmd = [
+        bin_script("lpaf-offline-error"),
+        f"--dataset.root={probe}",
+        "--dataset.repo_id=local/probe",
+        f"--output-dir={out / 'offline'}",
+        f"--labels={','.join(paths)}",
+    ]
     cmd += [f"--policy.path={p}" for p in paths.values()]
     run_cmd(cmd, out / "logs" / "offline.log")
     timer("offline", time.perf_counter() - t0)
@@ -258,14 +343,24 @@ def offline(paths: dict[str, Path], probe: Path, out: Path, timer: Timer) -> Non
 
 def sweep(task: str, b: Budget, paths: dict[str, Path], out: Path, seed: int, timer: Timer) -> None:
     done = out / "sweep" / DONE
-    plan = {"policies": {k: str(v) for k, v in paths.items()}, "azimuths": sweep_azimuths(b),
-            "episodes": b.sweep_episodes, "seed": seed + 200_000}
+    plan = {
+        "policies": {k: str(v) for k, v in paths.items()},
+        "azimuths": sweep_azimuths(b),
+        "episodes": b.sweep_episodes,
+        "seed": seed + 200_000,
+    }
     if done.exists() and json.loads(done.read_text()) == plan:
         return
     t0 = time.perf_counter()
-    cmd = [bin_script("lpaf-sweep"), f"--env.type={task}", f"--output-dir={out / 'sweep'}",
-           f"--azimuths={','.join(str(a) for a in sweep_azimuths(b))}", f"--n-episodes={b.sweep_episodes}",
-           f"--seed={seed + 200_000}", f"--labels={','.join(paths)}"]
+    cmd = [
+        bin_script("lpaf-sweep"),
+        f"--env.type={task}",
+        f"--output-dir={out / 'sweep'}",
+        f"--azimuths={','.join(str(a) for a in sweep_azimuths(b))}",
+        f"--n-episodes={b.sweep_episodes}",
+        f"--seed={seed + 200_000}",
+        f"--labels={','.join(paths)}",
+    ]
     cmd += [f"--policy.path={p}" for p in paths.values()]
     run_cmd(cmd, out / "logs" / "sweep.log")  # an interrupted sweep skips the viewpoints it has evaluated
     atomic_write_json(done, plan)
@@ -273,7 +368,12 @@ def sweep(task: str, b: Budget, paths: dict[str, Path], out: Path, seed: int, ti
 
 
 HEATMAP_POLICIES = ("lpaf_mlp", "lpaf_mixer")
-HEATMAP_AZIMUTHS = (-90, -40, 40, 90)  # two held-out viewpoints between the training views, two training views
+HEATMAP_AZIMUTHS = (
+    -90,
+    -40,
+    40,
+    90,
+)  # two held-out viewpoints between the training views, two training views
 
 
 def heatmaps(b: Budget, paths: dict[str, Path], probe: Path, out: Path, timer: Timer) -> None:
@@ -285,9 +385,18 @@ def heatmaps(b: Budget, paths: dict[str, Path], probe: Path, out: Path, timer: T
         dest = out / "heatmap" / label
         if label not in paths or (dest / "heatmap.json").exists():
             continue
-        run_cmd([bin_script("lpaf-heatmap"), f"--policy.path={paths[label]}", f"--dataset.root={probe}",
-                 "--dataset.repo_id=local/probe", "--frames=0", f"--aux-keys={','.join(keys)}",
-                 f"--output-dir={dest}"], out / "logs" / f"heatmap_{label}.log")
+        run_cmd(
+            [
+                bin_script("lpaf-heatmap"),
+                f"--policy.path={paths[label]}",
+                f"--dataset.root={probe}",
+                "--dataset.repo_id=local/probe",
+                "--frames=0",
+                f"--aux-keys={','.join(keys)}",
+                f"--output-dir={dest}",
+            ],
+            out / "logs" / f"heatmap_{label}.log",
+        )
     timer("heatmap", time.perf_counter() - t0)
 
 
@@ -316,23 +425,43 @@ def summary_tables(sweep_res: dict, offline_res: dict, labels: list[str]) -> lis
         "(60,90]": lambda a: 60 < abs(a) <= 90,
         "between training views": lambda a: a not in TRAINING_AZIMUTHS,
     }
-    md = ["### Success rate (pooled episodes, 95% Wilson interval)", "",
-          "| policy | " + " | ".join(groups) + " |", "|---" * (len(groups) + 1) + "|"]
+    md = [
+        "### Success rate (pooled episodes, 95% Wilson interval)",
+        "",
+        "| policy | " + " | ".join(groups) + " |",
+        "|---" * (len(groups) + 1) + "|",
+    ]
     for lab in labels:
         own = [e for e in entries if e["label"] == lab]
-        md.append(f"| {lab} | " + " | ".join(_rate([e for e in own if f(e["azimuth_deg"])]) for f in groups.values())
-                  + " |")
-    md += ["", "### Success rate per azimuth", "",
-           "| policy | " + " | ".join(f"{a:+.0f}" for a in azimuths) + " |", "|---" * (len(azimuths) + 1) + "|"]
+        md.append(
+            f"| {lab} | "
+            + " | ".join(_rate([e for e in own if f(e["azimuth_deg"])]) for f in groups.values())
+            + " |"
+        )
+    md += [
+        "",
+        "### Success rate per azimuth",
+        "",
+        "| policy | " + " | ".join(f"{a:+.0f}" for a in azimuths) + " |",
+        "|---" * (len(azimuths) + 1) + "|",
+    ]
     for lab in labels:
         by_az = {e["azimuth_deg"]: e for e in entries if e["label"] == lab}
-        md.append(f"| {lab} | " + " | ".join(f"{100 * by_az[a]['success_rate']:.0f}%" if a in by_az else "-"
-                                              for a in azimuths) + " |")
+        md.append(
+            f"| {lab} | "
+            + " | ".join(f"{100 * by_az[a]['success_rate']:.0f}%" if a in by_az else "-" for a in azimuths)
+            + " |"
+        )
     off = offline_res["results"]
     off_az = sorted({float(a) for lab in labels if lab in off for a in off[lab]})
-    md += ["", f"### Paired-view offline error (mean L2 over a {offline_res['horizon']}-step chunk, action units; "
-           f"{offline_res['frames']} held-out frames)", "",
-           "| policy | " + " | ".join(f"{a:+.0f}" for a in off_az) + " |", "|---" * (len(off_az) + 1) + "|"]
+    md += [
+        "",
+        f"### Paired-view offline error (mean L2 over a {offline_res['horizon']}-step chunk, action units; "
+        f"{offline_res['frames']} held-out frames)",
+        "",
+        "| policy | " + " | ".join(f"{a:+.0f}" for a in off_az) + " |",
+        "|---" * (len(off_az) + 1) + "|",
+    ]
     for lab in labels:
         if lab in off:
             md.append(f"| {lab} | " + " | ".join(f"{off[lab][f'{a:g}']['mean']:.1f}" for a in off_az) + " |")
@@ -344,8 +473,12 @@ ABLATION_TABLES = {
     "alignment loss": {"cos (lpaf_mlp)": "lpaf_mlp", "mse": "lpaf_mlp_mse"},
     "auxiliary views in stage 2": {"progressive (lpaf_mlp)": "lpaf_mlp", "one pass": "lpaf_mlp_onepass"},
     "policy in stage 3": {"trainable (lpaf_mlp)": "lpaf_mlp", "frozen": "lpaf_mlp_frozen"},
-    "wrist camera": {"with (lpaf_mlp)": "lpaf_mlp", "without (lpaf_mlp)": "lpaf_mlp_nowrist",
-                     "with (reference)": "reference", "without (reference)": "reference_nowrist"},
+    "wrist camera": {
+        "with (lpaf_mlp)": "lpaf_mlp",
+        "without (lpaf_mlp)": "lpaf_mlp_nowrist",
+        "with (reference)": "reference",
+        "without (reference)": "reference_nowrist",
+    },
 }
 
 
@@ -365,26 +498,51 @@ def ablation_tables(sweep_res: dict, labels: list[str]) -> list[str]:
             rows.append(f"| {study} | {name} | {_rate(own)} | {_rate(far)} |")
     if not rows:
         return []
-    return ["", "### Ablations (mean success over all azimuths, pooled episodes, 95% Wilson interval)", "",
-            "| study | variant | mean over all | (60,90] |", "|---|---|---|---|", *rows]
+    return [
+        "",
+        "### Ablations (mean success over all azimuths, pooled episodes, 95% Wilson interval)",
+        "",
+        "| study | variant | mean over all | (60,90] |",
+        "|---|---|---|---|",
+        *rows,
+    ]
 
 
-def report(task: str, budget: str, out: Path, evaluate: dict[str, str], seed: int, ablations: str = "") -> Path:
+def report(
+    task: str, budget: str, out: Path, evaluate: dict[str, str], seed: int, ablations: str = ""
+) -> Path:
     """summary.json + results.md from the sweep and offline outputs (no number that they did not produce)."""
     sweep_res = json.loads((out / "sweep" / "results.json").read_text())
     offline_res = json.loads((out / "offline" / "offline_error.json").read_text())
     timings = json.loads((out / "timings.json").read_text())
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                            cwd=CONFIGS_DIR.parent).stdout.strip() or "unknown"
+    commit = (
+        subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=CONFIGS_DIR.parent
+        ).stdout.strip()
+        or "unknown"
+    )
     b = BUDGETS[budget]
-    summary = {"task": task, "budget": budget, "budget_settings": asdict(b), "seed": seed,
-               "commit": commit, "command": f"lpaf-reproduce --task {task} --budget {budget} --seed {seed}"
-               + (f" --ablations {ablations}" if ablations else ""),
-               "policies": evaluate, "sweep": sweep_res, "offline": offline_res, "timings_s": timings}
+    summary = {
+        "task": task,
+        "budget": budget,
+        "budget_settings": asdict(b),
+        "seed": seed,
+        "commit": commit,
+        "command": f"lpaf-reproduce --task {task} --budget {budget} --seed {seed}"
+        + (f" --ablations {ablations}" if ablations else ""),
+        "policies": evaluate,
+        "sweep": sweep_res,
+        "offline": offline_res,
+        "timings_s": timings,
+    }
     atomic_write_json(out / "summary.json", summary)
-    md = [f"## {task}, budget `{budget}` (seed {seed}, commit {commit})", "",
-          f"Command: `{summary['command']}`. {b.episodes} training episodes, {b.steps} gradient steps of batch "
-          f"{b.batch_size} per policy, {b.sweep_episodes} episodes per viewpoint (seeds {seed + 200_000}+).", ""]
+    md = [
+        f"## {task}, budget `{budget}` (seed {seed}, commit {commit})",
+        "",
+        f"Command: `{summary['command']}`. {b.episodes} training episodes, {b.steps} gradient steps of batch "
+        f"{b.batch_size} per policy, {b.sweep_episodes} episodes per viewpoint (seeds {seed + 200_000}+).",
+        "",
+    ]
     md += summary_tables(sweep_res, offline_res, list(evaluate))
     md += ablation_tables(sweep_res, list(evaluate))
     md += ["", "### Wall time (s)", "", "| part | seconds |", "|---|---|"]
@@ -397,12 +555,19 @@ def publish(out: Path, dest: Path, readme: Path | None) -> None:
     """Copy the result data and plots to ``dest`` (committed with the repo) and, with ``readme``, replace the
     README's results block (between ``<!-- RESULTS:START -->`` and ``<!-- RESULTS:END -->``) by results.md."""
     dest.mkdir(parents=True, exist_ok=True)
-    for src in (out / "summary.json", out / "results.md", out / "sweep" / "results.csv",
-                out / "sweep" / "success_vs_azimuth.png", out / "offline" / "offline_error.png"):
+    for src in (
+        out / "summary.json",
+        out / "results.md",
+        out / "sweep" / "results.csv",
+        out / "sweep" / "success_vs_azimuth.png",
+        out / "offline" / "offline_error.png",
+    ):
         shutil.copy2(src, dest / src.name)
     # <policy>/heatmap_frame_000000.png -> heatmap_<policy>_frame_000000.png
-    figures = {f"heatmap_{src.parent.name}_{src.name.removeprefix('heatmap_')}": src
-               for src in sorted((out / "heatmap").glob("*/heatmap_frame_*.png"))}
+    figures = {
+        f"heatmap_{src.parent.name}_{src.name.removeprefix('heatmap_')}": src
+        for src in sorted((out / "heatmap").glob("*/heatmap_frame_*.png"))
+    }
     for name, src in figures.items():
         shutil.copy2(src, dest / name)
     if readme is None:
@@ -413,35 +578,61 @@ def publish(out: Path, dest: Path, readme: Path | None) -> None:
         raise ValueError(f"{readme} has no {startm} ... {endm} block to replace")
     rel = dest.resolve().relative_to(readme.resolve().parent)
     body = (out / "results.md").read_text().replace("## ", "### ", 1)
-    heat = "".join(f"![latent similarity, {src.parent.name}]({rel}/{name})\n" for name, src in figures.items())
+    heat = "".join(
+        f"![latent similarity, {src.parent.name}]({rel}/{name})\n" for name, src in figures.items()
+    )
     if heat:
-        heat = ("\nLatent similarity between the reference view's tokens and each auxiliary view's tokens, without "
-                "and with the fusion (held-out frame; `lpaf-heatmap`):\n\n" + heat)
-    block = (f"{startm}\n{body}\n![success vs azimuth]({rel}/success_vs_azimuth.png)\n"
-             f"![paired-view offline error]({rel}/offline_error.png)\n{heat}{endm}")
-    atomic_write_text(readme, text[: text.index(startm)] + block + text[text.index(endm) + len(endm):])
+        heat = (
+            "\nLatent similarity between the reference view's tokens and each auxiliary view's tokens, without "
+            "and with the fusion (held-out frame; `lpaf-heatmap`):\n\n" + heat
+        )
+    block = (
+        f"{startm}\n{body}\n![success vs azimuth]({rel}/success_vs_azimuth.png)\n"
+        f"![paired-view offline error]({rel}/offline_error.png)\n{heat}{endm}"
+    )
+    atomic_write_text(readme, text[: text.index(startm)] + block + text[text.index(endm) + len(endm) :])
 
 
 PARTS = ("record", "train", "offline", "heatmap", "sweep", "report")
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(prog="lpaf-reproduce", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--task", default="buttons3d", choices=("buttons3d", "pusht3d"), help="simulation (default buttons3d)")
-    p.add_argument("--budget", default="small", choices=sorted(BUDGETS),
-                   help="smoke: minutes, for CI; small: about 45 minutes on 2 CPU cores; full: the README numbers")
+    p = argparse.ArgumentParser(
+        prog="lpaf-reproduce", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument(
+        "--task", default="buttons3d", choices=("buttons3d", "pusht3d"), help="simulation (default buttons3d)"
+    )
+    p.add_argument(
+        "--budget",
+        default="small",
+        choices=sorted(BUDGETS),
+        help="smoke: minutes, for CI; small: about 45 minutes on 2 CPU cores; full: the README numbers",
+    )
     p.add_argument("--output-dir", default=None, help="everything goes here (default runs/<task>_<budget>)")
-    p.add_argument("--seed", type=int, default=0, help="seed for recording, training and the sweep's episodes")
-    p.add_argument("--ablations", nargs="?", const=",".join(ABLATIONS), default="",
-                   help=f"also train and evaluate the paper's ablations: all of them, or a comma list of "
-                   f"{','.join(ABLATIONS)} (mse: mse alignment loss; onepass: all auxiliary views at once; frozen: "
-                   "stage 3 with the policy frozen; nowrist: reference and lpaf_mlp without the wrist camera)")
+    p.add_argument(
+        "--seed", type=int, default=0, help="seed for recording, training and the sweep's episodes"
+    )
+    p.add_argument(
+        "--ablations",
+        nargs="?",
+        const=",".join(ABLATIONS),
+        default="",
+        help=f"also train and evaluate the paper's ablations: all of them, or a comma list of "
+        f"{','.join(ABLATIONS)} (mse: mse alignment loss; onepass: all auxiliary views at once; frozen: "
+        "stage 3 with the policy frozen; nowrist: reference and lpaf_mlp without the wrist camera)",
+    )
     p.add_argument("--parts", default=",".join(PARTS), help=f"comma-separated subset of {','.join(PARTS)}")
-    p.add_argument("--publish", default=None,
-                   help="after the report, copy result data and plots to this folder (e.g. examples/results/X)")
-    p.add_argument("--readme", default=None,
-                   help="with --publish: replace this README's <!-- RESULTS:START/END --> block by the report")
+    p.add_argument(
+        "--publish",
+        default=None,
+        help="after the report, copy result data and plots to this folder (e.g. examples/results/X)",
+    )
+    p.add_argument(
+        "--readme",
+        default=None,
+        help="with --publish: replace this README's <!-- RESULTS:START/END --> block by the report",
+    )
     return p.parse_args(argv)
 
 
