@@ -130,10 +130,30 @@ def test_ablation_subsets_plan_only_what_is_asked():
     _, main = plan_runs(b, ablations=set())
     _, some = plan_runs(b, ablations={"mse", "frozen"})
     assert set(some) - set(main) == {"lpaf_mlp_mse", "lpaf_mlp_frozen"}
-    _, every = plan_runs(b, ablations=True)
-    assert {"lpaf_mlp_onepass", "reference_nowrist", "lpaf_mlp_nowrist"} <= set(every)
+    runs, every = plan_runs(b, ablations=True, stage1_lr=3e-4)
+    assert {"lpaf_mlp_onepass", "reference_nowrist", "lpaf_mlp_nowrist", "lpaf_mlp_s3lr"} <= set(every)
+    s3lr = next(
+        r for r in runs if r.name == every["lpaf_mlp_s3lr"]
+    )  # stage 3 from lpaf_mlp's stage 2, lr 3e-4
+    assert (s3lr.stage, s3lr.init, s3lr.overrides) == (
+        "stage3_joint",
+        "lpaf_mlp_s2",
+        {"policy.optimizer_lr": "0.0003"},
+    )
     with pytest.raises(ValueError, match=r"unknown ablations \['wrist'\]"):
         plan_runs(b, ablations={"wrist"})
+
+
+def test_stage_lr_reads_the_task_config(tmp_path, monkeypatch):
+    from lerobot_lpaf.tools import reproduce
+
+    assert reproduce.stage_lr("buttons3d", "stage1_action") == 1e-3
+    assert reproduce.stage_lr("buttons3d", "stage3_joint") == 1e-4
+    (tmp_path / "t").mkdir()
+    (tmp_path / "t" / "stage1_action.json").write_text('{"policy": {}}')
+    monkeypatch.setattr(reproduce, "CONFIGS_DIR", tmp_path)
+    with pytest.raises(ValueError, match="expected a JSON train config with policy.optimizer_lr"):
+        reproduce.stage_lr("t", "stage1_action")
 
 
 def test_ablation_table_pools_each_variant_over_azimuths():

@@ -22,8 +22,8 @@ Policies (main comparison):
   lpaf_mlp    the paper's per-token MLP fusion, stages 1-3
   lpaf_mixer  ours: token+channel-mixing MLP fusion, stages 1-3
   lpaf_attn   ours: attention fusion (input-dependent token routing), stages 1-3
-Ablations (``--ablations``): mse alignment, one-pass view curriculum, stage 3 with the policy frozen, and
-without the wrist camera (reference and lpaf_mlp).
+Ablations (``--ablations``): mse alignment, one-pass view curriculum, stage 3 with the policy frozen,
+without the wrist camera (reference and lpaf_mlp), and stage 3 at stage 1's learning rate.
 
 Stage 1 of the fusion policies is the reference run's checkpoint at step S1, so that stage 1 + 2 + 3 = S steps
 for every fusion policy and the reference run has S steps too.
@@ -108,13 +108,25 @@ class Run:
     overrides: dict[str, str] = field(default_factory=dict)
 
 
-ABLATIONS = ("mse", "onepass", "frozen", "nowrist")
+ABLATIONS = ("mse", "onepass", "frozen", "nowrist", "s3lr")
 
 
-def plan_runs(b: Budget, ablations: bool | set[str] | frozenset[str]) -> tuple[list[Run], dict[str, str]]:
+def stage_lr(task: str, stage: str) -> float:
+    """``policy.optimizer_lr`` of ``configs/<task>/<stage>.json``."""
+    path = CONFIGS_DIR / task / f"{stage}.json"
+    try:
+        return float(json.loads(path.read_text())["policy"]["optimizer_lr"])
+    except (OSError, KeyError, ValueError) as err:
+        raise ValueError(f"{path}: expected a JSON train config with policy.optimizer_lr ({err})") from err
+
+
+def plan_runs(
+    b: Budget, ablations: bool | set[str] | frozenset[str], stage1_lr: float = 1e-3
+) -> tuple[list[Run], dict[str, str]]:
     """The training runs in dependency order, and {policy label: final run name} for evaluation.
 
-    ``ablations``: True for all of ``ABLATIONS``, or the subset to plan."""
+    ``ablations``: True for all of ``ABLATIONS``, or the subset to plan. ``stage1_lr``: the task's stage-1
+    learning rate, which the ``s3lr`` ablation uses for stage 3."""
     chosen = set(ABLATIONS) if ablations is True else set(ablations or ())
     unknown = chosen - set(ABLATIONS)
     if unknown:
@@ -192,6 +204,17 @@ def plan_runs(b: Budget, ablations: bool | set[str] | frozenset[str]) -> tuple[l
         runs.append(Run("reference_nowrist", "stage1_action", b.steps, overrides=nowrist))
         evaluate["reference_nowrist"] = "reference_nowrist"
         chain("lpaf_mlp_nowrist", "mlp", nowrist, nowrist, stage1="reference_nowrist")
+    if "s3lr" in chosen:  # stage 3 at stage 1's learning rate instead of the stage-3 config's (10x lower)
+        runs.append(
+            Run(
+                "lpaf_mlp_s3lr_s3",
+                "stage3_joint",
+                s3,
+                init="lpaf_mlp_s2",
+                overrides={"policy.optimizer_lr": f"{stage1_lr:g}"},
+            )
+        )
+        evaluate["lpaf_mlp_s3lr"] = "lpaf_mlp_s3lr_s3"
     # Ours, planned last: input-dependent token routing (what a per-token or fixed-mixing map lacks).
     chain("lpaf_attn", "attention")
     return runs, evaluate
@@ -473,6 +496,7 @@ ABLATION_TABLES = {
     "alignment loss": {"cos (lpaf_mlp)": "lpaf_mlp", "mse": "lpaf_mlp_mse"},
     "auxiliary views in stage 2": {"progressive (lpaf_mlp)": "lpaf_mlp", "one pass": "lpaf_mlp_onepass"},
     "policy in stage 3": {"trainable (lpaf_mlp)": "lpaf_mlp", "frozen": "lpaf_mlp_frozen"},
+    "stage-3 learning rate": {"stage-3 config's (lpaf_mlp)": "lpaf_mlp", "stage 1's": "lpaf_mlp_s3lr"},
     "wrist camera": {
         "with (lpaf_mlp)": "lpaf_mlp",
         "without (lpaf_mlp)": "lpaf_mlp_nowrist",
@@ -620,7 +644,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         default="",
         help=f"also train and evaluate the paper's ablations: all of them, or a comma list of "
         f"{','.join(ABLATIONS)} (mse: mse alignment loss; onepass: all auxiliary views at once; frozen: "
-        "stage 3 with the policy frozen; nowrist: reference and lpaf_mlp without the wrist camera)",
+        "stage 3 with the policy frozen; nowrist: reference and lpaf_mlp without the wrist camera; s3lr: stage 3 at "
+        "stage 1's learning rate)",
     )
     p.add_argument("--parts", default=",".join(PARTS), help=f"comma-separated subset of {','.join(PARTS)}")
     p.add_argument(
@@ -647,7 +672,9 @@ def main(argv: list[str] | None = None) -> None:
     out.mkdir(parents=True, exist_ok=True)
     timer = Timer(out / "timings.json")
     try:
-        runs, evaluate = plan_runs(b, {x for x in args.ablations.split(",") if x})
+        runs, evaluate = plan_runs(
+            b, {x for x in args.ablations.split(",") if x}, stage_lr(args.task, "stage1_action")
+        )
     except ValueError as err:
         raise SystemExit(f"--ablations: {err}") from err
     data, probe = out / "data" / "train", out / "data" / "probe"
