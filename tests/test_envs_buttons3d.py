@@ -108,3 +108,60 @@ def test_expert_presses_the_named_button(env):
             if terminated:
                 break
         assert info["is_success"], f"seed {seed}"
+
+
+def _rotated_layout_view(landmark: bool, azimuth: float) -> tuple[np.ndarray, np.ndarray]:
+    """(global image of episode 0 seen from ``azimuth``, reference-view image of the same state rotated by
+    ``-azimuth`` about the table centre, i.e. as that camera sees it), both (SIZE, SIZE, 3) float."""
+    from lerobot_lpaf.envs.buttons3d import BUTTON_HALF_HEIGHT_M
+    from lerobot_lpaf.envs.scene import CENTRE_PX, px_to_world
+
+    env = Buttons3DEnv(image_size=SIZE, landmark=landmark)
+    try:
+        env.reset(seed=0)
+        base = env.camera_pose
+        moved = env.render_global_views({"m": base.replace(azimuth_deg=azimuth)})["m"].astype(float)
+        c, s = np.cos(np.radians(-azimuth)), np.sin(np.radians(-azimuth))
+
+        def rotate(px: np.ndarray) -> np.ndarray:  # counter-clockwise world-frame rotation by -azimuth
+            w = px_to_world(px) @ np.array([[c, s], [-s, c]])
+            return np.stack([w[..., 0] * 1000 + CENTRE_PX, CENTRE_PX - w[..., 1] * 1000], axis=-1)
+
+        for gid, centre in zip(env._geom_ids, rotate(env.button_px), strict=False):
+            env.sim.model.geom_pos[gid] = [*px_to_world(centre), BUTTON_HALF_HEIGHT_M]
+        env.sim.set_pusher_px(rotate(env.sim.pusher_px()))
+        mujoco.mj_forward(env.sim.model, env.sim.data)
+        rotated = env.render_global_views({"r": base})["r"].astype(float)
+    finally:
+        env.close()
+    return moved, rotated
+
+
+@pytest.mark.parametrize("azimuth", [90.0, -90.0])
+def test_landmark_makes_a_quarter_turn_of_the_camera_visible(azimuth):
+    # The square table with four equal walls: a camera moved by 90 deg sees exactly what the reference camera
+    # sees of the layout rotated by 90 deg, so the move cannot be told from the image ...
+    moved, rotated = _rotated_layout_view(False, azimuth)
+    assert np.abs(moved - rotated).mean() < 0.05
+    # ... while the landmark behind the far wall tells them apart (by as much as two unrelated layouts differ).
+    moved, rotated = _rotated_layout_view(True, azimuth)
+    assert np.abs(moved - rotated).mean() > 2.0
+
+
+def test_landmark_is_visible_from_every_azimuth_and_does_not_collide():
+    env = Buttons3DEnv(image_size=SIZE, landmark=True)
+    try:
+        model = env.sim.model
+        gid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "landmark")
+        assert gid >= 0 and model.geom_contype[gid] == 0 and model.geom_conaffinity[gid] == 0
+        env.reset(seed=1)
+        renderer = mujoco.Renderer(model, SIZE, SIZE)
+        renderer.enable_segmentation_rendering()
+        for azimuth in (-90.0, -45.0, 0.0, 45.0, 90.0):
+            env.sim.set_global_pose(env.camera_pose.replace(azimuth_deg=azimuth))
+            renderer.update_scene(env.sim.data, camera=env.sim.global_cam_id)
+            assert (renderer.render()[..., 0] == gid).sum() >= 10, azimuth
+        renderer.close()
+    finally:
+        env.close()
+    assert "landmark" not in Buttons3DEnv(image_size=SIZE).sim.xml

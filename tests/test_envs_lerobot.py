@@ -38,6 +38,10 @@ def test_config_defaults_features_and_kwargs(env_type, steps):
     assert policy_features[f"{OBS_IMAGES}.global"].shape == (3, 64, 64)
     assert policy_features[f"{OBS_IMAGES}.wrist"].type is FeatureType.VISUAL
     assert policy_features[OBS_STATE].shape == (2,) and policy_features[ACTION].shape == (2,)
+    assert (
+        cfg.gym_kwargs["landmark"] is False
+        and make_env_config(env_type, landmark=True).gym_kwargs["landmark"]
+    )
     no_wrist = make_env_config(env_type, wrist_enabled=False)
     assert f"{OBS_IMAGES}.wrist" not in env_to_policy_features(no_wrist)
 

@@ -348,3 +348,16 @@ def test_video_storage_matches_images(tmp_path):
         for key in img.meta.camera_keys:
             assert (img[i][key] - vid[i][key]).abs().mean() < 0.05, key  # lossy codec, same picture
         assert torch.equal(img[i]["action"], vid[i]["action"])
+
+
+def test_landmark_option_reaches_the_env():
+    from lerobot_lpaf.tools.record import _settings_from_args, build_parser, env_config_kwargs, make_env
+
+    args = ["--task=buttons3d", "--repo-id=local/x"]
+    assert env_config_kwargs(_settings_from_args(build_parser().parse_args(args)))["landmark"] is False
+    settings = _settings_from_args(build_parser().parse_args([*args, "--landmark"]))
+    env, cfg = make_env(settings)
+    try:
+        assert cfg.landmark is True and env.unwrapped.landmark is True
+    finally:
+        env.close()

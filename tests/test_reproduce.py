@@ -179,3 +179,25 @@ def test_ablation_table_pools_each_variant_over_azimuths():
     assert rows[1].startswith("| alignment loss | mse | 45.0% [") and rows[1].endswith("(1/10) |")
     assert not any(r.startswith("| wrist camera") for r in md)  # no variant without the wrist was run
     assert ablation_tables(sweep, ["reference", "lpaf_mlp"]) == []
+
+
+def test_landmark_reaches_the_recorder_and_the_sweep_and_guards_the_data(tmp_path, monkeypatch):
+    from lerobot_lpaf.tools import reproduce
+
+    calls: list[list[str]] = []
+    monkeypatch.setattr(reproduce, "run_cmd", lambda cmd, log: calls.append(cmd))
+    b = BUDGETS["smoke"]
+    timer = reproduce.Timer(tmp_path / "timings.json")
+    reproduce.record("buttons3d", b, tmp_path, 0, timer, landmark=True)
+    assert len(calls) == 2 and all("--landmark" in c for c in calls)  # training and probe datasets
+    reproduce.sweep("buttons3d", b, {"p": tmp_path / "ckpt"}, tmp_path, 0, timer, landmark=True)
+    assert "--env.landmark=true" in calls[-1]
+    # The finished datasets were recorded with the landmark: a run without it must not reuse them.
+    with pytest.raises(SystemExit, match="recorded with landmark=True, but this run asks for landmark=False"):
+        reproduce.record("buttons3d", b, tmp_path, 0, timer, landmark=False)
+    calls.clear()
+    reproduce.record("buttons3d", b, tmp_path / "plain", 0, timer)
+    reproduce.sweep("buttons3d", b, {"p": tmp_path / "ckpt"}, tmp_path / "plain", 0, timer)
+    assert calls and not any(
+        arg == "--landmark" or arg.startswith("--env.landmark") for c in calls for arg in c
+    )

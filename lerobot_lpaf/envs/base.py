@@ -57,6 +57,9 @@ class TableTopEnv(gym.Env):
             (see :class:`~lerobot_lpaf.envs.camera.CameraPose`); degrees / metres.
         wrist_fovy: vertical field of view of the wrist camera, degrees.
         wrist_enabled: include the wrist camera (``pixels["wrist"]``).
+        landmark: add a fixed block behind the far wall (where a robot's base would stand), so that the global
+            camera's azimuth can be told from its image; without it the square table looks the same from
+            azimuths 90 degrees apart.
         camera_azimuth_range, camera_elevation_range, camera_distance_range, camera_fovy_range: optional
             ``(lo, hi)``; when given, that parameter is drawn uniformly per episode from the episode seed
             (augmentation baselines) instead of the fixed value.
@@ -76,6 +79,7 @@ class TableTopEnv(gym.Env):
         camera_fovy: float = DEFAULT_FOVY_DEG,
         wrist_fovy: float = DEFAULT_WRIST_FOVY_DEG,
         wrist_enabled: bool = True,
+        landmark: bool = False,
         camera_azimuth_range: tuple[float, float] | None = None,
         camera_elevation_range: tuple[float, float] | None = None,
         camera_distance_range: tuple[float, float] | None = None,
@@ -125,7 +129,9 @@ class TableTopEnv(gym.Env):
             ),
             max_render_size=max(self.image_size, self.render_size),
             pusher_rgba=self.pusher_rgba,
+            landmark=bool(landmark),
         )
+        self.landmark = bool(landmark)
         image_space = spaces.Box(0, 255, (self.image_size, self.image_size, 3), dtype=np.uint8)
         pixels = {GLOBAL_CAMERA: image_space}
         if self.wrist_enabled:

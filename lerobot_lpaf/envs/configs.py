@@ -56,6 +56,10 @@ class TableTopEnvConfig(EnvConfig):
     wrist_fovy: float = DEFAULT_WRIST_FOVY_DEG
     # Render the wrist camera (``observation.images.wrist``).
     wrist_enabled: bool = True
+    # Add a fixed block behind the far wall (where a robot's base would stand) so that the global camera's
+    # azimuth can be told from its image. Without it the square table with four equal walls looks the same
+    # from azimuths 90 degrees apart (measured by examples/probe_view_symmetry.py).
+    landmark: bool = False
     # Per-episode azimuth randomisation (lo, hi) in degrees, drawn from the episode seed; None = fixed.
     camera_azimuth_range: tuple[float, float] | None = None
     # Per-episode elevation randomisation (lo, hi) in degrees; None = fixed.
@@ -133,6 +137,7 @@ class TableTopEnvConfig(EnvConfig):
             "camera_fovy": self.camera_fovy,
             "wrist_fovy": self.wrist_fovy,
             "wrist_enabled": self.wrist_enabled,
+            "landmark": self.landmark,
             "camera_azimuth_range": self.camera_azimuth_range,
             "camera_elevation_range": self.camera_elevation_range,
             "camera_distance_range": self.camera_distance_range,

@@ -48,6 +48,13 @@ WRIST_BACK_M = 0.0  # behind the pusher centre
 WRIST_PITCH_DEG = 30.0  # tilt of the line of sight from straight down towards +y
 DEFAULT_WRIST_FOVY_DEG = 50.0
 
+# Landmark: the far (+y) wall in another colour with a block behind it, where a robot's base would stand.
+# Without it the square table with four equal walls looks the same from azimuths 90 deg apart
+# (examples/probe_view_symmetry.py), so the camera's azimuth cannot be told from the global image alone.
+LANDMARK_HALF_SIZE_M = (0.09, 0.03, 0.025)
+LANDMARK_GAP_M = 0.0  # between the wall's outer face and the block
+LANDMARK_RGBA = (0.55, 0.58, 0.66, 1.0)  # blue-grey: unlike the buttons, the dark pusher and the brown walls
+
 GLOBAL_CAMERA = "global"
 WRIST_CAMERA = "wrist"
 
@@ -90,8 +97,10 @@ def build_scene_xml(
     offscreen_size: int,
     model_name: str = "lpaf_table",
     pusher_rgba: tuple[float, float, float, float] = PUSHER_RGBA,
+    landmark: bool = False,
 ) -> str:
-    """MJCF of the table scene with the task's bodies/geoms (``objects_xml``, world-body children) added."""
+    """MJCF of the table scene with the task's bodies/geoms (``objects_xml``, world-body children) added, and
+    with ``landmark`` the block behind the far wall (no collisions)."""
     w = WALL_INNER_M + WALL_HALF_THICKNESS_M  # wall box centre
     half_len = WALL_INNER_M + 2 * WALL_HALF_THICKNESS_M
     walls = [
@@ -102,9 +111,17 @@ def build_scene_xml(
     ]
     wall_xml = "\n".join(
         f'    <geom name="{name}" type="box" pos="{_fmt((*pos, WALL_HALF_HEIGHT_M))}" '
-        f'size="{_fmt((*size, WALL_HALF_HEIGHT_M))}" material="wall" contype="1" conaffinity="1"/>'
+        f'size="{_fmt((*size, WALL_HALF_HEIGHT_M))}" '
+        + (f'rgba="{_fmt(LANDMARK_RGBA)}"' if landmark and name == "wall_py" else 'material="wall"')
+        + ' contype="1" conaffinity="1"/>'
         for name, pos, size in walls
     )
+    if landmark:
+        ly = WALL_INNER_M + 2 * WALL_HALF_THICKNESS_M + LANDMARK_GAP_M + LANDMARK_HALF_SIZE_M[1]
+        wall_xml += (
+            f'\n    <geom name="landmark" type="box" pos="{_fmt((0.0, ly, LANDMARK_HALF_SIZE_M[2]))}" '
+            f'size="{_fmt(LANDMARK_HALF_SIZE_M)}" rgba="{_fmt(LANDMARK_RGBA)}" contype="0" conaffinity="0"/>'
+        )
     pitch = math.radians(WRIST_PITCH_DEG)
     pusher_z = FLOAT_GAP_M + PUSHER_HALF_HEIGHT_M
     wrist_xml = (
@@ -171,6 +188,7 @@ class TableScene:
         wrist: the wrist camera spec.
         max_render_size: largest image side that will be rendered (sizes the offscreen buffer).
         pusher_rgba: colour of the pusher.
+        landmark: add the block behind the far wall (see ``LANDMARK_HALF_SIZE_M``).
     """
 
     def __init__(
@@ -180,9 +198,15 @@ class TableScene:
         wrist: WristCameraSpec,
         max_render_size: int,
         pusher_rgba: tuple[float, float, float, float] = PUSHER_RGBA,
+        landmark: bool = False,
     ) -> None:
         self.xml = build_scene_xml(
-            objects_xml, global_pose, wrist, offscreen_size=max_render_size, pusher_rgba=pusher_rgba
+            objects_xml,
+            global_pose,
+            wrist,
+            offscreen_size=max_render_size,
+            pusher_rgba=pusher_rgba,
+            landmark=landmark,
         )
         self.model = mujoco.MjModel.from_xml_string(self.xml)
         self.data = mujoco.MjData(self.model)

@@ -147,6 +147,7 @@ class RecordSettings:
     wrist: bool
     wrist_fovy_deg: float | None
     max_steps: int | None
+    landmark: bool = False
 
 
 def make_env(settings: RecordSettings):
@@ -171,6 +172,7 @@ def env_config_kwargs(settings: RecordSettings) -> dict[str, Any]:
         "camera_distance": settings.distance_m,
         "camera_fovy": settings.fovy_deg,
         "wrist_enabled": settings.wrist,
+        "landmark": settings.landmark,
     }
     if settings.wrist_fovy_deg is not None:
         kwargs["wrist_fovy"] = settings.wrist_fovy_deg
@@ -422,6 +424,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="field of view (deg) of the wrist camera (default: the env's).",
     )
     p.add_argument("--no-wrist", action="store_true", help="record without the wrist camera stream.")
+    p.add_argument(
+        "--landmark",
+        action="store_true",
+        help="add the scene's landmark behind the far wall (--env.landmark=true), which makes the global "
+        "camera's azimuth visible in its image; evaluate with the same --env.landmark.",
+    )
     storage = p.add_mutually_exclusive_group()
     storage.add_argument(
         "--images",
@@ -501,6 +509,7 @@ def _settings_from_args(args: argparse.Namespace) -> RecordSettings:
         distance_m=float(distance),
         fovy_deg=float(fovy),
         wrist=not args.no_wrist,
+        landmark=args.landmark,
         wrist_fovy_deg=args.wrist_fovy,
         max_steps=args.max_steps,
     )

@@ -269,7 +269,9 @@ def sweep_azimuths(b: Budget) -> list[int]:
     return list(range(-90, 91, b.sweep_step_deg))
 
 
-def record(task: str, b: Budget, out: Path, seed: int, timer: Timer) -> tuple[Path, Path]:
+def record(
+    task: str, b: Budget, out: Path, seed: int, timer: Timer, landmark: bool = False
+) -> tuple[Path, Path]:
     data, probe = out / "data" / "train", out / "data" / "probe"
     t0 = time.perf_counter()
     for root, n, s, aux in (
@@ -277,6 +279,12 @@ def record(task: str, b: Budget, out: Path, seed: int, timer: Timer) -> tuple[Pa
         (probe, b.probe_episodes, seed + 100_000, ",".join(str(a) for a in sweep_azimuths(b) if a != 0)),
     ):
         if (root / DONE).exists():
+            recorded = bool(json.loads((root / DONE).read_text()).get("landmark", False))
+            if recorded != landmark:
+                raise SystemExit(
+                    f"{root} was recorded with landmark={recorded}, but this run asks for landmark={landmark}: "
+                    "use another --output-dir (or the same --landmark setting)"
+                )
             continue
         if root.exists():  # an interrupted recording: the recorder keeps its finished episodes, start clean
             shutil.rmtree(root)
@@ -289,10 +297,11 @@ def record(task: str, b: Budget, out: Path, seed: int, timer: Timer) -> tuple[Pa
                 f"--num-episodes={n}",
                 f"--seed={s}",
                 f"--aux-azimuths={aux}",
+                *(["--landmark"] if landmark else []),
             ],
             out / "logs" / f"record_{root.name}.log",
         )
-        atomic_write_json(root / DONE, {"episodes": n, "seed": s, "aux_azimuths": aux})
+        atomic_write_json(root / DONE, {"episodes": n, "seed": s, "aux_azimuths": aux, "landmark": landmark})
     timer("record", time.perf_counter() - t0)
     return data, probe
 
@@ -364,7 +373,9 @@ def offline(paths: dict[str, Path], probe: Path, out: Path, timer: Timer) -> Non
     timer("offline", time.perf_counter() - t0)
 
 
-def sweep(task: str, b: Budget, paths: dict[str, Path], out: Path, seed: int, timer: Timer) -> None:
+def sweep(
+    task: str, b: Budget, paths: dict[str, Path], out: Path, seed: int, timer: Timer, landmark: bool = False
+) -> None:
     done = out / "sweep" / DONE
     plan = {
         "policies": {k: str(v) for k, v in paths.items()},
@@ -383,6 +394,7 @@ def sweep(task: str, b: Budget, paths: dict[str, Path], out: Path, seed: int, ti
         f"--n-episodes={b.sweep_episodes}",
         f"--seed={seed + 200_000}",
         f"--labels={','.join(paths)}",
+        *([f"--env.landmark={str(landmark).lower()}"] if landmark else []),
     ]
     cmd += [f"--policy.path={p}" for p in paths.values()]
     run_cmd(cmd, out / "logs" / "sweep.log")  # an interrupted sweep skips the viewpoints it has evaluated
@@ -533,7 +545,13 @@ def ablation_tables(sweep_res: dict, labels: list[str]) -> list[str]:
 
 
 def report(
-    task: str, budget: str, out: Path, evaluate: dict[str, str], seed: int, ablations: str = ""
+    task: str,
+    budget: str,
+    out: Path,
+    evaluate: dict[str, str],
+    seed: int,
+    ablations: str = "",
+    landmark: bool = False,
 ) -> Path:
     """summary.json + results.md from the sweep and offline outputs (no number that they did not produce)."""
     sweep_res = json.loads((out / "sweep" / "results.json").read_text())
@@ -553,7 +571,9 @@ def report(
         "seed": seed,
         "commit": commit,
         "command": f"lpaf-reproduce --task {task} --budget {budget} --seed {seed}"
+        + (" --landmark" if landmark else "")
         + (f" --ablations {ablations}" if ablations else ""),
+        "landmark": landmark,
         "policies": evaluate,
         "sweep": sweep_res,
         "offline": offline_res,
@@ -633,7 +653,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         choices=sorted(BUDGETS),
         help="smoke: minutes, for CI; small: about 45 minutes on 2 CPU cores; full: the README numbers",
     )
-    p.add_argument("--output-dir", default=None, help="everything goes here (default runs/<task>_<budget>)")
+    p.add_argument(
+        "--output-dir",
+        default=None,
+        help="everything goes here (default runs/<task>_<budget>, runs/<task>_landmark_<budget> with --landmark)",
+    )
     p.add_argument(
         "--seed", type=int, default=0, help="seed for recording, training and the sweep's episodes"
     )
@@ -646,6 +670,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         f"{','.join(ABLATIONS)} (mse: mse alignment loss; onepass: all auxiliary views at once; frozen: "
         "stage 3 with the policy frozen; nowrist: reference and lpaf_mlp without the wrist camera; s3lr: stage 3 at "
         "stage 1's learning rate)",
+    )
+    p.add_argument(
+        "--landmark",
+        action="store_true",
+        help="record and evaluate with the scene's landmark behind the far wall (--env.landmark=true), which "
+        "makes the global camera's azimuth visible in its image (without it the square table looks the same "
+        "from azimuths 90 degrees apart)",
     )
     p.add_argument("--parts", default=",".join(PARTS), help=f"comma-separated subset of {','.join(PARTS)}")
     p.add_argument(
@@ -668,7 +699,7 @@ def main(argv: list[str] | None = None) -> None:
     if unknown:
         raise SystemExit(f"--parts: unknown {sorted(unknown)}, expected a subset of {list(PARTS)}")
     b = BUDGETS[args.budget]
-    out = Path(args.output_dir or f"runs/{args.task}_{args.budget}")
+    out = Path(args.output_dir or f"runs/{args.task}{'_landmark' if args.landmark else ''}_{args.budget}")
     out.mkdir(parents=True, exist_ok=True)
     timer = Timer(out / "timings.json")
     try:
@@ -679,7 +710,7 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(f"--ablations: {err}") from err
     data, probe = out / "data" / "train", out / "data" / "probe"
     if "record" in parts:
-        data, probe = record(args.task, b, out, args.seed, timer)
+        data, probe = record(args.task, b, out, args.seed, timer, args.landmark)
     if "train" in parts:
         train(args.task, b, runs, data, out, args.seed, timer)
     paths = policy_paths(out, evaluate)
@@ -688,9 +719,11 @@ def main(argv: list[str] | None = None) -> None:
     if "heatmap" in parts:
         heatmaps(b, paths, probe, out, timer)
     if "sweep" in parts:
-        sweep(args.task, b, paths, out, args.seed, timer)
+        sweep(args.task, b, paths, out, args.seed, timer, args.landmark)
     if "report" in parts:
-        print(f"wrote {report(args.task, args.budget, out, evaluate, args.seed, args.ablations)}")
+        print(
+            f"wrote {report(args.task, args.budget, out, evaluate, args.seed, args.ablations, args.landmark)}"
+        )
     if args.publish:
         publish(out, Path(args.publish), Path(args.readme) if args.readme else None)
         print(f"published to {args.publish}" + (f" and {args.readme}" if args.readme else ""))
