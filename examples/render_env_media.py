@@ -40,6 +40,7 @@ def main() -> None:
     for name, env, seed, steps in (
         ("pusht3d", PushT3DEnv(image_size=96, render_size=args.size), 1, 25),
         ("buttons3d", Buttons3DEnv(image_size=96, render_size=args.size), 3, 4),
+        ("buttons3d_landmark", Buttons3DEnv(image_size=96, render_size=args.size, landmark=True), 3, 4),
     ):
         obs = _mid_episode(env, seed, steps)
         views = env.render_global_views({f"{a:g}": CameraPose(a) for a in AZIMUTHS}, size=args.size)
