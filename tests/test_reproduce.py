@@ -103,12 +103,15 @@ def test_smoke_budget_end_to_end_and_idempotent(tmp_path):
     # Re-running does no work twice: no new training, recording or sweep rollouts. It publishes the results.
     logs_before = {p.name: p.stat().st_size for p in (out / "logs").iterdir()}
     readme = tmp_path / "README.md"
-    readme.write_text("# title\n<!-- RESULTS:START -->\nold\n<!-- RESULTS:END -->\ntail\n")
+    other = "<!-- RESULTS:other_run:START -->\nkept\n<!-- RESULTS:other_run:END -->\n"
+    readme.write_text(
+        f"# title\n<!-- RESULTS:results:START -->\nold\n<!-- RESULTS:results:END -->\n{other}tail\n"
+    )
     publish = [f"--publish={tmp_path / 'results'}", f"--readme={readme}"]
     proc = subprocess.run(cmd + publish, capture_output=True, text=True, env=env, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     text = readme.read_text()
-    assert "old" not in text and text.startswith("# title\n") and text.endswith("tail\n")
+    assert "old" not in text and text.startswith("# title\n") and text.endswith(f"{other}tail\n")
     assert "| lpaf_mlp |" in text and "](results/success_vs_azimuth.png)" in text
     for name in (
         "summary.json",

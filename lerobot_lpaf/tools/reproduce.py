@@ -597,7 +597,8 @@ def report(
 
 def publish(out: Path, dest: Path, readme: Path | None) -> None:
     """Copy the result data and plots to ``dest`` (committed with the repo) and, with ``readme``, replace the
-    README's results block (between ``<!-- RESULTS:START -->`` and ``<!-- RESULTS:END -->``) by results.md."""
+    README's results block of this folder (between ``<!-- RESULTS:<dest name>:START -->`` and
+    ``<!-- RESULTS:<dest name>:END -->``, so that one README can show several runs) by results.md."""
     dest.mkdir(parents=True, exist_ok=True)
     for src in (
         out / "summary.json",
@@ -617,9 +618,12 @@ def publish(out: Path, dest: Path, readme: Path | None) -> None:
     if readme is None:
         return
     text = readme.read_text()
-    startm, endm = "<!-- RESULTS:START -->", "<!-- RESULTS:END -->"
+    startm, endm = f"<!-- RESULTS:{dest.name}:START -->", f"<!-- RESULTS:{dest.name}:END -->"
     if startm not in text or endm not in text:
-        raise ValueError(f"{readme} has no {startm} ... {endm} block to replace")
+        raise ValueError(
+            f"{readme} has no {startm} ... {endm} block to replace: add the two markers where the results of "
+            f"{dest.name} should go"
+        )
     rel = dest.resolve().relative_to(readme.resolve().parent)
     body = (out / "results.md").read_text().replace("## ", "### ", 1)
     heat = "".join(
@@ -687,7 +691,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument(
         "--readme",
         default=None,
-        help="with --publish: replace this README's <!-- RESULTS:START/END --> block by the report",
+        help="with --publish: replace this README's <!-- RESULTS:<publish folder name>:START/END --> block by "
+        "the report",
     )
     return p.parse_args(argv)
 
