@@ -458,3 +458,16 @@ def test_sweep_cell_equals_lerobot_eval(checkpoint: Path, tmp_path: Path):
     assert entry["max_rewards"] == pytest.approx(metrics["max_rewards"], abs=1e-12)
     assert entry["successes"] == metrics["successes"]
     assert entry["mean_sum_reward"] == pytest.approx(sum(metrics["sum_rewards"]) / 3, abs=1e-12)
+
+
+def test_resume_key_of_the_plain_scene_is_unchanged_by_the_landmark_field():
+    from lerobot_lpaf.envs.configs import Buttons3DEnvConfig
+
+    vp = sw.Viewpoint(90.0, None)
+    plain = sw.env_settings(sw.with_viewpoint(Buttons3DEnvConfig(), vp))
+    # Sweeps stored before the field existed have no "landmark" entry: the plain scene must keep their keys.
+    assert "landmark" not in plain and plain["camera_azimuth"] == 90.0
+    marked = sw.env_settings(sw.with_viewpoint(Buttons3DEnvConfig(landmark=True), vp))
+    assert marked == {**plain, "landmark": True}
+    ident = {"path": "/x", "weights_sha256": None}
+    assert sw.cell_key(ident, plain, vp, 50, 0) != sw.cell_key(ident, marked, vp, 50, 0)

@@ -173,11 +173,20 @@ class Viewpoint:
         return az if self.elevation_deg is None else f"{az}_el{self.elevation_deg:g}"
 
 
+# Env-config fields added after results were stored, and the value at which the env is exactly the env from
+# before the field existed (same scene XML): left out of the settings at that value, so that the resume keys
+# and the results of earlier sweeps stay valid.
+_NEUTRAL_ENV_VALUES: dict[str, Any] = {"landmark": False}
+
+
 def env_settings(env_cfg: Any) -> dict[str, Any]:
-    """The env config as a JSON-able dict (type + every field but the derived feature maps)."""
+    """The env config as a JSON-able dict (type + every field but the derived feature maps and the fields at
+    their neutral value, ``_NEUTRAL_ENV_VALUES``)."""
     out: dict[str, Any] = {"type": env_cfg.type}
     for f in dataclasses.fields(env_cfg):
         if f.name in _DERIVED_ENV_FIELDS:
+            continue
+        if f.name in _NEUTRAL_ENV_VALUES and getattr(env_cfg, f.name) == _NEUTRAL_ENV_VALUES[f.name]:
             continue
         value = getattr(env_cfg, f.name)
         out[f.name] = dataclasses.asdict(value) if dataclasses.is_dataclass(value) else value
