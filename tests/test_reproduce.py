@@ -204,3 +204,16 @@ def test_landmark_reaches_the_recorder_and_the_sweep_and_guards_the_data(tmp_pat
     assert calls and not any(
         arg == "--landmark" or arg.startswith("--env.landmark") for c in calls for arg in c
     )
+
+
+def test_policy_subset_keeps_the_runs_it_starts_from():
+    from lerobot_lpaf.tools.reproduce import select_policies
+
+    runs, evaluate = plan_runs(BUDGETS["full"], ablations={"frozen"})
+    some, ev = select_policies(runs, evaluate, {"lpaf_mlp_frozen", "mixing"})
+    assert set(ev) == {"lpaf_mlp_frozen", "mixing"}
+    # In plan order: the stage-1 reference run and lpaf_mlp's stage 2 come along, nothing else.
+    assert [r.name for r in some] == ["reference", "mixing", "lpaf_mlp_s2", "lpaf_mlp_frozen_s3"]
+    assert select_policies(runs, evaluate, None) == (runs, evaluate)
+    with pytest.raises(ValueError, match=r"unknown policies \['lpaf'\]"):
+        select_policies(runs, evaluate, {"lpaf"})

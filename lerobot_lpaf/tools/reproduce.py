@@ -220,6 +220,25 @@ def plan_runs(
     return runs, evaluate
 
 
+def select_policies(
+    runs: list[Run], evaluate: dict[str, str], policies: set[str] | None
+) -> tuple[list[Run], dict[str, str]]:
+    """Keep only the policies named in ``policies`` (None: all) and the runs they start from."""
+    if policies is None:
+        return runs, evaluate
+    unknown = policies - set(evaluate)
+    if unknown:
+        raise ValueError(f"unknown policies {sorted(unknown)}, expected a subset of {list(evaluate)}")
+    by_name = {r.name: r for r in runs}
+    needed: set[str] = set()
+    for label in policies:
+        name: str | None = evaluate[label]
+        while name is not None and name not in needed:
+            needed.add(name)
+            name = by_name[name].init
+    return [r for r in runs if r.name in needed], {k: v for k, v in evaluate.items() if k in policies}
+
+
 def bin_script(name: str) -> str:
     """A console script of the running environment (lerobot-train, lpaf-record...)."""
     path = Path(sys.executable).parent / name
@@ -682,6 +701,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "makes the global camera's azimuth visible in its image (without it the square table looks the same "
         "from azimuths 90 degrees apart)",
     )
+    p.add_argument(
+        "--policies",
+        default="",
+        help="comma list: train and evaluate only these policies (and the runs they start from), e.g. "
+        "reference,mixing,lpaf_mlp on a small machine; a later run without it adds the others (default: all)",
+    )
     p.add_argument("--parts", default=",".join(PARTS), help=f"comma-separated subset of {','.join(PARTS)}")
     p.add_argument(
         "--publish",
@@ -711,8 +736,11 @@ def main(argv: list[str] | None = None) -> None:
         runs, evaluate = plan_runs(
             b, {x for x in args.ablations.split(",") if x}, stage_lr(args.task, "stage1_action")
         )
+        runs, evaluate = select_policies(
+            runs, evaluate, {x for x in args.policies.split(",") if x} if args.policies else None
+        )
     except ValueError as err:
-        raise SystemExit(f"--ablations: {err}") from err
+        raise SystemExit(f"--ablations/--policies: {err}") from err
     data, probe = out / "data" / "train", out / "data" / "probe"
     if "record" in parts:
         data, probe = record(args.task, b, out, args.seed, timer, args.landmark)
