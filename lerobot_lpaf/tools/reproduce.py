@@ -571,6 +571,7 @@ def report(
     seed: int,
     ablations: str = "",
     landmark: bool = False,
+    policies: str = "",
 ) -> Path:
     """summary.json + results.md from the sweep and offline outputs (no number that they did not produce)."""
     sweep_res = json.loads((out / "sweep" / "results.json").read_text())
@@ -591,7 +592,8 @@ def report(
         "commit": commit,
         "command": f"lpaf-reproduce --task {task} --budget {budget} --seed {seed}"
         + (" --landmark" if landmark else "")
-        + (f" --ablations {ablations}" if ablations else ""),
+        + (f" --ablations {ablations}" if ablations else "")
+        + (f" --policies {policies}" if policies else ""),
         "landmark": landmark,
         "policies": evaluate,
         "sweep": sweep_res,
@@ -754,9 +756,10 @@ def main(argv: list[str] | None = None) -> None:
     if "sweep" in parts:
         sweep(args.task, b, paths, out, args.seed, timer, args.landmark)
     if "report" in parts:
-        print(
-            f"wrote {report(args.task, args.budget, out, evaluate, args.seed, args.ablations, args.landmark)}"
+        md = report(
+            args.task, args.budget, out, evaluate, args.seed, args.ablations, args.landmark, args.policies
         )
+        print(f"wrote {md}")
     if args.publish:
         publish(out, Path(args.publish), Path(args.readme) if args.readme else None)
         print(f"published to {args.publish}" + (f" and {args.readme}" if args.readme else ""))
