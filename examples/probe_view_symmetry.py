@@ -25,27 +25,10 @@ from __future__ import annotations
 import argparse
 import sys
 
-import mujoco
 import numpy as np
 
-from lerobot_lpaf.envs.buttons3d import BUTTON_HALF_HEIGHT_M, Buttons3DEnv
-from lerobot_lpaf.envs.scene import CENTRE_PX, px_to_world
-
-
-def rotate_px(xy: np.ndarray, deg: float) -> np.ndarray:
-    """Rotate gym-pusht pixel points (..., 2) by ``deg`` about the table centre (in world axes)."""
-    world = px_to_world(xy)  # metres, y up
-    c, s = np.cos(np.radians(deg)), np.sin(np.radians(deg))
-    rot = world @ np.array([[c, s], [-s, c]])
-    return np.stack([rot[..., 0] * 1000 + CENTRE_PX, CENTRE_PX - rot[..., 1] * 1000], axis=-1)
-
-
-def set_layout(env: Buttons3DEnv, buttons_px: np.ndarray, pusher_px: np.ndarray) -> None:
-    model = env.sim.model
-    for gid, centre in zip(env._geom_ids, buttons_px, strict=False):
-        model.geom_pos[gid] = [*px_to_world(centre), BUTTON_HALF_HEIGHT_M]
-    env.sim.set_pusher_px(pusher_px)
-    mujoco.mj_forward(model, env.sim.data)
+from lerobot_lpaf.envs.buttons3d import Buttons3DEnv
+from lerobot_lpaf.envs.scene import rotate_px
 
 
 def main() -> None:
@@ -68,20 +51,20 @@ def main() -> None:
             moved = env.render_global_views({"m": base.replace(azimuth_deg=a)})["m"].astype(np.float32)
             diffs = []
             for sign in (1.0, -1.0):
-                set_layout(env, rotate_px(buttons, sign * a), rotate_px(pusher, sign * a))
+                env.set_layout(rotate_px(buttons, sign * a), rotate_px(pusher, sign * a))
                 rotated = env.render_global_views({"r": base})["r"].astype(np.float32)
                 diffs.append(float(np.abs(moved - rotated).mean()))
             rows[a].append(min(diffs))
             diffs = []
             for sign in (1.0, -1.0):
-                set_layout(env, rotate_px(buttons, sign * 90.0), rotate_px(pusher, sign * 90.0))
+                env.set_layout(rotate_px(buttons, sign * 90.0), rotate_px(pusher, sign * 90.0))
                 for cam_sign in (1.0, -1.0):
                     turned = env.render_global_views({"t": base.replace(azimuth_deg=a + cam_sign * 90.0)})[
                         "t"
                     ]
                     diffs.append(float(np.abs(moved - turned.astype(np.float32)).mean()))
             turned_rows[a].append(min(diffs))
-            set_layout(env, buttons, pusher)
+            env.set_layout(buttons, pusher)
     unrelated = [float(np.abs(refs[i] - refs[i + 1]).mean()) for i in range(len(refs) - 1)]
     print(
         f"\nbuttons3d{' with landmark' if args.landmark else ''}, {args.episodes} states, {args.size}x{args.size} global images, mean |pixel difference|"

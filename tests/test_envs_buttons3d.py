@@ -113,28 +113,40 @@ def test_expert_presses_the_named_button(env):
 def _rotated_layout_view(landmark: bool, azimuth: float) -> tuple[np.ndarray, np.ndarray]:
     """(global image of episode 0 seen from ``azimuth``, reference-view image of the same state rotated by
     ``-azimuth`` about the table centre, i.e. as that camera sees it), both (SIZE, SIZE, 3) float."""
-    from lerobot_lpaf.envs.buttons3d import BUTTON_HALF_HEIGHT_M
-    from lerobot_lpaf.envs.scene import CENTRE_PX, px_to_world
+    from lerobot_lpaf.envs.scene import rotate_px
 
     env = Buttons3DEnv(image_size=SIZE, landmark=landmark)
     try:
         env.reset(seed=0)
         base = env.camera_pose
         moved = env.render_global_views({"m": base.replace(azimuth_deg=azimuth)})["m"].astype(float)
-        c, s = np.cos(np.radians(-azimuth)), np.sin(np.radians(-azimuth))
-
-        def rotate(px: np.ndarray) -> np.ndarray:  # counter-clockwise world-frame rotation by -azimuth
-            w = px_to_world(px) @ np.array([[c, s], [-s, c]])
-            return np.stack([w[..., 0] * 1000 + CENTRE_PX, CENTRE_PX - w[..., 1] * 1000], axis=-1)
-
-        for gid, centre in zip(env._geom_ids, rotate(env.button_px), strict=False):
-            env.sim.model.geom_pos[gid] = [*px_to_world(centre), BUTTON_HALF_HEIGHT_M]
-        env.sim.set_pusher_px(rotate(env.sim.pusher_px()))
-        mujoco.mj_forward(env.sim.model, env.sim.data)
+        env.set_layout(rotate_px(env.button_px, -azimuth), rotate_px(env.sim.pusher_px(), -azimuth))
         rotated = env.render_global_views({"r": base})["r"].astype(float)
     finally:
         env.close()
     return moved, rotated
+
+
+def test_rotate_px_turns_counter_clockwise_about_the_table_centre():
+    from lerobot_lpaf.envs.scene import rotate_px
+
+    # +x (pixel right) turned by 90 deg counter-clockwise seen from above is world +y, i.e. pixel up.
+    np.testing.assert_allclose(rotate_px(np.array([356.0, 256.0]), 90.0), [256.0, 156.0], atol=1e-9)
+    np.testing.assert_allclose(rotate_px(np.array([[256.0, 256.0]]), 37.0), [[256.0, 256.0]], atol=1e-9)
+
+
+def test_set_layout_moves_buttons_and_pusher():
+    env = Buttons3DEnv(image_size=SIZE)
+    try:
+        env.reset(seed=2)
+        buttons = np.array([[100.0, 100.0], [400.0, 100.0], [250.0, 400.0]])
+        env.set_layout(buttons, np.array([250.0, 250.0]))
+        np.testing.assert_allclose(env.button_px, buttons)
+        np.testing.assert_allclose(env.sim.pusher_px(), [250.0, 250.0], atol=1e-9)
+        env.set_layout(buttons, buttons[env.target_index])  # pressing is judged on the new layout
+        assert env.pressed_index() == env.target_index
+    finally:
+        env.close()
 
 
 @pytest.mark.parametrize("azimuth", [90.0, -90.0])

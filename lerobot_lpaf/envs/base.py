@@ -57,9 +57,9 @@ class TableTopEnv(gym.Env):
             (see :class:`~lerobot_lpaf.envs.camera.CameraPose`); degrees / metres.
         wrist_fovy: vertical field of view of the wrist camera, degrees.
         wrist_enabled: include the wrist camera (``pixels["wrist"]``).
-        landmark: add a fixed block behind the far wall (where a robot's base would stand), so that the global
-            camera's azimuth can be told from its image; without it the square table looks the same from
-            azimuths 90 degrees apart.
+        landmark: give the far wall another colour and put a block behind it (where a robot's base would
+            stand), so that the global camera's azimuth can be told from its image; without it the square
+            table looks the same from azimuths 90 degrees apart.
         camera_azimuth_range, camera_elevation_range, camera_distance_range, camera_fovy_range: optional
             ``(lo, hi)``; when given, that parameter is drawn uniformly per episode from the episode seed
             (augmentation baselines) instead of the fixed value.

@@ -117,14 +117,26 @@ class Buttons3DEnv(TableTopEnv):
         picked = rng.choice(len(self.colors), size=self.n_buttons, replace=False)
         self.button_colors = [self.colors[i] for i in picked]
         self.target_index = int(rng.integers(self.n_buttons))
-        self.button_px, pusher = self._sample_layout(rng)
+        buttons, pusher = self._sample_layout(rng)
         model = self.sim.model
-        for gid, centre, color in zip(self._geom_ids, self.button_px, self.button_colors, strict=True):
-            model.geom_pos[gid] = [*px_to_world(centre), BUTTON_HALF_HEIGHT_M]
+        for gid, color in zip(self._geom_ids, self.button_colors, strict=True):
             model.geom_rgba[gid] = [*BUTTON_COLORS[color], 1.0]
         mujoco.mj_resetData(model, self.sim.data)
-        self.sim.set_pusher_px(pusher)
+        self._place(buttons, pusher)
         self.task_description = instruction(self.target_color)
+
+    def _place(self, buttons_px: np.ndarray, pusher_px: np.ndarray) -> None:
+        """Move the buttons to ``buttons_px`` (n_buttons, 2) and teleport the pusher to ``pusher_px`` (2,)."""
+        self.button_px = np.array(buttons_px, dtype=np.float64)
+        for gid, centre in zip(self._geom_ids, self.button_px, strict=True):
+            self.sim.model.geom_pos[gid] = [*px_to_world(centre), BUTTON_HALF_HEIGHT_M]
+        self.sim.set_pusher_px(pusher_px)
+
+    def set_layout(self, buttons_px: np.ndarray, pusher_px: np.ndarray) -> None:
+        """Put the episode's buttons (same colours and target) at ``buttons_px`` (n_buttons, 2) and the pusher
+        at ``pusher_px`` (2,), gym-pusht pixels, ready to render and step."""
+        self._place(buttons_px, pusher_px)
+        mujoco.mj_forward(self.sim.model, self.sim.data)
 
     def pressed_index(self) -> int:
         """Index of the button under the pusher centre, or -1."""

@@ -56,9 +56,9 @@ class TableTopEnvConfig(EnvConfig):
     wrist_fovy: float = DEFAULT_WRIST_FOVY_DEG
     # Render the wrist camera (``observation.images.wrist``).
     wrist_enabled: bool = True
-    # Add a fixed block behind the far wall (where a robot's base would stand) so that the global camera's
-    # azimuth can be told from its image. Without it the square table with four equal walls looks the same
-    # from azimuths 90 degrees apart (measured by examples/probe_view_symmetry.py).
+    # Give the far wall another colour and put a block behind it (where a robot's base would stand) so that the
+    # global camera's azimuth can be told from its image. Without it the square table with four equal walls
+    # looks the same from azimuths 90 degrees apart (measured by examples/probe_view_symmetry.py).
     landmark: bool = False
     # Per-episode azimuth randomisation (lo, hi) in degrees, drawn from the episode seed; None = fixed.
     camera_azimuth_range: tuple[float, float] | None = None

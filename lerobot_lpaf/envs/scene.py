@@ -65,6 +65,15 @@ def px_to_world(xy_px: np.ndarray) -> np.ndarray:
     return np.stack([(xy_px[..., 0] - CENTRE_PX) / PX_PER_M, (CENTRE_PX - xy_px[..., 1]) / PX_PER_M], axis=-1)
 
 
+def rotate_px(xy_px: np.ndarray, deg: float) -> np.ndarray:
+    """Rotate gym-pusht pixel points (..., 2) about the table centre by ``deg``, counter-clockwise seen from
+    above (the direction of the camera azimuth)."""
+    c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
+    xy_px = np.asarray(xy_px, dtype=np.float64)
+    dx, dy = xy_px[..., 0] - CENTRE_PX, CENTRE_PX - xy_px[..., 1]  # world axes (y up), in px
+    return np.stack([CENTRE_PX + dx * c - dy * s, CENTRE_PX - (dx * s + dy * c)], axis=-1)
+
+
 def px_to_qpos(xy_px: np.ndarray) -> np.ndarray:
     """gym-pusht pixels (..., 2) -> slide-joint qpos (..., 2) of the pusher (both axes: (v - 256) / 1000)."""
     return (np.asarray(xy_px, dtype=np.float64) - CENTRE_PX) / PX_PER_M
