@@ -13,12 +13,14 @@ from lerobot_lpaf.policy.modeling_lpaf import alignment_loss
 from lerobot_lpaf.policy.processor_lpaf import hash_words
 
 
-@pytest.mark.parametrize("fusion_type", ["mlp", "mixer", "attention", "affine", "none"])
+@pytest.mark.parametrize("fusion_type", ["mlp", "mixer", "attention", "warp", "affine", "none"])
 def test_fusion_starts_as_identity(fusion_type):
     cfg = LpafConfig(fusion_type=fusion_type, fusion_hidden_dim=8, fusion_token_hidden_dim=8, device="cpu")
-    fusion = make_fusion(cfg, num_tokens=6, dim=16)
-    tokens = torch.randn(3, 6, 16)
-    torch.testing.assert_close(fusion(tokens), tokens, rtol=0, atol=0)
+    fusion = make_fusion(cfg, num_tokens=8, dim=16, grid=(2, 3))  # 6 global tokens + 2 wrist tokens
+    tokens = torch.randn(3, 8, 16)
+    # warp resamples its grid at the token centres (bilinear, exact up to rounding); the others are exact.
+    tol = 1e-6 if fusion_type == "warp" else 0
+    torch.testing.assert_close(fusion(tokens), tokens, rtol=0, atol=tol)
     params = sum(p.numel() for p in fusion.parameters())
     assert (params > 0) == (fusion_type != "none")
 
@@ -50,6 +52,85 @@ def test_mixer_moves_information_between_tokens_mlp_cannot():
     _perturb(mlp)
     assert not torch.allclose(mixer(tokens)[:, 3], mixer(changed)[:, 3])
     torch.testing.assert_close(mlp(tokens)[:, 3], mlp(changed)[:, 3])
+
+
+def test_warp_fusion_needs_a_grid():
+    cfg = LpafConfig(fusion_type="warp", device="cpu")
+    with pytest.raises(ValueError, match="needs the global view's token grid"):
+        make_fusion(cfg, 6, 16)
+    with pytest.raises(ValueError, match="does not fit in 6 tokens"):
+        make_fusion(cfg, 6, 16, grid=(3, 3))
+
+
+def _warp(grid=(4, 4), num_tokens=18, dim=8):
+    from lerobot_lpaf.policy.fusion import WarpFusion
+
+    return WarpFusion(grid, num_tokens, dim, hidden_dim=8, pose_hidden_dim=8, search_angles=36)
+
+
+def test_warp_quarter_turn_rotates_the_grid_and_keeps_wrist_tokens():
+    """With the initial generator (in-plane rotation), a 90 deg turn reads output (row i, col j) from input
+    (row j, col g-1-i) of a square grid: a permutation of the global tokens; wrist tokens pass through."""
+    warp = _warp()
+    tokens = torch.randn(2, 18, 8)  # 16 global + 2 wrist
+    out = warp(tokens, torch.full((2,), math.pi / 2))
+    grid_in = tokens[:, :16].reshape(2, 4, 4, 8)
+    expected = torch.stack([torch.stack([grid_in[:, j, 3 - i] for j in range(4)], 1) for i in range(4)], 1)
+    torch.testing.assert_close(out[:, :16].reshape(2, 4, 4, 8), expected, rtol=0, atol=1e-5)
+    torch.testing.assert_close(out[:, 16:], tokens[:, 16:])
+
+
+def test_warp_search_finds_each_streams_turn_and_pose_loss_learns_it():
+    """Inputs made by turning the reference grid back by 90 deg: the search returns +90 deg for that stream and
+    0 for the reference stream; a few steps on the pose loss teach the predictor both."""
+    torch.manual_seed(0)
+    warp = _warp()
+    target = torch.randn(12, 18, 8)
+    quarter = torch.full((12,), math.pi / 2)
+    with torch.no_grad():
+        turned = torch.cat([warp.resample(target, -quarter), target[:, 16:]], dim=1)  # (12, 18, 8)
+    view_index = torch.tensor([0] * 6 + [1] * 6)
+    inputs = torch.where(view_index[:, None, None] == 0, target, turned)
+    angle = warp.search_angle(inputs, target, view_index)
+    torch.testing.assert_close(angle, torch.where(view_index == 0, 0.0, math.pi / 2), rtol=0, atol=0.05)
+    torch.testing.assert_close(warp(inputs, angle)[:, :16], target[:, :16], rtol=0, atol=0.01)
+
+    optimizer = torch.optim.Adam(warp.parameters(), lr=1e-2)
+    first = warp.pose_loss(inputs, angle).item()
+    assert first == pytest.approx(
+        0.5, abs=0.01
+    )  # the initial predictor says 0: right for half of the samples
+    for _ in range(100):
+        optimizer.zero_grad()
+        warp.pose_loss(inputs, angle).backward()
+        optimizer.step()
+    assert warp.pose_loss(inputs, angle).item() < 0.05
+    predicted = warp.predict_angle(inputs)
+    torch.testing.assert_close(predicted, angle, rtol=0, atol=0.35)
+
+
+def test_warp_turns_compose_and_synthetic_views_only_in_training():
+    """Turning by a then by b reads the grid at exp((a + b) G): the identity behind the synthetic views of the
+    pose loss (a view turned by delta has turn angle - delta). Synthetic views are drawn only in training."""
+    warp = _warp()
+    warp.pose_augment = math.pi / 4
+    tokens = torch.randn(2, 18, 8)
+    quarter = torch.full((2,), math.pi / 2)
+    with torch.no_grad():
+        twice = warp.resample(torch.cat([warp.resample(tokens, quarter), tokens[:, 16:]], 1), quarter)
+        torch.testing.assert_close(twice, warp.resample(tokens, 2 * quarter), rtol=0, atol=1e-5)
+        angle = torch.zeros(2)
+        warp.eval()
+        assert warp.pose_loss(tokens, angle).item() == pytest.approx(0.0, abs=1e-6)  # predictor says 0
+        warp.train()
+        assert warp.pose_loss(tokens, angle).item() > 1e-3  # synthetic views have turns != 0
+
+
+def test_warp_search_gives_a_lone_sample_no_turn():
+    warp = _warp()
+    tokens, target = torch.randn(3, 18, 8), torch.randn(3, 18, 8)
+    angle = warp.search_angle(tokens, target, torch.tensor([0, 1, 1]))
+    assert angle[0] == 0.0 and angle[1] == angle[2]
 
 
 def test_mixer_rejects_wrong_token_count():

@@ -139,3 +139,39 @@ def test_curriculum_position_advances_and_survives_save_load(mv_meta, mv_root, t
     assert joint.curriculum_step == 0
     joint.update()
     assert joint.curriculum_position.tolist() == [2, 1]
+
+
+def test_warp_fusion_losses_per_stage_and_save_load(mv_meta, mv_root, tmp_path):
+    """warp: stage 2 trains only the fusion with alignment + pose loss at the searched turn; stage 3 adds both to
+    the action loss; a saved warp checkpoint reloads with the same generator and predictions."""
+    from lerobot_lpaf.policy import LpafPolicy
+
+    fusion = make_policy(
+        mv_meta, "fusion", pretrained_path="unused", fusion_type="warp", reference_pair_prob=0.3
+    )
+    fusion.train()
+    batch = processed_batch(fusion.config, mv_meta, mv_root, batch_size=16)
+    assert fusion.trainable_groups() == {"fusion"}
+    loss, info = fusion.forward(batch)
+    assert {"alignment_loss", "pose_loss", "searched_turn_deg"} <= set(info) and "action_loss" not in info
+    assert loss.item() == pytest.approx(info["alignment_loss"] + info["pose_loss"], rel=1e-5)
+    before = _snapshot(fusion)
+    loss.backward()
+    AdamWConfig(lr=1e-2, weight_decay=0.0).build(fusion.get_optim_params()).step()
+    assert _changed_groups(fusion, before) == {"fusion"}
+    assert not torch.equal(fusion.fusion.generator, before["fusion.generator"])  # the geometry is learned
+
+    fusion.save_pretrained(tmp_path / "s2")
+    loaded = LpafPolicy.from_pretrained(tmp_path / "s2")
+    torch.testing.assert_close(loaded.fusion.generator, fusion.fusion.generator)
+    fusion.eval()
+    loaded.eval()
+    torch.testing.assert_close(loaded.predict_action_chunk(batch), fusion.predict_action_chunk(batch))
+
+    cfg = loaded.config
+    cfg.training_stage, cfg.fusion_pose_weight = "joint", 0.5
+    joint = LpafPolicy.from_pretrained(tmp_path / "s2", config=cfg)
+    joint.train()
+    loss, info = joint.forward(batch)
+    expected = info["action_loss"] + info["alignment_loss"] + 0.5 * info["pose_loss"]
+    assert loss.item() == pytest.approx(expected, rel=1e-5)

@@ -29,6 +29,7 @@ FUSION_TYPES = (
     "affine",
     "none",
     "attention",
+    "warp",
 )  # append only: the index is saved in checkpoints
 ALIGNMENT_LOSSES = ("cos", "mse")
 TRAINING_STAGES = ("action", "fusion", "joint")
@@ -110,12 +111,24 @@ class LpafConfig(PreTrainedConfig):
     # Fusion over the concatenated global + wrist encoder tokens, all starting as the identity: mlp (the
     # paper: LLaVA-style per-token 2-layer MLP), mixer (MLP-Mixer block: token- and channel-mixing, can move
     # information between patch positions with one fixed map), attention (ours: input-dependent token routing,
-    # queries with a learned per-position offset), affine (per-channel scale+shift, FTM baseline), none.
+    # queries with a learned per-position offset), warp (ours: predicts the camera's turn and resamples the
+    # global token grid with a learned homography of it, then the per-token MLP), affine (per-channel
+    # scale+shift, FTM baseline), none.
     fusion_type: str = "mlp"
-    # Hidden size of the mlp fusion, of the mixer's channel-mixing MLP and of the attention fusion's q/k/v.
+    # Hidden size of the mlp fusion (also inside warp), of the mixer's channel-mixing MLP and of the attention
+    # fusion's q/k/v.
     fusion_hidden_dim: int = 64
     # Hidden size of the mixer's token-mixing MLP.
     fusion_token_hidden_dim: int = 64
+    # warp fusion: hidden size of the turn predictor (it reads 4 channels of every global token).
+    fusion_pose_hidden_dim: int = 32
+    # warp fusion: candidate turns over the full circle that the training-time search tries (36: every 10 deg).
+    fusion_search_angles: int = 36
+    # warp fusion: weight of the turn predictor's loss in stages fusion and joint.
+    fusion_pose_weight: float = 1.0
+    # warp fusion: the turn predictor also learns from synthetic views, the inputs resampled by a random extra
+    # turn of up to this many degrees (fills the angles between the training cameras; 0: off).
+    fusion_pose_augment_deg: float = 45.0
     # Alignment loss between reference tokens and fused auxiliary tokens (paper eq. 4): cos (1 - cosine
     # similarity per token, averaged; the paper's best) or mse.
     alignment_loss: str = "cos"
@@ -185,6 +198,18 @@ class LpafConfig(PreTrainedConfig):
             raise ValueError(
                 f"widths must be divisible by the head counts: vision_width={self.vision_width} / "
                 f"vision_heads={self.vision_heads}, dim_model={self.dim_model} / n_heads={self.n_heads}."
+            )
+        if (
+            self.fusion_search_angles < 2
+            or self.fusion_pose_hidden_dim < 1
+            or self.fusion_pose_weight < 0
+            or not 0 <= self.fusion_pose_augment_deg <= 180
+        ):
+            raise ValueError(
+                "warp fusion settings: fusion_search_angles must be >= 2, fusion_pose_hidden_dim >= 1, "
+                "fusion_pose_weight >= 0 and fusion_pose_augment_deg in [0, 180], found "
+                f"{self.fusion_search_angles}, {self.fusion_pose_hidden_dim}, {self.fusion_pose_weight} and "
+                f"{self.fusion_pose_augment_deg}."
             )
         if not 0.0 <= self.reference_pair_prob <= 1.0:
             raise ValueError(f"`reference_pair_prob` must be in [0, 1], found {self.reference_pair_prob}.")

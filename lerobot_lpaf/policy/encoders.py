@@ -124,7 +124,7 @@ class ViTEncoder(nn.Module):
             self.patch_embed = conv_stem(patch_size, width)
         else:
             raise ValueError(f"vision stem must be one of {list(VISION_STEMS)}, found {stem!r}")
-        self.grid = self._token_grid(image_size)
+        self.grid = self.token_grid(image_size)
         self.pos_embed = nn.Parameter(torch.randn(1, self.grid[0] * self.grid[1], width) * 0.02)
         self.blocks = nn.ModuleList([ViTBlock(width, heads, mlp_ratio) for _ in range(depth)])
         self.norm = nn.LayerNorm(width)
@@ -137,14 +137,14 @@ class ViTEncoder(nn.Module):
         return pos.permute(0, 2, 3, 1).reshape(1, grid[0] * grid[1], -1)
 
     @torch.no_grad()
-    def _token_grid(self, image_size: tuple[int, int]) -> tuple[int, int]:
+    def token_grid(self, image_size: tuple[int, int]) -> tuple[int, int]:
         """(gh, gw) token grid the stem gives for an image size (the conv stem also takes sizes that are not a
         multiple of the patch size, e.g. 84x84 -> 11x11 at patch 8)."""
         out = self.patch_embed(torch.zeros(1, 3, *image_size))
         return (out.shape[2], out.shape[3])
 
     def num_tokens(self, image_size: tuple[int, int]) -> int:
-        gh, gw = self._token_grid(image_size)
+        gh, gw = self.token_grid(image_size)
         return gh * gw
 
     def forward(self, images: Tensor) -> Tensor:  # (B, 3, H, W) -> (B, N, D)
@@ -217,9 +217,25 @@ class TimmEncoder(nn.Module):
             probe = self.forward(torch.zeros(1, 3, *image_size))
         self.out_dim = probe.shape[-1]
         self._num_tokens = probe.shape[1]
+        self._grid = self._probe_grid(image_size)
+
+    def _probe_grid(self, image_size: tuple[int, int]) -> tuple[int, int] | None:
+        """(gh, gw) of the token grid: a CNN's feature map, or a ViT's patch grid; None if unknown."""
+        with torch.no_grad():
+            feats = self.model.forward_features(torch.zeros(1, 3, *image_size))
+        if feats.ndim == 4:
+            return (feats.shape[2], feats.shape[3])
+        grid = getattr(getattr(self.model, "patch_embed", None), "grid_size", None)
+        if grid is not None and grid[0] * grid[1] == self._num_tokens:
+            return (int(grid[0]), int(grid[1]))
+        return None
 
     def num_tokens(self, image_size: tuple[int, int]) -> int:
         return self._num_tokens
+
+    def token_grid(self, image_size: tuple[int, int]) -> tuple[int, int] | None:
+        """(gh, gw) token grid at the image size the encoder was built for (None if unknown)."""
+        return self._grid
 
     def forward(self, images: Tensor) -> Tensor:  # (B, 3, H, W) -> (B, N, D)
         feats = self.model.forward_features(images)

@@ -9,11 +9,17 @@ stage-1 policy behaves the same with or without it.
   between patch positions, which a change of viewpoint does.
 - ``attention`` (:class:`AttentionFusion`, ours): input-dependent token routing, a self-attention whose queries
   carry a learned per-position offset, residual, zero-initialised output.
+- ``warp`` (:class:`WarpFusion`, ours): predicts how far the camera has turned around the table and resamples
+  the global token grid with the homography of that turn, then applies the paper's per-token MLP. It moves
+  content between patch positions by an amount that depends on the input, with 9 learned numbers for the
+  geometry and no camera calibration.
 - ``affine`` (:class:`AffineFusion`, FTM baseline): per-channel scale and shift, initialised to 1 and 0.
 - ``none`` (:class:`nn.Identity`): no fusion.
 """
 
 from __future__ import annotations
+
+import math
 
 import torch
 import torch.nn.functional as F  # noqa: N812
@@ -126,14 +132,202 @@ class AffineFusion(nn.Module):
         return tokens * self.scale + self.shift
 
 
-def make_fusion(config: LpafConfig, num_tokens: int, dim: int) -> nn.Module:
-    """Build the fusion module named by ``config.fusion_type`` for sequences of ``num_tokens`` x ``dim``."""
+# The in-plane rotation generator J in normalised image coordinates (x right, y down, homogeneous).
+ROTATION_GENERATOR = ((0.0, -1.0, 0.0), (1.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+
+
+def token_centres(grid: tuple[int, int]) -> Tensor:
+    """Homogeneous normalised coordinates (x, y, 1) of the token centres of a (gh, gw) grid, row-major:
+    (gh * gw, 3), with grid_sample's ``align_corners=False`` convention (the image spans [-1, 1])."""
+    gh, gw = grid
+    ys = (2 * torch.arange(gh, dtype=torch.float32) + 1) / gh - 1
+    xs = (2 * torch.arange(gw, dtype=torch.float32) + 1) / gw - 1
+    y, x = torch.meshgrid(ys, xs, indexing="ij")
+    return torch.stack([x.flatten(), y.flatten(), torch.ones(gh * gw)], dim=-1)
+
+
+class WarpFusion(nn.Module):
+    """Viewpoint-adaptive resampling of the global token grid, then the paper's per-token MLP on every token.
+
+    Geometry: a camera that orbits the table (azimuth a) sees the table plane through the homography
+    ``H(a) = A R(a) A^-1`` of its reference image, where ``A`` maps the table plane to the reference image and
+    ``R(a)`` turns the plane. This is the one-parameter group ``exp(a G)`` with ``G = A J A^-1``. The module
+    therefore learns ``G`` (9 numbers, initialised to the in-plane rotation ``J``) and predicts the turn ``phi``
+    from the global tokens. Each reference-grid position ``p`` then reads the auxiliary tokens at
+    ``exp(phi G) p`` (bilinear, border tokens outside the image). The wrist tokens are not resampled. Nothing
+    about the camera is given: ``G`` and ``phi`` are learned from the alignment loss alone.
+
+    Training: :meth:`search_angle` finds, for every auxiliary stream in a batch, the candidate turn whose
+    resampled tokens best match the reference tokens. The turn predictor regresses onto it (:meth:`pose_loss`),
+    and stage 2 resamples at the searched turn (teacher forcing). At inference, and in stage 3, the predicted
+    turn is used. At init ``phi = 0`` and the MLP's output layer is zero, so the module is the identity.
+
+    Args:
+        grid: (gh, gw) token grid of the global view; its gh * gw tokens come first in the sequence.
+        num_tokens: N, the length of the whole (global + wrist) token sequence.
+        dim: D, the token width.
+        hidden_dim: Hidden size of the per-token MLP.
+        pose_hidden_dim: Hidden size of the turn predictor.
+        search_angles: Number of candidate turns, evenly spaced over the full circle, tried by the search.
+        pose_augment: Largest extra turn (radians) of the synthetic views the turn predictor also learns from
+            (:meth:`pose_loss`); 0 turns them off.
+    """
+
+    pose_channels = 4  # channels per global token the turn predictor reads (it sees the whole grid)
+
+    def __init__(
+        self,
+        grid: tuple[int, int],
+        num_tokens: int,
+        dim: int,
+        hidden_dim: int,
+        pose_hidden_dim: int,
+        search_angles: int,
+        pose_augment: float = 0.0,
+    ):
+        super().__init__()
+        self.grid, self.num_global = grid, grid[0] * grid[1]
+        if self.num_global > num_tokens:
+            raise ValueError(f"warp fusion: a {grid} global grid does not fit in {num_tokens} tokens.")
+        if search_angles < 2:
+            raise ValueError(f"warp fusion needs at least 2 search angles, found {search_angles}.")
+        self.search_angles, self.pose_augment = search_angles, pose_augment
+        self.pose_norm = nn.LayerNorm(dim)
+        self.pose_reduce = nn.Linear(dim, self.pose_channels)
+        self.pose_mlp = nn.Sequential(
+            nn.Linear(self.num_global * self.pose_channels, pose_hidden_dim),
+            nn.GELU(),
+            nn.Linear(pose_hidden_dim, 2),
+        )
+        nn.init.zeros_(self.pose_mlp[2].weight)
+        with torch.no_grad():
+            self.pose_mlp[2].bias.copy_(torch.tensor([1.0, 0.0]))  # (cos, sin) of a zero turn
+        self.generator = nn.Parameter(torch.tensor(ROTATION_GENERATOR))
+        self.register_buffer("centres", token_centres(grid), persistent=False)  # (Ng, 3)
+        self.mlp = MLPFusion(dim, hidden_dim)
+
+    def predict_turn(self, tokens: Tensor) -> Tensor:  # (B, N, D) -> (B, 2) unit (cos phi, sin phi)
+        reduced = self.pose_reduce(self.pose_norm(tokens[:, : self.num_global]))  # (B, Ng, 4)
+        return F.normalize(self.pose_mlp(reduced.flatten(1)), dim=-1, eps=1e-6)
+
+    def predict_angle(self, tokens: Tensor) -> Tensor:  # (B, N, D) -> (B,) radians
+        cos, sin = self.predict_turn(tokens).unbind(-1)
+        return torch.atan2(sin, cos)
+
+    def resample(self, tokens: Tensor, angle: Tensor) -> Tensor:
+        """Global tokens read at ``exp(angle G) p`` for every grid position p: (B, N, D), (B,) -> (B, Ng, D)."""
+        b, _, d = tokens.shape
+        gh, gw = self.grid
+        homography = torch.linalg.matrix_exp(angle[:, None, None] * self.generator)  # (B, 3, 3)
+        src = torch.einsum("bij,nj->bni", homography, self.centres)  # (B, Ng, 3)
+        # A point behind the camera (z <= 0, only for a degenerate G) is sent far outside the image.
+        src_xy = src[..., :2] / src[..., 2:].clamp(min=1e-3)  # (B, Ng, 2)
+        grid_map = tokens[:, : self.num_global].transpose(1, 2).reshape(b, d, gh, gw)  # (B, D, gh, gw)
+        sampled = F.grid_sample(
+            grid_map, src_xy.view(b, gh, gw, 2), mode="bilinear", padding_mode="border", align_corners=False
+        )  # (B, D, gh, gw)
+        return sampled.flatten(2).transpose(1, 2)  # (B, Ng, D)
+
+    def forward(self, tokens: Tensor, angle: Tensor | None = None) -> Tensor:  # (B, N, D) -> (B, N, D)
+        """Fuse tokens; ``angle`` (B,) radians overrides the predicted turn (stage-2 teacher forcing)."""
+        if angle is None:
+            angle = self.predict_angle(tokens)
+        warped = torch.cat([self.resample(tokens, angle), tokens[:, self.num_global :]], dim=1)  # (B, N, D)
+        return self.mlp(warped)
+
+    @torch.no_grad()
+    def search_angle(self, tokens: Tensor, target: Tensor, view_index: Tensor) -> Tensor:
+        """The turn that best maps each stream's tokens onto the reference tokens of the same frames.
+
+        Every candidate turn is scored by the squared error between the resampled input tokens and the
+        reference tokens, both centred on their mean over the stream's samples, so that what moves between
+        frames (buttons, pusher) decides, not the table and walls, which look alike from every side. The scores
+        are summed over the samples of a stream (they share one camera pose); the best candidate is refined by
+        a parabola through its neighbours. A stream with one sample in the batch gets turn 0.
+
+        Args:
+            tokens: (B, N, D) un-fused tokens of the input views.
+            target: (B, N, D) tokens of the reference view of the same frames.
+            view_index: (B,) which stream each sample comes from (0 = the reference).
+        Returns:
+            (B,) the turn in radians, in [-pi, pi).
+        """
+        k = self.search_angles
+        step = 2 * math.pi / k
+        candidates = (
+            torch.remainder(torch.arange(k, device=tokens.device) * step + math.pi, 2 * math.pi) - math.pi
+        )
+        angle = torch.zeros(tokens.shape[0], device=tokens.device)
+        for view in view_index.unique():
+            members = view_index == view
+            if int(members.sum()) < 2:
+                continue
+            inputs = tokens[members] - tokens[members].mean(0, keepdim=True)  # (M, N, D)
+            ref = target[members, : self.num_global]
+            ref = ref - ref.mean(0, keepdim=True)  # (M, Ng, D)
+            scores = torch.stack(
+                [(self.resample(inputs, c.expand(inputs.shape[0])) - ref).pow(2).mean() for c in candidates]
+            )  # (K,)
+            best = int(scores.argmin())
+            left, mid, right = scores[(best - 1) % k], scores[best], scores[(best + 1) % k]
+            curvature = left - 2 * mid + right
+            shift = (
+                (0.5 * (left - right) / curvature).clamp(-0.5, 0.5) if curvature > 0 else scores.new_zeros(())
+            )
+            angle[members] = torch.remainder(candidates[best] + shift * step + math.pi, 2 * math.pi) - math.pi
+        return angle
+
+    def pose_loss(self, tokens: Tensor, angle: Tensor) -> Tensor:
+        """1 - cos(predicted turn - ``angle``), averaged: (B, N, D), (B,) -> scalar.
+
+        In training mode with ``pose_augment > 0``, every sample also gets a synthetic view: its tokens resampled
+        by a random extra turn ``delta`` in [-pose_augment, pose_augment], whose turn is ``angle - delta`` (the
+        turns form a group). The streams only show a few camera poses; the synthetic views fill the angles
+        between them."""
+        if self.training and self.pose_augment > 0:
+            delta = (torch.rand_like(angle) * 2 - 1) * self.pose_augment  # (B,)
+            with torch.no_grad():
+                synthetic = torch.cat([self.resample(tokens, delta), tokens[:, self.num_global :]], dim=1)
+            tokens, angle = torch.cat([tokens, synthetic]), torch.cat([angle, angle - delta])
+        cos, sin = self.predict_turn(tokens).unbind(-1)
+        return (1.0 - (cos * torch.cos(angle) + sin * torch.sin(angle))).mean()
+
+
+def per_sample_alignment(fused: Tensor, target: Tensor, kind: str) -> Tensor:
+    """Alignment loss per sample, (B, N, D) x 2 -> (B,): mean over tokens of 1 - cosine (``cos``) or of the
+    squared error (``mse``)."""
+    if kind == "cos":
+        return (1.0 - F.cosine_similarity(fused, target, dim=-1)).mean(-1)
+    if kind == "mse":
+        return (fused - target).pow(2).mean((-2, -1))
+    raise ValueError(f"alignment_loss must be 'cos' or 'mse', found {kind!r}.")
+
+
+def make_fusion(
+    config: LpafConfig, num_tokens: int, dim: int, grid: tuple[int, int] | None = None
+) -> nn.Module:
+    """Build the fusion module named by ``config.fusion_type`` for sequences of ``num_tokens`` x ``dim``;
+    ``grid`` is the (gh, gw) token grid of the global view (needed by ``warp``)."""
     if config.fusion_type == "mlp":
         return MLPFusion(dim, config.fusion_hidden_dim)
     if config.fusion_type == "mixer":
         return MixerFusion(num_tokens, dim, config.fusion_token_hidden_dim, config.fusion_hidden_dim)
     if config.fusion_type == "attention":
         return AttentionFusion(num_tokens, dim, config.fusion_hidden_dim)
+    if config.fusion_type == "warp":
+        if grid is None:
+            raise ValueError(
+                "fusion_type='warp' needs the global view's token grid; this encoder gives none."
+            )
+        return WarpFusion(
+            grid,
+            num_tokens,
+            dim,
+            config.fusion_hidden_dim,
+            config.fusion_pose_hidden_dim,
+            config.fusion_search_angles,
+            math.radians(config.fusion_pose_augment_deg),
+        )
     if config.fusion_type == "affine":
         return AffineFusion(dim)
     if config.fusion_type == "none":

@@ -30,12 +30,12 @@ Which parameters train (:meth:`LpafPolicy.get_optim_params`, also applied to ``r
 from __future__ import annotations
 
 import logging
+import math
 from collections import deque
 from pathlib import Path
 from typing import Any
 
 import torch
-import torch.nn.functional as F  # noqa: N812
 from huggingface_hub import ModelCard, ModelCardData
 from lerobot.configs import PreTrainedConfig
 from lerobot.policies.pretrained import PreTrainedPolicy, _build_card_context
@@ -56,7 +56,7 @@ from lerobot_lpaf.multiview.transform import (
 
 from .configuration_lpaf import FUSION_TYPES, TRAINING_STAGES, LpafConfig
 from .encoders import LanguageEncoder, TimmEncoder, ViTEncoder
-from .fusion import make_fusion
+from .fusion import WarpFusion, make_fusion, per_sample_alignment
 from .head import ActionChunkHead, l1_chunk_loss
 
 STAGE_CHECKPOINT_HINT = {
@@ -72,12 +72,7 @@ def alignment_loss(fused: Tensor, target: Tensor, kind: str) -> Tensor:
 
     ``cos``: mean over tokens of 1 - cosine similarity; ``mse``: mean squared error.
     """
-    target = target.detach()
-    if kind == "cos":
-        return (1.0 - F.cosine_similarity(fused, target, dim=-1)).mean()
-    if kind == "mse":
-        return F.mse_loss(fused, target)
-    raise ValueError(f"alignment_loss must be 'cos' or 'mse', found {kind!r}.")
+    return per_sample_alignment(fused, target.detach(), kind).mean()
 
 
 class LpafPolicy(PreTrainedPolicy):
@@ -135,7 +130,9 @@ class LpafPolicy(PreTrainedPolicy):
         self.camera_embed = nn.Parameter(torch.randn(len(token_counts), vdim) * 0.02)
 
         # --- fusion ------------------------------------------------------------------------------------
-        self.fusion = make_fusion(config, self.num_visual_tokens, vdim)
+        self.fusion = make_fusion(
+            config, self.num_visual_tokens, vdim, self.vision.token_grid((height, width))
+        )
 
         # --- policy: projection, language, state, action head -------------------------------------------
         dim = config.dim_model
@@ -329,11 +326,17 @@ class LpafPolicy(PreTrainedPolicy):
             with torch.no_grad():
                 target = self.encode_views(sel.reference, batch)
                 inputs = target if bool((sel.view_index == 0).all()) else self.encode_views(sel.inputs, batch)
+            if isinstance(self.fusion, WarpFusion):  # resample at the searched turn, learn to predict it
+                angle = self.fusion.search_angle(inputs, target, sel.view_index)
+                loss = alignment_loss(self.fusion(inputs, angle), target, cfg.alignment_loss)
+                info["alignment_loss"] = loss.item()
+                return loss + self._pose_loss(inputs, angle, info), info
             loss = alignment_loss(self.fusion(inputs), target, cfg.alignment_loss)
             info["alignment_loss"] = loss.item()
             return loss, info
 
-        fused = self.fusion(self.encode_views(sel.inputs, batch))
+        inputs = self.encode_views(sel.inputs, batch)
+        fused = self.fusion(inputs)
         pred = self.decode_actions(fused, batch)
         action_loss = l1_chunk_loss(pred, batch[ACTION], batch.get("action_is_pad"))
         info["action_loss"] = action_loss.item()
@@ -344,7 +347,18 @@ class LpafPolicy(PreTrainedPolicy):
             align = alignment_loss(fused, target, cfg.alignment_loss)
             info["alignment_loss"] = align.item()
             loss = action_loss + cfg.alignment_weight * align
+            if isinstance(self.fusion, WarpFusion):
+                angle = self.fusion.search_angle(inputs, target, sel.view_index)
+                loss = loss + self._pose_loss(inputs, angle, info)
         return loss, info
+
+    def _pose_loss(self, inputs: Tensor, angle: Tensor, info: dict[str, float]) -> Tensor:
+        """Weighted turn-predictor loss of the warp fusion towards the searched ``angle`` (B,); logs it and the
+        mean searched |turn| in degrees."""
+        pose = self.fusion.pose_loss(inputs, angle)
+        info["pose_loss"] = pose.item()
+        info["searched_turn_deg"] = float(angle.abs().mean()) * 180.0 / math.pi
+        return self.config.fusion_pose_weight * pose
 
     # ------------------------------------------------------------------------------------------------------
     # Checkpoints and Hub

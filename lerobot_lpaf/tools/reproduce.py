@@ -22,6 +22,8 @@ Policies (main comparison):
   lpaf_mlp    the paper's per-token MLP fusion, stages 1-3
   lpaf_mixer  ours: token+channel-mixing MLP fusion, stages 1-3
   lpaf_attn   ours: attention fusion (input-dependent token routing), stages 1-3
+  lpaf_warp   ours: predicts the camera's turn and resamples the token grid with a learned homography of it
+              (then the paper's per-token MLP), stages 1-3
 Ablations (``--ablations``): mse alignment, one-pass view curriculum, stage 3 with the policy frozen,
 without the wrist camera (reference and lpaf_mlp), and stage 3 at stage 1's learning rate.
 
@@ -217,6 +219,8 @@ def plan_runs(
         evaluate["lpaf_mlp_s3lr"] = "lpaf_mlp_s3lr_s3"
     # Ours, planned last: input-dependent token routing (what a per-token or fixed-mixing map lacks).
     chain("lpaf_attn", "attention")
+    # Ours: an input-dependent resampling of the token grid by the predicted turn of the camera.
+    chain("lpaf_warp", "warp")
     return runs, evaluate
 
 
@@ -421,7 +425,7 @@ def sweep(
     timer("sweep", time.perf_counter() - t0)
 
 
-HEATMAP_POLICIES = ("lpaf_mlp", "lpaf_mixer")
+HEATMAP_POLICIES = ("lpaf_mlp", "lpaf_mixer", "lpaf_warp")
 HEATMAP_AZIMUTHS = (
     -90,
     -40,
