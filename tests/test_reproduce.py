@@ -36,7 +36,15 @@ def test_every_policy_gets_the_same_number_of_gradient_steps(budget):
             assert order.index(r.init) < order.index(r.name)
             if r.init_step is not None:
                 assert r.init_step % b.save_freq == 0 and r.init_step <= by_name[r.init].steps
-    assert set(evaluate) >= {"reference", "mixing", "wrist_only", "affine", "lpaf_mlp", "lpaf_mixer"}
+    assert set(evaluate) >= {
+        "reference",
+        "mixing",
+        "wrist_only",
+        "affine",
+        "lpaf_mlp",
+        "lpaf_mixer",
+        "lpaf_warp",
+    }
 
 
 def test_misaligned_stage1_checkpoint_is_rejected():
@@ -67,7 +75,16 @@ def test_smoke_budget_end_to_end_and_idempotent(tmp_path):
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=900)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
 
-    labels = ["reference", "mixing", "wrist_only", "affine", "lpaf_mlp", "lpaf_mixer", "lpaf_attn"]
+    labels = [
+        "reference",
+        "mixing",
+        "wrist_only",
+        "affine",
+        "lpaf_mlp",
+        "lpaf_mixer",
+        "lpaf_attn",
+        "lpaf_warp",
+    ]
     summary = json.loads((out / "summary.json").read_text())
     assert list(summary["policies"]) == labels
     timings = summary["timings_s"]
@@ -91,8 +108,8 @@ def test_smoke_budget_end_to_end_and_idempotent(tmp_path):
     # The wrist-only policy never sees the global camera: its offline error is the same at every azimuth.
     wrist = offline["results"]["wrist_only"]
     assert len({round(r["mean"], 6) for r in wrist.values()}) == 1
-    # Heatmaps of both fusion policies on a held-out frame, at the sweep's +-90 views.
-    for label in ("lpaf_mlp", "lpaf_mixer"):
+    # Heatmaps of the fusion policies on a held-out frame, at the sweep's +-90 views.
+    for label in ("lpaf_mlp", "lpaf_mixer", "lpaf_warp"):
         heat = json.loads((out / "heatmap" / label / "heatmap.json").read_text())
         assert heat["frames"][0]["frame"] == 0
         assert set(heat["frames"][0]["streams"]) == {
