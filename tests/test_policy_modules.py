@@ -126,32 +126,6 @@ def test_warp_turns_compose_and_synthetic_views_only_in_training():
         assert warp.pose_loss(tokens, angle).item() > 1e-3  # synthetic views have turns != 0
 
 
-def test_warp_turn_predictor_with_state_separates_views_that_look_alike():
-    """Identical tokens with two different turns (a symmetric scene): the token-only predictor cannot fit both,
-    the one that also reads the state learns them; a missing or wrong-width state is a clear error."""
-    from lerobot_lpaf.policy.fusion import WarpFusion
-
-    torch.manual_seed(0)
-    tokens = torch.randn(1, 18, 8).expand(16, 18, 8)
-    state = torch.randn(16, 2)
-    angle = torch.where(state[:, 0] > 0, math.pi / 2, 0.0)
-    losses = {}
-    for state_dim in (0, 2):
-        warp = WarpFusion((4, 4), 18, 8, hidden_dim=8, pose_hidden_dim=16, search_angles=36, state_dim=state_dim)
-        optimizer = torch.optim.Adam(warp.parameters(), lr=1e-2)
-        given = state if state_dim else None
-        for _ in range(200):
-            optimizer.zero_grad()
-            warp.pose_loss(tokens, angle, given).backward()
-            optimizer.step()
-        losses[state_dim] = warp.pose_loss(tokens, angle, given).item()
-    assert losses[0] > 0.2 and losses[2] < 0.05
-    with pytest.raises(ValueError, match="reads a state of width 2; got None"):
-        warp(tokens)
-    with pytest.raises(ValueError, match=r"width 2; got \(16, 3\)"):
-        warp(tokens, state=torch.randn(16, 3))
-
-
 def test_warp_search_gives_a_lone_sample_no_turn():
     warp = _warp()
     tokens, target = torch.randn(3, 18, 8), torch.randn(3, 18, 8)

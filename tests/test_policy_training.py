@@ -141,24 +141,14 @@ def test_curriculum_position_advances_and_survives_save_load(mv_meta, mv_root, t
     assert joint.curriculum_position.tolist() == [2, 1]
 
 
-@pytest.mark.parametrize("pose_state", [False, True])
-def test_warp_fusion_losses_per_stage_and_save_load(mv_meta, mv_root, tmp_path, pose_state):
+def test_warp_fusion_losses_per_stage_and_save_load(mv_meta, mv_root, tmp_path):
     """warp: stage 2 trains only the fusion with alignment + pose loss at the searched turn; stage 3 adds both to
-    the action loss; a saved warp checkpoint reloads with the same generator and predictions (with a turn
-    predictor that reads the state too, or not)."""
+    the action loss; a saved warp checkpoint reloads with the same generator and predictions."""
     from lerobot_lpaf.policy import LpafPolicy
 
     fusion = make_policy(
-        mv_meta,
-        "fusion",
-        pretrained_path="unused",
-        fusion_type="warp",
-        reference_pair_prob=0.3,
-        fusion_pose_state=pose_state,
+        mv_meta, "fusion", pretrained_path="unused", fusion_type="warp", reference_pair_prob=0.3
     )
-    assert fusion.fusion.state_dim == (fusion.config.state_feature_dim if pose_state else 0) and (
-        fusion.fusion.state_dim > 0
-    ) == pose_state
     fusion.train()
     batch = processed_batch(fusion.config, mv_meta, mv_root, batch_size=16)
     assert fusion.trainable_groups() == {"fusion"}

@@ -129,10 +129,6 @@ class LpafConfig(PreTrainedConfig):
     # warp fusion: the turn predictor also learns from synthetic views, the inputs resampled by a random extra
     # turn of up to this many degrees (fills the angles between the training cameras; 0: off).
     fusion_pose_augment_deg: float = 45.0
-    # warp fusion: the turn predictor also reads the robot state. Needed where the scene looks the same from
-    # several sides (buttons3d without its landmark): then only the robot's position, against where it appears
-    # in the image, tells the turns apart.
-    fusion_pose_state: bool = False
     # Alignment loss between reference tokens and fused auxiliary tokens (paper eq. 4): cos (1 - cosine
     # similarity per token, averaged; the paper's best) or mse.
     alignment_loss: str = "cos"

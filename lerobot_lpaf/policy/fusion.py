@@ -171,9 +171,6 @@ class WarpFusion(nn.Module):
         search_angles: Number of candidate turns, evenly spaced over the full circle, tried by the search.
         pose_augment: Largest extra turn (radians) of the synthetic views the turn predictor also learns from
             (:meth:`pose_loss`); 0 turns them off.
-        state_dim: Width of the robot state the turn predictor also reads (0: tokens only). Where the scene
-            looks the same from several sides, only the state (where the robot is, against where it appears)
-            tells the turns apart.
     """
 
     pose_channels = 4  # channels per global token the turn predictor reads (it sees the whole grid)
@@ -187,7 +184,6 @@ class WarpFusion(nn.Module):
         pose_hidden_dim: int,
         search_angles: int,
         pose_augment: float = 0.0,
-        state_dim: int = 0,
     ):
         super().__init__()
         self.grid, self.num_global = grid, grid[0] * grid[1]
@@ -195,11 +191,11 @@ class WarpFusion(nn.Module):
             raise ValueError(f"warp fusion: a {grid} global grid does not fit in {num_tokens} tokens.")
         if search_angles < 2:
             raise ValueError(f"warp fusion needs at least 2 search angles, found {search_angles}.")
-        self.search_angles, self.pose_augment, self.state_dim = search_angles, pose_augment, state_dim
+        self.search_angles, self.pose_augment = search_angles, pose_augment
         self.pose_norm = nn.LayerNorm(dim)
         self.pose_reduce = nn.Linear(dim, self.pose_channels)
         self.pose_mlp = nn.Sequential(
-            nn.Linear(self.num_global * self.pose_channels + state_dim, pose_hidden_dim),
+            nn.Linear(self.num_global * self.pose_channels, pose_hidden_dim),
             nn.GELU(),
             nn.Linear(pose_hidden_dim, 2),
         )
@@ -210,20 +206,12 @@ class WarpFusion(nn.Module):
         self.register_buffer("centres", token_centres(grid), persistent=False)  # (Ng, 3)
         self.mlp = MLPFusion(dim, hidden_dim)
 
-    def predict_turn(self, tokens: Tensor, state: Tensor | None = None) -> Tensor:
-        """(B, N, D) tokens [+ (B, S) state] -> (B, 2) unit (cos phi, sin phi)."""
-        reduced = self.pose_reduce(self.pose_norm(tokens[:, : self.num_global])).flatten(1)  # (B, Ng * 4)
-        if self.state_dim:
-            if state is None or state.shape[-1] != self.state_dim:
-                found = None if state is None else tuple(state.shape)
-                raise ValueError(
-                    f"this warp fusion's turn predictor reads a state of width {self.state_dim}; got {found}"
-                )
-            reduced = torch.cat([reduced, state], dim=-1)
-        return F.normalize(self.pose_mlp(reduced), dim=-1, eps=1e-6)
+    def predict_turn(self, tokens: Tensor) -> Tensor:  # (B, N, D) -> (B, 2) unit (cos phi, sin phi)
+        reduced = self.pose_reduce(self.pose_norm(tokens[:, : self.num_global]))  # (B, Ng, 4)
+        return F.normalize(self.pose_mlp(reduced.flatten(1)), dim=-1, eps=1e-6)
 
-    def predict_angle(self, tokens: Tensor, state: Tensor | None = None) -> Tensor:  # -> (B,) radians
-        cos, sin = self.predict_turn(tokens, state).unbind(-1)
+    def predict_angle(self, tokens: Tensor) -> Tensor:  # (B, N, D) -> (B,) radians
+        cos, sin = self.predict_turn(tokens).unbind(-1)
         return torch.atan2(sin, cos)
 
     def resample(self, tokens: Tensor, angle: Tensor) -> Tensor:
@@ -240,11 +228,10 @@ class WarpFusion(nn.Module):
         )  # (B, D, gh, gw)
         return sampled.flatten(2).transpose(1, 2)  # (B, Ng, D)
 
-    def forward(self, tokens: Tensor, angle: Tensor | None = None, state: Tensor | None = None) -> Tensor:
-        """Fuse (B, N, D) tokens -> (B, N, D); ``angle`` (B,) radians overrides the predicted turn (stage-2
-        teacher forcing); ``state`` (B, S) feeds a predictor built with ``state_dim``."""
+    def forward(self, tokens: Tensor, angle: Tensor | None = None) -> Tensor:  # (B, N, D) -> (B, N, D)
+        """Fuse tokens; ``angle`` (B,) radians overrides the predicted turn (stage-2 teacher forcing)."""
         if angle is None:
-            angle = self.predict_angle(tokens, state)
+            angle = self.predict_angle(tokens)
         warped = torch.cat([self.resample(tokens, angle), tokens[:, self.num_global :]], dim=1)  # (B, N, D)
         return self.mlp(warped)
 
@@ -290,8 +277,8 @@ class WarpFusion(nn.Module):
             angle[members] = torch.remainder(candidates[best] + shift * step + math.pi, 2 * math.pi) - math.pi
         return angle
 
-    def pose_loss(self, tokens: Tensor, angle: Tensor, state: Tensor | None = None) -> Tensor:
-        """1 - cos(predicted turn - ``angle``), averaged: (B, N, D), (B,) [, (B, S)] -> scalar.
+    def pose_loss(self, tokens: Tensor, angle: Tensor) -> Tensor:
+        """1 - cos(predicted turn - ``angle``), averaged: (B, N, D), (B,) -> scalar.
 
         In training mode with ``pose_augment > 0``, every sample also gets a synthetic view: its tokens resampled
         by a random extra turn ``delta`` in [-pose_augment, pose_augment], whose turn is ``angle - delta`` (the
@@ -302,8 +289,7 @@ class WarpFusion(nn.Module):
             with torch.no_grad():
                 synthetic = torch.cat([self.resample(tokens, delta), tokens[:, self.num_global :]], dim=1)
             tokens, angle = torch.cat([tokens, synthetic]), torch.cat([angle, angle - delta])
-            state = None if state is None else torch.cat([state, state])  # the robot did not move
-        cos, sin = self.predict_turn(tokens, state).unbind(-1)
+        cos, sin = self.predict_turn(tokens).unbind(-1)
         return (1.0 - (cos * torch.cos(angle) + sin * torch.sin(angle))).mean()
 
 
@@ -341,7 +327,6 @@ def make_fusion(
             config.fusion_pose_hidden_dim,
             config.fusion_search_angles,
             math.radians(config.fusion_pose_augment_deg),
-            config.state_feature_dim if config.fusion_pose_state else 0,
         )
     if config.fusion_type == "affine":
         return AffineFusion(dim)

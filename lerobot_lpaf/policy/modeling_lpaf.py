@@ -236,13 +236,6 @@ class LpafPolicy(PreTrainedPolicy):
                 tokens = [self.vision(img) for img in images]
         return torch.cat([t + self.camera_embed[i] for i, t in enumerate(tokens)], dim=1)
 
-    def fuse(self, tokens: Tensor, batch: dict[str, Tensor], angle: Tensor | None = None) -> Tensor:
-        """The fusion module on (B, N, Dv) tokens -> (B, N, Dv). The warp fusion also gets the batch's state
-        (for a turn predictor that reads it) and an optional (B,) turn that replaces its prediction."""
-        if isinstance(self.fusion, WarpFusion):
-            return self.fusion(tokens, angle, batch.get(OBS_STATE))
-        return self.fusion(tokens)
-
     def decode_actions(self, fused: Tensor, batch: dict[str, Tensor]) -> Tensor:
         """Fused tokens (B, N, Dv) + language/state of the batch -> normalised action chunk (B, T, A).
 
@@ -285,7 +278,7 @@ class LpafPolicy(PreTrainedPolicy):
         reference key may come from any viewpoint: it goes through the fusion like every global image."""
         self._check_inference_batch(batch)
         tokens = self.encode_views(batch[self.roles.reference], batch)
-        return self.decode_actions(self.fuse(tokens, batch), batch)
+        return self.decode_actions(self.fusion(tokens), batch)
 
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor], **kwargs: Any) -> Tensor:
@@ -333,16 +326,17 @@ class LpafPolicy(PreTrainedPolicy):
             with torch.no_grad():
                 target = self.encode_views(sel.reference, batch)
                 inputs = target if bool((sel.view_index == 0).all()) else self.encode_views(sel.inputs, batch)
-            warp = isinstance(self.fusion, WarpFusion)  # resample at the searched turn, learn to predict it
-            angle = self.fusion.search_angle(inputs, target, sel.view_index) if warp else None
-            loss = alignment_loss(self.fuse(inputs, batch, angle), target, cfg.alignment_loss)
+            if isinstance(self.fusion, WarpFusion):  # resample at the searched turn, learn to predict it
+                angle = self.fusion.search_angle(inputs, target, sel.view_index)
+                loss = alignment_loss(self.fusion(inputs, angle), target, cfg.alignment_loss)
+                info["alignment_loss"] = loss.item()
+                return loss + self._pose_loss(inputs, angle, info), info
+            loss = alignment_loss(self.fusion(inputs), target, cfg.alignment_loss)
             info["alignment_loss"] = loss.item()
-            if warp:
-                loss = loss + self._pose_loss(inputs, angle, batch, info)
             return loss, info
 
         inputs = self.encode_views(sel.inputs, batch)
-        fused = self.fuse(inputs, batch)
+        fused = self.fusion(inputs)
         pred = self.decode_actions(fused, batch)
         action_loss = l1_chunk_loss(pred, batch[ACTION], batch.get("action_is_pad"))
         info["action_loss"] = action_loss.item()
@@ -355,15 +349,13 @@ class LpafPolicy(PreTrainedPolicy):
             loss = action_loss + cfg.alignment_weight * align
             if isinstance(self.fusion, WarpFusion):
                 angle = self.fusion.search_angle(inputs, target, sel.view_index)
-                loss = loss + self._pose_loss(inputs, angle, batch, info)
+                loss = loss + self._pose_loss(inputs, angle, info)
         return loss, info
 
-    def _pose_loss(
-        self, inputs: Tensor, angle: Tensor, batch: dict[str, Tensor], info: dict[str, float]
-    ) -> Tensor:
+    def _pose_loss(self, inputs: Tensor, angle: Tensor, info: dict[str, float]) -> Tensor:
         """Weighted turn-predictor loss of the warp fusion towards the searched ``angle`` (B,); logs it and the
         mean searched |turn| in degrees."""
-        pose = self.fusion.pose_loss(inputs, angle, batch.get(OBS_STATE))
+        pose = self.fusion.pose_loss(inputs, angle)
         info["pose_loss"] = pose.item()
         info["searched_turn_deg"] = float(angle.abs().mean()) * 180.0 / math.pi
         return self.config.fusion_pose_weight * pose

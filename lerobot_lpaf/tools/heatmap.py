@@ -179,7 +179,7 @@ def global_tokens(policy: Any, global_images: Tensor, batch: Mapping[str, Tensor
     (global) tokens of both sequences are returned.
     """
     tokens = policy.encode_views(global_images, batch)  # (B, N, Dv), N = Ng + wrist tokens
-    fused = policy.fuse(tokens, batch)  # (B, N, Dv)
+    fused = policy.fusion(tokens)  # (B, N, Dv)
     n_global = policy.token_counts[0]
     return tokens[:, :n_global], fused[:, :n_global]
 
