@@ -149,6 +149,15 @@ def test_maps_match_a_direct_computation(perturbed_ckpt, mv_root, mv_meta):
         expected_without = torch.cosine_similarity(aux_all[:, :16], ref_tokens, dim=-1)
     np.testing.assert_allclose(maps.with_fusion[AUX[2]].ravel(), expected_with[0].numpy(), atol=1e-5)
     np.testing.assert_allclose(maps.without_fusion[AUX[2]].ravel(), expected_without[0].numpy(), atol=1e-5)
+    assert not maps.fused_on_reference_grid
+
+    # A resampling (warp) fusion's maps belong on the reference image; at init it is the identity.
+    from lerobot_lpaf.policy.fusion import WarpFusion
+
+    policy.fusion = WarpFusion((4, 4), 32, aux_all.shape[-1], 8, 8, 36).eval()
+    warped = heatmap.frame_maps(policy, pre, item, [AUX[2]])
+    assert warped.fused_on_reference_grid
+    np.testing.assert_allclose(warped.with_fusion[AUX[2]], warped.without_fusion[AUX[2]], atol=1e-5)
 
 
 # ---------------------------------------------------------------------------------------------------------

@@ -44,6 +44,7 @@ import torch.nn.functional as F  # noqa: N812
 from torch import Tensor
 
 from lerobot_lpaf.multiview.camera_meta import CAMERA_META_FILE, CameraStreamMeta, read_camera_meta
+from lerobot_lpaf.policy.fusion import WarpFusion
 from lerobot_lpaf.tools.cli import HelpFormatter
 from lerobot_lpaf.tools.io import atomic_save_figure, atomic_write_json
 from lerobot_lpaf.tools.loading import load_policy as load_saved_policy
@@ -194,6 +195,9 @@ class FrameMaps:
     aux_images: dict[str, np.ndarray] = field(default_factory=dict)
     without_fusion: dict[str, np.ndarray] = field(default_factory=dict)
     with_fusion: dict[str, np.ndarray] = field(default_factory=dict)
+    # The fusion resamples the global tokens onto the reference view's grid (warp): its maps belong on the
+    # reference image, not on the auxiliary one.
+    fused_on_reference_grid: bool = False
 
 
 def _as_float_image(img: Tensor) -> Tensor:
@@ -233,6 +237,7 @@ def frame_maps(policy: Any, pre: Any, item: Mapping[str, Any], aux_keys: Sequenc
         frame=int(item["index"]),
         episode_index=int(item["episode_index"]),
         reference_image=_to_hwc(item[roles.reference]),
+        fused_on_reference_grid=isinstance(policy.fusion, WarpFusion),
     )
     for i, key in enumerate(aux_keys):
         out.aux_images[key] = _to_hwc(item[key])
@@ -303,10 +308,13 @@ def plot_frame(maps: FrameMaps, reference_key: str, path: Path, alpha: float = 0
             (("without fusion", maps.without_fusion[key]), ("with fusion", maps.with_fusion[key])), start=1
         ):
             ax = axes[row, col]
+            on_reference = col == 2 and maps.fused_on_reference_grid
+            under = maps.reference_image if on_reference else maps.aux_images[key]
             # Grey image underneath, so that only the map carries colour (a red object is not "high").
-            ax.imshow(maps.aux_images[key] @ np.array([0.299, 0.587, 0.114]), cmap="gray", vmin=0.0, vmax=1.0)
+            ax.imshow(under @ np.array([0.299, 0.587, 0.114]), cmap="gray", vmin=0.0, vmax=1.0)
             ax.imshow(_upsample(sims, hw), cmap=scale.cmap, norm=scale.norm, alpha=alpha)
-            ax.set_title(f"{_short(key)} {name}\nmean cos sim {float(sims.mean()):+.3f}", fontsize=9)
+            where = " (resampled onto the reference grid)" if on_reference else ""
+            ax.set_title(f"{_short(key)} {name}{where}\nmean cos sim {float(sims.mean()):+.3f}", fontsize=9)
         fig.colorbar(scale, ax=axes[row, 1:].tolist(), shrink=0.85, label="cosine similarity to reference")
     for ax in axes.flat:
         ax.set_xticks([])
