@@ -160,6 +160,19 @@ def test_ablation_subsets_plan_only_what_is_asked():
         "lpaf_mlp_s2",
         {"policy.optimizer_lr": "0.0003"},
     )
+    # The warp ablations: the paper's three on lpaf_warp's chain, and no synthetic views in stages 2 and 3.
+    runs, warp = plan_runs(b, ablations={"warp_mse", "warp_frozen", "warp_noaug"})
+    assert set(warp) - set(main) == {"lpaf_warp_mse", "lpaf_warp_frozen", "lpaf_warp_noaug"}
+    by_name = {r.name: r for r in runs}
+    assert by_name["lpaf_warp_mse_s2"].overrides["policy.fusion_type"] == "warp"
+    assert by_name["lpaf_warp_mse_s2"].overrides["policy.alignment_loss"] == "mse"
+    assert (by_name["lpaf_warp_frozen_s3"].init, by_name["lpaf_warp_frozen_s3"].overrides) == (
+        "lpaf_warp_s2",
+        {"policy.freeze_policy": "true"},
+    )
+    noaug = {"policy.fusion_pose_augment_deg": "0"}
+    assert noaug.items() <= by_name["lpaf_warp_noaug_s2"].overrides.items()
+    assert by_name["lpaf_warp_noaug_s3"].overrides == noaug
     with pytest.raises(ValueError, match=r"unknown ablations \['wrist'\]"):
         plan_runs(b, ablations={"wrist"})
 

@@ -25,7 +25,9 @@ Policies (main comparison):
   lpaf_warp   ours: predicts the camera's turn and resamples the token grid with a learned homography of it
               (then the paper's per-token MLP), stages 1-3
 Ablations (``--ablations``): mse alignment, one-pass view curriculum, stage 3 with the policy frozen,
-without the wrist camera (reference and lpaf_mlp), and stage 3 at stage 1's learning rate.
+without the wrist camera (reference and lpaf_mlp), and stage 3 at stage 1's learning rate; the first three also
+for lpaf_warp (``warp_mse``, ``warp_onepass``, ``warp_frozen``), and lpaf_warp without its synthetic turned
+views (``warp_noaug``).
 
 Stage 1 of the fusion policies is the reference run's checkpoint at step S1, so that stage 1 + 2 + 3 = S steps
 for every fusion policy and the reference run has S steps too.
@@ -110,7 +112,18 @@ class Run:
     overrides: dict[str, str] = field(default_factory=dict)
 
 
-ABLATIONS = ("mse", "onepass", "frozen", "nowrist", "s3lr")
+# The paper's ablations of lpaf_mlp, then the same ones of lpaf_warp plus its synthetic turned views (``warp_``).
+ABLATIONS = (
+    "mse",
+    "onepass",
+    "frozen",
+    "nowrist",
+    "s3lr",
+    "warp_mse",
+    "warp_onepass",
+    "warp_frozen",
+    "warp_noaug",
+)
 
 
 def stage_lr(task: str, stage: str) -> float:
@@ -186,21 +199,26 @@ def plan_runs(
     chain("affine", "affine")
     chain("lpaf_mlp", "mlp")
     chain("lpaf_mixer", "mixer")
-    if "mse" in chosen:
-        chain("lpaf_mlp_mse", "mlp", {"policy.alignment_loss": "mse"}, {"policy.alignment_loss": "mse"})
-    if "onepass" in chosen:
-        chain("lpaf_mlp_onepass", "mlp", {"policy.curriculum": "one_pass"}, {"policy.curriculum": "one_pass"})
-    if "frozen" in chosen:
-        runs.append(
-            Run(
-                "lpaf_mlp_frozen_s3",
+
+    def paper_ablations(prefix: str, base: str, fusion: str) -> None:
+        """The paper's alignment-loss, curriculum and frozen-policy ablations of the ``base`` chain."""
+        if f"{prefix}mse" in chosen:
+            chain(f"{base}_mse", fusion, {"policy.alignment_loss": "mse"}, {"policy.alignment_loss": "mse"})
+        if f"{prefix}onepass" in chosen:
+            one_pass = {"policy.curriculum": "one_pass"}
+            chain(f"{base}_onepass", fusion, one_pass, one_pass)
+        if f"{prefix}frozen" in chosen:
+            frozen = Run(
+                f"{base}_frozen_s3",
                 "stage3_joint",
                 s3,
-                init="lpaf_mlp_s2",
+                init=f"{base}_s2",
                 overrides={"policy.freeze_policy": "true"},
             )
-        )
-        evaluate["lpaf_mlp_frozen"] = "lpaf_mlp_frozen_s3"
+            runs.append(frozen)
+            evaluate[f"{base}_frozen"] = frozen.name
+
+    paper_ablations("", "lpaf_mlp", "mlp")
     if "nowrist" in chosen:
         nowrist = {"policy.wrist_image_keys": "[]"}
         runs.append(Run("reference_nowrist", "stage1_action", b.steps, overrides=nowrist))
@@ -221,6 +239,10 @@ def plan_runs(
     chain("lpaf_attn", "attention")
     # Ours: an input-dependent resampling of the token grid by the predicted turn of the camera.
     chain("lpaf_warp", "warp")
+    paper_ablations("warp_", "lpaf_warp", "warp")
+    if "warp_noaug" in chosen:  # the turn predictor learns from the recorded streams only
+        noaug = {"policy.fusion_pose_augment_deg": "0"}
+        chain("lpaf_warp_noaug", "warp", noaug, noaug)
     return runs, evaluate
 
 
@@ -538,10 +560,21 @@ ABLATION_TABLES = {
         "with (reference)": "reference",
         "without (reference)": "reference_nowrist",
     },
+    "alignment loss, warp": {"cos (lpaf_warp)": "lpaf_warp", "mse": "lpaf_warp_mse"},
+    "auxiliary views in stage 2, warp": {
+        "progressive (lpaf_warp)": "lpaf_warp",
+        "one pass": "lpaf_warp_onepass",
+    },
+    "policy in stage 3, warp": {"trainable (lpaf_warp)": "lpaf_warp", "frozen": "lpaf_warp_frozen"},
+    "synthetic turned views, warp": {"with (lpaf_warp)": "lpaf_warp", "without": "lpaf_warp_noaug"},
 }
 
 
-ABLATION_BASELINES = {"reference", "lpaf_mlp"}  # the main-comparison policies the ablations are compared with
+ABLATION_BASELINES = {
+    "reference",
+    "lpaf_mlp",
+    "lpaf_warp",
+}  # the main-comparison policies the ablations are compared with
 
 
 def ablation_tables(sweep_res: dict, labels: list[str]) -> list[str]:
@@ -698,7 +731,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help=f"also train and evaluate the paper's ablations: all of them, or a comma list of "
         f"{','.join(ABLATIONS)} (mse: mse alignment loss; onepass: all auxiliary views at once; frozen: "
         "stage 3 with the policy frozen; nowrist: reference and lpaf_mlp without the wrist camera; s3lr: stage 3 at "
-        "stage 1's learning rate)",
+        "stage 1's learning rate; warp_mse, warp_onepass, warp_frozen: the same as mse, onepass, frozen for "
+        "lpaf_warp; warp_noaug: lpaf_warp without the synthetic turned views for its turn predictor)",
     )
     p.add_argument(
         "--landmark",
