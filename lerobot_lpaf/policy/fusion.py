@@ -155,7 +155,7 @@ class WarpFusion(nn.Module):
     therefore learns ``G`` (9 numbers, initialised to the in-plane rotation ``J``) and predicts the turn ``phi``
     from the global tokens. Each reference-grid position ``p`` then reads the auxiliary tokens at
     ``exp(phi G) p`` (bilinear, border tokens outside the image). The wrist tokens are not resampled. Nothing
-    about the camera is given: ``G`` and ``phi`` are learned from the alignment loss alone.
+    about the camera is given: ``G`` and ``phi`` are learned from the reference/auxiliary pairs alone.
 
     Training: :meth:`search_angle` finds, for every auxiliary stream in a batch, the candidate turn whose
     resampled tokens best match the reference tokens. The turn predictor regresses onto it (:meth:`pose_loss`),
