@@ -64,27 +64,22 @@ def test_misaligned_stage1_checkpoint_is_rejected():
 
 @pytest.mark.slow
 def test_smoke_budget_end_to_end_and_idempotent(tmp_path):
+    """The smoke budget through every part, for the headline policies (the baseline, the data-side baseline, the
+    wrist-only reference point, the paper's fusion and ours). The other fusion types train through the same
+    chain (``make demo`` runs them all); leaving them out keeps the suite inside its time budget."""
     out = tmp_path / "repro"
+    labels = ["reference", "mixing", "wrist_only", "lpaf_mlp", "lpaf_warp"]
     cmd = [
         str(Path(sys.executable).parent / "lpaf-reproduce"),
         "--task=buttons3d",
         "--budget=smoke",
         f"--output-dir={out}",
+        f"--policies={','.join(labels)}",
     ]
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=900)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
 
-    labels = [
-        "reference",
-        "mixing",
-        "wrist_only",
-        "affine",
-        "lpaf_mlp",
-        "lpaf_mixer",
-        "lpaf_attn",
-        "lpaf_warp",
-    ]
     summary = json.loads((out / "summary.json").read_text())
     assert list(summary["policies"]) == labels
     timings = summary["timings_s"]
@@ -104,12 +99,12 @@ def test_smoke_budget_end_to_end_and_idempotent(tmp_path):
     assert (out / "offline" / "offline_error.png").stat().st_size > 0
     assert (out / "sweep" / "success_vs_azimuth.png").stat().st_size > 0
     report = (out / "results.md").read_text()
-    assert "### Success rate (pooled episodes" in report and "| lpaf_mixer |" in report
+    assert "### Success rate (pooled episodes" in report and "| lpaf_warp |" in report
     # The wrist-only policy never sees the global camera: its offline error is the same at every azimuth.
     wrist = offline["results"]["wrist_only"]
     assert len({round(r["mean"], 6) for r in wrist.values()}) == 1
     # Heatmaps of the fusion policies on a held-out frame, at the sweep's +-90 views.
-    for label in ("lpaf_mlp", "lpaf_mixer", "lpaf_warp"):
+    for label in ("lpaf_mlp", "lpaf_warp"):
         heat = json.loads((out / "heatmap" / label / "heatmap.json").read_text())
         assert heat["frames"][0]["frame"] == 0
         assert set(heat["frames"][0]["streams"]) == {
