@@ -26,7 +26,7 @@ import torch
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_lpaf.multiview.camera_meta import read_camera_meta
-from lerobot_lpaf.policy.fusion import WarpFusion, per_sample_alignment
+from lerobot_lpaf.policy.fusion import WarpFusion
 from lerobot_lpaf.tools.heatmap import _as_float_image
 from lerobot_lpaf.tools.loading import load_policy
 
@@ -57,9 +57,7 @@ def search(policy, pre, dataset: LeRobotDataset, n: int, angles: int) -> None:
     ng = warp.num_global
     ref = global_tokens(policy, pre, items, policy.roles.reference)[:, :ng]
     meta = read_camera_meta(dataset.root)
-    candidates = (
-        torch.remainder(torch.arange(angles) * (2 * math.pi / angles) + math.pi, 2 * math.pi) - math.pi
-    )
+    candidates = warp.candidate_turns()  # (K,)
     print(
         f"{len(items)} frames; best candidate turn (deg) of {angles}, initial generator (in-plane rotation)"
     )
@@ -71,13 +69,7 @@ def search(policy, pre, dataset: LeRobotDataset, n: int, angles: int) -> None:
             ("cos-raw", aux, ref, "cos"),
             ("mse-centred", aux - aux.mean(0, keepdim=True), ref - ref.mean(0, keepdim=True), "mse"),
         ):
-            with torch.no_grad():
-                per_turn = torch.stack(
-                    [
-                        per_sample_alignment(warp.resample(inputs, c.expand(len(items))), target, kind).mean()
-                        for c in candidates
-                    ]
-                )
+            per_turn = warp.turn_scores(inputs, target, kind)  # (K,)
             scores[name] = math.degrees(float(candidates[per_turn.argmin()]))
         azimuth = meta[key].azimuth_deg if key in meta else float("nan")
         print(f"{key:28s} {azimuth:8.0f} {scores['cos-raw']:8.0f} {scores['mse-centred']:12.0f}")

@@ -214,15 +214,15 @@ class TimmEncoder(nn.Module):
             ) from err
         self.num_prefix_tokens = int(getattr(self.model, "num_prefix_tokens", 0))
         with torch.no_grad():
-            probe = self.forward(torch.zeros(1, 3, *image_size))
+            feats = self.model.forward_features(torch.zeros(1, 3, *image_size))
+        probe = self._tokens(feats)
         self.out_dim = probe.shape[-1]
         self._num_tokens = probe.shape[1]
-        self._grid = self._probe_grid(image_size)
+        self._grid = self._grid_of(feats)
 
-    def _probe_grid(self, image_size: tuple[int, int]) -> tuple[int, int] | None:
-        """(gh, gw) of the token grid: a CNN's feature map, or a ViT's patch grid; None if unknown."""
-        with torch.no_grad():
-            feats = self.model.forward_features(torch.zeros(1, 3, *image_size))
+    def _grid_of(self, feats: Tensor) -> tuple[int, int] | None:
+        """(gh, gw) of the token grid of ``forward_features`` output: a CNN's feature map, or a ViT's patch
+        grid; None if unknown."""
         if feats.ndim == 4:
             return (feats.shape[2], feats.shape[3])
         grid = getattr(getattr(self.model, "patch_embed", None), "grid_size", None)
@@ -237,11 +237,13 @@ class TimmEncoder(nn.Module):
         """(gh, gw) token grid at the image size the encoder was built for (None if unknown)."""
         return self._grid
 
-    def forward(self, images: Tensor) -> Tensor:  # (B, 3, H, W) -> (B, N, D)
-        feats = self.model.forward_features(images)
+    def _tokens(self, feats: Tensor) -> Tensor:  # forward_features output -> (B, N, D)
         if feats.ndim == 4:  # CNN: (B, C, h, w)
             return feats.flatten(2).transpose(1, 2)
         return feats[:, self.num_prefix_tokens :]
+
+    def forward(self, images: Tensor) -> Tensor:  # (B, 3, H, W) -> (B, N, D)
+        return self._tokens(self.model.forward_features(images))
 
 
 class LanguageEncoder(nn.Module):

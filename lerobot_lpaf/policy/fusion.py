@@ -254,9 +254,7 @@ class WarpFusion(nn.Module):
         """
         k = self.search_angles
         step = 2 * math.pi / k
-        candidates = (
-            torch.remainder(torch.arange(k, device=tokens.device) * step + math.pi, 2 * math.pi) - math.pi
-        )
+        candidates = self.candidate_turns(tokens.device)  # (K,)
         angle = torch.zeros(tokens.shape[0], device=tokens.device)
         for view in view_index.unique():
             members = view_index == view
@@ -265,17 +263,33 @@ class WarpFusion(nn.Module):
             inputs = tokens[members] - tokens[members].mean(0, keepdim=True)  # (M, N, D)
             ref = target[members, : self.num_global]
             ref = ref - ref.mean(0, keepdim=True)  # (M, Ng, D)
-            scores = torch.stack(
-                [(self.resample(inputs, c.expand(inputs.shape[0])) - ref).pow(2).mean() for c in candidates]
-            )  # (K,)
+            scores = self.turn_scores(inputs, ref, "mse")  # (K,)
             best = int(scores.argmin())
             left, mid, right = scores[(best - 1) % k], scores[best], scores[(best + 1) % k]
             curvature = left - 2 * mid + right
             shift = (
                 (0.5 * (left - right) / curvature).clamp(-0.5, 0.5) if curvature > 0 else scores.new_zeros(())
             )
-            angle[members] = torch.remainder(candidates[best] + shift * step + math.pi, 2 * math.pi) - math.pi
+            angle[members] = wrap_angle(candidates[best] + shift * step)
         return angle
+
+    def candidate_turns(self, device: torch.device | str = "cpu") -> Tensor:
+        """The ``search_angles`` candidate turns, evenly spaced, in [-pi, pi); the first is 0: (K,)."""
+        return wrap_angle(
+            torch.arange(self.search_angles, device=device) * (2 * math.pi / self.search_angles)
+        )
+
+    @torch.no_grad()
+    def turn_scores(self, tokens: Tensor, target: Tensor, kind: str) -> Tensor:
+        """Alignment loss (``cos`` / ``mse``, averaged over the samples) of the global tokens resampled at each
+        candidate turn against the first Ng tokens of ``target``: (B, N, D), (B, >= Ng, D) -> (K,)."""
+        ref = target[:, : self.num_global]
+        return torch.stack(
+            [
+                per_sample_alignment(self.resample(tokens, turn.expand(tokens.shape[0])), ref, kind).mean()
+                for turn in self.candidate_turns(tokens.device)
+            ]
+        )
 
     def pose_loss(self, tokens: Tensor, angle: Tensor) -> Tensor:
         """1 - cos(predicted turn - ``angle``), averaged: (B, N, D), (B,) -> scalar.
@@ -291,6 +305,11 @@ class WarpFusion(nn.Module):
             tokens, angle = torch.cat([tokens, synthetic]), torch.cat([angle, angle - delta])
         cos, sin = self.predict_turn(tokens).unbind(-1)
         return (1.0 - (cos * torch.cos(angle) + sin * torch.sin(angle))).mean()
+
+
+def wrap_angle(angle: Tensor) -> Tensor:
+    """Angles (radians) wrapped into [-pi, pi)."""
+    return torch.remainder(angle + math.pi, 2 * math.pi) - math.pi
 
 
 def per_sample_alignment(fused: Tensor, target: Tensor, kind: str) -> Tensor:

@@ -326,13 +326,13 @@ class LpafPolicy(PreTrainedPolicy):
             with torch.no_grad():
                 target = self.encode_views(sel.reference, batch)
                 inputs = target if bool((sel.view_index == 0).all()) else self.encode_views(sel.inputs, batch)
-            if isinstance(self.fusion, WarpFusion):  # resample at the searched turn, learn to predict it
-                angle = self.fusion.search_angle(inputs, target, sel.view_index)
-                loss = alignment_loss(self.fusion(inputs, angle), target, cfg.alignment_loss)
-                info["alignment_loss"] = loss.item()
-                return loss + self._pose_loss(inputs, angle, info), info
-            loss = alignment_loss(self.fusion(inputs), target, cfg.alignment_loss)
+            warp = isinstance(self.fusion, WarpFusion)  # resample at the searched turn, learn to predict it
+            angle = self.fusion.search_angle(inputs, target, sel.view_index) if warp else None
+            fused = self.fusion(inputs, angle) if warp else self.fusion(inputs)
+            loss = alignment_loss(fused, target, cfg.alignment_loss)
             info["alignment_loss"] = loss.item()
+            if warp:
+                loss = loss + self._pose_loss(inputs, angle, info)
             return loss, info
 
         inputs = self.encode_views(sel.inputs, batch)
