@@ -81,7 +81,7 @@ def run_train(name: str, args: argparse.Namespace, policy_args: list[str], steps
         "--save_checkpoint=false",
         "--policy.push_to_hub=false",
         "--policy.device=cpu",
-        "--wandb.enable=false",
+        "--trackio.enable=false",
         f"--output_dir={out}",
     ]
     print("\n$ " + " ".join(cmd), flush=True)

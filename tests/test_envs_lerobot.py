@@ -32,7 +32,7 @@ def test_config_defaults_features_and_kwargs(env_type, steps):
     assert cfg.fps == 10 and cfg.episode_length == steps
     assert cfg.package_name == "lerobot_lpaf.envs"
     assert cfg.gym_id == {"pusht3d": PUSHT3D_ID, "buttons3d": BUTTONS3D_ID}[env_type]
-    assert cfg.gym_kwargs["max_episode_steps"] == steps
+    assert cfg.gym_kwargs["episode_length"] == steps
     assert cfg.camera_pose == CameraPose(0.0)
     policy_features = env_to_policy_features(cfg)
     assert policy_features[f"{OBS_IMAGES}.global"].shape == (3, 64, 64)
@@ -93,7 +93,7 @@ def test_registration_is_idempotent():
 def test_make_env_vector_envs(env_type, use_async):
     cfg = make_env_config(env_type, image_size=32, episode_length=4)
     envs = make_env(cfg, n_envs=2, use_async_envs=use_async)
-    vec = envs[env_type][0]
+    vec = next(iter(next(iter(envs.values())).values()))
     try:
         assert isinstance(vec, gym.vector.AsyncVectorEnv if use_async else gym.vector.SyncVectorEnv)
         obs, _ = vec.reset(seed=[0, 1])

@@ -90,7 +90,7 @@ def test_push_to_hub_then_offline_download(mv_root, mv_meta, tmp_path, monkeypat
             "--save_freq=2",
             "--log_freq=1",
             "--policy.device=cpu",
-            "--wandb.enable=false",
+            "--trackio.enable=false",
             "--policy.push_to_hub=true",
             f"--policy.repo_id={HUB_REPO}",
             f"--output_dir={out_dir}",

@@ -75,6 +75,7 @@ def test_smoke_budget_end_to_end_and_idempotent(tmp_path):
         "--budget=smoke",
         f"--output-dir={out}",
         f"--policies={','.join(labels)}",
+        "--device=cpu",
     ]
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=900)

@@ -24,7 +24,7 @@ RUN_FLAGS = [
     "--num_workers=0",
     "--log_freq=1",
     "--policy.device=cpu",
-    "--wandb.enable=false",
+    "--trackio.enable=false",
 ]
 
 

@@ -4,20 +4,24 @@ Importing this package (``import lerobot_lpaf`` does it) registers:
 - the gymnasium ids ``lerobot_lpaf/PushT3D-v0`` and ``lerobot_lpaf/Buttons3D-v0``,
 - the LeRobot env types ``pusht3d`` and ``buttons3d`` (``lerobot_lpaf.envs.configs``).
 
-The first import below picks a headless OpenGL backend (``MUJOCO_GL``) before anything imports mujoco.
+Nothing here imports mujoco: the env modules choose MuJoCo's OpenGL backend when an env is created
+(:mod:`lerobot_lpaf.envs._gl`).
 """
-
-from lerobot_lpaf.envs import _gl  # noqa: I001, F401  (must run before mujoco is imported)
 
 from gymnasium.envs.registration import register, registry
 
 PUSHT3D_ID = "lerobot_lpaf/PushT3D-v0"
 BUTTONS3D_ID = "lerobot_lpaf/Buttons3D-v0"
 
-if PUSHT3D_ID not in registry:
-    register(id=PUSHT3D_ID, entry_point="lerobot_lpaf.envs.pusht3d:PushT3DEnv", max_episode_steps=300)
-if BUTTONS3D_ID not in registry:
-    register(id=BUTTONS3D_ID, entry_point="lerobot_lpaf.envs.buttons3d:Buttons3DEnv", max_episode_steps=60)
+# The envs enforce their time limit themselves (``episode_length``) and skip gymnasium's order-enforcing
+# wrapper, so ``gym.make`` returns the env itself: LeRobot's vector env reads the per-episode instruction
+# (``task_description``) from it, which gymnasium wrappers no longer forward.
+for _id, _entry in (
+    (PUSHT3D_ID, "lerobot_lpaf.envs.pusht3d:PushT3DEnv"),
+    (BUTTONS3D_ID, "lerobot_lpaf.envs.buttons3d:Buttons3DEnv"),
+):
+    if _id not in registry:
+        register(id=_id, entry_point=_entry, order_enforce=False, disable_env_checker=True)
 
 from lerobot_lpaf.envs import configs  # noqa: E402, F401  (registers the LeRobot env types)
 from lerobot_lpaf.envs.camera import CameraPose  # noqa: E402

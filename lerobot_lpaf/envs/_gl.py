@@ -1,67 +1,57 @@
-"""Pick a headless OpenGL backend for MuJoCo before ``mujoco`` is imported.
+"""MuJoCo for our envs, with a headless OpenGL backend chosen when an env module is first used.
 
-MuJoCo reads ``MUJOCO_GL`` once, when the ``mujoco`` package is imported. The env modules import this module
-first, so users and vector-env worker processes (which re-import the env module) never need to set anything:
+MuJoCo reads ``MUJOCO_GL`` once, when the ``mujoco`` package is imported. Importing the plugin
+(``import lerobot_policy_lpaf``) never imports mujoco and never touches the environment: only the env
+modules (``scene``, ``base``, ``pusht3d``, ``buttons3d``, ``experts``), which gymnasium imports when one of our
+envs is created, import mujoco from here, and importing this module is what chooses the backend. Vector-env worker processes create their env the same
+way, so they make the same choice.
 
-- ``MUJOCO_GL`` already set by the user: left alone.
-- otherwise ``egl`` when an EGL device can be initialised (checked with a cheap ``ctypes`` probe, no OpenGL
-  context is created), else ``osmesa`` when libOSMesa is installed, else nothing (MuJoCo's own default).
+The choice, when ``mujoco`` is not imported yet and ``MUJOCO_GL`` is unset: ``egl`` when libEGL is installed,
+else ``osmesa`` when libOSMesa is installed, else MuJoCo's own default. No GL call is made here (initialising
+EGL before other native libraries load can crash them); a renderer that cannot be created raises with
+:func:`renderer_error_hint`, which names the variable to set.
 """
 
 from __future__ import annotations
 
-import ctypes
 import ctypes.util
 import os
 import sys
 
-_EGL_PLATFORM_DEVICE_EXT = 0x313F
 
-
-def _egl_works() -> bool:
-    """True when libEGL loads and its first device initialises (what ``mujoco.egl`` will do)."""
-    try:
-        egl = ctypes.CDLL("libEGL.so.1")
-        egl.eglGetProcAddress.restype = ctypes.c_void_p
-        egl.eglGetProcAddress.argtypes = [ctypes.c_char_p]
-        query_addr = egl.eglGetProcAddress(b"eglQueryDevicesEXT")
-        display_addr = egl.eglGetProcAddress(b"eglGetPlatformDisplayEXT")
-        if not query_addr or not display_addr:
-            return False
-        query_devices = ctypes.CFUNCTYPE(
-            ctypes.c_uint, ctypes.c_int, ctypes.POINTER(ctypes.c_void_p), ctypes.POINTER(ctypes.c_int)
-        )(query_addr)
-        get_display = ctypes.CFUNCTYPE(ctypes.c_void_p, ctypes.c_uint, ctypes.c_void_p, ctypes.c_void_p)(
-            display_addr
-        )
-        devices = (ctypes.c_void_p * 4)()
-        n_devices = ctypes.c_int(0)
-        if not query_devices(4, devices, ctypes.byref(n_devices)) or n_devices.value < 1:
-            return False
-        display = get_display(_EGL_PLATFORM_DEVICE_EXT, devices[0], None)
-        if not display:
-            return False
-        egl.eglInitialize.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
-        egl.eglTerminate.argtypes = [ctypes.c_void_p]
-        ok = bool(egl.eglInitialize(display, None, None))
-        if ok:
-            egl.eglTerminate(display)
-        return ok
-    except (OSError, AttributeError):
-        return False
-
-
-def select_gl_backend() -> str | None:
-    """Set ``MUJOCO_GL`` (egl, else osmesa) unless the user set it; returns the value in effect."""
+def choose_gl_backend() -> str | None:
+    """The backend MuJoCo will use: the user's ``MUJOCO_GL``, else egl / osmesa by installed libraries."""
     if "MUJOCO_GL" in os.environ or "mujoco" in sys.modules:
-        # Respect the user's choice; once mujoco is imported its backend is fixed anyway.
         return os.environ.get("MUJOCO_GL")
-    if _egl_works():
-        os.environ["MUJOCO_GL"] = "egl"
-    elif ctypes.util.find_library("OSMesa"):
-        os.environ["MUJOCO_GL"] = "osmesa"
-        os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
-    return os.environ.get("MUJOCO_GL")
+    if ctypes.util.find_library("EGL"):
+        return "egl"
+    if ctypes.util.find_library("OSMesa"):
+        return "osmesa"
+    return None
 
 
-MUJOCO_GL = select_gl_backend()
+def _set_gl_backend() -> None:
+    """Set ``MUJOCO_GL`` to :func:`choose_gl_backend` unless the user set it or mujoco is imported already."""
+    if "mujoco" not in sys.modules and "MUJOCO_GL" not in os.environ:
+        backend = choose_gl_backend()
+        if backend is not None:
+            os.environ["MUJOCO_GL"] = backend
+            if backend == "osmesa":
+                os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
+
+
+def renderer_error_hint() -> str:
+    """What to tell a user whose MuJoCo renderer could not be created."""
+    backend = os.environ.get("MUJOCO_GL") or "MuJoCo's default (glfw)"
+    return (
+        f"MuJoCo could not create an OpenGL context with backend {backend!r}. On a headless machine install "
+        "EGL (Debian/Ubuntu: libegl1 libgl1-mesa-dri) or OSMesa (libosmesa6) and set MUJOCO_GL=egl or "
+        "MUJOCO_GL=osmesa before starting Python."
+    )
+
+
+_set_gl_backend()
+import mujoco  # noqa: E402  (after the backend is chosen)
+import mujoco.rollout as mujoco_rollout  # noqa: E402
+
+__all__ = ["choose_gl_backend", "mujoco", "mujoco_rollout", "renderer_error_hint"]

@@ -19,10 +19,10 @@ from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
-import mujoco
 import numpy as np
 from gymnasium import spaces
 
+from lerobot_lpaf.envs._gl import mujoco
 from lerobot_lpaf.envs.camera import (
     DEFAULT_DISTANCE_M,
     DEFAULT_ELEVATION_DEG,
@@ -42,6 +42,7 @@ from lerobot_lpaf.envs.scene import (
     WristCameraSpec,
 )
 
+OBS_TYPES = ("pixels_agent_pos", "pixels", "state")
 _CAMERA_RNG_SALT = 0x0CA3E7A  # separates the camera sample from the task's initial-state sample
 
 
@@ -65,9 +66,15 @@ class TableTopEnv(gym.Env):
             (augmentation baselines) instead of the fixed value.
         render_size: side of the ``render()`` image (global camera), pixels; default max(256, image_size).
         render_mode: only "rgb_array".
+        episode_length: time limit in steps (the episode is truncated after it); default the task's
+            ``default_episode_length``. The env enforces it itself, so ``gym.make`` returns the env unwrapped
+            and LeRobot's vector env can read ``task_description`` from it.
+        obs_type: ``pixels_agent_pos`` (default: images and pusher position), ``pixels`` (images only) or
+            ``state`` (pusher position only), as in gym-pusht.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
+    default_episode_length: int = 300
     pusher_rgba: tuple[float, float, float, float] = PUSHER_RGBA
 
     def __init__(
@@ -86,6 +93,8 @@ class TableTopEnv(gym.Env):
         camera_fovy_range: tuple[float, float] | None = None,
         render_size: int | None = None,
         render_mode: str | None = "rgb_array",
+        episode_length: int | None = None,
+        obs_type: str = "pixels_agent_pos",
     ) -> None:
         super().__init__()
         name = type(self).__name__
@@ -97,6 +106,18 @@ class TableTopEnv(gym.Env):
             raise ValueError(f"{name}.image_size must be an int in [16, 1024] pixels, found {image_size!r}")
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"{name}.render_mode must be 'rgb_array' or None, found {render_mode!r}")
+        if obs_type not in OBS_TYPES:
+            raise ValueError(f"{name}.obs_type must be one of {list(OBS_TYPES)}, found {obs_type!r}")
+        episode_length = self.default_episode_length if episode_length is None else episode_length
+        if (
+            isinstance(episode_length, bool)
+            or not isinstance(episode_length, (int, np.integer))
+            or episode_length < 1
+        ):
+            raise ValueError(f"{name}.episode_length must be a positive int, found {episode_length!r}")
+        self._max_episode_steps = int(episode_length)  # read by LeRobot's vector env
+        self._elapsed_steps = 0
+        self.obs_type = obs_type
         self.image_size = int(image_size)
         self.render_size = int(render_size) if render_size is not None else max(256, self.image_size)
         self.render_mode = render_mode
@@ -136,12 +157,12 @@ class TableTopEnv(gym.Env):
         pixels = {GLOBAL_CAMERA: image_space}
         if self.wrist_enabled:
             pixels[WRIST_CAMERA] = image_space
-        self.observation_space = spaces.Dict(
-            {
-                "pixels": spaces.Dict(pixels),
-                "agent_pos": spaces.Box(0.0, WORKSPACE_PX, (2,), dtype=np.float32),
-            }
-        )
+        obs_spaces: dict[str, spaces.Space] = {}
+        if obs_type != "state":
+            obs_spaces["pixels"] = spaces.Dict(pixels)
+        if obs_type != "pixels":
+            obs_spaces["agent_pos"] = spaces.Box(0.0, WORKSPACE_PX, (2,), dtype=np.float32)
+        self.observation_space = spaces.Dict(obs_spaces)
         self.action_space = spaces.Box(0.0, WORKSPACE_PX, (2,), dtype=np.float32)
         self.episode_seed: int | None = None
         self.task_description = ""
@@ -173,6 +194,7 @@ class TableTopEnv(gym.Env):
         super().reset(seed=seed)
         episode_seed = int(seed) if seed is not None else int(self.np_random.integers(0, 2**31 - 1))
         self.episode_seed = episode_seed
+        self._elapsed_steps = 0
         self.sim.set_global_pose(self._sample_camera_pose(episode_seed))
         self._reset_task(episode_seed, options or {})
         mujoco.mj_forward(self.sim.model, self.sim.data)
@@ -186,12 +208,13 @@ class TableTopEnv(gym.Env):
                 f"action must be 2 finite numbers (pusher target x, y in px, 0..512), found {action!r}"
             )
         self.sim.control_step(action)
+        self._elapsed_steps += 1
         reward, terminated, task_info = self._evaluate()
         return (
             self._get_obs(),
             float(reward),
             bool(terminated),
-            False,
+            self._elapsed_steps >= self._max_episode_steps,
             self._info(bool(task_info.pop("is_success")), task_info),
         )
 
@@ -240,10 +263,15 @@ class TableTopEnv(gym.Env):
         return self._base_pose.replace(**changes)
 
     def _get_obs(self) -> dict[str, Any]:
-        pixels = {GLOBAL_CAMERA: self.sim.render(GLOBAL_CAMERA, self.image_size)}
-        if self.wrist_enabled:
-            pixels[WRIST_CAMERA] = self.sim.render(WRIST_CAMERA, self.image_size)
-        return {"pixels": pixels, "agent_pos": self.sim.pusher_px().astype(np.float32)}
+        obs: dict[str, Any] = {}
+        if self.obs_type != "state":
+            pixels = {GLOBAL_CAMERA: self.sim.render(GLOBAL_CAMERA, self.image_size)}
+            if self.wrist_enabled:
+                pixels[WRIST_CAMERA] = self.sim.render(WRIST_CAMERA, self.image_size)
+            obs["pixels"] = pixels
+        if self.obs_type != "pixels":
+            obs["agent_pos"] = self.sim.pusher_px().astype(np.float32)
+        return obs
 
     def _info(self, is_success: bool, task_info: dict[str, Any]) -> dict[str, Any]:
         info = {k: v for k, v in task_info.items() if k != "is_success"}

@@ -16,9 +16,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-import mujoco
 import numpy as np
 
+from lerobot_lpaf.envs._gl import mujoco
 from lerobot_lpaf.envs.base import TableTopEnv
 from lerobot_lpaf.envs.scene import PX_PER_M, px_to_world
 
@@ -55,6 +55,8 @@ class Buttons3DEnv(TableTopEnv):
     """
 
     pusher_rgba = (0.12, 0.12, 0.12, 1.0)  # dark, so it is never confused with a button colour
+
+    default_episode_length = 60
 
     def __init__(self, n_buttons: int = 3, colors: Sequence[str] = DEFAULT_COLORS, **kwargs: Any) -> None:
         colors = tuple(colors)

@@ -21,8 +21,8 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from typing import Any
 
-import mujoco
 import numpy as np
 
 # Valid ranges (see `check_camera_value` for which bounds are open).
@@ -35,6 +35,9 @@ FOVY_RANGE_DEG = (5.0, 150.0)  # open
 DEFAULT_ELEVATION_DEG = 55.0
 DEFAULT_DISTANCE_M = 0.9
 DEFAULT_FOVY_DEG = 45.0
+
+# Vertical field of view of the wrist camera (rides on the pusher, looks ahead and down), degrees.
+DEFAULT_WRIST_FOVY_DEG = 50.0
 
 # The camera's look-at point: the table centre.
 TABLE_CENTRE = np.zeros(3)
@@ -138,16 +141,20 @@ class CameraPose:
 
     def quaternion(self) -> np.ndarray:
         """MuJoCo orientation quaternion (w, x, y, z) of the camera frame, (4,)."""
+        from lerobot_lpaf.envs._gl import mujoco  # the env modules' mujoco (chooses the GL backend)
+
         quat = np.zeros(4)
         mujoco.mju_mat2Quat(quat, self.rotation_matrix().reshape(-1))
         return quat
 
 
-def apply_camera_pose(model: mujoco.MjModel, data: mujoco.MjData, cam_id: int, pose: CameraPose) -> None:
+def apply_camera_pose(model: Any, data: Any, cam_id: int, pose: CameraPose) -> None:
     """Move camera ``cam_id`` (a camera of the world body, mode "fixed") to ``pose`` in place.
 
     Writes ``model.cam_pos`` / ``cam_quat`` / ``cam_fovy`` and recomputes the camera frames in ``data``
     (``mj_kinematics`` + ``mj_camlight``); the physics state (qpos, qvel, ctrl) is not touched."""
+    from lerobot_lpaf.envs._gl import mujoco
+
     model.cam_pos[cam_id] = pose.position()
     model.cam_quat[cam_id] = pose.quaternion()
     model.cam_fovy[cam_id] = pose.fovy_deg

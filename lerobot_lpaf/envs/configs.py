@@ -19,11 +19,11 @@ from lerobot_lpaf.envs.camera import (
     DEFAULT_DISTANCE_M,
     DEFAULT_ELEVATION_DEG,
     DEFAULT_FOVY_DEG,
+    DEFAULT_WRIST_FOVY_DEG,
     CameraPose,
     check_camera_range,
     check_camera_value,
 )
-from lerobot_lpaf.envs.scene import DEFAULT_WRIST_FOVY_DEG
 
 GLOBAL_PIXELS = "pixels/global"
 WRIST_PIXELS = "pixels/wrist"
@@ -142,7 +142,7 @@ class TableTopEnvConfig(EnvConfig):
             "camera_elevation_range": self.camera_elevation_range,
             "camera_distance_range": self.camera_distance_range,
             "camera_fovy_range": self.camera_fovy_range,
-            "max_episode_steps": self.episode_length,
+            "episode_length": self.episode_length,
         }
 
 

@@ -20,13 +20,12 @@ import math
 from typing import Protocol
 
 import gymnasium as gym
-import mujoco
-import mujoco.rollout
 import numpy as np
 import shapely
 from shapely.geometry import LineString, Point, Polygon
 from shapely.ops import nearest_points
 
+from lerobot_lpaf.envs._gl import mujoco, mujoco_rollout
 from lerobot_lpaf.envs.buttons3d import BUTTON_RADIUS_PX, Buttons3DEnv
 from lerobot_lpaf.envs.pusht3d import PushT3DEnv, rotation_px
 from lerobot_lpaf.envs.scene import PUSHER_RADIUS_M, PX_PER_M, SUBSTEPS, WALL_INNER_M, px_to_qpos
@@ -192,7 +191,7 @@ class PushTExpert:
             k = np.minimum(np.arange(1, n_ctrl + 1) * self.push_step_px, length)  # (n_ctrl,)
             targets = px_to_qpos(start[None] + k[:, None] * direction[None])  # (n_ctrl, 2)
             controls[i] = np.repeat(targets, SUBSTEPS, axis=0)
-        out, _ = mujoco.rollout.rollout(model, scratch, states, controls)
+        out, _ = mujoco_rollout.rollout(model, scratch, states, controls)
         final = out[:, -1, :]
         qpos = final[:, 1 : 1 + model.nq]  # FULLPHYSICS = [time, qpos, qvel, ...]
         poses = np.empty((len(starts), 3))

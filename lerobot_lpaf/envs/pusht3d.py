@@ -22,12 +22,12 @@ from __future__ import annotations
 import math
 from typing import Any
 
-import mujoco
 import numpy as np
 import shapely
 from shapely.geometry import Point, Polygon
 from shapely.ops import nearest_points
 
+from lerobot_lpaf.envs._gl import mujoco
 from lerobot_lpaf.envs.base import TableTopEnv
 from lerobot_lpaf.envs.scene import FLOAT_GAP_M, PUSHER_RADIUS_M, PX_PER_M, px_to_world
 

@@ -15,10 +15,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import mujoco
 import numpy as np
 
-from lerobot_lpaf.envs.camera import CameraPose, apply_camera_pose, check_camera_value
+from lerobot_lpaf.envs._gl import mujoco, renderer_error_hint
+from lerobot_lpaf.envs.camera import DEFAULT_WRIST_FOVY_DEG, CameraPose, apply_camera_pose, check_camera_value
 
 WORKSPACE_PX = 512.0  # gym-pusht window size
 CENTRE_PX = 256.0
@@ -46,7 +46,6 @@ FLOAT_GAP_M = 0.001  # moving bodies float this far above the table (no contact 
 WRIST_HEIGHT_M = 0.12  # above the table top
 WRIST_BACK_M = 0.0  # behind the pusher centre
 WRIST_PITCH_DEG = 30.0  # tilt of the line of sight from straight down towards +y
-DEFAULT_WRIST_FOVY_DEG = 50.0
 
 # Landmark: the far (+y) wall in another colour with a block behind it, where a robot's base would stand.
 # Without it the square table with four equal walls looks the same from azimuths 90 deg apart
@@ -264,7 +263,10 @@ class TableScene:
                 f"render size must be <= {self._max_render_size} px for this scene, found {size}"
             )
         if size not in self._renderers:
-            self._renderers[size] = mujoco.Renderer(self.model, height=size, width=size)
+            try:
+                self._renderers[size] = mujoco.Renderer(self.model, height=size, width=size)
+            except Exception as err:  # MuJoCo raises several types when no GL context can be made
+                raise RuntimeError(renderer_error_hint()) from err
         return self._renderers[size]
 
     def render(self, camera: str, size: int) -> np.ndarray:

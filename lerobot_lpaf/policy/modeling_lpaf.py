@@ -27,8 +27,6 @@ Which parameters train (:meth:`LpafPolicy.get_optim_params`, also applied to ``r
 ``joint``: fusion + the rest (encoder unless frozen), or the fusion only with ``freeze_policy``.
 """
 
-from __future__ import annotations
-
 import logging
 import math
 from collections import deque
@@ -36,9 +34,8 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from huggingface_hub import ModelCard, ModelCardData
 from lerobot.configs import PreTrainedConfig
-from lerobot.policies.pretrained import PreTrainedPolicy, _build_card_context
+from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.policies.utils import log_model_loading_keys
 from lerobot.utils.constants import ACTION, OBS_LANGUAGE_ATTENTION_MASK, OBS_LANGUAGE_TOKENS, OBS_STATE
 from lerobot.utils.device_utils import resolve_safetensors_device
@@ -366,7 +363,7 @@ class LpafPolicy(PreTrainedPolicy):
     @classmethod
     def from_pretrained(
         cls, pretrained_name_or_path: str | Path, *, config: PreTrainedConfig | None = None, **kwargs: Any
-    ) -> LpafPolicy:
+    ) -> "LpafPolicy":
         """Load an lpaf checkpoint (local directory or Hub id). Raises ValueError for a checkpoint of another
         policy type and for a fusion type that differs from the checkpoint's trained fusion."""
         if config is None:
@@ -393,8 +390,8 @@ class LpafPolicy(PreTrainedPolicy):
 
     @classmethod
     def _load_as_safetensor(
-        cls, model: LpafPolicy, model_file: str, map_location: str, strict: bool
-    ) -> LpafPolicy:
+        cls, model: "LpafPolicy", model_file: str, map_location: str, strict: bool
+    ) -> "LpafPolicy":
         state = load_file(model_file, device=str(resolve_safetensors_device(map_location)))
         if "fusion_type_id" not in state:
             raise ValueError(f"{model_file} is not an lpaf checkpoint (no 'fusion_type_id' entry).")
@@ -425,92 +422,3 @@ class LpafPolicy(PreTrainedPolicy):
             )
         log_model_loading_keys(missing, unexpected)
         return model
-
-    def generate_model_card(
-        self,
-        dataset_repo_id: str,
-        model_type: str,
-        license: str | None,
-        tags: list[str] | None,
-        cfg: Any = None,
-        dataset_meta: Any = None,
-    ) -> ModelCard:
-        """Model card describing LPAF, the training stage, the fusion and the camera roles."""
-        card_data = ModelCardData(
-            license=license or "apache-2.0",
-            library_name="lerobot",
-            pipeline_tag="robotics",
-            tags=sorted(set(tags or []) | {"robotics", "lerobot", "lpaf", "multi-view", "viewpoint-robust"}),
-            model_name=model_type,
-            datasets=dataset_repo_id,
-        )
-        context = _build_card_context(
-            cfg, dataset_meta, self.config.input_features, self.config.output_features
-        )
-        context.update(
-            policy_repo_id=getattr(self.config, "repo_id", None),
-            dataset_repo_id=dataset_repo_id,
-            stage=self.config.training_stage,
-            stage_number=self.stage_id + 1,
-            curriculum_step=self.curriculum_step,
-            fusion_type=self.config.fusion_type,
-            fusion_params=sum(p.numel() for p in self.fusion.parameters()),
-            total_params=sum(p.numel() for p in self.parameters()),
-            alignment_loss=self.config.alignment_loss,
-            curriculum=self.config.curriculum,
-            curriculum_groups=[list(g) for g in self.curriculum.groups],
-            roles=self.roles,
-            vision=self.config.vision_pretrained
-            or f"{self.config.vision_stem}-stem encoder from scratch (patch "
-            f"{self.config.vision_patch_size}, width {self.config.vision_width}, {self.config.vision_depth} "
-            "transformer blocks)",
-        )
-        card = ModelCard.from_template(card_data, template_str=MODEL_CARD_TEMPLATE, **context)
-        card.validate()
-        return card
-
-
-MODEL_CARD_TEMPLATE = """---
-{{ card_data }}
----
-
-# LPAF policy ({{ model_name }}) — stage {{ stage_number }} of 3: `{{ stage }}`
-
-This is a **VLA-LPAF** policy (Lightweight Perspective-Adaptive Fusion, ICCV 2025) trained with
-[LeRobot](https://github.com/huggingface/lerobot) and the `lerobot_policy_lpaf` plugin. A lightweight fusion
-module maps the vision-encoder tokens of a global camera placed anywhere into the latent space of the
-*reference* camera the policy was trained on, so the policy keeps working when the global camera moves.
-
-## How it was trained
-
-LPAF trains in three `lerobot-train` stages chained with `--policy.path`:
-
-1. `action`: action loss (L1 on action chunks) on the reference global view + wrist cameras.
-2. `fusion`: only the fusion module trains, with the alignment loss (`{{ alignment_loss }}`) between the
-   encoder tokens of the reference view and the fused tokens of an auxiliary view of the same instant;
-   auxiliary views are added `{{ curriculum }}` (groups by angular distance: {{ curriculum_groups }}).
-3. `joint`: action loss through the fusion + alignment loss.
-
-This checkpoint is at the end of stage **{{ stage }}** ({{ curriculum_step }} optimizer steps in this stage).
-
-- Fusion: `{{ fusion_type }}` ({{ fusion_params }} parameters of {{ total_params }})
-- Vision encoder: {{ vision }}
-- Reference camera: `{{ roles.reference }}` (azimuth {{ roles.reference_angle }} deg)
-- Auxiliary cameras (training only): {% for k in roles.auxiliary %}`{{ k }}` {% endfor %}
-- Wrist / extra cameras: {% for k in roles.wrist %}`{{ k }}` {% endfor %}
-{% if dataset %}- Dataset: `{{ dataset.repo_id }}` ({{ dataset.episodes }} episodes, {{ dataset.frames }} frames,
-  {{ dataset.fps }} fps){% endif %}
-{% if training %}- Steps: {{ training.steps }}, batch size {{ training.batch_size }}, optimizer {{ training.optimizer }},
-  lr {{ training.lr }}, seed {{ training.seed }}, LeRobot {{ training.lerobot_version }}{% endif %}
-
-At inference only the reference key (holding the global image, from any viewpoint) and the wrist cameras
-are needed.
-
-## Use
-
-```bash
-pip install lerobot_policy_lpaf
-lerobot-eval --policy.path={{ policy_repo_id | default("<hf_user>/<repo_id>", true) }} \\
-  --env.type=<pusht3d|buttons3d> --eval.n_episodes=50
-```
-"""

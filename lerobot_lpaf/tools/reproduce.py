@@ -356,7 +356,16 @@ def checkpoint_dir(out: Path, run: str, step: int | None = None) -> Path:
     return (ckpts / ("last" if step is None else f"{step:06d}")) / "pretrained_model"
 
 
-def train(task: str, b: Budget, runs: list[Run], data: Path, out: Path, seed: int, timer: Timer) -> None:
+def train(
+    task: str,
+    b: Budget,
+    runs: list[Run],
+    data: Path,
+    out: Path,
+    seed: int,
+    timer: Timer,
+    device: str | None = None,
+) -> None:
     for run in runs:
         run_dir = out / "train" / run.name
         if (run_dir / DONE).exists():
@@ -387,11 +396,13 @@ def train(task: str, b: Budget, runs: list[Run], data: Path, out: Path, seed: in
                 f"--seed={seed}",
                 f"--save_freq={min(b.save_freq, run.steps)}",
                 "--policy.push_to_hub=false",
-                "--wandb.enable=false",
+                "--trackio.enable=false",
             ]
             if run.init is not None:
                 cmd.append(f"--policy.path={checkpoint_dir(out, run.init, run.init_step)}")
             cmd += [f"--{k}={v}" for k, v in run.overrides.items()]
+        if device:
+            cmd.append(f"--policy.device={device}")
         run_cmd(cmd, out / "logs" / f"train_{run.name}.log")
         atomic_write_json(run_dir / DONE, asdict(run))
         timer(f"train/{run.name}", time.perf_counter() - t0)
@@ -747,6 +758,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="comma list: train and evaluate only these policies (and the runs they start from), e.g. "
         "reference,mixing,lpaf_mlp on a small machine; a later run without it adds the others (default: all)",
     )
+    p.add_argument(
+        "--device",
+        default=None,
+        help="torch device for training (cpu, cuda, mps...); default: LeRobot's choice (cuda, then mps, then cpu)",
+    )
     p.add_argument("--parts", default=",".join(PARTS), help=f"comma-separated subset of {','.join(PARTS)}")
     p.add_argument(
         "--publish",
@@ -785,7 +801,7 @@ def main(argv: list[str] | None = None) -> None:
     if "record" in parts:
         data, probe = record(args.task, b, out, args.seed, timer, args.landmark)
     if "train" in parts:
-        train(args.task, b, runs, data, out, args.seed, timer)
+        train(args.task, b, runs, data, out, args.seed, timer, args.device)
     paths = policy_paths(out, evaluate)
     if "offline" in parts:
         offline(paths, probe, out, timer)

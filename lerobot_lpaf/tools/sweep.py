@@ -25,9 +25,11 @@ Example::
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import dataclasses
 import hashlib
+import io
 import json
 import logging
 import math
@@ -40,7 +42,6 @@ from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
-from unittest import mock
 
 from lerobot_lpaf.tools.cli import HelpFormatter
 from lerobot_lpaf.tools.io import atomic_save_figure, atomic_write_text
@@ -567,25 +568,27 @@ def evaluate_cell(
         env_pre, env_post = make_env_pre_post_processors(env_cfg=env_cfg, policy_cfg=lp.policy.config)
         device_type = torch.device(str(lp.policy.config.device)).type
         amp = torch.autocast(device_type=device_type) if lp.policy.config.use_amp else nullcontext()
-        # lerobot-eval's per-rollout bars are hidden (unless asked for) by its own switch, `inside_slurm`.
-        quiet = (
-            nullcontext()
-            if rollout_progress
-            else mock.patch.object(lerobot_eval, "inside_slurm", lambda: True)
-        )
-        with torch.no_grad(), amp, quiet:
-            info = lerobot_eval.eval_policy(
-                env=vec_envs[0],
-                policy=lp.policy,
-                env_preprocessor=env_pre,
-                env_postprocessor=env_post,
-                preprocessor=lp.preprocessor,
-                postprocessor=lp.postprocessor,
-                n_episodes=n_episodes,
-                max_episodes_rendered=max_videos,
-                videos_dir=videos_dir if max_videos > 0 else None,
-                start_seed=seed,
-            )
+        # lerobot-eval's per-rollout bars (written to sys.stderr) go to a buffer unless asked for; logging keeps
+        # its own stream, and the buffer is shown if the rollouts fail.
+        captured = io.StringIO()
+        quiet = nullcontext() if rollout_progress else contextlib.redirect_stderr(captured)
+        try:
+            with torch.no_grad(), amp, quiet:
+                info = lerobot_eval.eval_policy(
+                    env=vec_envs[0],
+                    policy=lp.policy,
+                    env_preprocessor=env_pre,
+                    env_postprocessor=env_post,
+                    preprocessor=lp.preprocessor,
+                    postprocessor=lp.postprocessor,
+                    n_episodes=n_episodes,
+                    max_episodes_rendered=max_videos,
+                    videos_dir=videos_dir if max_videos > 0 else None,
+                    start_seed=seed,
+                )
+        except BaseException:
+            sys.stderr.write(captured.getvalue())
+            raise
     finally:
         close_envs(envs)
     return info
