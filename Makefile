@@ -14,7 +14,7 @@ PYTHON312 := $(shell command -v python3.12 >/dev/null 2>&1 && PYENV_VERSION=$$(p
 
 $(STAMP): pyproject.toml
 	@if [ -z "$(PYTHON312)" ]; then \
-	  echo "error: Python 3.12 is required (lerobot 0.6.1 needs >=3.12) but none was found."; \
+	  echo "error: Python 3.12 is required (LeRobot 0.7 needs >=3.12) but none was found."; \
 	  echo "       Looked for python3.12 on PATH and under \$$(pyenv root)/versions/3.12*."; \
 	  echo "       Install it (e.g. 'pyenv install 3.12' or your package manager) and re-run."; exit 1; fi
 	@echo "Using $(PYTHON312)"

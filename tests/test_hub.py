@@ -103,7 +103,8 @@ def test_push_to_hub_then_offline_download(mv_root, mv_meta, tmp_path, monkeypat
     assert fake_hub["repos"] and set(fake_hub["repos"]) == {HUB_REPO}
     assert fake_hub["validated"] == 1
     commits = fake_hub["commits"]
-    assert len(commits) == 3  # policy (weights, configs, card), preprocessor, postprocessor
+    # LeRobot 0.7: policy (weights, config), preprocessor, postprocessor, then model card + train config
+    assert len(commits) == 4
     files = {name: data for commit in commits for name, data in commit["files"].items()}
     expected = {
         "config.json",
@@ -117,8 +118,8 @@ def test_push_to_hub_then_offline_download(mv_root, mv_meta, tmp_path, monkeypat
     }
     assert expected <= set(files), set(files)
     card = files["README.md"].decode()
-    assert "VLA-LPAF" in card and "stage 1 of 3: `action`" in card and "Fusion: `mlp`" in card
-    assert "observation.images.wrist" in card and "library_name: lerobot" in card and "- lpaf" in card
+    # LeRobot 0.7 renders the card from the policy config (its own template).
+    assert "library_name: lerobot" in card and "model_name: lpaf" in card and "lerobot-rollout" in card
     assert b"lpaf_task_tokenizer" in files["policy_preprocessor.json"]
 
     # Download path: the uploaded files in an offline HF cache, loaded by repo id in a fresh process.

@@ -54,7 +54,9 @@ def test_import_replaces_no_lerobot_attribute_and_sets_no_variable():
     report = _probe(env)
     assert report["changed"] == [], f"the plugin import replaced LeRobot attributes: {report['changed']}"
     assert report["env"] == [], f"the plugin import changed environment variables: {report['env']}"
-    assert report["mujoco"] is False, "the plugin import must not import mujoco (its GL backend is fixed then)"
+    assert report["mujoco"] is False, (
+        "the plugin import must not import mujoco (its GL backend is fixed then)"
+    )
 
 
 def test_env_creation_chooses_a_gl_backend_when_unset():

@@ -35,6 +35,29 @@ def test_save_load_gives_same_actions(mv_meta, mv_root, tmp_path):
     assert loaded.config.auxiliary_view_angles == [45.0, -45.0, 90.0, -90.0]  # roles travel in config.json
 
 
+def test_checkpoint_of_the_lerobot_06_plugin_loads(mv_meta, mv_root, tmp_path):
+    """A checkpoint written before the 0.7 port (auxiliary streams inside ``input_features``, no
+    ``auxiliary_features`` field) loads, and its inference inputs are only what a simulator provides."""
+    import json
+
+    from lerobot.configs.policies import PreTrainedConfig
+
+    policy = make_policy(mv_meta).eval()
+    batch = processed_batch(policy.config, mv_meta, mv_root)
+    policy.save_pretrained(tmp_path / "ckpt")
+    cfg_file = tmp_path / "ckpt" / "config.json"
+    saved = json.loads(cfg_file.read_text())
+    assert set(saved["auxiliary_features"]) == set(saved["auxiliary_image_keys"]) != set()
+    saved["input_features"].update(saved.pop("auxiliary_features"))  # the pre-0.7 layout
+    cfg_file.write_text(json.dumps(saved))
+
+    cfg = PreTrainedConfig.from_pretrained(tmp_path / "ckpt")  # what lerobot-eval validates
+    assert not set(cfg.input_features) & set(cfg.auxiliary_image_keys)
+    assert set(cfg.auxiliary_features) == set(cfg.auxiliary_image_keys)
+    loaded = LpafPolicy.from_pretrained(tmp_path / "ckpt")
+    torch.testing.assert_close(loaded.predict_action_chunk(batch), policy.predict_action_chunk(batch))
+
+
 def test_select_action_queue_and_reset(mv_meta, mv_root, monkeypatch):
     policy = make_policy(mv_meta).eval()  # chunk 4, n_action_steps 2
     batch = processed_batch(policy.config, mv_meta, mv_root)

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from lerobot.configs import FeatureType, NormalizationMode, PreTrainedConfig
+from lerobot.configs import FeatureType, NormalizationMode, PolicyFeature, PreTrainedConfig
 from lerobot.optim import AdamWConfig
 
 FUSION_TYPES = (
@@ -159,6 +159,10 @@ class LpafConfig(PreTrainedConfig):
     # Image features of the auxiliary global cameras (training only, absent at inference). None:
     # lpaf_cameras.json, else none.
     auxiliary_image_keys: list[str] | None = None
+    # The auxiliary streams' features, kept out of ``input_features`` (filled by the policy from the dataset's
+    # features): ``input_features`` lists what the policy needs at inference, which lerobot-eval checks against
+    # the simulator, and the normalizer handles these streams like the reference camera.
+    auxiliary_features: dict[str, PolicyFeature] = field(default_factory=dict)
     # Image features always fed next to the global view (wrist and other extra cameras). None: every image
     # feature that is neither the reference nor auxiliary.
     wrist_image_keys: list[str] | None = None
@@ -177,6 +181,8 @@ class LpafConfig(PreTrainedConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        # Checkpoints of lerobot_lpaf 0.1 on LeRobot 0.6 listed the auxiliary streams among input_features.
+        self.split_auxiliary_features()
         _check_choice("fusion_type", self.fusion_type, FUSION_TYPES)
         _check_choice("alignment_loss", self.alignment_loss, ALIGNMENT_LOSSES)
         _check_choice("training_stage", self.training_stage, TRAINING_STAGES)
@@ -251,7 +257,7 @@ class LpafConfig(PreTrainedConfig):
 
     def validate_features(self) -> None:
         """Check the image features against the camera roles (call after the roles are resolved)."""
-        images = self.image_features
+        images = self.stream_features
         if not images:
             raise ValueError(
                 "The lpaf policy needs at least one image feature (observation.images.*) among its inputs, "
@@ -305,5 +311,17 @@ class LpafConfig(PreTrainedConfig):
         return ft.shape[0] if ft is not None else 0
 
     @property
+    def stream_features(self) -> dict[str, PolicyFeature]:
+        """Every camera stream: the inference image inputs and the training-only auxiliary streams."""
+        images = {k: ft for k, ft in (self.input_features or {}).items() if ft.type is FeatureType.VISUAL}
+        return {**images, **self.auxiliary_features}
+
+    @property
     def visual_keys(self) -> list[str]:
-        return [k for k, ft in (self.input_features or {}).items() if ft.type is FeatureType.VISUAL]
+        return list(self.stream_features)
+
+    def split_auxiliary_features(self) -> None:
+        """Move the auxiliary streams (``auxiliary_image_keys``) from ``input_features`` to ``auxiliary_features``."""
+        for key in self.auxiliary_image_keys or []:
+            if key in (self.input_features or {}):
+                self.auxiliary_features[key] = self.input_features.pop(key)

@@ -99,10 +99,11 @@ class LpafPolicy(PreTrainedPolicy):
 
         meta = dataset_meta if dataset_meta is not None else getattr(config, "_runtime_dataset_meta", None)
         self.roles = self._resolve_roles(config, getattr(meta, "root", None))
+        config.split_auxiliary_features()  # lerobot-eval then asks the simulator only for inference inputs
         config.validate_features()
 
         # --- vision encoder, one for every camera --------------------------------------------------------
-        _, height, width = config.image_features[self.roles.reference].shape
+        _, height, width = config.stream_features[self.roles.reference].shape
         if config.vision_pretrained:
             self.vision = TimmEncoder(config.vision_pretrained, config.vision_timm_model, (height, width))
         else:
@@ -118,7 +119,7 @@ class LpafPolicy(PreTrainedPolicy):
         vdim = self.vision.out_dim
         token_counts = [self.vision.num_tokens((height, width))]
         token_counts += [
-            self.vision.num_tokens(tuple(config.image_features[k].shape[1:])) for k in self.roles.wrist
+            self.vision.num_tokens(tuple(config.stream_features[k].shape[1:])) for k in self.roles.wrist
         ]
         self.num_visual_tokens = sum(token_counts)
         self.token_counts = token_counts

@@ -22,6 +22,7 @@ import torch
 from lerobot.configs import FeatureType, PipelineFeatureType, PolicyFeature
 from lerobot.lerobot_types import EnvTransition, TransitionKey
 from lerobot.processor import (
+    NormalizerProcessorStep,
     ObservationProcessorStep,
     PolicyAction,
     PolicyProcessorPipeline,
@@ -112,12 +113,18 @@ def make_lpaf_pre_post_processors(
     ``dataset_meta`` is accepted for lerobot's factory; the camera roles are resolved by the policy.
     """
     steps = make_default_policy_processor_steps(config, dataset_stats)
+    # The auxiliary streams (training only) are normalised like the inference cameras.
+    normalize = NormalizerProcessorStep(
+        features={**config.input_features, **config.auxiliary_features, **config.output_features},
+        norm_map=config.normalization_mapping,
+        stats=dataset_stats,
+    )
     input_steps = [
         steps.rename_observations,
         steps.add_batch_dim,
         LpafTaskTokenizerStep(vocab_size=config.language_vocab_size, max_length=config.language_max_tokens),
         steps.to_device,
-        steps.normalize,
+        normalize,
     ]
     return make_policy_processor_pipelines(
         input_steps=input_steps, output_steps=[steps.unnormalize, steps.to_cpu]

@@ -260,7 +260,7 @@ def check_inputs(policy: Any, dataset_features: Mapping[str, Any], aux_keys: Seq
             f"the policy reads the camera streams {[roles.reference, *roles.wrist]} but the dataset lacks "
             f"{missing}; its image streams: {[k for k in dataset_features if k.startswith('observation.images')]}."
         )
-    expected = tuple(policy.config.image_features[roles.reference].shape)  # (C, H, W)
+    expected = tuple(policy.config.stream_features[roles.reference].shape)  # (C, H, W)
     for key in (roles.reference, *aux_keys):
         hwc = tuple(dataset_features[key]["shape"])
         chw = (hwc[2], hwc[0], hwc[1]) if len(hwc) == 3 and hwc[2] == 3 else hwc
