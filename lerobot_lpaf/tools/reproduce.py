@@ -24,6 +24,10 @@ Policies (main comparison):
   lpaf_attn   ours: attention fusion (input-dependent token routing), stages 1-3
   lpaf_warp   ours: predicts the camera's turn and resamples the token grid with a learned homography of it
               (then the paper's per-token MLP), stages 1-3
+  lpaf_warp_mix  lpaf_warp's stages 2-3 on the mixing run's stage-1 checkpoint (fusion stacked with mixing)
+Controls (same stage-1 checkpoint as the fusion policies, same remaining steps):
+  none_ft     stage 3 with fusion_type=none: fine-tuning on reference/auxiliary pairs without a fusion module
+  mixing_cont multi-view mixing continued from the reference checkpoint
 Ablations (``--ablations``): mse alignment, one-pass view curriculum, stage 3 with the policy frozen,
 without the wrist camera (reference and lpaf_mlp), and stage 3 at stage 1's learning rate; the first three also
 for lpaf_warp (``warp_mse``, ``warp_onepass``, ``warp_frozen``), and lpaf_warp without its synthetic turned
@@ -235,10 +239,37 @@ def plan_runs(
             )
         )
         evaluate["lpaf_mlp_s3lr"] = "lpaf_mlp_s3lr_s3"
+    # Controls of the fusion chains, from the same stage-1 checkpoint and for the same remaining steps:
+    # fine-tuning on the auxiliary views without any fusion (stage 3 with fusion none; its stage 2 would train
+    # nothing), and multi-view mixing continued from the reference checkpoint.
+    runs.append(
+        Run(
+            "none_ft_s3",
+            "stage3_joint",
+            s2 + s3,
+            init="reference",
+            init_step=s1,
+            overrides={"policy.fusion_type": "none"},
+        )
+    )
+    evaluate["none_ft"] = "none_ft_s3"
+    runs.append(
+        Run(
+            "mixing_cont",
+            "stage1_action",
+            s2 + s3,
+            init="reference",
+            init_step=s1,
+            overrides={"policy.view_mixing": "true"},
+        )
+    )
+    evaluate["mixing_cont"] = "mixing_cont"
     # Ours, planned last: input-dependent token routing (what a per-token or fixed-mixing map lacks).
     chain("lpaf_attn", "attention")
     # Ours: an input-dependent resampling of the token grid by the predicted turn of the camera.
     chain("lpaf_warp", "warp")
+    # Ours stacked with multi-view data: the warp chain on the mixing run's stage-1 checkpoint.
+    chain("lpaf_warp_mix", "warp", {"policy.view_mixing": "false"}, stage1="mixing")
     paper_ablations("warp_", "lpaf_warp", "warp")
     if "warp_noaug" in chosen:  # the turn predictor learns from the recorded streams only
         noaug = {"policy.fusion_pose_augment_deg": "0"}
