@@ -44,6 +44,7 @@ import torch.nn.functional as F  # noqa: N812
 from torch import Tensor
 
 from lerobot_lpaf.multiview.camera_meta import CAMERA_META_FILE, CameraStreamMeta, read_camera_meta
+from lerobot_lpaf.paths import require_dataset_root
 from lerobot_lpaf.policy.fusion import WarpFusion
 from lerobot_lpaf.tools.cli import HelpFormatter
 from lerobot_lpaf.tools.io import atomic_save_figure, atomic_write_json
@@ -400,9 +401,7 @@ def run(argv: Sequence[str] | None = None) -> HeatmapResult:
     args = parser.parse_args(argv)
     if not 0.0 <= args.alpha <= 1.0:
         parser.error(f"--alpha: expected a number in [0, 1], found {args.alpha}")
-    root: Path = args.root
-    if not (root / "meta" / "info.json").is_file():
-        raise ValueError(f"--dataset.root={root}: no LeRobotDataset there (no meta/info.json).")
+    root = require_dataset_root(args.root)
     camera_meta = dataset_camera_meta(root)
     dataset = LeRobotDataset(args.repo_id, root=root)
     features = dataset.meta.features
@@ -472,7 +471,7 @@ def run(argv: Sequence[str] | None = None) -> HeatmapResult:
 def main(argv: Sequence[str] | None = None) -> None:
     try:
         result = run(argv)
-    except ValueError as err:
+    except (ValueError, FileNotFoundError) as err:
         raise SystemExit(f"lpaf-heatmap: error: {err}") from err
     width = max(len(_short(k)) for k in result.payload["summary"])
     print(f"{'stream':<{width}}  without fusion  with fusion   (mean cosine similarity to the reference)")

@@ -7,6 +7,8 @@ from typing import Any
 from lerobot.configs.policies import PreTrainedConfig
 from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 
+from lerobot_lpaf.paths import require_checkpoint_dir
+
 
 def load_policy(
     path: str, device: str = "cpu", required_type: str | None = None, tool: str = "this tool"
@@ -15,7 +17,9 @@ def load_policy(
 
     Raises:
         ValueError: ``required_type`` is given and the checkpoint holds another policy type.
+        FileNotFoundError: ``path`` looks like a local directory (not a Hub id) and does not exist.
     """
+    require_checkpoint_dir(path)
     cfg = PreTrainedConfig.from_pretrained(path)
     if required_type is not None and cfg.type != required_type:
         raise ValueError(

@@ -28,6 +28,7 @@ from lerobot.utils.constants import ACTION, OBS_STATE
 from tqdm import tqdm
 
 from lerobot_lpaf.multiview.camera_meta import read_camera_meta
+from lerobot_lpaf.paths import require_dataset_root
 from lerobot_lpaf.tools.io import atomic_save_figure, atomic_write_json, policy_label
 from lerobot_lpaf.tools.loading import load_policy
 
@@ -151,7 +152,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> None:
     args = parse_args(argv)
-    root = Path(args.root)
+    root = require_dataset_root(args.root)
     labels = args.labels.split(",") if args.labels else [policy_label(p) for p in args.policy_paths]
     if len(labels) != len(args.policy_paths):
         raise SystemExit(
