@@ -23,6 +23,7 @@ a run, and a resumed run, draw the same views.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -37,17 +38,93 @@ STAGES = ("action", "fusion", "joint")
 
 @dataclass(frozen=True)
 class CameraRoles:
-    """Which image feature is which camera. ``auxiliary_angles`` is aligned with ``auxiliary``."""
+    """Which image feature is which camera. ``auxiliary_angles`` is aligned with ``auxiliary``; ``unused``
+    holds the image features given no role (possible when the roles are set explicitly)."""
 
     reference: str
     auxiliary: tuple[str, ...]
     wrist: tuple[str, ...]
     auxiliary_angles: tuple[float | None, ...]
     reference_angle: float
+    unused: tuple[str, ...] = ()
 
     @property
     def global_keys(self) -> tuple[str, ...]:
         return (self.reference, *self.auxiliary)
+
+    def describe(self) -> str:
+        """One line naming every camera's role, e.g. for the training log."""
+        angles = ("?" if a is None else f"{a:g}" for a in self.auxiliary_angles)
+        aux = [f"{k} ({a} deg)" for k, a in zip(self.auxiliary, angles, strict=True)]
+        parts = [
+            f"reference {self.reference} ({self.reference_angle:g} deg)",
+            f"auxiliary (training views of stages 2-3) {aux or 'none'}",
+            f"wrist/extra policy inputs {list(self.wrist) or 'none'}",
+        ]
+        if self.unused:
+            parts.append(f"unused {list(self.unused)}")
+        return "; ".join(parts)
+
+
+def list_flag(values: Sequence[str | float]) -> str:
+    """A list as lerobot's CLI reads it, quoted for a POSIX shell: ``'["a", "b"]'``, ``'[45.0]'``, ``'[]'``."""
+    return "'" + json.dumps([float(v) if isinstance(v, int) else v for v in values]) + "'"
+
+
+def role_flags(
+    reference: str, auxiliary: Sequence[str], wrist: Sequence[str], angles: Sequence[float | None] = ()
+) -> str:
+    """The ``--policy.*`` flags that give the cameras these roles (angles only when all are known)."""
+    flags = [
+        f"--policy.reference_image_key={reference}",
+        f"--policy.auxiliary_image_keys={list_flag(auxiliary)}",
+        f"--policy.wrist_image_keys={list_flag(wrist)}",
+    ]
+    if auxiliary and len(angles) == len(auxiliary) and all(a is not None for a in angles):
+        flags.append(f"--policy.auxiliary_view_angles={list_flag(angles)}")
+    return " ".join(flags)
+
+
+ROLES_ARE_FIXED = (
+    "The reference and wrist cameras are inputs of the policy: stage 1 builds and trains the model on them and "
+    "saves the roles in config.json, so later stages keep them. Auxiliary cameras are training-only views of "
+    "the global camera from other angles (stages 2-3)."
+)
+
+
+def stage1_auxiliary_advice(roles: CameraRoles) -> str:
+    """How to make the wrist/extra cameras that may be global views (names without 'wrist', else all of them)
+    auxiliary: the stage-1 flags, as one sentence."""
+    aux = tuple(k for k in roles.wrist if "wrist" not in k.rsplit(".", 1)[-1]) or roles.wrist
+    keep = [k for k in roles.wrist if k not in aux]
+    return (
+        f"If {list(aux)} are global cameras seen from other angles, run stage 1 with "
+        f"{role_flags(roles.reference, (*roles.auxiliary, *aux), keep)} (add "
+        "--policy.auxiliary_view_angles='[<azimuth deg>, ...]', one per auxiliary key, for the progressive "
+        "curriculum), or record the dataset with lpaf-record (it writes meta/lpaf_cameras.json)."
+    )
+
+
+def missing_auxiliary_message(roles: CameraRoles, stage: str) -> str:
+    """What to do when stage ``stage`` (fusion/joint) finds no auxiliary camera, given the roles it has."""
+    msg = (
+        f"stage {stage!r} trains on reference/auxiliary view pairs but no auxiliary global camera is known "
+        f"(camera roles: {roles.describe()})."
+    )
+    if roles.unused:
+        msg += (
+            f" Name the auxiliary ones among the cameras without a role at this stage: "
+            f"--policy.auxiliary_image_keys={list_flag(roles.unused)} (and "
+            "--policy.auxiliary_view_angles='[<azimuth deg>, ...]', one per key, for the progressive curriculum)."
+        )
+    if roles.wrist:
+        msg += (
+            f" {ROLES_ARE_FIXED} {stage1_auxiliary_advice(roles)} Then run this stage with "
+            "--policy.path=<new stage-1 run>/checkpoints/last/pretrained_model."
+        )
+    if not roles.unused and not roles.wrist:
+        msg += " The dataset has no other camera: record views from other angles with lpaf-record."
+    return msg
 
 
 def resolve_camera_roles(
@@ -95,7 +172,13 @@ def resolve_camera_roles(
         roles_of.setdefault(k, []).append("wrist")
     twice = {k: r for k, r in roles_of.items() if len(r) > 1}
     if twice:
-        raise ValueError(f"camera keys given more than one role: {twice}.")
+        keep = [k for k in wrist if k not in auxiliary]
+        raise ValueError(
+            f"camera keys given more than one role: {twice}. {ROLES_ARE_FIXED} To train "
+            f"{[k for k in twice if k in auxiliary]} as auxiliary, run stage 1 with "
+            f"{role_flags(reference, [k for k in auxiliary if k != reference], keep)}, then the later stages "
+            "from its checkpoint."
+        )
 
     if auxiliary_angles is None:
         angles = tuple(meta[k].azimuth_deg if k in meta else None for k in auxiliary)
@@ -108,7 +191,9 @@ def resolve_camera_roles(
     if reference_angle is None:
         ref_meta = meta.get(reference)
         reference_angle = ref_meta.azimuth_deg if ref_meta and ref_meta.azimuth_deg is not None else 0.0
-    return CameraRoles(reference, tuple(auxiliary), tuple(wrist), angles, float(reference_angle))
+    used = {reference, *auxiliary, *wrist}
+    unused = tuple(k for k in image_keys if k not in used)
+    return CameraRoles(reference, tuple(auxiliary), tuple(wrist), angles, float(reference_angle), unused)
 
 
 def view_generator(seed: int, stage: str, step: int) -> torch.Generator:
@@ -155,11 +240,7 @@ class MultiviewTransform:
         if stage not in STAGES:
             raise ValueError(f"stage must be one of {list(STAGES)}, found {stage!r}.")
         if stage != "action" and not roles.auxiliary:
-            raise ValueError(
-                f"stage {stage!r} trains on reference/auxiliary view pairs but no auxiliary global camera is "
-                "known: record the dataset with lpaf-record (meta/lpaf_cameras.json) or set "
-                "--policy.auxiliary_image_keys."
-            )
+            raise ValueError(missing_auxiliary_message(roles, stage))
         if view_mixing and not roles.auxiliary:
             raise ValueError("view_mixing needs auxiliary global cameras; none is known for this dataset.")
         self.roles = roles

@@ -18,6 +18,7 @@ stage and travels in ``config.json``, whereas the processor pipeline of stage 1 
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
 
 from lerobot.configs import FeatureType, NormalizationMode, PolicyFeature, PreTrainedConfig
@@ -171,6 +172,9 @@ class LpafConfig(PreTrainedConfig):
     auxiliary_view_angles: list[float] | None = None
     # Azimuth (deg) of the reference camera. None: lpaf_cameras.json, else 0.
     reference_view_angle: float | None = None
+    # Task strings of the training dataset(s), filled in by training (up to 256; None: not known). At
+    # inference a task that is none of them logs a warning: is the policy run in another env?
+    training_tasks: list[str] | None = None
 
     # AdamW learning rate.
     optimizer_lr: float = 3e-4
@@ -183,6 +187,18 @@ class LpafConfig(PreTrainedConfig):
         super().__post_init__()
         # Checkpoints of lerobot_lpaf 0.1 on LeRobot 0.6 listed the auxiliary streams among input_features.
         self.split_auxiliary_features()
+        if self.auxiliary_view_angles == [] and self.auxiliary_image_keys:
+            self.auxiliary_view_angles = None  # saved by a stage 1 without auxiliary cameras: not known
+        try:
+            self._check_fields()
+        except ValueError as err:
+            # lerobot's CLI parser (draccus) replaces a ValueError raised here by "Couldn't instantiate class
+            # LpafConfig using the given arguments", so the reason is logged too, where the user sees it.
+            logging.getLogger(__name__).error(f"invalid lpaf policy config: {err}")
+            raise
+
+    def _check_fields(self) -> None:
+        """Raise ValueError naming the first field whose value is not allowed."""
         _check_choice("fusion_type", self.fusion_type, FUSION_TYPES)
         _check_choice("alignment_loss", self.alignment_loss, ALIGNMENT_LOSSES)
         _check_choice("training_stage", self.training_stage, TRAINING_STAGES)
@@ -235,7 +251,10 @@ class LpafConfig(PreTrainedConfig):
         ):
             raise ValueError(
                 f"`auxiliary_view_angles` needs one angle per auxiliary key: {len(self.auxiliary_image_keys)} "
-                f"keys {self.auxiliary_image_keys}, found {len(self.auxiliary_view_angles)} angles."
+                f"keys {self.auxiliary_image_keys}, found {len(self.auxiliary_view_angles)} angles "
+                f"{self.auxiliary_view_angles}. Pass --policy.auxiliary_view_angles='[<azimuth deg>, ...]' "
+                "with one azimuth per key, or --policy.auxiliary_view_angles=null to take them from the "
+                "dataset's meta/lpaf_cameras.json (views without a known angle form the last curriculum group)."
             )
 
     @property

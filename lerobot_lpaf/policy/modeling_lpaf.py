@@ -39,22 +39,27 @@ from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.policies.utils import log_model_loading_keys
 from lerobot.utils.constants import ACTION, OBS_LANGUAGE_ATTENTION_MASK, OBS_LANGUAGE_TOKENS, OBS_STATE
 from lerobot.utils.device_utils import resolve_safetensors_device
+from safetensors import SafetensorError
 from safetensors.torch import load_file
 from torch import Tensor, nn
 
-from lerobot_lpaf.multiview.camera_meta import read_camera_meta
+from lerobot_lpaf.multiview.camera_meta import CAMERA_META_FILE, CameraStreamMeta, read_camera_meta
 from lerobot_lpaf.multiview.curriculum import ViewCurriculum
 from lerobot_lpaf.multiview.transform import (
+    ROLES_ARE_FIXED,
     CameraRoles,
     MultiviewTransform,
     resolve_camera_roles,
+    stage1_auxiliary_advice,
     view_generator,
 )
+from lerobot_lpaf.paths import require_checkpoint_dir
 
 from .configuration_lpaf import FUSION_TYPES, TRAINING_STAGES, LpafConfig
 from .encoders import LanguageEncoder, TimmEncoder, ViTEncoder
 from .fusion import WarpFusion, make_fusion, per_sample_alignment
 from .head import ActionChunkHead, l1_chunk_loss
+from .processor_lpaf import task_words
 
 STAGE_CHECKPOINT_HINT = {
     "fusion": "stage 'fusion' trains only the fusion module and needs a stage-1 checkpoint: pass "
@@ -62,6 +67,46 @@ STAGE_CHECKPOINT_HINT = {
     "joint": "stage 'joint' fine-tunes fusion + policy from a stage-2 checkpoint: pass "
     "--policy.path=<run>/checkpoints/last/pretrained_model",
 }
+
+
+# Task strings kept in config.training_tasks; a dataset with more (free-form language) is not checked.
+MAX_TRAINING_TASKS = 256
+
+
+def dataset_tasks(dataset_meta: Any) -> list[str] | None:
+    """The task strings of a LeRobotDatasetMetadata (its ``tasks`` table), None when it has none."""
+    tasks = getattr(dataset_meta, "tasks", None)
+    if tasks is None or not hasattr(tasks, "index"):
+        return None
+    return [str(t) for t in tasks.index]
+
+
+def camera_meta_source(camera_meta: dict[str, CameraStreamMeta], dataset_root: str | Path | None) -> str:
+    """Where the camera roles could come from, for the log: the meta file, or why there is none."""
+    if dataset_root is None:
+        return "no dataset root known"
+    if camera_meta:
+        return f"{Path(dataset_root) / CAMERA_META_FILE}"
+    return f"no {CAMERA_META_FILE} under {dataset_root}"
+
+
+def log_camera_roles(roles: CameraRoles, source: str, stage_one: bool, guessed: list[str]) -> None:
+    """Log the camera roles. At stage 1 also say how to change them, as a warning when cameras got the
+    wrist/extra role only because nothing named their role (``guessed``)."""
+    logging.info(f"lpaf camera roles ({source}): {roles.describe()}")
+    if not stage_one:
+        return
+    if not guessed:
+        logging.info(
+            "lpaf: change the camera roles at stage 1 (this run) with --policy.reference_image_key, "
+            "--policy.auxiliary_image_keys, --policy.wrist_image_keys, --policy.auxiliary_view_angles. "
+            + ROLES_ARE_FIXED
+        )
+        return
+    logging.warning(
+        f"lpaf: {guessed} have no role in the dataset ({source}) or the config, so they are wrist/extra inputs "
+        f"of the policy. {stage1_auxiliary_advice(roles)} {ROLES_ARE_FIXED}"
+    )
 
 
 def alignment_loss(fused: Tensor, target: Tensor, kind: str) -> Tensor:
@@ -101,6 +146,9 @@ class LpafPolicy(PreTrainedPolicy):
         self.roles = self._resolve_roles(config, getattr(meta, "root", None))
         config.split_auxiliary_features()  # lerobot-eval then asks the simulator only for inference inputs
         config.validate_features()
+        self._record_training_tasks(config, meta)
+        self._warned_task: str | None = None  # the first unseen task warned about at inference
+        self._warned_extra_images = False
 
         # --- vision encoder, one for every camera --------------------------------------------------------
         _, height, width = config.stream_features[self.roles.reference].shape
@@ -176,22 +224,39 @@ class LpafPolicy(PreTrainedPolicy):
         image_keys = config.visual_keys
         if not image_keys:
             config.validate_features()  # raises the "no image feature" error
+        camera_meta = read_camera_meta(dataset_root)
         roles = resolve_camera_roles(
             image_keys,
-            read_camera_meta(dataset_root),
+            camera_meta,
             reference=config.reference_image_key,
             auxiliary=config.auxiliary_image_keys,
             wrist=config.wrist_image_keys,
             auxiliary_angles=config.auxiliary_view_angles,
             reference_angle=config.reference_view_angle,
         )
+        guessed = (
+            [] if config.wrist_image_keys is not None else [k for k in roles.wrist if k not in camera_meta]
+        )
+        stage_one = config.training_stage == "action" and not config.pretrained_path
+        log_camera_roles(roles, camera_meta_source(camera_meta, dataset_root), stage_one, guessed)
         config.reference_image_key = roles.reference
         config.auxiliary_image_keys = list(roles.auxiliary)
         config.wrist_image_keys = list(roles.wrist)
-        if all(a is not None for a in roles.auxiliary_angles):
+        if roles.auxiliary and all(a is not None for a in roles.auxiliary_angles):
             config.auxiliary_view_angles = [float(a) for a in roles.auxiliary_angles]
         config.reference_view_angle = roles.reference_angle
         return roles
+
+    @staticmethod
+    def _record_training_tasks(config: LpafConfig, dataset_meta: Any) -> None:
+        """Add the training dataset's task strings to ``config.training_tasks`` (saved in config.json), so
+        that inference can tell an instruction it never saw (another env?); None beyond MAX_TRAINING_TASKS."""
+        tasks = dataset_tasks(dataset_meta)
+        if tasks is None:
+            return
+        known = list(config.training_tasks or [])
+        merged = known + [t for t in tasks if t not in known]
+        config.training_tasks = merged if len(merged) <= MAX_TRAINING_TASKS else None
 
     def _module_group(self, param_name: str) -> str:
         if param_name.startswith("fusion."):
@@ -259,7 +324,9 @@ class LpafPolicy(PreTrainedPolicy):
         """Clear the action queue (call at every environment reset)."""
         self._action_queue: deque[Tensor] = deque(maxlen=self.config.n_action_steps)
 
-    def _check_inference_batch(self, batch: dict[str, Tensor]) -> None:
+    def _check_inference_batch(self, batch: dict[str, Any]) -> None:
+        """Check an inference batch against what the policy was trained on: raise for missing inputs or images
+        of another size, warn (once) about image inputs it ignores and a task it never saw."""
         needed = [self.roles.reference, *self.roles.wrist]
         if self.state_proj is not None:
             needed.append(OBS_STATE)
@@ -267,7 +334,57 @@ class LpafPolicy(PreTrainedPolicy):
         if missing:
             raise KeyError(
                 f"lpaf needs the observation keys {needed} (the global camera under the reference key, plus "
-                f"wrist cameras and state); missing {missing}; found {sorted(batch)}."
+                f"wrist cameras and state); missing {missing}; found {sorted(batch)}. The policy was trained "
+                f"with these cameras ({self.roles.describe()}): run it where they exist (the lerobot_lpaf envs "
+                "render observation.images.wrist unless --env.wrist_enabled=false) or map other camera names "
+                "onto them with --rename_map."
+            )
+        self._check_image_sizes(batch)
+        self._warn_extra_images(batch)
+        self._warn_unseen_task(batch.get("task"))
+
+    def _check_image_sizes(self, batch: dict[str, Any]) -> None:
+        """Raise ValueError when a camera image (B, C, H, W) has another size than in training."""
+        for key in (self.roles.reference, *self.roles.wrist):
+            trained = tuple(self.config.image_features[key].shape)
+            found = tuple(batch[key].shape[-3:])
+            if found != trained:
+                raise ValueError(
+                    f"{key} is {found[1]}x{found[2]} (channels {found[0]}) but this policy was trained on "
+                    f"{trained[1]}x{trained[2]} images (channels {trained[0]}; input_features of its config.json): "
+                    f"evaluate at the training size (the lerobot_lpaf envs: --env.image_size={trained[1]}) or "
+                    f"resize the camera images to {trained[1]}x{trained[2]}."
+                )
+
+    def _warn_extra_images(self, batch: dict[str, Any]) -> None:
+        """Warn once about image inputs the policy was not trained on (it ignores them)."""
+        extra = sorted(
+            k for k in batch if k.startswith("observation.image") and k not in self.config.image_features
+        )
+        if extra and not self._warned_extra_images:
+            self._warned_extra_images = True
+            logging.warning(
+                f"lpaf: ignoring the image inputs {extra}: the policy was not trained on them "
+                f"({self.roles.describe()})."
+            )
+
+    def _warn_unseen_task(self, tasks: str | list[str] | None) -> None:
+        """Warn once when a task string is none of ``config.training_tasks`` (compared word by word, as the
+        tokenizer reads them): the policy may run in another env than the one its dataset came from."""
+        known = self.config.training_tasks
+        if not known or tasks is None or self._warned_task is not None:
+            return
+        known_words = {task_words(t) for t in known}
+        unseen = [
+            t for t in ([tasks] if isinstance(tasks, str) else tasks) if task_words(t) not in known_words
+        ]
+        if unseen:
+            self._warned_task = unseen[0]
+            logging.warning(
+                f"lpaf: the task {unseen[0]!r} is none of the {len(known)} task(s) this policy was trained on "
+                f"(e.g. {known[:3]}). Is it evaluated in the env its dataset was recorded in (a policy trained "
+                "on pusht3d knows nothing of buttons3d)? Evaluate with the matching --env.type, or train on a "
+                "dataset of this task."
             )
 
     @torch.no_grad()
@@ -366,7 +483,9 @@ class LpafPolicy(PreTrainedPolicy):
         cls, pretrained_name_or_path: str | Path, *, config: PreTrainedConfig | None = None, **kwargs: Any
     ) -> "LpafPolicy":
         """Load an lpaf checkpoint (local directory or Hub id). Raises ValueError for a checkpoint of another
-        policy type and for a fusion type that differs from the checkpoint's trained fusion."""
+        policy type and for a fusion type that differs from the checkpoint's trained fusion; FileNotFoundError
+        for a local-looking path that does not exist (instead of a Hub error about a repo id)."""
+        require_checkpoint_dir(pretrained_name_or_path)
         if config is None:
             hub_keys = (
                 "force_download",
@@ -393,12 +512,12 @@ class LpafPolicy(PreTrainedPolicy):
     def _load_as_safetensor(
         cls, model: "LpafPolicy", model_file: str, map_location: str, strict: bool
     ) -> "LpafPolicy":
-        state = load_file(model_file, device=str(resolve_safetensors_device(map_location)))
-        if "fusion_type_id" not in state:
+        state = read_weights(model_file, str(resolve_safetensors_device(map_location)))
+        if "fusion_type_id" not in state or "curriculum_position" not in state:
             raise ValueError(f"{model_file} is not an lpaf checkpoint (no 'fusion_type_id' entry).")
         saved_fusion = FUSION_TYPES[int(state["fusion_type_id"])]
+        saved_stage = TRAINING_STAGES[int(state["curriculum_position"][0])]
         if saved_fusion != model.config.fusion_type:
-            saved_stage = TRAINING_STAGES[int(state["curriculum_position"][0])]
             if saved_stage != "action":
                 raise ValueError(
                     f"{model_file} was trained with fusion_type={saved_fusion!r} (last stage "
@@ -411,6 +530,7 @@ class LpafPolicy(PreTrainedPolicy):
                 " fusion module starts as the identity."
             )
             state = {k: v for k, v in state.items() if not k.startswith("fusion.") and k != "fusion_type_id"}
+        check_weight_shapes(model, state, model_file)
         missing, unexpected = model.load_state_dict(state, strict=False)
         if model.config.fusion_type != saved_fusion:
             missing = [k for k in missing if not k.startswith("fusion.") and k != "fusion_type_id"]
@@ -421,5 +541,72 @@ class LpafPolicy(PreTrainedPolicy):
                 f"{' ...' if len(unexpected) > 8 else ''}. It was saved by another version of lerobot_lpaf or "
                 "with other model sizes (vision_*, dim_model, n_decoder_layers...) than the config asks for."
             )
+        warn_skipped_stage(saved_stage, model.config.training_stage, model_file)
         log_model_loading_keys(missing, unexpected)
         return model
+
+
+def read_weights(model_file: str, device: str) -> dict[str, Tensor]:
+    """The tensors of a safetensors file; ValueError naming the file when it is truncated or corrupt."""
+    try:
+        return load_file(model_file, device=device)
+    except (SafetensorError, OSError) as err:
+        raise ValueError(
+            f"{model_file} cannot be read ({type(err).__name__}: {err}): the weights file is truncated or "
+            "corrupt, e.g. by a save, copy or download that was interrupted. Load another checkpoint of the run "
+            "(checkpoints/<step>/pretrained_model), download it again (a Hub id: add --force-download / "
+            "force_download=True) or train again."
+        ) from err
+
+
+def shape_mismatch_hint(model: LpafPolicy, key: str, saved: tuple[int, ...]) -> str:
+    """What a differently shaped checkpoint tensor ``key`` means, and what to do."""
+    if key == "camera_embed":
+        return (
+            f"The checkpoint has {saved[0]} camera slots (the global view + {saved[0] - 1} wrist/extra cameras), "
+            f"this config {len(model.token_counts)} (global + wrist_image_keys {list(model.roles.wrist)}). "
+            f"{ROLES_ARE_FIXED} Keep the checkpoint's wrist_image_keys (drop --policy.wrist_image_keys), or "
+            "train from stage 1 with the roles you want."
+        )
+    if key.startswith("state_proj"):
+        return "The state (observation.state) has another size than in the checkpoint's dataset."
+    if key.startswith("head.out"):
+        return "The action has another size than in the checkpoint's dataset."
+    return (
+        "The config asks for other model sizes (vision_*, dim_model, n_heads, dim_feedforward, chunk_size, "
+        "language_*, fusion_*) or image sizes than the checkpoint was trained with: do not override them when "
+        "loading it."
+    )
+
+
+def check_weight_shapes(model: LpafPolicy, state: dict[str, Tensor], model_file: str) -> None:
+    """Raise ValueError naming ``model_file`` when checkpoint tensors have other shapes than the model's
+    (``load_state_dict`` would raise a bare torch 'size mismatch' otherwise)."""
+    expected = model.state_dict()
+    wrong = {
+        k: (tuple(v.shape), tuple(expected[k].shape))
+        for k, v in state.items()
+        if k in expected and tuple(v.shape) != tuple(expected[k].shape)
+    }
+    if not wrong:
+        return
+    listed = ", ".join(f"{k}: checkpoint {a}, model {b}" for k, (a, b) in list(wrong.items())[:6])
+    # Another camera count changes the token count too (visual_pos, fusion): the camera hint says it all.
+    causes = {"camera_embed": wrong["camera_embed"]} if "camera_embed" in wrong else wrong
+    hints = dict.fromkeys(shape_mismatch_hint(model, k, a) for k, (a, _) in causes.items())
+    raise ValueError(
+        f"{model_file} does not fit this lpaf model: {len(wrong)} tensor(s) have other shapes ({listed}"
+        f"{' ...' if len(wrong) > 6 else ''}). {' '.join(hints)}"
+    )
+
+
+def warn_skipped_stage(saved_stage: str, stage: str, model_file: str) -> None:
+    """Warn when stage 'joint' starts from a stage-1 checkpoint (``saved_stage``), i.e. stage 2 was skipped."""
+    if stage == "joint" and saved_stage == "action":
+        logging.warning(
+            f"lpaf: STAGE 2 SKIPPED? Stage 'joint' (3) starts from {model_file}, a stage-1 checkpoint (its "
+            "curriculum_position records stage 'action'): the fusion module starts as the identity instead of "
+            "the stage-2 alignment. Unless this is intended, run stage 2 first (lerobot-train "
+            "--config_path=configs/<sim>/stage2_fusion.json --policy.path=<this checkpoint's directory>), then "
+            "stage 3 with --policy.path=<stage-2 run>/checkpoints/last/pretrained_model."
+        )

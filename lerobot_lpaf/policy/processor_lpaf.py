@@ -37,9 +37,14 @@ from .configuration_lpaf import LpafConfig
 _WORD = re.compile(r"[a-z0-9]+")
 
 
+def task_words(text: str) -> tuple[str, ...]:
+    """The words of a task string as the tokenizer reads them (lower case, letters and digits)."""
+    return tuple(_WORD.findall(text.lower()))
+
+
 def hash_words(text: str, vocab_size: int, max_length: int) -> tuple[list[int], list[bool]]:
     """Word ids (padded with 0 to ``max_length``) and the mask of real words for one task string."""
-    ids = [1 + zlib.crc32(w.encode()) % (vocab_size - 1) for w in _WORD.findall(text.lower())][:max_length]
+    ids = [1 + zlib.crc32(w.encode()) % (vocab_size - 1) for w in task_words(text)][:max_length]
     mask = [True] * len(ids) + [False] * (max_length - len(ids))
     return ids + [0] * (max_length - len(ids)), mask
 
