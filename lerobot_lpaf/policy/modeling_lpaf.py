@@ -359,7 +359,7 @@ class LpafPolicy(PreTrainedPolicy):
     def _warn_extra_images(self, batch: dict[str, Any]) -> None:
         """Warn once about image inputs the policy was not trained on (it ignores them)."""
         extra = sorted(
-            k for k in batch if k.startswith("observation.image") and k not in self.config.image_features
+            k for k in batch if k.startswith("observation.image") and k not in self.config.stream_features
         )
         if extra and not self._warned_extra_images:
             self._warned_extra_images = True
