@@ -10,8 +10,8 @@ Repo id must be in the form ...`` for ``outputs/run/checkpoints/last/pretrained_
 ``EvalPipelineConfig.__post_init__`` -> ``PreTrainedConfig.from_pretrained``) and load the dataset
 (``make_dataset`` -> ``LeRobotDatasetMetadata``) before any code of this plugin runs: the policy config class
 is only chosen from the checkpoint's config.json and the policy is built after the dataset. So no hook of ours
-comes first there, and those two errors stay LeRobot's; ``examples/train_three_stages.sh`` checks both paths
-before it calls lerobot-train.
+comes first there, and those two errors stay LeRobot's (``examples/train_three_stages.sh`` checks the dataset
+root and chains the checkpoint paths itself).
 """
 
 from __future__ import annotations

@@ -226,6 +226,17 @@ def test_missing_local_paths_are_reported_as_missing(tmp_path):
         require_dataset_root(tmp_path)
 
 
+def test_tools_check_dataset_roots_before_loading(tmp_path):
+    from lerobot_lpaf.tools import heatmap, offline_error
+
+    missing = tmp_path / "data" / "probe"
+    args = [f"--dataset.root={missing}", f"--output-dir={tmp_path / 'out'}"]
+    with pytest.raises(FileNotFoundError, match=f"--dataset.root={missing}: no LeRobotDataset there"):
+        offline_error.main(["--policy.path=someone/policy", *args])
+    with pytest.raises(SystemExit, match=f"lpaf-heatmap: error: --dataset.root={missing}: no LeRobotDataset"):
+        heatmap.main(["--policy.path=someone/policy", *args])
+
+
 # --------------------------------------------------------------------------------------------------------------
 # 3. Config validation messages reach the user through lerobot's parser (draccus)
 # --------------------------------------------------------------------------------------------------------------

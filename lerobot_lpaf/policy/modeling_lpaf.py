@@ -105,7 +105,8 @@ def log_camera_roles(roles: CameraRoles, source: str, stage_one: bool, guessed: 
         return
     logging.warning(
         f"lpaf: {guessed} have no role in the dataset ({source}) or the config, so they are wrist/extra inputs "
-        f"of the policy. {stage1_auxiliary_advice(roles)} {ROLES_ARE_FIXED}"
+        f"of the policy. {stage1_auxiliary_advice(roles)} {ROLES_ARE_FIXED} Naming the roles (e.g. "
+        "--policy.wrist_image_keys) also silences this warning."
     )
 
 
@@ -514,7 +515,9 @@ class LpafPolicy(PreTrainedPolicy):
     ) -> "LpafPolicy":
         state = read_weights(model_file, str(resolve_safetensors_device(map_location)))
         if "fusion_type_id" not in state or "curriculum_position" not in state:
-            raise ValueError(f"{model_file} is not an lpaf checkpoint (no 'fusion_type_id' entry).")
+            raise ValueError(
+                f"{model_file} is not an lpaf checkpoint (no 'fusion_type_id' and 'curriculum_position' entries)."
+            )
         saved_fusion = FUSION_TYPES[int(state["fusion_type_id"])]
         saved_stage = TRAINING_STAGES[int(state["curriculum_position"][0])]
         if saved_fusion != model.config.fusion_type:
