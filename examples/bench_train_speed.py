@@ -26,7 +26,19 @@ from pathlib import Path
 import numpy as np
 
 REPO_ID = "lpaf_bench/synthetic"
-LOG = re.compile(r"step:(\S+) .*updt_s:([\d.]+) data_s:([\d.]+)")
+# One lerobot-train log line: "step:10 ... data_s:0.020 prep_s:0.001 updt_s:0.034 ..." (field order varies).
+LOG_LINE = re.compile(r"step:\S+ .*")
+LOG_FIELD = re.compile(r"\b(updt_s|data_s):([\d.]+)")
+
+
+def log_windows(text: str) -> list[tuple[float, float]]:
+    """(updt_s, data_s) of each log window in lerobot-train's output."""
+    rows = []
+    for line in LOG_LINE.findall(text):
+        fields = dict(LOG_FIELD.findall(line))
+        if "updt_s" in fields and "data_s" in fields:
+            rows.append((float(fields["updt_s"]), float(fields["data_s"])))
+    return rows
 
 
 def make_dataset(root: Path, episodes: int, frames: int, size: int) -> None:
@@ -95,7 +107,7 @@ def run_train(name: str, args: argparse.Namespace, policy_args: list[str], steps
     if proc.returncode != 0:
         print(proc.stdout[-3000:], proc.stderr[-3000:])
         raise SystemExit(f"{name}: lerobot-train failed ({proc.returncode})")
-    rows = [(float(u), float(d)) for _, u, d in LOG.findall(proc.stdout + proc.stderr)]
+    rows = log_windows(proc.stdout + proc.stderr)
     if len(rows) < 2:
         raise SystemExit(f"{name}: found {len(rows)} log lines; use more steps or a smaller --log-freq")
     rows = rows[1:]  # drop the warm-up window

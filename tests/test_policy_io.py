@@ -58,6 +58,48 @@ def test_checkpoint_of_the_lerobot_06_plugin_loads(mv_meta, mv_root, tmp_path):
     torch.testing.assert_close(loaded.predict_action_chunk(batch), policy.predict_action_chunk(batch))
 
 
+def test_stage2_normalizer_override_keeps_the_auxiliary_streams(mv_meta, mv_root, tmp_path):
+    """lerobot-train, starting a stage from ``--policy.path``, replaces the saved normalizer's features by the
+    policy's ``input_features``: the auxiliary streams must be among them while the policy trains (else they
+    would reach the fusion unnormalised), and still be out of the saved config.json's ``input_features``."""
+    import json
+
+    from conftest import dataset_batch
+    from lerobot.policies.factory import make_pre_post_processors
+
+    policy = make_policy(mv_meta)
+    aux = policy.config.auxiliary_image_keys
+    assert aux and set(aux) <= set(policy.config.input_features)
+    pre, post = make_lpaf_pre_post_processors(policy.config, dataset_stats=mv_meta.stats)
+    policy.save_pretrained(tmp_path / "ckpt")
+    pre.save_pretrained(tmp_path / "ckpt")
+    post.save_pretrained(tmp_path / "ckpt")
+    saved = json.loads((tmp_path / "ckpt" / "config.json").read_text())
+    assert not set(saved["input_features"]) & set(aux) and set(saved["auxiliary_features"]) == set(aux)
+
+    stage2 = make_policy(mv_meta, stage="fusion", pretrained_path=str(tmp_path / "ckpt"))
+    pre2, _ = make_pre_post_processors(  # what lerobot-train does for a stage started from --policy.path
+        policy_cfg=stage2.config,
+        pretrained_path=str(tmp_path / "ckpt"),
+        preprocessor_overrides={
+            "device_processor": {"device": "cpu"},
+            "normalizer_processor": {
+                "features": {**stage2.config.input_features, **stage2.config.output_features},
+                "norm_map": stage2.config.normalization_mapping,
+                "stats": mv_meta.stats,
+            },
+            "rename_observations_processor": {"rename_map": {}},
+        },
+    )
+    raw = dataset_batch(mv_root, TINY["chunk_size"], 4, 0)
+    out = pre2(dict(raw))
+    for key in aux:  # normalised like the reference stream (ImageNet-style mean/std of the stats)
+        stats = mv_meta.stats[key]
+        mean = torch.as_tensor(stats["mean"], dtype=torch.float32)
+        std = torch.as_tensor(stats["std"], dtype=torch.float32)
+        torch.testing.assert_close(out[key], (raw[key] - mean) / (std + 1e-8), rtol=1e-4, atol=1e-4)
+
+
 def test_select_action_queue_and_reset(mv_meta, mv_root, monkeypatch):
     policy = make_policy(mv_meta).eval()  # chunk 4, n_action_steps 2
     batch = processed_batch(policy.config, mv_meta, mv_root)

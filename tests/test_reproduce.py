@@ -55,7 +55,10 @@ def test_every_policy_gets_the_same_number_of_gradient_steps(budget):
         assert (by_name[control].init, by_name[control].init_step) == (s2.init, s2.init_step)
     assert by_name["none_ft_s3"].overrides["policy.fusion_type"] == "none"
     assert by_name["mixing_cont"].overrides["policy.view_mixing"] == "true"
-    assert (by_name["lpaf_warp_mix_s2"].init, by_name["lpaf_warp_mix_s2"].init_step) == ("mixing", s2.init_step)
+    assert (by_name["lpaf_warp_mix_s2"].init, by_name["lpaf_warp_mix_s2"].init_step) == (
+        "mixing",
+        s2.init_step,
+    )
 
 
 def test_misaligned_stage1_checkpoint_is_rejected():

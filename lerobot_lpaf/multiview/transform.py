@@ -6,8 +6,8 @@ and only overrides its default steps (device, normalizer, rename), so a stage-aw
 with the *stage-1* settings. The policy config, in contrast, is replaced at every stage and travels in
 ``config.json``. So the view selection is configured by fields of :class:`~lerobot_lpaf.policy.LpafConfig`
 and applied at the top of the policy's training ``forward``, after normalisation (the auxiliary streams are
-``LpafConfig.auxiliary_features``, which the normalizer handles like the inference cameras; at inference they are
-simply absent).
+``input_features`` of the policy's config while it trains, so the normalizer handles them too; ``config.json``
+lists them apart, in ``auxiliary_features``, and at inference they are simply absent).
 
 What it does, per training stage:
 

@@ -18,8 +18,10 @@ stage and travels in ``config.json``, whereas the processor pipeline of stage 1 
 
 from __future__ import annotations
 
+import copy
 import logging
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from lerobot.configs import FeatureType, NormalizationMode, PolicyFeature, PreTrainedConfig
 from lerobot.optim import AdamWConfig
@@ -160,9 +162,9 @@ class LpafConfig(PreTrainedConfig):
     # Image features of the auxiliary global cameras (training only, absent at inference). None:
     # lpaf_cameras.json, else none.
     auxiliary_image_keys: list[str] | None = None
-    # The auxiliary streams' features, kept out of ``input_features`` (filled by the policy from the dataset's
-    # features): ``input_features`` lists what the policy needs at inference, which lerobot-eval checks against
-    # the simulator, and the normalizer handles these streams like the reference camera.
+    # The auxiliary streams' features as saved in config.json, out of ``input_features``, which then lists what
+    # the policy needs at inference (lerobot-eval checks it against the simulator). A policy built from the
+    # config moves them back into ``input_features`` so that lerobot-train normalises them in every stage.
     auxiliary_features: dict[str, PolicyFeature] = field(default_factory=dict)
     # Image features always fed next to the global view (wrist and other extra cameras). None: every image
     # feature that is neither the reference nor auxiliary.
@@ -344,3 +346,17 @@ class LpafConfig(PreTrainedConfig):
         for key in self.auxiliary_image_keys or []:
             if key in (self.input_features or {}):
                 self.auxiliary_features[key] = self.input_features.pop(key)
+
+    def merge_auxiliary_features(self) -> None:
+        """Move the auxiliary streams back into ``input_features`` (what lerobot-train's normalizer reads)."""
+        if self.auxiliary_features:
+            self.input_features = {**(self.input_features or {}), **self.auxiliary_features}
+            self.auxiliary_features = {}
+
+    def _save_pretrained(self, save_directory: Path) -> None:
+        """Write config.json with the auxiliary streams split out of ``input_features`` (see the field)."""
+        saved = copy.copy(self)
+        saved.input_features = dict(self.input_features or {})
+        saved.auxiliary_features = dict(self.auxiliary_features)
+        saved.split_auxiliary_features()
+        PreTrainedConfig._save_pretrained(saved, save_directory)

@@ -145,7 +145,8 @@ class LpafPolicy(PreTrainedPolicy):
 
         meta = dataset_meta if dataset_meta is not None else getattr(config, "_runtime_dataset_meta", None)
         self.roles = self._resolve_roles(config, getattr(meta, "root", None))
-        config.split_auxiliary_features()  # lerobot-eval then asks the simulator only for inference inputs
+        # Training normalises the auxiliary streams through input_features; config.json lists them apart.
+        config.merge_auxiliary_features()
         config.validate_features()
         self._record_training_tasks(config, meta)
         self._warned_task: str | None = None  # the first unseen task warned about at inference
