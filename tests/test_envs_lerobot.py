@@ -13,7 +13,7 @@ import pytest
 from lerobot.configs import FeatureType
 from lerobot.envs.configs import EnvConfig
 from lerobot.envs.factory import make_env, make_env_config
-from lerobot.envs.utils import env_to_policy_features, preprocess_observation
+from lerobot.envs.utils import env_to_policy_features, prepare_canonical_observation, preprocess_observation
 from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
 
 import lerobot_lpaf.envs
@@ -95,9 +95,12 @@ def test_make_env_vector_envs(env_type, use_async):
     envs = make_env(cfg, n_envs=2, use_async_envs=use_async)
     vec = next(iter(next(iter(envs.values())).values()))
     try:
-        assert isinstance(vec, gym.vector.AsyncVectorEnv if use_async else gym.vector.SyncVectorEnv)
+        # LeRobot 0.7's vector env (steps its envs in-process, or each in a worker process when async).
+        assert vec.num_envs == 2 and vec.use_async_envs is use_async
         obs, _ = vec.reset(seed=[0, 1])
-        batch = preprocess_observation(obs)
+        # As lerobot-eval: LeRobot's sim vector env returns observations with LeRobot keys already.
+        canonical = vec.metadata.get("canonical_observations", False)
+        batch = (prepare_canonical_observation if canonical else preprocess_observation)(obs)
         assert set(batch) == {f"{OBS_IMAGES}.global", f"{OBS_IMAGES}.wrist", OBS_STATE}
         assert tuple(batch[f"{OBS_IMAGES}.global"].shape) == (2, 3, 32, 32)
         assert (
@@ -114,7 +117,7 @@ def test_make_env_vector_envs(env_type, use_async):
         assert frames[0].dtype == np.uint8 and frames[0].ndim == 3
         truncated = np.zeros(2, dtype=bool)
         for _ in range(4):
-            _, _, terminated, truncated, info = vec.step(obs["agent_pos"])
+            _, _, terminated, truncated, info = vec.step(batch[OBS_STATE].numpy())
         assert np.all(truncated | terminated)
         assert "is_success" in info or "final_info" in info
     finally:
