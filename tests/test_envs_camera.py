@@ -193,3 +193,122 @@ def test_azimuth_changes_image_and_render_global_views_matches(env):
     np.testing.assert_array_equal(env._get_obs()["pixels"]["global"], obs_0)
     with pytest.raises(TypeError, match="CameraPose"):
         env.render_global_views({"bad": (0.0, 55.0)})
+
+
+# --- the full circle, look-at offset and roll -----------------------------------------------------------------
+def _old_pose_maths(az_deg: float, el_deg: float, dist: float) -> tuple[np.ndarray, np.ndarray]:
+    """The pose maths from before offset and roll existed (kept verbatim to pin the default pose)."""
+    az, el = math.radians(az_deg), math.radians(el_deg)
+    direction = np.array([math.cos(el) * math.sin(az), -math.cos(el) * math.cos(az), math.sin(el)])
+    position = np.zeros(3) + dist * direction
+    x_axis = np.array([math.cos(az), math.sin(az), 0.0])
+    return position, np.stack([x_axis, np.cross(direction, x_axis), direction], axis=1)
+
+
+@pytest.mark.parametrize(
+    "pose", [(0.0, 55.0, 0.9), (180.0, 55.0, 0.9), (-75.0, 40.0, 1.1), (33.0, 70.0, 0.6)]
+)
+def test_default_offset_and_roll_give_the_old_numbers_bit_for_bit(pose):
+    az, el, dist = pose
+    new = CameraPose(az, el, dist, target_offset_m=(0.0, 0.0), roll_deg=0.0)
+    assert new == CameraPose(az, el, dist)
+    old_pos, old_rot = _old_pose_maths(az, el, dist)
+    np.testing.assert_array_equal(new.position(), old_pos)
+    np.testing.assert_array_equal(new.rotation_matrix(), old_rot)
+
+
+def test_default_scene_camera_is_the_published_one():
+    """The global camera of the default scene, as written in the MJCF before offset / roll / drift existed: the
+    published results were rendered from exactly this camera."""
+    from lerobot_lpaf.envs.scene import WristCameraSpec, build_scene_xml
+
+    for pose, expected in (
+        (CameraPose(0.0), 'pos="0 -0.516219 0.737237"\n            quat="0.953717 0.300706 0 0" fovy="45"/>'),
+        (
+            CameraPose(-75.0, 40.0, 1.1, 50.0),
+            'pos="-0.813936 -0.218094 0.707066"\n            quat="0.719022 0.335286 -0.257274 -0.551725" fovy="50"/>',
+        ),
+    ):
+        assert expected in build_scene_xml("", pose, WristCameraSpec(), 64)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "fragment"),
+    [
+        ({"roll_deg": 190.0}, "CameraPose.roll_deg must be in [-180, 180] degrees, found 190"),
+        ({"roll_deg": float("nan")}, "CameraPose.roll_deg must be a finite number"),
+        ({"target_offset_m": (0.3, 0.0)}, "CameraPose.target_offset_m[0] must be in [-0.25, 0.25] metres"),
+        ({"target_offset_m": (0.0, -0.26)}, "found -0.26"),
+        ({"target_offset_m": 0.1}, "must be a pair (x, y) of metres, found 0.1"),
+        ({"target_offset_m": (0.0, "a")}, "real number"),
+    ],
+)
+def test_offset_and_roll_validation(kwargs, fragment):
+    with pytest.raises(ValueError) as err:
+        CameraPose(0.0, **kwargs)
+    assert fragment in str(err.value)
+
+
+def test_full_circle_of_azimuths_renders(env):
+    """Every azimuth of the circle is valid and -180 / 180 and 0 / 360 are the same camera."""
+    views = env.render_global_views(
+        {f"{a:g}": CameraPose(a) for a in (-360.0, -180.0, 0.0, 180.0, 270.0, -90.0, 360.0)}
+    )
+    np.testing.assert_array_equal(views["-180"], views["180"])
+    np.testing.assert_array_equal(views["0"], views["360"])
+    np.testing.assert_array_equal(views["0"], views["-360"])
+    np.testing.assert_array_equal(views["270"], views["-90"])
+    assert not np.array_equal(views["0"], views["180"])  # the block is seen from behind
+
+
+def test_target_offset_moves_the_rig_and_shifts_the_table(env, seg_renderer):
+    sim = env.sim
+    pose = CameraPose(30.0, target_offset_m=(0.06, -0.04))
+    # The camera orbits the look-at point: same direction and distance, translated by the offset.
+    np.testing.assert_allclose(pose.position() - CameraPose(30.0).position(), [0.06, -0.04, 0.0], atol=1e-12)
+    np.testing.assert_array_equal(pose.rotation_matrix(), CameraPose(30.0).rotation_matrix())
+    env.sim.set_global_pose(pose)
+    uv, _ = project_points(
+        sim.data.cam_xpos[0], sim.data.cam_xmat[0], sim.model.cam_fovy[0], SIZE, SIZE, [[0.06, -0.04, 0.0]]
+    )
+    np.testing.assert_allclose(uv[0], [SIZE / 2, SIZE / 2], atol=1e-6)  # the look-at point: image centre
+
+    def table_centroid(pose):
+        sim.set_global_pose(pose)
+        seg_renderer.update_scene(sim.data, camera=sim.global_cam_id)
+        seg = seg_renderer.render()[..., 0]
+        rows, cols = np.nonzero(seg == sim.model.geom("table").id)
+        return cols.mean(), rows.mean()
+
+    col_0, row_0 = table_centroid(CameraPose(0.0))
+    col_x, row_x = table_centroid(CameraPose(0.0, target_offset_m=(0.08, 0.0)))
+    col_y, row_y = table_centroid(CameraPose(0.0, target_offset_m=(0.0, 0.08)))
+    assert col_x < col_0 - 3 and abs(row_x - row_0) < 1.5  # looking further right: the table moves left
+    assert row_y > row_0 + 2 and abs(col_y - col_0) < 1.5  # looking further away: the table moves down
+    env.sim.set_global_pose(CameraPose(0.0))
+
+
+def test_roll_rotates_the_picture_about_its_centre(env):
+    base = CameraPose(-20.0, elevation_deg=60.0)
+    rolled = base.replace(roll_deg=90.0)
+    # Same position and line of sight; image right turns towards the old image up.
+    np.testing.assert_array_equal(rolled.position(), base.position())
+    np.testing.assert_allclose(rolled.rotation_matrix()[:, 2], base.rotation_matrix()[:, 2], atol=1e-15)
+    np.testing.assert_allclose(rolled.rotation_matrix()[:, 0], base.rotation_matrix()[:, 1], atol=1e-15)
+    # Projections turn clockwise about the image centre by the roll angle.
+    point = np.array([[0.12, 0.05, 0.0]])
+    centre = np.array([SIZE / 2, SIZE / 2])
+
+    def uv(pose):
+        rot = pose.rotation_matrix()
+        return project_points(pose.position(), rot, pose.fovy_deg, SIZE, SIZE, point)[0][0] - centre
+
+    for roll in (-30.0, 25.0, 90.0):
+        a, b = uv(base), uv(base.replace(roll_deg=roll))
+        turn = math.degrees(math.atan2(b[1], b[0]) - math.atan2(a[1], a[0]))  # pixel y down: clockwise > 0
+        assert (turn + 180) % 360 - 180 == pytest.approx(roll, abs=1e-6)
+        assert np.linalg.norm(b) == pytest.approx(np.linalg.norm(a), rel=1e-9)
+    # And MuJoCo draws it: a 90 degree roll is the picture turned a quarter clockwise, pixel for pixel.
+    views = env.render_global_views({"base": base, "rolled": rolled, "r10": base.replace(roll_deg=10.0)})
+    np.testing.assert_array_equal(views["rolled"], np.rot90(views["base"], k=-1))
+    assert np.abs(views["r10"].astype(int) - views["base"].astype(int)).max(axis=-1).mean() > 5

@@ -9,8 +9,8 @@ Action: float32 (2,), the pusher's absolute target position in gym-pusht pixels 
 ``is_success`` (bool) and ``task`` (the instruction, also ``env.unwrapped.task_description``).
 
 Determinism: every episode has an integer ``episode_seed`` (the ``seed`` given to ``reset``, or one drawn from
-the env's generator otherwise); the initial state and the per-episode camera sample derive only from it, so
-the same seed gives the same episode and the same frames.
+the env's generator otherwise); the initial state, the per-episode camera sample and the camera's drift
+during the episode derive only from it, so the same seed gives the same episode and the same frames.
 """
 
 from __future__ import annotations
@@ -27,9 +27,16 @@ from lerobot_lpaf.envs.camera import (
     DEFAULT_DISTANCE_M,
     DEFAULT_ELEVATION_DEG,
     DEFAULT_FOVY_DEG,
+    CameraDrift,
     CameraPose,
+    PoseRanges,
+    check_camera_drift,
     check_camera_range,
     check_camera_value,
+    check_target_offset,
+    check_target_offset_radius,
+    drift_pose,
+    drift_rng,
 )
 from lerobot_lpaf.envs.scene import (
     CONTROL_HZ,
@@ -43,7 +50,6 @@ from lerobot_lpaf.envs.scene import (
 )
 
 OBS_TYPES = ("pixels_agent_pos", "pixels", "state")
-_CAMERA_RNG_SALT = 0x0CA3E7A  # separates the camera sample from the task's initial-state sample
 
 
 class TableTopEnv(gym.Env):
@@ -54,16 +60,22 @@ class TableTopEnv(gym.Env):
 
     Args:
         image_size: side of the square observation images, pixels (default 96).
-        camera_azimuth, camera_elevation, camera_distance, camera_fovy: global camera pose
+        camera_azimuth, camera_elevation, camera_distance, camera_fovy, camera_roll: global camera pose
             (see :class:`~lerobot_lpaf.envs.camera.CameraPose`); degrees / metres.
+        camera_target_offset: the camera's look-at point ``(x, y)`` on the table, metres from its centre.
         wrist_fovy: vertical field of view of the wrist camera, degrees.
         wrist_enabled: include the wrist camera (``pixels["wrist"]``).
         landmark: give the far wall another colour and put a block behind it (where a robot's base would
             stand), so that the global camera's azimuth can be told from its image; without it the square
             table looks the same from azimuths 90 degrees apart.
-        camera_azimuth_range, camera_elevation_range, camera_distance_range, camera_fovy_range: optional
-            ``(lo, hi)``; when given, that parameter is drawn uniformly per episode from the episode seed
-            (augmentation baselines) instead of the fixed value.
+        camera_azimuth_range, camera_elevation_range, camera_distance_range, camera_fovy_range,
+            camera_roll_range: optional ``(lo, hi)``; when given, that parameter is drawn uniformly per episode
+            from the episode seed (augmentation baselines, random remounts) instead of the fixed value.
+        camera_target_offset_range: optional radius in metres; when given, the look-at point is drawn per
+            episode uniformly over the disc of that radius around ``camera_target_offset``
+            (see :class:`~lerobot_lpaf.envs.camera.PoseRanges`).
+        camera_drift: optional :class:`~lerobot_lpaf.envs.camera.CameraDrift` (or a dict of its fields): the
+            pose moves after every step, deterministically given the episode seed. None / all zero: fixed.
         render_size: side of the ``render()`` image (global camera), pixels; default max(256, image_size).
         render_mode: only "rgb_array".
         episode_length: time limit in steps (the episode is truncated after it); default the task's
@@ -91,6 +103,11 @@ class TableTopEnv(gym.Env):
         camera_elevation_range: tuple[float, float] | None = None,
         camera_distance_range: tuple[float, float] | None = None,
         camera_fovy_range: tuple[float, float] | None = None,
+        camera_target_offset: tuple[float, float] = (0.0, 0.0),
+        camera_roll: float = 0.0,
+        camera_target_offset_range: float | None = None,
+        camera_roll_range: tuple[float, float] | None = None,
+        camera_drift: CameraDrift | dict | None = None,
         render_size: int | None = None,
         render_mode: str | None = "rgb_array",
         episode_length: int | None = None,
@@ -127,19 +144,30 @@ class TableTopEnv(gym.Env):
             "elevation_deg": ("camera_elevation", camera_elevation),
             "distance_m": ("camera_distance", camera_distance),
             "fovy_deg": ("camera_fovy", camera_fovy),
+            "roll_deg": ("camera_roll", camera_roll),
         }
-        for kind, (arg, value) in pose_args.items():
-            check_camera_value(f"{name}.{arg}", kind, value)
-        self._base_pose = CameraPose(**{kind: value for kind, (_, value) in pose_args.items()})
-        self._camera_ranges = {
-            kind: check_camera_range(f"{name}.{arg}", kind, bounds)
-            for kind, arg, bounds in (
-                ("azimuth_deg", "camera_azimuth_range", camera_azimuth_range),
-                ("elevation_deg", "camera_elevation_range", camera_elevation_range),
-                ("distance_m", "camera_distance_range", camera_distance_range),
-                ("fovy_deg", "camera_fovy_range", camera_fovy_range),
-            )
+        pose = {
+            kind: check_camera_value(f"{name}.{arg}", kind, value) for kind, (arg, value) in pose_args.items()
         }
+        offset = check_target_offset(f"{name}.camera_target_offset", camera_target_offset)
+        self._base_pose = CameraPose(**pose, target_offset_m=offset)
+        self._camera_ranges = PoseRanges(
+            **{
+                kind: check_camera_range(f"{name}.{arg}", kind, bounds)
+                for kind, arg, bounds in (
+                    ("azimuth_deg", "camera_azimuth_range", camera_azimuth_range),
+                    ("elevation_deg", "camera_elevation_range", camera_elevation_range),
+                    ("distance_m", "camera_distance_range", camera_distance_range),
+                    ("fovy_deg", "camera_fovy_range", camera_fovy_range),
+                    ("roll_deg", "camera_roll_range", camera_roll_range),
+                )
+            },
+            target_offset_radius_m=check_target_offset_radius(
+                f"{name}.camera_target_offset_range", camera_target_offset_range, offset
+            ),
+        )
+        self.camera_drift = check_camera_drift(f"{name}.camera_drift", camera_drift)
+        self._drift_rng: np.random.Generator | None = None
         self.wrist_enabled = bool(wrist_enabled)
         self.sim = TableScene(
             self._objects_xml(),
@@ -196,6 +224,7 @@ class TableTopEnv(gym.Env):
         self.episode_seed = episode_seed
         self._elapsed_steps = 0
         self.sim.set_global_pose(self._sample_camera_pose(episode_seed))
+        self._drift_rng = drift_rng(episode_seed) if self.camera_drift.active else None
         self._reset_task(episode_seed, options or {})
         mujoco.mj_forward(self.sim.model, self.sim.data)
         _, _, task_info = self._evaluate()
@@ -209,6 +238,9 @@ class TableTopEnv(gym.Env):
             )
         self.sim.control_step(action)
         self._elapsed_steps += 1
+        if self.camera_drift.active:  # the camera moves; physics, body frames and rewards are not touched
+            pose = drift_pose(self.sim.global_pose, self.camera_drift, self._drift_rng)
+            self.sim.set_global_pose(pose, kinematics=False)
         reward, terminated, task_info = self._evaluate()
         return (
             self._get_obs(),
@@ -253,14 +285,7 @@ class TableTopEnv(gym.Env):
 
     # --- helpers ------------------------------------------------------------------------------------------
     def _sample_camera_pose(self, episode_seed: int) -> CameraPose:
-        if all(bounds is None for bounds in self._camera_ranges.values()):
-            return self._base_pose
-        rng = np.random.default_rng([episode_seed, _CAMERA_RNG_SALT])
-        changes = {}
-        for field, bounds in self._camera_ranges.items():
-            if bounds is not None:
-                changes[field] = float(rng.uniform(bounds[0], bounds[1]))
-        return self._base_pose.replace(**changes)
+        return self._camera_ranges.sample(self._base_pose, episode_seed)
 
     def _get_obs(self) -> dict[str, Any]:
         obs: dict[str, Any] = {}

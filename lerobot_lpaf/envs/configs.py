@@ -5,6 +5,15 @@ vector env). lerobot maps the observation ``pixels/global`` -> ``observation.ima
 ``pixels/wrist`` -> ``observation.images.wrist``, ``agent_pos`` -> ``observation.state``.
 Camera parameters are validated when the config is built, so a bad ``--env.camera_elevation=95`` fails at
 parse time with a message naming the field, the expected range and the value found.
+
+The global camera (see :mod:`lerobot_lpaf.envs.camera`): a fixed pose (``camera_azimuth``, ``_elevation``,
+``_distance``, ``_fovy``, ``_target_offset``, ``_roll``), optional per-episode randomisation of each of them
+(``camera_*_range``, drawn from the episode seed) and an optional drift during the episode
+(``camera_drift.*``), e.g.::
+
+    lerobot-eval --env.type=buttons3d --env.camera_azimuth=180 --env.camera_target_offset=[0.05,0] \
+        --env.camera_roll=10 --env.camera_roll_range=[-15,15] --env.camera_target_offset_range=0.04 \
+        --env.camera_drift.kind=random_walk --env.camera_drift.azimuth=0.3 ...
 """
 
 from __future__ import annotations
@@ -20,9 +29,14 @@ from lerobot_lpaf.envs.camera import (
     DEFAULT_ELEVATION_DEG,
     DEFAULT_FOVY_DEG,
     DEFAULT_WRIST_FOVY_DEG,
+    CameraDrift,
     CameraPose,
+    PoseRanges,
+    check_camera_drift,
     check_camera_range,
     check_camera_value,
+    check_target_offset,
+    check_target_offset_radius,
 )
 
 GLOBAL_PIXELS = "pixels/global"
@@ -43,15 +57,24 @@ class TableTopEnvConfig(EnvConfig):
     image_size: int = 96
     # Side of ``render()`` frames (videos written by lerobot-eval), pixels.
     render_size: int = 256
-    # Global camera azimuth around the table, degrees; 0 = reference view (camera in front of the table),
-    # positive = counter-clockwise seen from above.
+    # Global camera azimuth around its look-at point, degrees in [-360, 360] (the full circle either way);
+    # 0 = reference view (camera in front of the table), positive = counter-clockwise seen from above,
+    # 180 = behind the table.
     camera_azimuth: float = 0.0
     # Global camera elevation above the table plane, degrees, in (0, 90).
     camera_elevation: float = DEFAULT_ELEVATION_DEG
-    # Distance of the global camera from the table centre, metres, in (0.4, 5].
+    # Distance of the global camera from its look-at point, metres, in (0.4, 5].
     camera_distance: float = DEFAULT_DISTANCE_M
     # Vertical field of view of the global camera, degrees, in (5, 150).
     camera_fovy: float = DEFAULT_FOVY_DEG
+    # Look-at point of the global camera on the table, [x, y] metres from the table centre (x to the right of
+    # the reference view, y away from it), each in [-0.25, 0.25]. The camera orbits this point as it orbits
+    # the centre at [0, 0] (MuJoCo's free-camera convention): an offset moves the whole rig, so the table
+    # shifts in the image.
+    camera_target_offset: tuple[float, float] = (0.0, 0.0)
+    # Roll of the global camera about its line of sight, degrees in [-180, 180]; 0 = image x axis horizontal,
+    # positive turns the camera counter-clockwise as seen from behind it (the picture turns clockwise).
+    camera_roll: float = 0.0
     # Vertical field of view of the wrist camera (rides on the pusher, looks ahead and down), degrees.
     wrist_fovy: float = DEFAULT_WRIST_FOVY_DEG
     # Render the wrist camera (``observation.images.wrist``).
@@ -60,14 +83,24 @@ class TableTopEnvConfig(EnvConfig):
     # global camera's azimuth can be told from its image. Without it the square table with four equal walls
     # looks the same from azimuths 90 degrees apart (measured by examples/probe_view_symmetry.py).
     landmark: bool = False
-    # Per-episode azimuth randomisation (lo, hi) in degrees, drawn from the episode seed; None = fixed.
+    # Per-episode azimuth randomisation [lo, hi] in degrees, drawn uniformly from the episode seed; None = fixed.
     camera_azimuth_range: tuple[float, float] | None = None
-    # Per-episode elevation randomisation (lo, hi) in degrees; None = fixed.
+    # Per-episode elevation randomisation [lo, hi] in degrees; None = fixed.
     camera_elevation_range: tuple[float, float] | None = None
-    # Per-episode distance randomisation (lo, hi) in metres; None = fixed.
+    # Per-episode distance randomisation [lo, hi] in metres; None = fixed.
     camera_distance_range: tuple[float, float] | None = None
-    # Per-episode fovy randomisation (lo, hi) in degrees; None = fixed.
+    # Per-episode fovy randomisation [lo, hi] in degrees; None = fixed.
     camera_fovy_range: tuple[float, float] | None = None
+    # Per-episode look-at randomisation: a radius in metres; the look-at point is drawn uniformly over the disc
+    # of that radius around camera_target_offset (which must stay within +-0.25 m); None = fixed.
+    camera_target_offset_range: float | None = None
+    # Per-episode roll randomisation [lo, hi] in degrees; None = fixed.
+    camera_roll_range: tuple[float, float] | None = None
+    # Drift of the global camera during an episode (all zero = none): after every env step each pose
+    # parameter moves by camera_drift.<parameter>, a Gaussian random walk with that standard deviation per
+    # step (kind=random_walk, deterministic given the episode seed) or a steady change (kind=linear). E.g.
+    # --env.camera_drift.azimuth=0.3 drifts the azimuth by about 0.3 * sqrt(steps) degrees.
+    camera_drift: CameraDrift = field(default_factory=CameraDrift)
     features: dict[str, PolicyFeature] = field(default_factory=dict)
     features_map: dict[str, str] = field(default_factory=dict)
 
@@ -92,10 +125,18 @@ class TableTopEnvConfig(EnvConfig):
             ("camera_elevation", "elevation_deg"),
             ("camera_distance", "distance_m"),
             ("camera_fovy", "fovy_deg"),
+            ("camera_roll", "roll_deg"),
         ):
             check_camera_value(f"--env.{name}", kind, getattr(self, name))
             bounds = check_camera_range(f"--env.{name}_range", kind, getattr(self, f"{name}_range"))
             setattr(self, f"{name}_range", bounds)
+        self.camera_target_offset = check_target_offset(
+            "--env.camera_target_offset", self.camera_target_offset
+        )
+        self.camera_target_offset_range = check_target_offset_radius(
+            "--env.camera_target_offset_range", self.camera_target_offset_range, self.camera_target_offset
+        )
+        self.camera_drift = check_camera_drift("--env.camera_drift", self.camera_drift)
         check_camera_value("--env.wrist_fovy", "fovy_deg", self.wrist_fovy)
 
         image_shape = (self.image_size, self.image_size, 3)
@@ -116,7 +157,27 @@ class TableTopEnvConfig(EnvConfig):
     @property
     def camera_pose(self) -> CameraPose:
         """The (fixed part of the) global camera pose this config asks for."""
-        return CameraPose(self.camera_azimuth, self.camera_elevation, self.camera_distance, self.camera_fovy)
+        return CameraPose(
+            self.camera_azimuth,
+            self.camera_elevation,
+            self.camera_distance,
+            self.camera_fovy,
+            target_offset_m=self.camera_target_offset,
+            roll_deg=self.camera_roll,
+        )
+
+    @property
+    def camera_ranges(self) -> PoseRanges:
+        """The per-episode randomisation this config asks for (``PoseRanges.sample(camera_pose, seed)`` is the
+        pose of the episode of seed ``seed``)."""
+        return PoseRanges(
+            azimuth_deg=self.camera_azimuth_range,
+            elevation_deg=self.camera_elevation_range,
+            distance_m=self.camera_distance_range,
+            fovy_deg=self.camera_fovy_range,
+            roll_deg=self.camera_roll_range,
+            target_offset_radius_m=self.camera_target_offset_range,
+        )
 
     @property
     def package_name(self) -> str:
@@ -142,6 +203,11 @@ class TableTopEnvConfig(EnvConfig):
             "camera_elevation_range": self.camera_elevation_range,
             "camera_distance_range": self.camera_distance_range,
             "camera_fovy_range": self.camera_fovy_range,
+            "camera_target_offset": self.camera_target_offset,
+            "camera_roll": self.camera_roll,
+            "camera_target_offset_range": self.camera_target_offset_range,
+            "camera_roll_range": self.camera_roll_range,
+            "camera_drift": self.camera_drift,
             "episode_length": self.episode_length,
         }
 

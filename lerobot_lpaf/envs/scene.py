@@ -252,8 +252,9 @@ class TableScene:
         mujoco.mj_step(self.model, data, nstep=SUBSTEPS)
 
     # --- cameras ------------------------------------------------------------------------------------------
-    def set_global_pose(self, pose: CameraPose) -> None:
-        apply_camera_pose(self.model, self.data, self.global_cam_id, pose)
+    def set_global_pose(self, pose: CameraPose, kinematics: bool = True) -> None:
+        """Move the global camera (see :func:`~lerobot_lpaf.envs.camera.apply_camera_pose`)."""
+        apply_camera_pose(self.model, self.data, self.global_cam_id, pose, kinematics=kinematics)
         self.global_pose = pose
 
     def renderer(self, size: int) -> mujoco.Renderer:
