@@ -25,578 +25,93 @@ Example::
 from __future__ import annotations
 
 import argparse
-import contextlib
-import csv
-import dataclasses
-import hashlib
-import io
 import json
 import logging
-import math
-import os
 import re
 import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
-from contextlib import nullcontext
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 from lerobot_lpaf.tools.cli import HelpFormatter
-from lerobot_lpaf.tools.io import atomic_save_figure, atomic_write_text
-from lerobot_lpaf.tools.stats import wilson_interval
-
-RESULTS_JSON = "results.json"
-RESULTS_CSV = "results.csv"
-TABLE_MD = "table.md"
-PLOT_PNG = "success_vs_azimuth.png"
-RESULTS_FORMAT = "lpaf-sweep/1"
-DEFAULT_AZIMUTHS = tuple(float(a) for a in range(-90, 91, 10))
-# Closed upper bounds of the |azimuth| bins of the table: [0, 30], (30, 60], (60, 90].
-AZIMUTH_BINS = ((0.0, 30.0), (30.0, 60.0), (60.0, 90.0))
-# Env-config fields that are derived from the others and carry no setting of their own.
-_DERIVED_ENV_FIELDS = ("features", "features_map")
-
-logger = logging.getLogger("lpaf-sweep")
-
-
-# ----------------------------------------------------------------------------------------------------------
-# Argument helpers
-# ----------------------------------------------------------------------------------------------------------
-
-
-def parse_float_list(text: str, option: str) -> list[float]:
-    """Parse ``"a,b,c"`` or a range ``"start:stop:step"`` (stop included) into floats.
-
-    Raises:
-        ValueError: naming ``option``, what was expected and what was found.
-    """
-    text = text.strip()
-    if not text:
-        raise ValueError(
-            f"{option}: expected a comma list of numbers or start:stop:step, found an empty string"
-        )
-    if ":" in text:
-        parts = text.split(":")
-        try:
-            start, stop, step = (float(p) for p in parts)
-        except ValueError:
-            raise ValueError(f"{option}: expected start:stop:step (three numbers), found {text!r}") from None
-        if step <= 0 or stop < start:
-            raise ValueError(f"{option}: expected start <= stop and step > 0, found {text!r}")
-        n = int(math.floor((stop - start) / step + 1e-9)) + 1
-        return [round(start + i * step, 6) for i in range(n)]
-    values = []
-    for part in text.split(","):
-        try:
-            values.append(float(part))
-        except ValueError:
-            raise ValueError(
-                f"{option}: expected a comma list of numbers (e.g. -90,-45,0,45,90), found {part!r} in {text!r}"
-            ) from None
-    if len(set(values)) != len(values):
-        raise ValueError(f"{option}: found duplicated values in {text!r}")
-    return values
-
-
-def split_paths(values: Iterable[str]) -> list[str]:
-    """Flatten repeated ``--policy.path`` options, each possibly a comma list."""
-    paths = [p.strip() for v in values for p in v.split(",") if p.strip()]
-    if len(set(paths)) != len(paths):
-        raise ValueError(f"--policy.path: the same policy is given twice in {paths}")
-    return paths
-
-
-def derive_label(path: str) -> str:
-    """A readable label for a checkpoint path or Hub id.
-
-    ``outputs/train/act_run/checkpoints/005000/pretrained_model`` -> ``act_run@005000``;
-    ``user/model`` -> ``user/model``.
-    """
-    p = Path(path)
-    parts = [x for x in p.parts if x not in ("", "/")]
-    if parts and parts[-1] == "pretrained_model":
-        parts = parts[:-1]
-    if len(parts) >= 3 and parts[-2] == "checkpoints":
-        return f"{parts[-3]}@{parts[-1]}"
-    if not p.exists():  # Hub id
-        return path
-    return parts[-1] if parts else path
-
-
-def make_labels(paths: Sequence[str], labels: str | None) -> list[str]:
-    if labels:
-        out = [x.strip() for x in labels.split(",")]
-        if len(out) != len(paths) or any(not x for x in out):
-            raise ValueError(
-                f"--labels: expected {len(paths)} non-empty labels (one per policy), found {out}"
-            )
-    else:
-        out = [derive_label(p) for p in paths]
-    if len(set(out)) != len(out):
-        # Disambiguate identical derived labels with their position.
-        out = [f"{lab}#{i}" for i, lab in enumerate(out)]
-    return out
-
-
-def policy_identity(path: str) -> dict[str, Any]:
-    """What identifies a policy in the resume key: absolute local path (+ weights digest) or Hub id."""
-    p = Path(path)
-    if p.is_dir():
-        weights = p / "model.safetensors"
-        digest = None
-        if weights.is_file():
-            h = hashlib.sha256()
-            with open(weights, "rb") as f:
-                for block in iter(lambda: f.read(1 << 20), b""):
-                    h.update(block)
-            digest = h.hexdigest()[:16]
-        return {"path": str(p.resolve()), "weights_sha256": digest}
-    return {"path": path, "weights_sha256": None}
-
-
-# ----------------------------------------------------------------------------------------------------------
-# Viewpoints and env configs
-# ----------------------------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Viewpoint:
-    """A global-camera viewpoint; ``elevation_deg=None`` keeps the env config's elevation."""
-
-    azimuth_deg: float
-    elevation_deg: float | None = None
-
-    @property
-    def name(self) -> str:
-        az = f"az{self.azimuth_deg:+g}"
-        return az if self.elevation_deg is None else f"{az}_el{self.elevation_deg:g}"
-
-
-# Env-config fields added after results were stored, and the value at which the env is exactly the env from
-# before the field existed (same scene XML): left out of the settings at that value, so that the resume keys
-# and the results of earlier sweeps stay valid.
-_NEUTRAL_ENV_VALUES: dict[str, Any] = {"landmark": False}
-
-
-def env_settings(env_cfg: Any) -> dict[str, Any]:
-    """The env config as a JSON-able dict (type + every field but the derived feature maps and the fields at
-    their neutral value, ``_NEUTRAL_ENV_VALUES``)."""
-    out: dict[str, Any] = {"type": env_cfg.type}
-    for f in dataclasses.fields(env_cfg):
-        if f.name in _DERIVED_ENV_FIELDS:
-            continue
-        if f.name in _NEUTRAL_ENV_VALUES and getattr(env_cfg, f.name) == _NEUTRAL_ENV_VALUES[f.name]:
-            continue
-        value = getattr(env_cfg, f.name)
-        out[f.name] = dataclasses.asdict(value) if dataclasses.is_dataclass(value) else value
-    return json.loads(json.dumps(out, default=str))
-
-
-# Env-config field names of the global camera's azimuth / elevation, in order of preference.
-_AZIMUTH_FIELDS = ("camera_azimuth", "camera_azimuth_deg", "azimuth_deg")
-_ELEVATION_FIELDS = ("camera_elevation", "camera_elevation_deg", "elevation_deg")
-
-
-def _find_field(env_cfg: Any, candidates: Sequence[str]) -> str:
-    names = {f.name for f in dataclasses.fields(env_cfg)}
-    for c in candidates:
-        if c in names:
-            return c
-    raise ValueError(
-        f"env type {env_cfg.type!r}: the env config has none of the camera fields {list(candidates)} "
-        f"(fields: {sorted(names)}); lpaf-sweep can only move the camera of envs that expose it"
-    )
-
-
-def with_viewpoint(env_cfg: Any, vp: Viewpoint) -> Any:
-    """A copy of ``env_cfg`` whose global camera looks from ``vp``."""
-    changes = {_find_field(env_cfg, _AZIMUTH_FIELDS): float(vp.azimuth_deg)}
-    if vp.elevation_deg is not None:
-        changes[_find_field(env_cfg, _ELEVATION_FIELDS)] = float(vp.elevation_deg)
-    return dataclasses.replace(env_cfg, **changes)
-
-
-def viewpoint_of(env_cfg: Any) -> tuple[float, float]:
-    """(azimuth, elevation) in degrees the env config's global camera looks from."""
-    return (
-        float(getattr(env_cfg, _find_field(env_cfg, _AZIMUTH_FIELDS))),
-        float(getattr(env_cfg, _find_field(env_cfg, _ELEVATION_FIELDS))),
-    )
-
-
-def make_base_env_config(env_type: str, overrides: Sequence[str]) -> Any:
-    """Build the registered env config ``env_type`` from ``--env.<field>=<value>`` overrides via draccus,
-    the parser lerobot-eval uses, so values mean exactly what they mean there."""
-    import draccus
-    from lerobot.envs.configs import EnvConfig
-
-    try:
-        cls = EnvConfig.get_choice_class(env_type)
-    except KeyError:
-        raise ValueError(
-            f"--env.type: expected one of {sorted(EnvConfig.get_known_choices())}, found {env_type!r}"
-        ) from None
-    args = []
-    for o in overrides:
-        if not o.startswith("--env."):
-            raise ValueError(
-                f"unrecognized argument {o!r} (env settings are passed as --env.<field>=<value>)"
-            )
-        args.append("--" + o[len("--env.") :])
-    return draccus.parse(config_class=cls, args=args)
-
-
-# ----------------------------------------------------------------------------------------------------------
-# Results store (resumable)
-# ----------------------------------------------------------------------------------------------------------
-
-
-def cell_key(policy_id: dict, env: dict, vp: Viewpoint, n_episodes: int, seed: int) -> str:
-    """Stable key of one evaluated (policy, viewpoint) cell. ``env`` already holds the viewpoint."""
-    payload = {
-        "policy": policy_id,
-        "env": env,
-        "viewpoint": dataclasses.asdict(vp),
-        "n": n_episodes,
-        "seed": seed,
-    }
-    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:20]
-
-
-class ResultStore:
-    """``results.json``: a dict key -> cell entry, rewritten atomically (temp file + rename) on every put."""
-
-    def __init__(self, path: Path):
-        self.path = path
-        self.entries: dict[str, dict] = {}
-        if path.is_file():
-            try:
-                raw = json.loads(path.read_text())
-            except json.JSONDecodeError as err:
-                raise ValueError(
-                    f"{path} is not valid JSON ({err}); move it away to start a new sweep"
-                ) from err
-            if raw.get("format") != RESULTS_FORMAT:
-                raise ValueError(f"{path}: expected format {RESULTS_FORMAT!r}, found {raw.get('format')!r}")
-            self.entries = {e["key"]: e for e in raw["entries"]}
-
-    def get(self, key: str) -> dict | None:
-        return self.entries.get(key)
-
-    def put(self, entry: dict) -> None:
-        self.entries[entry["key"]] = entry
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        body = {"format": RESULTS_FORMAT, "entries": list(self.entries.values())}
-        atomic_write_text(self.path, json.dumps(body, indent=2))
-
-
-def make_entry(
-    *,
-    key: str,
-    label: str,
-    policy_id: dict,
-    policy_type: str,
-    env: dict,
-    vp: Viewpoint,
-    effective_elevation: float,
-    seed: int,
-    per_episode: list[dict],
-    eval_s: float,
-    video_paths: list[str],
-) -> dict:
-    """One results.json entry from ``eval_policy``'s ``per_episode`` list."""
-    successes = [bool(e["success"]) for e in per_episode]
-    n = len(successes)
-    k = sum(successes)
-    low, high = wilson_interval(k, n)
-    max_rewards = [float(e["max_reward"]) for e in per_episode]
-    sum_rewards = [float(e["sum_reward"]) for e in per_episode]
-    return {
-        "key": key,
-        "label": label,
-        "policy_path": policy_id["path"],
-        "policy_weights_sha256": policy_id["weights_sha256"],
-        "policy_type": policy_type,
-        "env_type": env["type"],
-        "env": env,
-        "azimuth_deg": float(vp.azimuth_deg),
-        "elevation_deg": float(effective_elevation),
-        "n_episodes": n,
-        "n_success": k,
-        "success_rate": k / n if n else float("nan"),
-        "ci95_low": low,
-        "ci95_high": high,
-        "mean_max_reward": sum(max_rewards) / n if n else float("nan"),
-        "mean_sum_reward": sum(sum_rewards) / n if n else float("nan"),
-        "seeds": [e["seed"] for e in per_episode],
-        "successes": successes,
-        "max_rewards": max_rewards,
-        "eval_s": eval_s,
-        "video_paths": video_paths,
-        "evaluated_at": time.strftime("%Y-%m-%dT%H:%M:%S"),
-        "seed": seed,
-    }
-
-
-# ----------------------------------------------------------------------------------------------------------
-# Reports: csv, markdown table, plot
-# ----------------------------------------------------------------------------------------------------------
-
-CSV_COLUMNS = (
-    "label",
-    "policy_path",
-    "env_type",
-    "azimuth_deg",
-    "elevation_deg",
-    "n_episodes",
-    "n_success",
-    "success_rate",
-    "ci95_low",
-    "ci95_high",
-    "mean_max_reward",
-    "seed",
-    "seeds",
+from lerobot_lpaf.tools.evaluation import (
+    LoadedPolicy,
+    derive_label,
+    evaluate_cell,
+    load_policy,
+    load_policy_config,
+    make_base_env_config,
+    make_labels,
+    policy_identity,
+    split_paths,
+)
+from lerobot_lpaf.tools.sweep_grid import (
+    DEFAULT_AZIMUTHS,
+    Viewpoint,
+    parse_float_list,
+    viewpoint_of,
+    with_viewpoint,
+)
+from lerobot_lpaf.tools.sweep_plots import PLOT_PNG, plot_success
+from lerobot_lpaf.tools.sweep_report import (
+    AZIMUTH_BINS,
+    CSV_COLUMNS,
+    RESULTS_CSV,
+    TABLE_MD,
+    azimuth_bin,
+    bin_table,
+    markdown_table,
+    write_csv,
+    write_reports,
+)
+from lerobot_lpaf.tools.sweep_store import (
+    RESULTS_FORMAT,
+    RESULTS_JSON,
+    ResultStore,
+    cell_key,
+    env_settings,
+    make_entry,
 )
 
+# The CLI's building blocks live in the modules beside this one; their names stay importable from here.
+__all__ = [
+    "AZIMUTH_BINS",
+    "CSV_COLUMNS",
+    "DEFAULT_AZIMUTHS",
+    "PLOT_PNG",
+    "RESULTS_CSV",
+    "RESULTS_FORMAT",
+    "RESULTS_JSON",
+    "TABLE_MD",
+    "LoadedPolicy",
+    "ResultStore",
+    "Viewpoint",
+    "azimuth_bin",
+    "bin_table",
+    "build_parser",
+    "cell_key",
+    "derive_label",
+    "env_settings",
+    "evaluate_cell",
+    "load_policy",
+    "load_policy_config",
+    "main",
+    "make_base_env_config",
+    "make_entry",
+    "make_labels",
+    "markdown_table",
+    "parse_float_list",
+    "plot_success",
+    "policy_identity",
+    "run_sweep",
+    "split_paths",
+    "viewpoint_of",
+    "with_viewpoint",
+    "write_csv",
+    "write_reports",
+]
 
-def write_csv(entries: Sequence[dict], path: Path) -> None:
-    rows = []
-    for e in entries:
-        row = {c: e[c] for c in CSV_COLUMNS if c != "seeds"}
-        row["seeds"] = " ".join(str(s) for s in e["seeds"])
-        rows.append(row)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with open(tmp, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(CSV_COLUMNS))
-        writer.writeheader()
-        writer.writerows(rows)
-    os.replace(tmp, path)
-
-
-def azimuth_bin(azimuth_deg: float) -> int | None:
-    """Index of the |azimuth| bin ([0,30], (30,60], (60,90]) or None beyond 90 degrees."""
-    a = abs(azimuth_deg)
-    for i, (low, high) in enumerate(AZIMUTH_BINS):
-        if (a >= low if i == 0 else a > low) and a <= high:
-            return i
-    return None
-
-
-def _bin_name(i: int) -> str:
-    low, high = AZIMUTH_BINS[i]
-    return f"[{low:g}, {high:g}]" if i == 0 else f"({low:g}, {high:g}]"
-
-
-def bin_table(entries: Sequence[dict]) -> list[dict]:
-    """Pool episodes per (label, elevation, |azimuth| bin): rows with successes, episodes, rate, Wilson CI."""
-    pooled: dict[tuple, list[int]] = {}
-    order: list[tuple] = []
-    for e in entries:
-        b = azimuth_bin(e["azimuth_deg"])
-        if b is None:
-            continue
-        k = (e["label"], e["elevation_deg"], b)
-        if k not in pooled:
-            pooled[k] = [0, 0, 0]
-            order.append(k)
-        pooled[k][0] += e["n_success"]
-        pooled[k][1] += e["n_episodes"]
-        pooled[k][2] += 1
-    rows = []
-    label_rank = {lab: i for i, lab in reversed(list(enumerate(k[0] for k in order)))}
-    for k in sorted(order, key=lambda t: (label_rank[t[0]], t[1], t[2])):
-        s, n, cells = pooled[k]
-        low, high = wilson_interval(s, n)
-        rows.append(
-            {
-                "label": k[0],
-                "elevation_deg": k[1],
-                "bin": _bin_name(k[2]),
-                "n_viewpoints": cells,
-                "n_episodes": n,
-                "n_success": s,
-                "success_rate": s / n if n else float("nan"),
-                "ci95_low": low,
-                "ci95_high": high,
-            }
-        )
-    return rows
-
-
-def markdown_table(entries: Sequence[dict], title: str) -> str:
-    rows = bin_table(entries)
-    several_elevations = len({r["elevation_deg"] for r in rows}) > 1
-    head = ["policy"] + (["elevation"] if several_elevations else []) + ["\\|azimuth\\| bin", "viewpoints"]
-    head += ["successes / episodes", "success rate", "95% Wilson CI"]
-    lines = [f"# {title}", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for r in rows:
-        cells = [r["label"]] + ([f"{r['elevation_deg']:g}"] if several_elevations else [])
-        cells += [r["bin"], str(r["n_viewpoints"]), f"{r['n_success']} / {r['n_episodes']}"]
-        cells += [
-            f"{100 * r['success_rate']:.1f}%",
-            f"[{100 * r['ci95_low']:.1f}%, {100 * r['ci95_high']:.1f}%]",
-        ]
-        lines.append("| " + " | ".join(cells) + " |")
-    lines.append("")
-    return "\n".join(lines)
-
-
-def plot_success(entries: Sequence[dict], path: Path, title: str) -> None:
-    """Success rate vs azimuth, one curve per (policy, elevation), shaded 95% Wilson intervals."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    curves: dict[tuple, list[dict]] = {}
-    for e in entries:
-        curves.setdefault((e["label"], e["elevation_deg"]), []).append(e)
-    several_elevations = len({k[1] for k in curves}) > 1
-    fig, ax = plt.subplots(figsize=(7, 4), dpi=120)
-    for (label, elevation), es in curves.items():
-        es = sorted(es, key=lambda x: x["azimuth_deg"])
-        az = [x["azimuth_deg"] for x in es]
-        name = f"{label} (el {elevation:g})" if several_elevations else label
-        (line,) = ax.plot(az, [100 * x["success_rate"] for x in es], marker="o", ms=3, label=name)
-        ax.fill_between(
-            az,
-            [100 * x["ci95_low"] for x in es],
-            [100 * x["ci95_high"] for x in es],
-            color=line.get_color(),
-            alpha=0.2,
-            linewidth=0,
-        )
-    ax.axvline(0.0, color="grey", lw=0.8, ls=":")
-    ax.set_xlabel("global camera azimuth (deg)")
-    ax.set_ylabel("success rate (%)")
-    ax.set_ylim(-2, 102)
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    atomic_save_figure(fig, path)
-
-
-def write_reports(entries: Sequence[dict], output_dir: Path, title: str) -> None:
-    write_csv(entries, output_dir / RESULTS_CSV)
-    atomic_write_text(output_dir / TABLE_MD, markdown_table(entries, title))
-    if entries:
-        plot_success(entries, output_dir / PLOT_PNG, title)
-
-
-# ----------------------------------------------------------------------------------------------------------
-# Evaluation through lerobot-eval's code
-# ----------------------------------------------------------------------------------------------------------
-
-
-@dataclass
-class LoadedPolicy:
-    label: str
-    path: str
-    identity: dict
-    policy: Any
-    preprocessor: Any
-    postprocessor: Any
-
-
-def load_policy_config(path: str, device: str | None) -> Any:
-    """The policy's saved config, as lerobot-eval reads it (``PreTrainedConfig.from_pretrained``)."""
-    from lerobot.configs.policies import PreTrainedConfig
-
-    local = Path(path)
-    if local.exists() and not (local / "config.json").is_file():
-        raise ValueError(
-            f"--policy.path: expected a pretrained_model directory with config.json, model.safetensors and "
-            f"processor files, found a {'directory' if local.is_dir() else 'file'} without config.json: {path}"
-        )
-    try:
-        cfg = PreTrainedConfig.from_pretrained(path)
-    except Exception as err:  # noqa: BLE001 - re-raised with the path and what is expected
-        raise ValueError(
-            f"--policy.path: expected a pretrained_model directory (config.json, model.safetensors, processor "
-            f"files) or a Hub id in the local HF cache, could not load {path!r}: {err}"
-        ) from err
-    if device:
-        cfg.device = device
-    cfg.pretrained_path = local if local.exists() else path
-    return cfg
-
-
-def load_policy(path: str, label: str, cfg: Any, env_cfg: Any, rename_map: dict) -> LoadedPolicy:
-    """Load a policy like lerobot-eval does: ``make_policy`` with the env config, then the saved processors
-    with the device / rename overrides lerobot-eval passes."""
-    from lerobot.policies import make_policy, make_pre_post_processors
-
-    policy = make_policy(cfg=cfg, env_cfg=env_cfg, rename_map=rename_map)
-    policy.eval()
-    preprocessor, postprocessor = make_pre_post_processors(
-        policy_cfg=cfg,
-        pretrained_path=str(cfg.pretrained_path),
-        preprocessor_overrides={
-            "device_processor": {"device": str(policy.config.device)},
-            "rename_observations_processor": {"rename_map": rename_map},
-        },
-    )
-    return LoadedPolicy(label, path, policy_identity(path), policy, preprocessor, postprocessor)
-
-
-def evaluate_cell(
-    lp: LoadedPolicy,
-    env_cfg: Any,
-    n_episodes: int,
-    seed: int,
-    batch_size: int,
-    use_async_envs: bool,
-    max_videos: int,
-    videos_dir: Path | None,
-    rollout_progress: bool = False,
-) -> dict:
-    """Run ``n_episodes`` rollouts of one policy in one env config with lerobot-eval's ``eval_policy``."""
-    import torch
-    from lerobot.envs import close_envs, make_env, make_env_pre_post_processors
-    from lerobot.scripts import lerobot_eval
-    from lerobot.utils.random_utils import set_seed
-
-    set_seed(seed)
-    envs = make_env(env_cfg, n_envs=min(batch_size, n_episodes), use_async_envs=use_async_envs)
-    try:
-        vec_envs = [v for suite in envs.values() for v in suite.values()]
-        if len(vec_envs) != 1:
-            raise ValueError(f"env {env_cfg.type!r} made {len(vec_envs)} tasks; lpaf-sweep expects one task")
-        env_pre, env_post = make_env_pre_post_processors(env_cfg=env_cfg, policy_cfg=lp.policy.config)
-        device_type = torch.device(str(lp.policy.config.device)).type
-        amp = torch.autocast(device_type=device_type) if lp.policy.config.use_amp else nullcontext()
-        # lerobot-eval's per-rollout bars (written to sys.stderr) go to a buffer unless asked for; logging keeps
-        # its own stream, and the buffer is shown if the rollouts fail.
-        captured = io.StringIO()
-        quiet = nullcontext() if rollout_progress else contextlib.redirect_stderr(captured)
-        try:
-            with torch.no_grad(), amp, quiet:
-                info = lerobot_eval.eval_policy(
-                    env=vec_envs[0],
-                    policy=lp.policy,
-                    env_preprocessor=env_pre,
-                    env_postprocessor=env_post,
-                    preprocessor=lp.preprocessor,
-                    postprocessor=lp.postprocessor,
-                    n_episodes=n_episodes,
-                    max_episodes_rendered=max_videos,
-                    videos_dir=videos_dir if max_videos > 0 else None,
-                    start_seed=seed,
-                )
-        except BaseException:
-            sys.stderr.write(captured.getvalue())
-            raise
-    finally:
-        close_envs(envs)
-    return info
-
-
-# ----------------------------------------------------------------------------------------------------------
-# CLI
-# ----------------------------------------------------------------------------------------------------------
+logger = logging.getLogger("lpaf-sweep")
 
 
 def build_parser() -> argparse.ArgumentParser:

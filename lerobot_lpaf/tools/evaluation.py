@@ -1,0 +1,202 @@
+"""Policies and rollouts for the evaluation tools, through lerobot-eval's own code path.
+
+The env is built by ``lerobot.envs.factory.make_env`` from an env config, the policy by
+``lerobot.policies.make_policy`` and its *saved* processors by ``make_pre_post_processors`` with the same
+device / rename overrides lerobot-eval passes, env processors by ``make_env_pre_post_processors``, and the
+rollouts by ``lerobot.scripts.lerobot_eval.eval_policy`` with ``start_seed=seed``, so episode ``i`` starts
+from the initial state of seed ``seed + i`` whatever the policy. Also: policy labels and identities, and env
+configs built from ``--env.<field>=<value>`` overrides with draccus.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import io
+import sys
+from collections.abc import Iterable, Sequence
+from contextlib import nullcontext
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+
+def split_paths(values: Iterable[str]) -> list[str]:
+    """Flatten repeated ``--policy.path`` options, each possibly a comma list."""
+    paths = [p.strip() for v in values for p in v.split(",") if p.strip()]
+    if len(set(paths)) != len(paths):
+        raise ValueError(f"--policy.path: the same policy is given twice in {paths}")
+    return paths
+
+
+def derive_label(path: str) -> str:
+    """A readable label for a checkpoint path or Hub id.
+
+    ``outputs/train/act_run/checkpoints/005000/pretrained_model`` -> ``act_run@005000``;
+    ``user/model`` -> ``user/model``.
+    """
+    p = Path(path)
+    parts = [x for x in p.parts if x not in ("", "/")]
+    if parts and parts[-1] == "pretrained_model":
+        parts = parts[:-1]
+    if len(parts) >= 3 and parts[-2] == "checkpoints":
+        return f"{parts[-3]}@{parts[-1]}"
+    if not p.exists():  # Hub id
+        return path
+    return parts[-1] if parts else path
+
+
+def make_labels(paths: Sequence[str], labels: str | None) -> list[str]:
+    if labels:
+        out = [x.strip() for x in labels.split(",")]
+        if len(out) != len(paths) or any(not x for x in out):
+            raise ValueError(
+                f"--labels: expected {len(paths)} non-empty labels (one per policy), found {out}"
+            )
+    else:
+        out = [derive_label(p) for p in paths]
+    if len(set(out)) != len(out):
+        # Disambiguate identical derived labels with their position.
+        out = [f"{lab}#{i}" for i, lab in enumerate(out)]
+    return out
+
+
+def policy_identity(path: str) -> dict[str, Any]:
+    """What identifies a policy in the resume key: absolute local path (+ weights digest) or Hub id."""
+    p = Path(path)
+    if p.is_dir():
+        weights = p / "model.safetensors"
+        digest = None
+        if weights.is_file():
+            h = hashlib.sha256()
+            with open(weights, "rb") as f:
+                for block in iter(lambda: f.read(1 << 20), b""):
+                    h.update(block)
+            digest = h.hexdigest()[:16]
+        return {"path": str(p.resolve()), "weights_sha256": digest}
+    return {"path": path, "weights_sha256": None}
+
+
+def make_base_env_config(env_type: str, overrides: Sequence[str]) -> Any:
+    """Build the registered env config ``env_type`` from ``--env.<field>=<value>`` overrides via draccus,
+    the parser lerobot-eval uses, so values mean exactly what they mean there."""
+    import draccus
+    from lerobot.envs.configs import EnvConfig
+
+    try:
+        cls = EnvConfig.get_choice_class(env_type)
+    except KeyError:
+        raise ValueError(
+            f"--env.type: expected one of {sorted(EnvConfig.get_known_choices())}, found {env_type!r}"
+        ) from None
+    args = []
+    for o in overrides:
+        if not o.startswith("--env."):
+            raise ValueError(
+                f"unrecognized argument {o!r} (env settings are passed as --env.<field>=<value>)"
+            )
+        args.append("--" + o[len("--env.") :])
+    return draccus.parse(config_class=cls, args=args)
+
+
+@dataclass
+class LoadedPolicy:
+    label: str
+    path: str
+    identity: dict
+    policy: Any
+    preprocessor: Any
+    postprocessor: Any
+
+
+def load_policy_config(path: str, device: str | None) -> Any:
+    """The policy's saved config, as lerobot-eval reads it (``PreTrainedConfig.from_pretrained``)."""
+    from lerobot.configs.policies import PreTrainedConfig
+
+    local = Path(path)
+    if local.exists() and not (local / "config.json").is_file():
+        raise ValueError(
+            f"--policy.path: expected a pretrained_model directory with config.json, model.safetensors and "
+            f"processor files, found a {'directory' if local.is_dir() else 'file'} without config.json: {path}"
+        )
+    try:
+        cfg = PreTrainedConfig.from_pretrained(path)
+    except Exception as err:  # noqa: BLE001 - re-raised with the path and what is expected
+        raise ValueError(
+            f"--policy.path: expected a pretrained_model directory (config.json, model.safetensors, processor "
+            f"files) or a Hub id in the local HF cache, could not load {path!r}: {err}"
+        ) from err
+    if device:
+        cfg.device = device
+    cfg.pretrained_path = local if local.exists() else path
+    return cfg
+
+
+def load_policy(path: str, label: str, cfg: Any, env_cfg: Any, rename_map: dict) -> LoadedPolicy:
+    """Load a policy like lerobot-eval does: ``make_policy`` with the env config, then the saved processors
+    with the device / rename overrides lerobot-eval passes."""
+    from lerobot.policies import make_policy, make_pre_post_processors
+
+    policy = make_policy(cfg=cfg, env_cfg=env_cfg, rename_map=rename_map)
+    policy.eval()
+    preprocessor, postprocessor = make_pre_post_processors(
+        policy_cfg=cfg,
+        pretrained_path=str(cfg.pretrained_path),
+        preprocessor_overrides={
+            "device_processor": {"device": str(policy.config.device)},
+            "rename_observations_processor": {"rename_map": rename_map},
+        },
+    )
+    return LoadedPolicy(label, path, policy_identity(path), policy, preprocessor, postprocessor)
+
+
+def evaluate_cell(
+    lp: LoadedPolicy,
+    env_cfg: Any,
+    n_episodes: int,
+    seed: int,
+    batch_size: int,
+    use_async_envs: bool,
+    max_videos: int,
+    videos_dir: Path | None,
+    rollout_progress: bool = False,
+) -> dict:
+    """Run ``n_episodes`` rollouts of one policy in one env config with lerobot-eval's ``eval_policy``."""
+    import torch
+    from lerobot.envs import close_envs, make_env, make_env_pre_post_processors
+    from lerobot.scripts import lerobot_eval
+    from lerobot.utils.random_utils import set_seed
+
+    set_seed(seed)
+    envs = make_env(env_cfg, n_envs=min(batch_size, n_episodes), use_async_envs=use_async_envs)
+    try:
+        vec_envs = [v for suite in envs.values() for v in suite.values()]
+        if len(vec_envs) != 1:
+            raise ValueError(f"env {env_cfg.type!r} made {len(vec_envs)} tasks; lpaf-sweep expects one task")
+        env_pre, env_post = make_env_pre_post_processors(env_cfg=env_cfg, policy_cfg=lp.policy.config)
+        device_type = torch.device(str(lp.policy.config.device)).type
+        amp = torch.autocast(device_type=device_type) if lp.policy.config.use_amp else nullcontext()
+        # lerobot-eval's per-rollout bars (written to sys.stderr) go to a buffer unless asked for; logging keeps
+        # its own stream, and the buffer is shown if the rollouts fail.
+        captured = io.StringIO()
+        quiet = nullcontext() if rollout_progress else contextlib.redirect_stderr(captured)
+        try:
+            with torch.no_grad(), amp, quiet:
+                info = lerobot_eval.eval_policy(
+                    env=vec_envs[0],
+                    policy=lp.policy,
+                    env_preprocessor=env_pre,
+                    env_postprocessor=env_post,
+                    preprocessor=lp.preprocessor,
+                    postprocessor=lp.postprocessor,
+                    n_episodes=n_episodes,
+                    max_episodes_rendered=max_videos,
+                    videos_dir=videos_dir if max_videos > 0 else None,
+                    start_seed=seed,
+                )
+        except BaseException:
+            sys.stderr.write(captured.getvalue())
+            raise
+    finally:
+        close_envs(envs)
+    return info
