@@ -70,17 +70,19 @@ def test_labels():
 
 
 def test_azimuth_bins():
-    assert [sw.azimuth_bin(a) for a in (0, -30, 30, 30.5, -60, 60.1, 90, -90, 95)] == [
-        0,
-        0,
-        0,
+    assert [sw.azimuth_bin(a) for a in (0, -30, 30, 30.5, -60, 60.1, 90, -90)] == [0, 0, 0, 1, 1, 2, 2, 2]
+    # The full circle: bins up to 180, azimuths taken round the circle.
+    assert [sw.azimuth_bin(a) for a in (95, -120, 150.5, 180, -180, 270, -300, 360)] == [
+        3,
+        3,
+        5,
+        5,
+        5,
+        2,
         1,
-        1,
-        2,
-        2,
-        2,
-        None,
+        0,
     ]
+    assert sw.azimuth_bin(float("nan")) is None
 
 
 def _fake_entry(label: str, az: float, successes: list[bool], elevation: float = 55.0) -> dict:
@@ -436,6 +438,19 @@ def test_sweep_cli_help():
         "--n-episodes",
         "--eval.batch_size",
         "--labels",
+        "--distances",
+        "--fovys",
+        "--target-offsets-x",
+        "--target-offsets-y",
+        "--rolls",
+        "--remount.n",
+        "--remount.azimuth",
+        "--remount.elevation",
+        "--remount.distance",
+        "--remount.fovy",
+        "--remount.roll",
+        "--remount.target_offset",
+        "--remount.chunk",
     ):
         assert opt in r.stdout
 
@@ -471,3 +486,129 @@ def test_resume_key_of_the_plain_scene_is_unchanged_by_the_landmark_field():
     assert marked == {**plain, "landmark": True}
     ident = {"path": "/x", "weights_sha256": None}
     assert sw.cell_key(ident, plain, vp, 50, 0) != sw.cell_key(ident, marked, vp, 50, 0)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Every kind of move: grids over the other pose dimensions, random remounts
+# ----------------------------------------------------------------------------------------------------------
+
+
+def test_sweep_over_roll_and_target_offset(checkpoint: Path, tmp_path: Path, count_rollouts):
+    out = tmp_path / "sweep"
+    drift = "--env.camera_drift.azimuth=0.5"  # and a drifting camera, through the env overrides
+    entries = sw.run_sweep(_argv(checkpoint, out, "180", 1, "--rolls=0,15", "--target-offsets-x=0.05", drift))
+    assert len(count_rollouts) == 2
+    assert [(e["azimuth_deg"], e["roll_deg"], e["target_offset_m"]) for e in entries] == [
+        (180.0, 0.0, [0.05, 0.0]),
+        (180.0, 15.0, [0.05, 0.0]),
+    ]
+    # (roll 0 is the neutral value: left out of the settings, so the keys of unrolled cells stay as before)
+    assert [e["env"].get("camera_roll", 0.0) for e in entries] == [0.0, 15.0]
+    assert all(e["env"]["camera_target_offset"] == [0.05, 0.0] for e in entries)
+    assert all(e["env"]["camera_drift"]["azimuth"] == 0.5 for e in entries)
+    assert "| run_a@000010 | 0 | (150, 180] | 1 |" in (out / sw.TABLE_MD).read_text()
+    assert (out / "success_vs_roll_deg.png").read_bytes()[:4] == b"\x89PNG"
+    # A bad value of a pose dimension fails before anything runs, naming the env field.
+    count_rollouts.clear()
+    with pytest.raises(SystemExit):
+        sw.run_sweep(_argv(checkpoint, out, "0", 1, "--rolls=200"))
+    assert count_rollouts == []
+
+
+REMOUNT = (
+    "--remount.azimuth=-180,180",
+    "--remount.roll=10",
+    "--remount.target_offset=0.05",
+    "--remount.chunk=2",
+)
+
+
+def test_remounts_same_poses_for_every_policy_and_resume(checkpoint: Path, tmp_path: Path, count_rollouts):
+    """Random remounts: the same camera pose per episode for every policy (the env's own draw from the seed),
+    pooled success with its interval and n; chunks stored resumably, a killed sweep loses no finished chunk and
+    more remounts reuse the chunks there."""
+    import shutil
+
+    from lerobot_lpaf.envs.pusht3d import PushT3DEnv
+
+    twin = tmp_path / "twin"
+    shutil.copytree(checkpoint, twin)
+    out = tmp_path / "sweep"
+    argv = [f"--policy.path={checkpoint},{twin}", "--labels=a,b", *_argv(checkpoint, out, "0", 2)[1:]]
+    argv = [a for a in argv if not a.startswith("--azimuths")]  # remounts only
+    entries = sw.run_sweep([*argv, "--remount.n=4", *REMOUNT])
+    assert len(count_rollouts) == 4 and [c["start_seed"] for c in count_rollouts] == [7, 9, 7, 9]
+    assert all(e["kind"] == "remount" for e in entries) and not (out / sw.RESULTS_JSON).exists()
+    a = [e for e in entries if e["label"] == "a"]
+    b = [e for e in entries if e["label"] == "b"]
+    assert [p for e in a for p in e["poses"]] == [p for e in b for p in e["poses"]]
+    poses = [p for e in a for p in e["poses"]]
+    assert [p["seed"] for p in poses] == [7, 8, 9, 10] == [s for e in a for s in e["seeds"]]
+    assert len({p["azimuth_deg"] for p in poses}) == 4 and all(-10 <= p["roll_deg"] <= 10 for p in poses)
+    # The poses are those the env itself was at: rebuild it from the stored settings and reset it.
+    stored = a[0]["env"]
+    assert stored["camera_azimuth_range"] == [-180.0, 180.0] and stored["camera_target_offset_range"] == 0.05
+    cfg = sw.make_base_env_config("pusht3d", [f"--env.episode_length={STEPS}", f"--env.image_size={IMAGE}"])
+    ranges = {
+        k: stored[k] for k in ("camera_azimuth_range", "camera_roll_range", "camera_target_offset_range")
+    }
+    env = PushT3DEnv(**{**cfg.gym_kwargs, **ranges})
+    for p in poses:
+        env.reset(seed=p["seed"])
+        assert env.camera_pose.as_dict() == {k: v for k, v in p.items() if k != "seed"}
+    env.close()
+    assert a[0]["max_rewards"] == b[0]["max_rewards"]  # same weights, same episodes
+    md = (out / "remounts.md").read_text()
+    k = sum(e["n_success"] for e in a)
+    low, high = wilson_interval(k, 4)
+    assert f"| a | {k} / 4 | {100 * k / 4:.1f}% | [{100 * low:.1f}%, {100 * high:.1f}%] |" in md
+    with open(out / "remounts.csv") as f:
+        rows = {r["label"]: r for r in csv.DictReader(f)}
+    assert rows["a"]["n_episodes"] == "4" and float(rows["a"]["ci95_low"]) == pytest.approx(low)
+    assert (out / "remount_success_vs_azimuth.png").read_bytes()[:4] == b"\x89PNG"
+
+    # Same command: nothing to do. Six remounts: only the new chunk (seeds 11, 12), for each policy.
+    count_rollouts.clear()
+    again = sw.run_sweep([*argv, "--remount.n=4", *REMOUNT])
+    assert count_rollouts == [] and again == entries
+    sw.run_sweep([*argv, "--remount.n=6", *REMOUNT])
+    assert [c["start_seed"] for c in count_rollouts] == [11, 11]
+
+    # Killed in the middle of a run: the chunks finished before are in remounts.json, the re-run does the rest.
+    from lerobot.scripts import lerobot_eval
+
+    out2 = tmp_path / "killed"
+    argv2 = [x.replace(str(out), str(out2)) for x in argv]
+    real, calls = lerobot_eval.eval_policy, []
+
+    def dies_on_third(*args, **kwargs):
+        calls.append(kwargs["start_seed"])
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    lerobot_eval.eval_policy = dies_on_third
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            sw.run_sweep([*argv2, "--remount.n=4", *REMOUNT])
+    finally:
+        lerobot_eval.eval_policy = real
+    stored = json.loads((out2 / sw.REMOUNTS_JSON).read_text())
+    assert stored["format"] == sw.REMOUNTS_FORMAT and len(stored["entries"]) == 2
+    count_rollouts.clear()
+    resumed = sw.run_sweep([*argv2, "--remount.n=4", *REMOUNT])
+    assert [c["start_seed"] for c in count_rollouts] == [7, 9]  # policy b's two chunks
+    assert [e["successes"] for e in resumed] == [e["successes"] for e in entries]
+
+
+def test_remount_cli_errors(tmp_path: Path, capsys):
+    base = ["--policy.path=x", "--env.type=pusht3d", f"--output-dir={tmp_path}"]
+    with pytest.raises(SystemExit):
+        sw.run_sweep([*base, "--remount.n=5"])
+    assert "--remount.n=5: expected at least one range" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        sw.run_sweep([*base, "--remount.n=5", "--remount.fovy=40,170"])
+    assert (
+        "--remount.fovy[1] must be in the open interval (5, 150) degrees, found 170"
+        in capsys.readouterr().err
+    )

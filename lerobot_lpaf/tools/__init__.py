@@ -3,7 +3,9 @@
 - ``lpaf-record`` (:mod:`.record`): scripted-expert episodes with a reference global camera, auxiliary global
   cameras rendered at the same instant and a wrist camera, into a LeRobotDataset v3 + ``meta/lpaf_cameras.json``.
 - ``lpaf-sweep`` (:mod:`.sweep`): closed-loop success of one or several policies over a grid of global-camera
-  viewpoints through lerobot-eval's rollout code; resumable results, Wilson intervals, table and plot.
+  viewpoints (any pose dimension) and over random remounts, through lerobot-eval's rollout code
+  (:mod:`.evaluation`); resumable results (:mod:`.sweep_store`), Wilson intervals, tables (:mod:`.sweep_report`)
+  and plots (:mod:`.sweep_plots`).
 - ``lpaf-offline-error`` (:mod:`.offline_error`), ``lpaf-heatmap``, ``lpaf-reproduce`` (:mod:`.reproduce`).
 
 Shared helpers: :mod:`.stats` (Wilson score interval), :mod:`.io` (atomic writes).

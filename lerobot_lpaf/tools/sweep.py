@@ -1,25 +1,42 @@
-"""``lpaf-sweep``: success rate of one or several policies over a grid of global-camera viewpoints.
+"""``lpaf-sweep``: success rate of one or several policies over every kind of global-camera move: a grid of
+viewpoints over any pose dimension (azimuth over the full circle, elevation, distance, field of view, look-at
+offset, roll) and random remounts (N episodes, each from a camera pose drawn from stated ranges).
 
-Every (policy, viewpoint) cell is evaluated with lerobot-eval's own code path: the env is built by
-``lerobot.envs.factory.make_env`` from the env config with the global camera moved, the policy by
+Every cell is evaluated with lerobot-eval's own code path (:mod:`lerobot_lpaf.tools.evaluation`): the env is
+built by ``lerobot.envs.factory.make_env`` from the env config with the global camera moved, the policy by
 ``lerobot.policies.make_policy`` and its *saved* processors by ``make_pre_post_processors`` with the same
 device / rename overrides lerobot-eval passes, env processors by ``make_env_pre_post_processors``, and the
 rollouts by ``lerobot.scripts.lerobot_eval.eval_policy`` with ``start_seed=seed``, so episode ``i`` of every
-viewpoint and every policy starts from the same initial state (seed ``seed + i``).
+viewpoint and every policy starts from the same initial state (seed ``seed + i``). A remount episode's camera
+pose is drawn from its seed too (:mod:`lerobot_lpaf.tools.sweep_remount`): the same poses for every policy.
 
 Outputs in ``--output-dir``:
-    results.json            every evaluated cell (also cells of earlier runs with other settings), rewritten
-                            atomically after each cell; a re-run skips cells whose key is already there.
-    results.csv             this run's cells, one row per (policy, viewpoint).
-    table.md                success per |azimuth| bin [0,30], (30,60], (60,90] (pooled episodes, 95% Wilson).
-    success_vs_azimuth.png  one curve per policy, shaded 95% Wilson intervals.
+    results.json            every evaluated grid cell (also cells of earlier runs with other settings),
+                            rewritten atomically after each cell; a re-run skips cells whose key is there.
+    results.csv             this run's grid cells, one row per (policy, viewpoint).
+    table.md                success per |azimuth| bin [0,30], (30,60], ... (150,180] (pooled episodes, 95%
+                            Wilson), one row group per setting of the other pose dimensions.
+    success_vs_azimuth.png  one curve per policy (and other pose setting), shaded 95% Wilson intervals.
+    success_vs_<dim>.png    the same against each other swept dimension (distance_m, fovy_deg, ...).
+    heatmap_azimuth_elevation.png  success per (azimuth, elevation) cell, one panel per policy.
+    remounts.json           the remount chunks (resumable like results.json), with each episode's pose.
+    remounts.csv / remounts.md     remount success per policy: rate, 95% Wilson interval, n.
+    remount_episodes.csv    one row per remount episode: seed, success, camera pose.
+    remount_success_vs_azimuth.png, remount_heatmap_azimuth_elevation.png  remount episodes by drawn pose.
     videos/<label>/<view>/  optional rollout videos (``--max-videos``).
 
-Example::
+Examples::
 
     lpaf-sweep --policy.path=outputs/train/lpaf/checkpoints/last/pretrained_model \\
         --policy.path=outputs/train/act/checkpoints/last/pretrained_model --labels=lpaf,act \\
         --env.type=pusht3d --n-episodes=50 --output-dir=outputs/sweep/pusht3d
+    # the full circle at two elevations (success-vs-azimuth curves and an azimuth x elevation heatmap)
+    lpaf-sweep ... --azimuths=-180:150:30 --elevations=40,65
+    # a roll sweep at the reference view
+    lpaf-sweep ... --azimuths=0 --rolls=-20:20:10
+    # 200 random remounts, the same 200 camera poses for every policy
+    lpaf-sweep ... --remount.n=200 --remount.azimuth=-90,90 --remount.elevation=35,75 \\
+        --remount.distance=0.8,1.05 --remount.fovy=35,60 --remount.target_offset=0.05 --remount.roll=10
 """
 
 from __future__ import annotations
@@ -32,6 +49,7 @@ import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
+from typing import Any
 
 from lerobot_lpaf.tools.cli import HelpFormatter
 from lerobot_lpaf.tools.evaluation import (
@@ -47,30 +65,47 @@ from lerobot_lpaf.tools.evaluation import (
 )
 from lerobot_lpaf.tools.sweep_grid import (
     DEFAULT_AZIMUTHS,
+    GRID_DIMENSIONS,
     Viewpoint,
+    make_grid,
     parse_float_list,
+    pose_of,
     viewpoint_of,
     with_viewpoint,
 )
-from lerobot_lpaf.tools.sweep_plots import PLOT_PNG, plot_success
+from lerobot_lpaf.tools.sweep_plots import HEATMAP_PNG, PLOT_PNG, plot_dimension, plot_heatmap, plot_success
+from lerobot_lpaf.tools.sweep_remount import (
+    DEFAULT_CHUNK,
+    RemountSpec,
+    parse_remount,
+    remount_env_config,
+    remount_poses,
+)
 from lerobot_lpaf.tools.sweep_report import (
     AZIMUTH_BINS,
     CSV_COLUMNS,
+    REMOUNTS_CSV,
     RESULTS_CSV,
     TABLE_MD,
     azimuth_bin,
     bin_table,
     markdown_table,
+    remount_table,
     write_csv,
+    write_remount_reports,
     write_reports,
 )
 from lerobot_lpaf.tools.sweep_store import (
+    REMOUNTS_FORMAT,
+    REMOUNTS_JSON,
     RESULTS_FORMAT,
     RESULTS_JSON,
     ResultStore,
     cell_key,
     env_settings,
     make_entry,
+    make_remount_entry,
+    remount_key,
 )
 
 # The CLI's building blocks live in the modules beside this one; their names stay importable from here.
@@ -78,12 +113,17 @@ __all__ = [
     "AZIMUTH_BINS",
     "CSV_COLUMNS",
     "DEFAULT_AZIMUTHS",
+    "HEATMAP_PNG",
     "PLOT_PNG",
+    "REMOUNTS_CSV",
+    "REMOUNTS_FORMAT",
+    "REMOUNTS_JSON",
     "RESULTS_CSV",
     "RESULTS_FORMAT",
     "RESULTS_JSON",
     "TABLE_MD",
     "LoadedPolicy",
+    "RemountSpec",
     "ResultStore",
     "Viewpoint",
     "azimuth_bin",
@@ -98,11 +138,17 @@ __all__ = [
     "main",
     "make_base_env_config",
     "make_entry",
+    "make_grid",
     "make_labels",
     "markdown_table",
     "parse_float_list",
+    "plot_dimension",
+    "plot_heatmap",
     "plot_success",
     "policy_identity",
+    "remount_key",
+    "remount_poses",
+    "remount_table",
     "run_sweep",
     "split_paths",
     "viewpoint_of",
@@ -113,15 +159,36 @@ __all__ = [
 
 logger = logging.getLogger("lpaf-sweep")
 
+# Grid options besides --azimuths: Viewpoint field -> (argparse dest, help).
+_GRID_HELP = {
+    "elevation_deg": "global-camera elevations in degrees, in (0, 90); default: the env config's.",
+    "distance_m": "global-camera distances from the look-at point in metres, in (0.4, 5]; default: the env "
+    "config's.",
+    "fovy_deg": "global-camera vertical fields of view in degrees, in (5, 150); default: the env config's.",
+    "target_x_m": "x coordinates (metres, to the right of the reference view) of the camera's look-at point on "
+    "the table, each in [-0.25, 0.25]; crossed with --target-offsets-y; default: the env config's.",
+    "target_y_m": "y coordinates (metres, away from the reference view) of the camera's look-at point, each in "
+    "[-0.25, 0.25]; default: the env config's.",
+    "roll_deg": "global-camera rolls about the line of sight in degrees, in [-180, 180] (positive turns the "
+    "picture clockwise); default: the env config's.",
+}
+
+
+def _dest(dim: str) -> str:
+    return "grid_" + dim
+
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="lpaf-sweep",
         description=(
-            "Evaluate one or several policies over a grid of global-camera viewpoints with lerobot-eval's "
-            "rollout code, and write results.json / results.csv, a markdown table by |azimuth| bin and a "
-            "success-vs-azimuth plot. Resumable: re-running skips cells already in results.json. "
-            "Env settings other than the viewpoint are passed as --env.<field>=<value> (as in lerobot-eval)."
+            "Evaluate one or several policies over global-camera moves with lerobot-eval's rollout code: a "
+            "grid of viewpoints over any pose dimension (every combination of the values given) and/or random "
+            "remounts (--remount.*). Writes results.json / results.csv, a markdown table by |azimuth| bin, "
+            "success plots and an azimuth x elevation heatmap; remounts.json / remounts.csv / remounts.md for "
+            "the remounts. Resumable: re-running skips cells already stored. Env settings other than the moved "
+            "camera are passed as --env.<field>=<value> (as in lerobot-eval), e.g. --env.camera_drift.azimuth="
+            "0.3 to evaluate with a drifting camera."
         ),
         formatter_class=HelpFormatter,
     )
@@ -143,16 +210,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--env.type", dest="env_type", required=True, help="LeRobot env type, e.g. pusht3d or buttons3d."
     )
-    p.add_argument(
+    grid = p.add_argument_group(
+        "viewpoint grid",
+        "Each option is a comma list (-90,-45,0) or start:stop:step (stop included); the grid is every "
+        "combination; give values that start with '-' as --option=VALUE. Without any grid option the grid is "
+        "--azimuths' default, unless --remount.n is given: then only the remounts are evaluated.",
+    )
+    grid.add_argument(
         "--azimuths",
-        default="-90:90:10",
-        help="global-camera azimuths in degrees: comma list (-90,-45,0,45,90) or start:stop:step (stop included).",
-    )
-    p.add_argument(
-        "--elevations",
+        dest=_dest("azimuth_deg"),
         default=None,
-        help="global-camera elevations in degrees (comma list or start:stop:step); default: the env config's.",
+        metavar="LIST",
+        help="global-camera azimuths in degrees; the full circle is valid, e.g. -180:150:30 (180 is -180) "
+        "(default: -90:90:10).",
     )
+    for dim, text in _GRID_HELP.items():
+        grid.add_argument(GRID_DIMENSIONS[dim][0], dest=_dest(dim), default=None, metavar="LIST", help=text)
     p.add_argument(
         "--n-episodes",
         type=int,
@@ -160,7 +233,78 @@ def build_parser() -> argparse.ArgumentParser:
         help="episodes per (policy, viewpoint). Episode i uses seed+i at every viewpoint and for every policy.",
     )
     p.add_argument(
-        "--seed", type=int, default=1000, help="seed of the first episode, as lerobot-eval's --seed."
+        "--seed",
+        type=int,
+        default=1000,
+        help="seed of the first episode, as lerobot-eval's --seed (grid cells and remounts alike).",
+    )
+    remount = p.add_argument_group(
+        "random remounts",
+        "N episodes, episode i (seed --seed + i) with the global camera at a pose drawn from the ranges below "
+        "by the env itself from the episode seed (its camera_*_range fields): the same N poses for every "
+        "policy. A parameter without a range keeps the env config's value. Result: success rate with its 95% "
+        "Wilson interval and n per policy.",
+    )
+    remount.add_argument(
+        "--remount.n",
+        dest="remount_n",
+        type=int,
+        default=0,
+        metavar="N",
+        help="number of remount episodes per policy (0: none).",
+    )
+    remount.add_argument(
+        "--remount.azimuth",
+        dest="remount_azimuth",
+        default=None,
+        metavar="LO,HI|R",
+        help="azimuth range in degrees, lo,hi within [-360, 360] (e.g. -180,180: the full circle) or R for "
+        "[-R, R].",
+    )
+    remount.add_argument(
+        "--remount.elevation",
+        dest="remount_elevation",
+        default=None,
+        metavar="LO,HI",
+        help="elevation range in degrees, within (0, 90).",
+    )
+    remount.add_argument(
+        "--remount.distance",
+        dest="remount_distance",
+        default=None,
+        metavar="LO,HI",
+        help="distance range in metres, within (0.4, 5].",
+    )
+    remount.add_argument(
+        "--remount.fovy",
+        dest="remount_fovy",
+        default=None,
+        metavar="LO,HI",
+        help="vertical field-of-view range in degrees, within (5, 150).",
+    )
+    remount.add_argument(
+        "--remount.roll",
+        dest="remount_roll",
+        default=None,
+        metavar="LO,HI|R",
+        help="roll range in degrees, lo,hi within [-180, 180] or R for [-R, R].",
+    )
+    remount.add_argument(
+        "--remount.target_offset",
+        dest="remount_target_offset",
+        default=None,
+        metavar="R",
+        help="look-at radius in metres: the look-at point is drawn uniformly over the disc of radius R around "
+        "the env's look-at offset (R <= 0.25).",
+    )
+    remount.add_argument(
+        "--remount.chunk",
+        dest="remount_chunk",
+        type=int,
+        default=DEFAULT_CHUNK,
+        metavar="N",
+        help="remount episodes per stored cell: a killed sweep loses at most the chunk it was evaluating; "
+        "raising --remount.n later reuses the chunks already evaluated.",
     )
     p.add_argument(
         "--eval.batch_size",
@@ -193,9 +337,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--max-videos",
         type=int,
         default=0,
-        help="rollout videos saved per (policy, viewpoint) under <output-dir>/videos (0: none).",
+        help="rollout videos saved per (policy, viewpoint) and per remount chunk under <output-dir>/videos "
+        "(0: none).",
     )
-    p.add_argument("--force", action="store_true", help="re-evaluate cells already in results.json.")
+    p.add_argument(
+        "--force", action="store_true", help="re-evaluate cells already in results.json / remounts.json."
+    )
     p.add_argument(
         "--rollout-progress",
         action="store_true",
@@ -218,11 +365,28 @@ def _parse(argv: Sequence[str] | None) -> tuple[argparse.Namespace, argparse.Arg
     return args, parser, rest
 
 
+def grid_values(args: argparse.Namespace, remount: RemountSpec | None) -> dict[str, list[float]] | None:
+    """The values of each grid dimension the options ask for; None when no grid is to be evaluated (only
+    --remount.* given)."""
+    given = {dim: getattr(args, _dest(dim)) for dim in GRID_DIMENSIONS}
+    given = {dim: text for dim, text in given.items() if text is not None}
+    if not given and remount is not None:
+        return None
+    values = {dim: parse_float_list(text, GRID_DIMENSIONS[dim][0]) for dim, text in given.items()}
+    values.setdefault("azimuth_deg", list(DEFAULT_AZIMUTHS))
+    return values
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.@+-]", "_", text)
+
+
 def run_sweep(
     argv: Sequence[str] | None = None,
     progress: Callable[[Iterable], Iterable] | None = None,
 ) -> list[dict]:
-    """Run the sweep described by ``argv`` (the CLI's arguments); returns this run's entries."""
+    """Run the sweep described by ``argv`` (the CLI's arguments); returns this run's grid entries, then its
+    remount entries (those have ``"kind": "remount"``)."""
     args, parser, env_overrides = _parse(argv)
 
     from lerobot.utils.import_utils import register_third_party_plugins
@@ -233,14 +397,15 @@ def run_sweep(
     try:
         paths = split_paths(args.policy_paths)
         labels = make_labels(paths, args.labels)
-        azimuths = parse_float_list(args.azimuths, "--azimuths")
-        elevations = parse_float_list(args.elevations, "--elevations") if args.elevations else [None]
+        remount = parse_remount(args)
+        values = grid_values(args, remount)
         rename_map = json.loads(args.rename_map)
         if not isinstance(rename_map, dict):
             raise ValueError(f"--rename_map: expected a JSON object, found {args.rename_map!r}")
         base_env = make_base_env_config(args.env_type, env_overrides)
-        viewpoints = [Viewpoint(a, e) for e in elevations for a in azimuths]
+        viewpoints = make_grid(values) if values is not None else []
         env_cfgs = {vp: with_viewpoint(base_env, vp) for vp in viewpoints}
+        remount_env = remount_env_config(base_env, remount) if remount is not None else None
         policy_cfgs = [load_policy_config(p, args.device) for p in paths]
     except (ValueError, json.JSONDecodeError) as err:
         parser.error(str(err))
@@ -251,70 +416,107 @@ def run_sweep(
     if output_dir.exists() and not output_dir.is_dir():
         parser.error(f"--output-dir: expected a directory, found a file at {output_dir}")
     output_dir.mkdir(parents=True, exist_ok=True)
-    store = ResultStore(output_dir / RESULTS_JSON)
-    title = f"{args.env_type}: success vs global-camera azimuth ({args.n_episodes} episodes per viewpoint)"
+    store = ResultStore(output_dir / RESULTS_JSON) if viewpoints else None
+    remount_store = ResultStore(output_dir / REMOUNTS_JSON, REMOUNTS_FORMAT) if remount is not None else None
+    what = "azimuth" if set(values or {}) <= {"azimuth_deg", "elevation_deg"} else "pose"
+    title = f"{args.env_type}: success vs global-camera {what} ({args.n_episodes} episodes per viewpoint)"
+    remount_title = ""
+    if remount is not None:
+        remount_title = f"{args.env_type}: success over {remount.n} random remounts ({remount.describe()})"
 
     run_entries: list[dict] = []
-    cells = [(i, vp) for i in range(len(paths)) for vp in viewpoints]
-    bar = tqdm(total=len(cells), desc="lpaf-sweep (policy, viewpoint)", unit="cell", dynamic_ncols=True)
+    remount_entries: list[dict] = []
+    chunks = remount.chunks(args.seed) if remount is not None else []
+    cells: list[tuple[int, Any]] = []
+    for i in range(len(paths)):
+        cells += [(i, vp) for vp in viewpoints] + [(i, chunk) for chunk in chunks]
+    bar = tqdm(total=len(cells), desc="lpaf-sweep (policy, cell)", unit="cell", dynamic_ncols=True)
     n_done = n_skipped = 0
     loaded: LoadedPolicy | None = None
-    for i, vp in cells:
-        env_cfg = env_cfgs[vp]
+    for i, cell in cells:
+        is_remount = not isinstance(cell, Viewpoint)
+        if is_remount:
+            start_seed, n = cell
+            env_cfg, name, active_store = remount_env, f"remount_{start_seed}", remount_store
+        else:
+            env_cfg, name, active_store = env_cfgs[cell], cell.name, store
         env = env_settings(env_cfg)
         identity = policy_identity(paths[i]) if loaded is None or loaded.path != paths[i] else loaded.identity
-        key = cell_key(identity, env, vp, args.n_episodes, args.seed)
-        existing = store.get(key)
-        bar.set_postfix_str(f"{labels[i]} {vp.name}")
+        if is_remount:
+            key = remount_key(identity, env, start_seed, n)
+        else:
+            key = cell_key(identity, env, cell, args.n_episodes, args.seed)
+        existing = active_store.get(key)
+        bar.set_postfix_str(f"{labels[i]} {name}")
         if existing is not None and not args.force:
-            existing = {**existing, "label": labels[i]}
-            run_entries.append(existing)
+            (remount_entries if is_remount else run_entries).append({**existing, "label": labels[i]})
             n_skipped += 1
             bar.update(1)
             continue
         if loaded is None or loaded.path != paths[i]:
             loaded = None  # free the previous policy first
             loaded = load_policy(paths[i], labels[i], policy_cfgs[i], base_env, rename_map)
-        videos_dir = output_dir / "videos" / re.sub(r"[^A-Za-z0-9_.@+-]", "_", labels[i]) / vp.name
+        videos_dir = output_dir / "videos" / _slug(labels[i]) / name
         t0 = time.perf_counter()
         info = evaluate_cell(
             loaded,
             env_cfg,
-            args.n_episodes,
-            args.seed,
+            n if is_remount else args.n_episodes,
+            start_seed if is_remount else args.seed,
             args.batch_size,
             args.use_async_envs,
             args.max_videos,
             videos_dir,
             args.rollout_progress,
         )
-        entry = make_entry(
+        common = dict(
             key=key,
             label=labels[i],
             policy_id=identity,
             policy_type=loaded.policy.config.type,
             env=env,
-            vp=vp,
-            effective_elevation=viewpoint_of(env_cfg)[1],
-            seed=args.seed,
             per_episode=info["per_episode"],
             eval_s=time.perf_counter() - t0,
             video_paths=info.get("video_paths", []),
         )
-        store.put(entry)
-        run_entries.append(entry)
+        if is_remount:
+            entry = make_remount_entry(
+                **common,
+                ranges=remount.ranges(),
+                start_seed=start_seed,
+                poses=remount_poses(env_cfg, start_seed, n),
+            )
+            remount_store.put(entry)
+            remount_entries.append(entry)
+            write_remount_reports(remount_entries, output_dir, remount_title, remount.ranges())
+        else:
+            entry = make_entry(
+                **common,
+                vp=cell,
+                effective_elevation=viewpoint_of(env_cfg)[1],
+                seed=args.seed,
+                pose=pose_of(env_cfg),
+            )
+            store.put(entry)
+            run_entries.append(entry)
+            write_reports(run_entries, output_dir, title)
         n_done += 1
-        write_reports(run_entries, output_dir, title)
         bar.update(1)
-        bar.set_postfix_str(f"{labels[i]} {vp.name} success {entry['n_success']}/{entry['n_episodes']}")
+        bar.set_postfix_str(f"{labels[i]} {name} success {entry['n_success']}/{entry['n_episodes']}")
     bar.close()
-    write_reports(run_entries, output_dir, title)
-    print(markdown_table(run_entries, title))
+    written: list[str] = []
+    if viewpoints:
+        written += write_reports(run_entries, output_dir, title)
+        print(markdown_table(run_entries, title))
+    if remount is not None:
+        written += write_remount_reports(remount_entries, output_dir, remount_title, remount.ranges())
+        print(remount_table(remount_entries, remount_title))
+    stores = " and ".join(str(s.path) for s in (store, remount_store) if s is not None)
     print(
-        f"lpaf-sweep: {n_done} cells evaluated, {n_skipped} already in {output_dir / RESULTS_JSON}; "
-        f"wrote {RESULTS_CSV}, {TABLE_MD}, {PLOT_PNG} in {output_dir}"
+        f"lpaf-sweep: {n_done} cells evaluated, {n_skipped} already in {stores}; "
+        f"wrote {', '.join(written)} in {output_dir}"
     )
-    return run_entries
+    return run_entries + remount_entries
 
 
 def main(argv: Sequence[str] | None = None) -> None:

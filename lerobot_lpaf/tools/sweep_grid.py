@@ -1,11 +1,13 @@
-"""The viewpoint grid of ``lpaf-sweep``: grid options, viewpoints and the env configs that look from them."""
+"""The viewpoint grid of ``lpaf-sweep``: grid options, viewpoints over every pose dimension of the global
+camera (azimuth over the full circle, elevation, distance, field of view, look-at offset, roll) and the env
+configs that look from them."""
 
 from __future__ import annotations
 
 import dataclasses
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 
 DEFAULT_AZIMUTHS = tuple(float(a) for a in range(-90, 91, 10))
@@ -45,17 +47,68 @@ def parse_float_list(text: str, option: str) -> list[float]:
     return values
 
 
+# The pose dimensions a grid can sweep: Viewpoint field -> (CLI option, env-config field, what it is).
+# The look-at offset is swept per axis; its env field is the pair camera_target_offset.
+GRID_DIMENSIONS: dict[str, tuple[str, str, str]] = {
+    "azimuth_deg": ("--azimuths", "camera_azimuth", "azimuth (deg)"),
+    "elevation_deg": ("--elevations", "camera_elevation", "elevation (deg)"),
+    "distance_m": ("--distances", "camera_distance", "distance (m)"),
+    "fovy_deg": ("--fovys", "camera_fovy", "vertical field of view (deg)"),
+    "target_x_m": ("--target-offsets-x", "camera_target_offset", "look-at offset x (m)"),
+    "target_y_m": ("--target-offsets-y", "camera_target_offset", "look-at offset y (m)"),
+    "roll_deg": ("--rolls", "camera_roll", "roll (deg)"),
+}
+# Short names of the dimensions in viewpoint names (video folders).
+_SHORT = {
+    "elevation_deg": "el",
+    "distance_m": "d",
+    "fovy_deg": "fov",
+    "target_x_m": "tx",
+    "target_y_m": "ty",
+    "roll_deg": "roll",
+}
+
+
 @dataclass(frozen=True)
 class Viewpoint:
-    """A global-camera viewpoint; ``elevation_deg=None`` keeps the env config's elevation."""
+    """A global-camera viewpoint of the grid; a dimension at None keeps the env config's value.
+
+    ``target_x_m`` / ``target_y_m`` set one coordinate of the look-at offset each (the other stays)."""
 
     azimuth_deg: float
     elevation_deg: float | None = None
+    distance_m: float | None = None
+    fovy_deg: float | None = None
+    target_x_m: float | None = None
+    target_y_m: float | None = None
+    roll_deg: float | None = None
 
     @property
     def name(self) -> str:
-        az = f"az{self.azimuth_deg:+g}"
-        return az if self.elevation_deg is None else f"{az}_el{self.elevation_deg:g}"
+        parts = [f"az{self.azimuth_deg:+g}"]
+        parts += [f"{_SHORT[k]}{getattr(self, k):g}" for k in _SHORT if getattr(self, k) is not None]
+        return "_".join(parts)
+
+    def key_dict(self) -> dict[str, float | None]:
+        """What the resume key holds of the viewpoint: azimuth and elevation (as before the other dimensions
+        existed, so earlier sweeps keep their keys) and the other dimensions that are set."""
+        out = {"azimuth_deg": self.azimuth_deg, "elevation_deg": self.elevation_deg}
+        out.update(
+            {f.name: getattr(self, f.name) for f in fields(self)[2:] if getattr(self, f.name) is not None}
+        )
+        return out
+
+
+def make_grid(values: dict[str, Sequence[float] | None]) -> list[Viewpoint]:
+    """Every combination of the given dimension values (Viewpoint field -> values, None = the env's);
+    azimuth varies fastest, as in the original azimuth x elevation grid."""
+    if not values.get("azimuth_deg"):
+        raise ValueError("a grid needs at least one azimuth")
+    grid = [{}]
+    for dim in reversed(list(GRID_DIMENSIONS)):  # the first dimension ends up varying fastest
+        options = values.get(dim) or [None]
+        grid = [{**cell, dim: v} for cell in grid for v in options]
+    return [Viewpoint(**cell) for cell in grid]
 
 
 # Env-config field names of the global camera's azimuth / elevation, in order of preference.
@@ -75,10 +128,20 @@ def _find_field(env_cfg: Any, candidates: Sequence[str]) -> str:
 
 
 def with_viewpoint(env_cfg: Any, vp: Viewpoint) -> Any:
-    """A copy of ``env_cfg`` whose global camera looks from ``vp``."""
-    changes = {_find_field(env_cfg, _AZIMUTH_FIELDS): float(vp.azimuth_deg)}
+    """A copy of ``env_cfg`` whose global camera looks from ``vp`` (validated by the env config)."""
+    changes: dict[str, Any] = {_find_field(env_cfg, _AZIMUTH_FIELDS): float(vp.azimuth_deg)}
     if vp.elevation_deg is not None:
         changes[_find_field(env_cfg, _ELEVATION_FIELDS)] = float(vp.elevation_deg)
+    for dim in ("distance_m", "fovy_deg", "roll_deg"):
+        if getattr(vp, dim) is not None:
+            changes[_find_field(env_cfg, (GRID_DIMENSIONS[dim][1],))] = float(getattr(vp, dim))
+    if vp.target_x_m is not None or vp.target_y_m is not None:
+        name = _find_field(env_cfg, ("camera_target_offset",))
+        x, y = getattr(env_cfg, name)
+        changes[name] = (
+            float(x if vp.target_x_m is None else vp.target_x_m),
+            float(y if vp.target_y_m is None else vp.target_y_m),
+        )
     return dataclasses.replace(env_cfg, **changes)
 
 
@@ -88,3 +151,36 @@ def viewpoint_of(env_cfg: Any) -> tuple[float, float]:
         float(getattr(env_cfg, _find_field(env_cfg, _AZIMUTH_FIELDS))),
         float(getattr(env_cfg, _find_field(env_cfg, _ELEVATION_FIELDS))),
     )
+
+
+def pose_of(env_cfg: Any) -> dict[str, Any]:
+    """The fixed global-camera pose of ``env_cfg`` as entry fields (None where the env has no such field)."""
+    azimuth, elevation = viewpoint_of(env_cfg)
+    offset = getattr(env_cfg, "camera_target_offset", None)
+    return {
+        "azimuth_deg": azimuth,
+        "elevation_deg": elevation,
+        "distance_m": getattr(env_cfg, "camera_distance", None),
+        "fovy_deg": getattr(env_cfg, "camera_fovy", None),
+        "target_offset_m": None if offset is None else [float(offset[0]), float(offset[1])],
+        "roll_deg": getattr(env_cfg, "camera_roll", None),
+    }
+
+
+# The pose dimensions of an entry, in table / plot order (the grid dimensions).
+ENTRY_DIMS = tuple(GRID_DIMENSIONS)
+
+
+def entry_value(entry: dict, dim: str) -> float | None:
+    """The value of pose dimension ``dim`` (a ``GRID_DIMENSIONS`` key) in a results entry; None where the
+    entry does not record it (entries from before that dimension existed)."""
+    if dim in ("target_x_m", "target_y_m"):
+        offset = entry.get("target_offset_m")
+        return None if offset is None else float(offset[0 if dim == "target_x_m" else 1])
+    value = entry.get(dim)
+    return None if value is None else float(value)
+
+
+def dim_label(dim: str) -> str:
+    """What a dimension is, for axis labels and table heads, e.g. ``distance (m)``."""
+    return GRID_DIMENSIONS[dim][2]

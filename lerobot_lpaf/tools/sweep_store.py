@@ -1,4 +1,8 @@
-"""The resumable results store of ``lpaf-sweep``: env settings and cell keys, ``results.json`` entries."""
+"""The resumable results stores of ``lpaf-sweep``: env settings and cell keys, ``results.json`` entries of the
+viewpoint grid and ``remounts.json`` entries of the random remounts (one entry per chunk of episodes).
+
+Both files are rewritten atomically (temp file + rename) after every evaluated cell, so a killed sweep loses
+no finished cell; a re-run skips the cells whose key is already stored."""
 
 from __future__ import annotations
 
@@ -9,19 +13,30 @@ import time
 from pathlib import Path
 from typing import Any
 
+from lerobot_lpaf.envs.camera import CameraDrift
 from lerobot_lpaf.tools.io import atomic_write_text
 from lerobot_lpaf.tools.stats import wilson_interval
 from lerobot_lpaf.tools.sweep_grid import Viewpoint
 
 RESULTS_JSON = "results.json"
 RESULTS_FORMAT = "lpaf-sweep/1"
+REMOUNTS_JSON = "remounts.json"
+REMOUNTS_FORMAT = "lpaf-sweep-remounts/1"
 # Env-config fields that are derived from the others and carry no setting of their own.
 _DERIVED_ENV_FIELDS = ("features", "features_map")
 
 
-# before the field existed (same scene XML): left out of the settings at that value, so that the resume keys
-# and the results of earlier sweeps stay valid.
-_NEUTRAL_ENV_VALUES: dict[str, Any] = {"landmark": False}
+# Env-config fields added after results were stored, and the value at which the env is exactly the env from
+# before the field existed (same scene XML, same camera): left out of the settings at that value, so that the
+# resume keys and the results of earlier sweeps stay valid.
+_NEUTRAL_ENV_VALUES: dict[str, Any] = {
+    "landmark": False,
+    "camera_target_offset": (0.0, 0.0),
+    "camera_roll": 0.0,
+    "camera_target_offset_range": None,
+    "camera_roll_range": None,
+    "camera_drift": CameraDrift(),
+}
 
 
 def env_settings(env_cfg: Any) -> dict[str, Any]:
@@ -43,7 +58,7 @@ def cell_key(policy_id: dict, env: dict, vp: Viewpoint, n_episodes: int, seed: i
     payload = {
         "policy": policy_id,
         "env": env,
-        "viewpoint": dataclasses.asdict(vp),
+        "viewpoint": vp.key_dict(),
         "n": n_episodes,
         "seed": seed,
     }
@@ -51,10 +66,15 @@ def cell_key(policy_id: dict, env: dict, vp: Viewpoint, n_episodes: int, seed: i
 
 
 class ResultStore:
-    """``results.json``: a dict key -> cell entry, rewritten atomically (temp file + rename) on every put."""
+    """A JSON file of entries (key -> cell entry), rewritten atomically (temp file + rename) on every put.
 
-    def __init__(self, path: Path):
+    Args:
+        path: ``results.json`` (format ``lpaf-sweep/1``) or ``remounts.json`` (``lpaf-sweep-remounts/1``).
+        fmt: the format string the file must carry."""
+
+    def __init__(self, path: Path, fmt: str = RESULTS_FORMAT):
         self.path = path
+        self.format = fmt
         self.entries: dict[str, dict] = {}
         if path.is_file():
             try:
@@ -63,8 +83,8 @@ class ResultStore:
                 raise ValueError(
                     f"{path} is not valid JSON ({err}); move it away to start a new sweep"
                 ) from err
-            if raw.get("format") != RESULTS_FORMAT:
-                raise ValueError(f"{path}: expected format {RESULTS_FORMAT!r}, found {raw.get('format')!r}")
+            if raw.get("format") != fmt:
+                raise ValueError(f"{path}: expected format {fmt!r}, found {raw.get('format')!r}")
             self.entries = {e["key"]: e for e in raw["entries"]}
 
     def get(self, key: str) -> dict | None:
@@ -73,8 +93,29 @@ class ResultStore:
     def put(self, entry: dict) -> None:
         self.entries[entry["key"]] = entry
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        body = {"format": RESULTS_FORMAT, "entries": list(self.entries.values())}
+        body = {"format": self.format, "entries": list(self.entries.values())}
         atomic_write_text(self.path, json.dumps(body, indent=2))
+
+
+def _episode_stats(per_episode: list[dict]) -> dict[str, Any]:
+    successes = [bool(e["success"]) for e in per_episode]
+    n = len(successes)
+    k = sum(successes)
+    low, high = wilson_interval(k, n)
+    max_rewards = [float(e["max_reward"]) for e in per_episode]
+    sum_rewards = [float(e["sum_reward"]) for e in per_episode]
+    return {
+        "n_episodes": n,
+        "n_success": k,
+        "success_rate": k / n if n else float("nan"),
+        "ci95_low": low,
+        "ci95_high": high,
+        "mean_max_reward": sum(max_rewards) / n if n else float("nan"),
+        "mean_sum_reward": sum(sum_rewards) / n if n else float("nan"),
+        "seeds": [e["seed"] for e in per_episode],
+        "successes": successes,
+        "max_rewards": max_rewards,
+    }
 
 
 def make_entry(
@@ -90,14 +131,13 @@ def make_entry(
     per_episode: list[dict],
     eval_s: float,
     video_paths: list[str],
+    pose: dict | None = None,
 ) -> dict:
-    """One results.json entry from ``eval_policy``'s ``per_episode`` list."""
-    successes = [bool(e["success"]) for e in per_episode]
-    n = len(successes)
-    k = sum(successes)
-    low, high = wilson_interval(k, n)
-    max_rewards = [float(e["max_reward"]) for e in per_episode]
-    sum_rewards = [float(e["sum_reward"]) for e in per_episode]
+    """One results.json entry from ``eval_policy``'s ``per_episode`` list. ``pose``: the cell's effective
+    camera pose (``sweep_grid.pose_of``) for distance_m, fovy_deg, target_offset_m and roll_deg (None if
+    not given, as in entries from before these dimensions existed)."""
+    pose = pose or {}
+    stats = _episode_stats(per_episode)
     return {
         "key": key,
         "label": label,
@@ -108,18 +148,66 @@ def make_entry(
         "env": env,
         "azimuth_deg": float(vp.azimuth_deg),
         "elevation_deg": float(effective_elevation),
-        "n_episodes": n,
-        "n_success": k,
-        "success_rate": k / n if n else float("nan"),
-        "ci95_low": low,
-        "ci95_high": high,
-        "mean_max_reward": sum(max_rewards) / n if n else float("nan"),
-        "mean_sum_reward": sum(sum_rewards) / n if n else float("nan"),
-        "seeds": [e["seed"] for e in per_episode],
-        "successes": successes,
-        "max_rewards": max_rewards,
+        "distance_m": pose.get("distance_m"),
+        "fovy_deg": pose.get("fovy_deg"),
+        "target_offset_m": pose.get("target_offset_m"),
+        "roll_deg": pose.get("roll_deg"),
+        **{k: stats[k] for k in ("n_episodes", "n_success", "success_rate", "ci95_low", "ci95_high")},
+        "mean_max_reward": stats["mean_max_reward"],
+        "mean_sum_reward": stats["mean_sum_reward"],
+        "seeds": stats["seeds"],
+        "successes": stats["successes"],
+        "max_rewards": stats["max_rewards"],
         "eval_s": eval_s,
         "video_paths": video_paths,
         "evaluated_at": time.strftime("%Y-%m-%dT%H:%M:%S"),
         "seed": seed,
+    }
+
+
+def remount_key(policy_id: dict, env: dict, start_seed: int, n_episodes: int) -> str:
+    """Stable key of one chunk of remount episodes: ``n_episodes`` episodes of seeds ``start_seed`` on, in the
+    env ``env`` (whose ``camera_*_range`` fields are the remount ranges). The pose of each episode is a function
+    of its seed and these ranges only, so a chunk's key does not depend on how many remounts the run asks for:
+    raising ``--remount.n`` reuses the chunks already evaluated."""
+    payload = {"policy": policy_id, "env": env, "remount_start_seed": start_seed, "n": n_episodes}
+    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:20]
+
+
+def make_remount_entry(
+    *,
+    key: str,
+    label: str,
+    policy_id: dict,
+    policy_type: str,
+    env: dict,
+    ranges: dict,
+    start_seed: int,
+    poses: list[dict],
+    per_episode: list[dict],
+    eval_s: float,
+    video_paths: list[str],
+) -> dict:
+    """One remounts.json entry (a chunk of remount episodes): per-episode seeds, successes and camera poses."""
+    stats = _episode_stats(per_episode)
+    if [p["seed"] for p in poses] != stats["seeds"]:
+        raise ValueError(
+            f"remount poses are for seeds {[p['seed'] for p in poses]}, episodes {stats['seeds']}"
+        )
+    return {
+        "key": key,
+        "kind": "remount",
+        "label": label,
+        "policy_path": policy_id["path"],
+        "policy_weights_sha256": policy_id["weights_sha256"],
+        "policy_type": policy_type,
+        "env_type": env["type"],
+        "env": env,
+        "ranges": ranges,
+        "start_seed": start_seed,
+        **stats,
+        "poses": poses,
+        "eval_s": eval_s,
+        "video_paths": video_paths,
+        "evaluated_at": time.strftime("%Y-%m-%dT%H:%M:%S"),
     }
