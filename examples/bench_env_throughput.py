@@ -68,7 +68,8 @@ def bench_single(env_type: str, size: int, steps: int) -> dict:
 
 def bench_vector(env_type: str, size: int, steps: int, n_envs: int, use_async: bool) -> float:
     cfg = make_env_config(env_type, image_size=size, episode_length=10_000)
-    vec = make_env(cfg, n_envs=n_envs, use_async_envs=use_async)[env_type][0]
+    envs = make_env(cfg, n_envs=n_envs, use_async_envs=use_async)
+    vec = next(iter(next(iter(envs.values())).values()))  # one suite, one task
     actions = _actions(steps, n_envs)
     vec.reset(seed=list(range(n_envs)))
     vec.step(actions[0])
