@@ -236,7 +236,7 @@ def test_landmark_reaches_the_recorder_and_the_sweep_and_guards_the_data(tmp_pat
     reproduce.sweep("buttons3d", b, {"p": tmp_path / "ckpt"}, tmp_path, 0, timer, landmark=True)
     assert "--env.landmark=true" in calls[-1]
     # The finished datasets were recorded with the landmark: a run without it must not reuse them.
-    with pytest.raises(SystemExit, match="recorded with landmark=True, but this run asks for landmark=False"):
+    with pytest.raises(SystemExit, match="setting .landmark. was True, now False"):
         reproduce.record("buttons3d", b, tmp_path, 0, timer, landmark=False)
     calls.clear()
     reproduce.record("buttons3d", b, tmp_path / "plain", 0, timer)
@@ -257,3 +257,49 @@ def test_policy_subset_keeps_the_runs_it_starts_from():
     assert select_policies(runs, evaluate, None) == (runs, evaluate)
     with pytest.raises(ValueError, match=r"unknown policies \['lpaf'\]"):
         select_policies(runs, evaluate, {"lpaf"})
+
+
+def test_finished_parts_record_their_code_and_stale_ones_are_refused_rerun_or_reused(tmp_path, monkeypatch):
+    """A finished part's marker records commit, dirty flag and code fingerprint; a later run with other settings
+    or other code refuses it (saying why), re-runs it or reuses it, as --stale asks."""
+    from lerobot_lpaf.tools import provenance
+    from lerobot_lpaf.tools.reproduce import finished
+
+    marker = tmp_path / "run" / "LPAF_DONE.json"
+    marker.parent.mkdir()
+    settings = {"steps": 10, "seed": 0}
+    marker.write_text(json.dumps(provenance.record_for("train", settings)))
+    recorded = json.loads(marker.read_text())["code"]
+    assert len(recorded["commit"]) == 40 and isinstance(recorded["dirty"], bool)
+    assert finished(marker, "train", settings, "refuse")
+
+    with pytest.raises(SystemExit, match=r"setting 'steps' was 10, now 20.*--stale=rerun"):
+        finished(marker, "train", {**settings, "steps": 20}, "refuse")
+    assert not finished(marker, "train", {**settings, "steps": 20}, "rerun")
+    assert finished(marker, "train", {**settings, "steps": 20}, "reuse")
+
+    monkeypatch.setattr(provenance, "fingerprint", lambda part: "0" * 16)  # the policy code changed
+    with pytest.raises(SystemExit, match="the code it depends on changed"):
+        finished(marker, "train", settings, "refuse")
+    legacy = tmp_path / "old" / "LPAF_DONE.json"  # a marker written before provenance was recorded
+    legacy.parent.mkdir()
+    legacy.write_text(json.dumps({"name": "reference", "steps": 10}))
+    with pytest.raises(SystemExit, match="made before provenance was recorded"):
+        finished(legacy, "train", settings, "refuse")
+
+
+def test_fingerprint_follows_the_part_sources_only():
+    from lerobot_lpaf.tools import provenance
+
+    assert provenance.fingerprint("train") == provenance.fingerprint("train")
+    assert provenance.fingerprint("train") != provenance.fingerprint("record")
+    sources = {
+        p.relative_to(provenance.REPO_ROOT).as_posix()
+        for pattern in provenance.PART_SOURCES["train"]
+        for p in provenance.REPO_ROOT.glob(pattern)
+    }
+    assert (
+        "lerobot_lpaf/policy/modeling_lpaf.py" in sources
+        and "configs/buttons3d/stage1_action.json" in sources
+    )
+    assert "README.md" not in sources

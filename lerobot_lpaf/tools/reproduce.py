@@ -48,6 +48,7 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from lerobot_lpaf.tools import provenance
 from lerobot_lpaf.tools.io import atomic_write_json, atomic_write_text
 from lerobot_lpaf.tools.record import aux_stream_key
 from lerobot_lpaf.tools.stats import wilson_interval
@@ -341,12 +342,41 @@ class Timer:
         print(f"[{part}] {seconds:.0f}s", flush=True)
 
 
+STALE_CHOICES = ("refuse", "rerun", "reuse")
+
+
+def finished(marker: Path, part: str, settings: dict, stale: str) -> bool:
+    """Whether the part whose marker file is ``marker`` is done and may be reused with ``settings`` now.
+
+    A marker whose recorded settings or code fingerprint differ (:func:`provenance.stale_reasons`) is handled by
+    ``stale``: ``refuse`` stops with the reasons, ``rerun`` returns False (the caller redoes the part),
+    ``reuse`` keeps it with a warning."""
+    if not marker.exists():
+        return False
+    reasons = provenance.stale_reasons(json.loads(marker.read_text()), part, settings)
+    if not reasons:
+        return True
+    where = marker.parent
+    if stale == "reuse":
+        print(f"warning: reusing {where} although " + "; ".join(reasons), flush=True)
+        return True
+    if stale == "rerun":
+        print(f"re-running {where}: " + "; ".join(reasons), flush=True)
+        return False
+    raise SystemExit(
+        f"{where} was finished with other settings or code: "
+        + "; ".join(reasons)
+        + ". Pass --stale=rerun to "
+        "redo it (and what depends on it), --stale=reuse to keep it anyway, or use another --output-dir."
+    )
+
+
 def sweep_azimuths(b: Budget) -> list[int]:
     return list(range(-90, 91, b.sweep_step_deg))
 
 
 def record(
-    task: str, b: Budget, out: Path, seed: int, timer: Timer, landmark: bool = False
+    task: str, b: Budget, out: Path, seed: int, timer: Timer, landmark: bool = False, stale: str = "refuse"
 ) -> tuple[Path, Path]:
     data, probe = out / "data" / "train", out / "data" / "probe"
     t0 = time.perf_counter()
@@ -354,15 +384,10 @@ def record(
         (data, b.episodes, seed, "-90,-45,45,90"),
         (probe, b.probe_episodes, seed + 100_000, ",".join(str(a) for a in sweep_azimuths(b) if a != 0)),
     ):
-        if (root / DONE).exists():
-            recorded = bool(json.loads((root / DONE).read_text()).get("landmark", False))
-            if recorded != landmark:
-                raise SystemExit(
-                    f"{root} was recorded with landmark={recorded}, but this run asks for landmark={landmark}: "
-                    "use another --output-dir (or the same --landmark setting)"
-                )
+        settings = {"task": task, "episodes": n, "seed": s, "aux_azimuths": aux, "landmark": landmark}
+        if finished(root / DONE, "record", settings, stale):
             continue
-        if root.exists():  # an interrupted recording: the recorder keeps its finished episodes, start clean
+        if root.exists():  # interrupted or stale: record it anew
             shutil.rmtree(root)
         run_cmd(
             [
@@ -377,7 +402,7 @@ def record(
             ],
             out / "logs" / f"record_{root.name}.log",
         )
-        atomic_write_json(root / DONE, {"episodes": n, "seed": s, "aux_azimuths": aux, "landmark": landmark})
+        atomic_write_json(root / DONE, provenance.record_for("record", settings))
     timer("record", time.perf_counter() - t0)
     return data, probe
 
@@ -396,11 +421,27 @@ def train(
     seed: int,
     timer: Timer,
     device: str | None = None,
+    stale: str = "refuse",
 ) -> None:
+    dataset = json.loads((data / DONE).read_text()).get("settings") if (data / DONE).exists() else None
     for run in runs:
         run_dir = out / "train" / run.name
-        if (run_dir / DONE).exists():
+        parent = out / "train" / run.init / DONE if run.init else None
+        settings = {
+            "run": asdict(run),
+            "task": task,
+            "dataset": dataset,
+            "batch_size": b.batch_size,
+            "save_freq": min(b.save_freq, run.steps),
+            "seed": seed,
+            "device": device,
+            # the run it starts from, as recorded when it finished (a re-run parent makes this one stale)
+            "init_code": json.loads(parent.read_text()).get("code") if parent and parent.exists() else None,
+        }
+        if finished(run_dir / DONE, "train", settings, stale):
             continue
+        if (run_dir / DONE).exists():  # stale: train it again from scratch
+            shutil.rmtree(run_dir)
         t0 = time.perf_counter()
         last = checkpoint_dir(out, run.name)
         if (last / "train_config.json").exists():  # interrupted: continue from the last checkpoint
@@ -435,7 +476,7 @@ def train(
         if device:
             cmd.append(f"--policy.device={device}")
         run_cmd(cmd, out / "logs" / f"train_{run.name}.log")
-        atomic_write_json(run_dir / DONE, asdict(run))
+        atomic_write_json(run_dir / DONE, provenance.record_for("train", settings))
         timer(f"train/{run.name}", time.perf_counter() - t0)
 
 
@@ -461,7 +502,14 @@ def offline(paths: dict[str, Path], probe: Path, out: Path, timer: Timer) -> Non
 
 
 def sweep(
-    task: str, b: Budget, paths: dict[str, Path], out: Path, seed: int, timer: Timer, landmark: bool = False
+    task: str,
+    b: Budget,
+    paths: dict[str, Path],
+    out: Path,
+    seed: int,
+    timer: Timer,
+    landmark: bool = False,
+    stale: str = "refuse",
 ) -> None:
     done = out / "sweep" / DONE
     plan = {
@@ -470,8 +518,9 @@ def sweep(
         "episodes": b.sweep_episodes,
         "seed": seed + 200_000,
     }
-    if done.exists() and json.loads(done.read_text()) == plan:
+    if finished(done, "sweep", plan, stale):
         return
+    force = done.exists()  # stale: evaluate every cell again
     t0 = time.perf_counter()
     cmd = [
         bin_script("lpaf-sweep"),
@@ -482,10 +531,11 @@ def sweep(
         f"--seed={seed + 200_000}",
         f"--labels={','.join(paths)}",
         *([f"--env.landmark={str(landmark).lower()}"] if landmark else []),
+        *(["--force"] if force else []),
     ]
     cmd += [f"--policy.path={p}" for p in paths.values()]
     run_cmd(cmd, out / "logs" / "sweep.log")  # an interrupted sweep skips the viewpoints it has evaluated
-    atomic_write_json(done, plan)
+    atomic_write_json(done, provenance.record_for("sweep", plan))
     timer("sweep", time.perf_counter() - t0)
 
 
@@ -642,6 +692,21 @@ def ablation_tables(sweep_res: dict, labels: list[str]) -> list[str]:
     ]
 
 
+def run_provenance(out: Path) -> dict[str, dict]:
+    """{part: commit, dirty flag, LeRobot version, fingerprint and settings} of every finished part under ``out``
+    (recordings ``data/<name>``, training runs ``train/<name>``, the sweep), read from their marker files."""
+    markers = {f"data/{p.parent.name}": p for p in sorted((out / "data").glob(f"*/{DONE}"))}
+    markers |= {f"train/{p.parent.name}": p for p in sorted((out / "train").glob(f"*/{DONE}"))}
+    if (out / "sweep" / DONE).exists():
+        markers["sweep"] = out / "sweep" / DONE
+    runs = {}
+    for name, marker in markers.items():
+        recorded = json.loads(marker.read_text())
+        code = recorded.get("code") or {"commit": "unrecorded", "dirty": None}
+        runs[name] = {**code, "settings": recorded.get("settings")}
+    return runs
+
+
 def report(
     task: str,
     budget: str,
@@ -675,6 +740,8 @@ def report(
         + (f" --policies {policies}" if policies else ""),
         "landmark": landmark,
         "policies": evaluate,
+        "code": provenance.code_state(),
+        "runs": run_provenance(out),
         "sweep": sweep_res,
         "offline": offline_res,
         "timings_s": timings,
@@ -794,6 +861,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         default=None,
         help="torch device for training (cpu, cuda, mps...); default: LeRobot's choice (cuda, then mps, then cpu)",
     )
+    p.add_argument(
+        "--stale",
+        default="refuse",
+        choices=STALE_CHOICES,
+        help="a finished part (recording, training run, sweep) whose recorded settings or code differ from now: "
+        "refuse (stop and say why), rerun (redo it and what starts from it) or reuse (keep it, with a warning)",
+    )
     p.add_argument("--parts", default=",".join(PARTS), help=f"comma-separated subset of {','.join(PARTS)}")
     p.add_argument(
         "--publish",
@@ -830,16 +904,16 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(f"--ablations/--policies: {err}") from err
     data, probe = out / "data" / "train", out / "data" / "probe"
     if "record" in parts:
-        data, probe = record(args.task, b, out, args.seed, timer, args.landmark)
+        data, probe = record(args.task, b, out, args.seed, timer, args.landmark, args.stale)
     if "train" in parts:
-        train(args.task, b, runs, data, out, args.seed, timer, args.device)
+        train(args.task, b, runs, data, out, args.seed, timer, args.device, args.stale)
     paths = policy_paths(out, evaluate)
     if "offline" in parts:
         offline(paths, probe, out, timer)
     if "heatmap" in parts:
         heatmaps(b, paths, probe, out, timer)
     if "sweep" in parts:
-        sweep(args.task, b, paths, out, args.seed, timer, args.landmark)
+        sweep(args.task, b, paths, out, args.seed, timer, args.landmark, args.stale)
     if "report" in parts:
         md = report(
             args.task, args.budget, out, evaluate, args.seed, args.ablations, args.landmark, args.policies
