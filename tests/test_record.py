@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -206,7 +207,9 @@ def test_append_keeps_old_episodes(tmp_path, capsys):
     assert [e["episode_index"] for e in log["episodes"]] == [0, 1, 2, 3]
 
     # Appending with other streams is refused with what differs; the dataset is untouched.
-    with pytest.raises(ValueError, match="does not match this recording.*global_p90"):
+    with pytest.raises(
+        ValueError, match=r"(?s)does not match this recording.*--aux-azimuths\): expected \[45.0\]"
+    ):
         rec.record(_argv(root, "buttons3d", 1, "--aux-azimuths=90", "--append"))
     with pytest.raises(ValueError, match="already recorded in this dataset"):
         rec.record([*argv, "--append", "--seed=1"])
@@ -276,6 +279,148 @@ def test_signal_mid_recording_keeps_finished_episodes(tmp_path, task, sig):
     # The interrupted dataset can be appended to.
     s = rec.record(_argv(root, task, 1, "--aux-azimuths=-45,45", "--append"))
     assert _load(root).num_episodes == ds.num_episodes + 1 == s.total_episodes
+
+
+def _recorder_cmd(*argv: str) -> list[str]:
+    """The installed ``lpaf-record`` console script (``python -m`` where it is not installed)."""
+    exe = Path(sys.executable).parent / "lpaf-record"
+    return [str(exe), *argv] if exe.is_file() else [sys.executable, "-m", "lerobot_lpaf.tools.record", *argv]
+
+
+def test_sigkill_keeps_finished_episodes_and_append_goes_on(tmp_path, capsys):
+    """SIGKILL (no handler can run) after 2 of 4 episodes were committed: the root loads with every committed
+    episode, and the same command with --append repairs what the kill left and records its 4 episodes."""
+    root = tmp_path / "ds"
+    argv = _argv(root, "pusht3d", 4, "--aux-azimuths=45")
+    proc = subprocess.Popen(_recorder_cmd(*argv), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    info = root / "meta" / "info.json"
+    deadline = time.monotonic() + 240
+    committed = 0
+    try:
+        while time.monotonic() < deadline and proc.poll() is None and committed < 2:
+            if info.is_file():  # replaced by a rename, so always whole
+                committed = json.loads(info.read_text())["total_episodes"]
+            time.sleep(0.02)
+        assert proc.poll() is None, (
+            "the recorder ended before it was killed: " + proc.communicate()[1][-3000:]
+        )
+        assert committed >= 2, "the recorder did not commit 2 episodes in time"
+        proc.kill()
+        proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == -signal.SIGKILL
+
+    ds = _load(root)
+    kept = ds.num_episodes
+    assert 2 <= committed <= kept < 4
+    assert ds[len(ds) - 1]["episode_index"].item() == kept - 1  # the last kept frame decodes
+    log = json.loads((root / rec.RECORD_LOG_FILE).read_text())
+    assert len(log["episodes"]) in (kept, kept + 1)  # + 1: killed between publishing the log and info.json
+    assert [e["length"] for e in log["episodes"][:kept]] == [
+        ds.meta.episodes[i]["length"] for i in range(kept)
+    ]
+
+    with pytest.raises(SystemExit):  # the same command without --append still refuses, and says why
+        rec.record(argv)
+    assert (
+        "a recording into it was killed" in capsys.readouterr().err or not (root / ".lpaf_staging").exists()
+    )
+    r = subprocess.run(_recorder_cmd(*argv, "--append"), capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    ds = _load(root)
+    assert "saved 4 episodes" in r.stdout and f"holds {ds.num_episodes} episodes" in r.stdout
+    assert ds.num_episodes - 4 in (kept, kept + 1)  # + 1: the repair finished a commit the kill interrupted
+    log = json.loads((root / rec.RECORD_LOG_FILE).read_text())
+    assert [e["episode_index"] for e in log["episodes"]] == list(range(ds.num_episodes))
+    seeds = [e["seed"] for e in log["episodes"]]
+    assert seeds == sorted(set(seeds))  # the appended episodes continue after the kept ones' seeds
+    assert [e["length"] for e in log["episodes"]] == [
+        ds.meta.episodes[i]["length"] for i in range(len(seeds))
+    ]
+    assert not (root / ".lpaf_staging").exists()
+
+
+@pytest.fixture(scope="module")
+def buttons_root(tmp_path_factory) -> Path:
+    """A buttons3d dataset of one episode, one aux camera, images, no landmark."""
+    root = tmp_path_factory.mktemp("append") / "buttons"
+    rec.record(_argv(root, "buttons3d", 1, "--aux-azimuths=45"))
+    return root
+
+
+def _tree(root: Path) -> dict[str, bytes]:
+    return {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+@pytest.mark.parametrize(
+    ("extra", "differences"),
+    [
+        (
+            ["--task=pusht3d"],
+            [
+                "task (--task): expected 'buttons3d' (as recorded), found 'pusht3d' (this command)",
+                "episode length in steps (--max-steps): expected 60 (as recorded), found 300 (this command)",
+            ],
+        ),
+        (["--landmark"], ["landmark (--landmark): expected False (as recorded), found True (this command)"]),
+        (
+            [
+                "--image-size=48",
+                "--video",
+                "--no-wrist",
+                "--elevation=40",
+                "--aux-azimuths=-45,45",
+                "--keep-failed",
+            ],
+            [
+                "image size (--image-size): expected [32, 32] (as recorded), found [48, 48] (this command)",
+                "auxiliary camera azimuths (--aux-azimuths): expected [45.0] (as recorded), found [-45.0, 45.0]",
+                "camera elevation (--elevation): expected 55.0 (as recorded), found 40.0 (this command)",
+                "wrist camera (--no-wrist): expected True (as recorded), found False (this command)",
+                "wrist camera field of view (--wrist-fovy): expected ",
+                "storage (--images / --video): expected 'images' (as recorded), found 'video' (this command)",
+                "only successful episodes (--only-successful / --keep-failed): expected True (as recorded), found",
+            ],
+        ),
+    ],
+    ids=["pusht3d_into_buttons3d", "landmark", "six_settings"],
+)
+def test_append_refuses_other_settings(buttons_root, capsys, extra, differences):
+    """--append with other settings: one message listing every difference (expected vs found) and what to do;
+    the dataset's files are byte for byte what they were."""
+    before = _tree(buttons_root)
+    argv = [*_argv(buttons_root, "buttons3d", 1, "--aux-azimuths=45"), *extra, "--append"]
+    with pytest.raises(SystemExit) as exc:
+        rec.main(argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("does not match this recording") == 1
+    lines = [line.strip() for line in err.splitlines() if line.startswith("  - ")]
+    assert len(lines) == len(differences), err
+    for line, expected in zip(lines, differences, strict=True):
+        assert line.startswith("- " + expected), (line, expected)
+    assert "Run the command with the flags the dataset was recorded with" in err
+    assert "or record into a new --root" in err
+    assert _tree(buttons_root) == before
+    assert _load(buttons_root).num_episodes == 1
+
+
+def test_append_checks_env_settings_that_are_no_flags(buttons_root, tmp_path):
+    """The env's own settings (here the number of buttons, which no flag sets) are compared too."""
+    root = tmp_path / "ds"
+    shutil.copytree(buttons_root, root)
+    log = json.loads((root / rec.RECORD_LOG_FILE).read_text())
+    assert log["env_config"]["n_buttons"] == 3
+    log["env_config"]["n_buttons"] = 4
+    (root / rec.RECORD_LOG_FILE).write_text(json.dumps(log, indent=2) + "\n")
+    before = _tree(root)
+    with pytest.raises(ValueError) as err:
+        rec.record(_argv(root, "buttons3d", 1, "--aux-azimuths=45", "--append"))
+    assert "env n_buttons (not a flag): expected 4 (as recorded), found 3 (this command)" in str(err.value)
+    assert "the recording code changed" in str(err.value)
+    assert _tree(root) == before
 
 
 @pytest.mark.parametrize(

@@ -9,10 +9,13 @@ Each frame holds, rendered at the same simulation instant:
     task                             the env's language instruction
 and ``meta/lpaf_cameras.json`` records each stream's role and camera pose.
 
-Safety: an episode is buffered in memory and only written once it is complete, with Ctrl-C / SIGTERM
-deferred while it is written; on interruption the in-progress episode is dropped and the dataset finalized,
-so it loads with ``LeRobotDataset(repo_id, root=...)`` and holds every finished episode. An existing dataset
-is never overwritten: the recorder refuses, or appends with ``--append``.
+Safety: an episode is buffered in memory and only written once it is complete, then committed to the dataset
+atomically (:mod:`lerobot_lpaf.tools.dataset_store`), with Ctrl-C / SIGTERM deferred while it is written. Killed
+at any moment, SIGKILL included, the recorder keeps every finished episode: the root loads with
+``LeRobotDataset(repo_id, root=...)``, and the same command with ``--append`` first finishes or drops (and says
+which) the episode that was being committed, then goes on. An existing dataset is never overwritten: the
+recorder refuses, or appends with ``--append`` after checking that every recorded setting (task, cameras, image
+size, wrist, landmark, storage, fps, the env's own settings such as the number of buttons) is this command's.
 
 Example::
 
@@ -39,11 +42,22 @@ import numpy as np
 
 from lerobot_lpaf.multiview.camera_meta import CameraStreamMeta, read_camera_meta, write_camera_meta
 from lerobot_lpaf.tools.cli import HelpFormatter
+from lerobot_lpaf.tools.dataset_store import (
+    AppendMismatchError,
+    EpisodeStore,
+    SettingDifference,
+    check_appendable,
+    check_root,
+    read_info,
+    repair,
+    setting_differences,
+)
 from lerobot_lpaf.tools.io import atomic_write_json
 
 TASKS = ("pusht3d", "buttons3d")
 FPS = 10
 RECORD_LOG_FILE = "meta/lpaf_record.json"
+RECORD_LOG_FORMAT = "lpaf-record/2"
 REFERENCE_KEY = "observation.images.global"
 WRIST_KEY = "observation.images.wrist"
 
@@ -225,81 +239,154 @@ def _comparable(features: dict[str, dict]) -> dict[str, tuple]:
     }
 
 
-def check_root(root: Path, append: bool) -> bool:
-    """Decide what to do with ``--root``. Returns True when it holds a dataset to append to.
+# What ``--append`` compares, named by the flags that set it.
+SETTING_LABELS = {
+    "task": "task (--task)",
+    "image_size": "image size (--image-size)",
+    "reference_azimuth_deg": "reference camera azimuth (--reference-azimuth)",
+    "aux_azimuths_deg": "auxiliary camera azimuths (--aux-azimuths)",
+    "elevation_deg": "camera elevation (--elevation)",
+    "distance_m": "camera distance (--distance)",
+    "fovy_deg": "camera field of view (--fovy)",
+    "wrist": "wrist camera (--no-wrist)",
+    "wrist_fovy_deg": "wrist camera field of view (--wrist-fovy)",
+    "landmark": "landmark (--landmark)",
+}
+EPISODE_LENGTH_LABEL = "episode length in steps (--max-steps)"
+STORAGE_LABEL = "storage (--images / --video)"
+KEPT_LABEL = "only successful episodes (--only-successful / --keep-failed)"
+FPS_LABEL = "fps (fixed by lpaf-record)"
+# Env config fields set by the flags above (compared through them), and the one --max-steps sets.
+_ENV_FIELDS_OF_FLAGS = {
+    "type",
+    "task",
+    "image_size",
+    "camera_azimuth",
+    "camera_elevation",
+    "camera_distance",
+    "camera_fovy",
+    "wrist_fovy",
+    "wrist_enabled",
+    "landmark",
+    "episode_length",
+}
+APPEND_ADVICE = (
+    "Run the command with the flags the dataset was recorded with (its meta/lpaf_record.json lists them), or "
+    "record into a new --root."
+)
+ENV_ADVICE = (
+    " A setting that is not a flag (env ...) differs because the recording code changed: use a new --root."
+)
+
+
+def comparable_settings(log: dict[str, Any]) -> dict[str, Any]:
+    """The settings ``--append`` compares, label -> value, from a recording log (the dataset's
+    ``meta/lpaf_record.json`` or :func:`new_log` of this command): the recorder's settings, the effective
+    episode length, every other env config field (e.g. ``n_buttons``), storage and the kept episodes."""
+    settings, env = log.get("settings", {}), log.get("env_config", {})
+    out = {label: settings[key] for key, label in SETTING_LABELS.items() if key in settings}
+    if "episode_length" in env:
+        out[EPISODE_LENGTH_LABEL] = env["episode_length"]
+    for key, value in env.items():
+        if key not in _ENV_FIELDS_OF_FLAGS:
+            out[f"env {key} (not a flag)"] = value
+    if "storage" in log:
+        out[STORAGE_LABEL] = log["storage"]
+    if "only_successful" in log:
+        out[KEPT_LABEL] = log["only_successful"]
+    return out
+
+
+def read_log(root: Path) -> dict[str, Any] | None:
+    """The dataset's recording log (``meta/lpaf_record.json``), None when it has none."""
+    path = root / RECORD_LOG_FILE
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def new_log(
+    settings: RecordSettings, env_cfg: Any, use_videos: bool, only_successful: bool
+) -> dict[str, Any]:
+    """The recording log of a new dataset: its settings, and no episode yet."""
+    return {
+        "format": RECORD_LOG_FORMAT,
+        "settings": _jsonable(settings),
+        "env_config": _env_config_dict(env_cfg),
+        "storage": "video" if use_videos else "images",
+        "only_successful": only_successful,
+        "episodes": [],
+        "failed_seeds": [],
+        "next_seed": 0,
+    }
+
+
+def check_append(
+    root: Path, requested: dict[str, Any], features: dict, streams: dict[str, CameraStreamMeta]
+) -> None:
+    """Refuse to append this recording (its log ``requested``, LeRobot ``features`` and camera ``streams``) to
+    the dataset at ``root`` unless every recorded setting is the same. Reads only.
 
     Raises:
-        FileExistsError: with what was found and what to do, when the root cannot be written safely.
+        AppendMismatchError: listing every differing setting, expected (recorded) vs found (this command).
     """
-    if not root.exists():
-        return False
-    if not root.is_dir():
-        raise FileExistsError(f"--root: expected a dataset directory or a new path, found a file at {root}")
-    if (root / "meta" / "info.json").is_file():
-        if not append:
-            raise FileExistsError(
-                f"--root: {root} already holds a LeRobotDataset; pass --append to add episodes to it, "
-                f"or choose another --root (nothing was written)"
-            )
-        return True
-    if any(root.iterdir()):
-        raise FileExistsError(
-            f"--root: {root} exists and is not a LeRobotDataset (no meta/info.json) and not empty; "
-            f"refusing to write into it (nothing was written)"
-        )
-    return False
+    info = read_info(root)
+    storage = "video" if any(f.get("dtype") == "video" for f in info["features"].values()) else "images"
+    recorded = {
+        **comparable_settings(read_log(root) or {}),
+        STORAGE_LABEL: storage,
+        FPS_LABEL: info.get("fps"),
+    }
+    this = {**comparable_settings(requested), FPS_LABEL: FPS}
+    differences = setting_differences(recorded, this)
+    if not differences:  # no (or an edited) recording log: LeRobot's features and the camera metadata
+        old, new = _comparable(info["features"]), _comparable(features)
+        for key in sorted(set(old) | set(new)):
+            if old.get(key) != new.get(key):
+                differences.append(
+                    SettingDifference(f"feature {key} (dtype, shape)", old.get(key), new.get(key))
+                )
+        cameras = read_camera_meta(root)
+        for key, meta in streams.items():
+            if cameras.get(key) != meta:
+                differences.append(
+                    SettingDifference(f"camera {key} (meta/lpaf_cameras.json)", cameras.get(key), meta)
+                )
+    if differences:
+        env_only = any(d.name.startswith("env ") for d in differences)
+        raise AppendMismatchError(root, differences, APPEND_ADVICE + (ENV_ADVICE if env_only else ""))
 
 
-def open_dataset(
+def open_store(
     repo_id: str,
     root: Path,
     settings: RecordSettings,
     features: dict,
     streams: dict[str, CameraStreamMeta],
-    use_videos: bool,
+    requested_log: dict[str, Any],
     append: bool,
-):
-    """Create a new dataset at ``root`` or resume an existing one after checking that its features, fps,
-    storage and camera streams (``lpaf_cameras.json``) are those of this recording.
+) -> tuple[EpisodeStore, dict[str, Any], bool]:
+    """Create a new dataset at ``root``, or, for an existing one (``append``), check that it is readable and
+    recorded with this command's settings (both read only), then repair what a killed recording left.
 
-    Returns (dataset, appended: bool, previous_log: dict | None)."""
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
-
+    Returns (store, recording log, appended)."""
     if check_root(root, append):
-        meta = LeRobotDatasetMetadata(repo_id, root=root)
-        problems = []
-        if meta.fps != FPS:
-            problems.append(f"fps {meta.fps} (recorder: {FPS})")
-        old, new = _comparable(meta.features), _comparable(features)
-        if old != new:
-            diff = sorted(set(old.items()) ^ set(new.items()))
-            problems.append(f"features differ: {diff}")
-        if use_videos != (len(meta.video_keys) > 0):
-            problems.append(f"storage: dataset uses {'videos' if meta.video_keys else 'images'}")
-        old_cams = read_camera_meta(root)
-        for k, v in streams.items():
-            if old_cams.get(k) != v:
-                problems.append(f"camera {k}: dataset has {old_cams.get(k)}, this recording would have {v}")
-        if problems:
-            raise ValueError(
-                f"--append: the dataset at {root} does not match this recording: " + "; ".join(problems)
-            )
-        dataset = LeRobotDataset.resume(repo_id, root=root, image_writer_threads=4)
-        log_path = root / RECORD_LOG_FILE
-        previous = json.loads(log_path.read_text()) if log_path.is_file() else None
-        return dataset, True, previous
-    if root.exists():  # an empty directory: LeRobotDatasetMetadata.create wants to make it itself
-        root.rmdir()
-    dataset = LeRobotDataset.create(
-        repo_id=repo_id,
+        check_appendable(root)
+        check_append(root, requested_log, features, streams)
+        message = repair(root)
+        if message:
+            logger.warning(message)
+        previous = read_log(root)
+        return EpisodeStore(repo_id, root), previous or requested_log, True
+    store = EpisodeStore.create(
+        repo_id,
+        root,
         fps=FPS,
         features=features,
-        root=root,
         robot_type=settings.task,
-        use_videos=use_videos,
-        image_writer_threads=4,
+        use_videos=requested_log["storage"] == "video",
     )
-    return dataset, False, None
+    write_camera_meta(root, streams)
+    atomic_write_json(root / RECORD_LOG_FILE, requested_log)
+    return store, requested_log, False
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -344,14 +431,6 @@ def run_episode(env, expert, seed: int, aux_poses: dict[str, Any], wrist: bool) 
     return Episode(seed=seed, frames=frames, success=success, task=task)
 
 
-def write_episode(dataset, episode: Episode) -> None:
-    """Write a finished episode. Videos are encoded in this process (``parallel_encoding=False``): a Ctrl-C
-    sent to the whole process group would otherwise kill encoder workers halfway through an episode."""
-    for frame in episode.frames:
-        dataset.add_frame(dict(frame))
-    dataset.save_episode(parallel_encoding=False)
-
-
 # ----------------------------------------------------------------------------------------------------------
 # CLI
 # ----------------------------------------------------------------------------------------------------------
@@ -363,7 +442,7 @@ def build_parser() -> argparse.ArgumentParser:
         description=(
             "Record scripted-expert episodes of a 3D task into a LeRobotDataset v3 with a reference global "
             "camera, auxiliary global cameras rendered at the same instant, a wrist camera, state and action. "
-            "Ctrl-C / SIGTERM keeps every finished episode; an existing dataset is never overwritten."
+            "Any kill, SIGKILL included, keeps every finished episode; an existing dataset is never overwritten."
         ),
         formatter_class=HelpFormatter,
     )
@@ -471,7 +550,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--resume",
         dest="append",
         action="store_true",
-        help="add episodes to the existing dataset at --root (it must have the same streams).",
+        help="add episodes to the existing dataset at --root, which must have been recorded with the same "
+        "settings (every difference is listed, nothing is written); what a killed recording left is first "
+        "finished or dropped.",
     )
     return p
 
@@ -527,7 +608,8 @@ class RecordSummary:
     interrupted: bool = False
     appended: bool = False
     rollout_s: float = 0.0  # expert planning, simulation and rendering
-    write_s: float = 0.0  # add_frame + save_episode (image files, parquet, stats)
+    write_s: float = 0.0  # LeRobot's add_frame + save_episode + finalize (image files, parquet, stats)
+    commit_s: float = 0.0  # crash safety: reopening the writer per episode and publishing its files
     episode_seeds: list[int] = field(default_factory=list)
 
 
@@ -555,10 +637,9 @@ def record(argv: Sequence[str] | None = None) -> RecordSummary:
     guard = StopGuard().install()
     summary = RecordSummary(root=root)
     t0 = time.perf_counter()
-    dataset = None
+    store: EpisodeStore | None = None
     created = False
     env = None
-    log: dict | None = None
     try:
         env, env_cfg = make_env(settings)
         expert = make_expert(env)
@@ -569,22 +650,13 @@ def record(argv: Sequence[str] | None = None) -> RecordSummary:
         }
         settings.wrist_fovy_deg = float(env_cfg.wrist_fovy) if settings.wrist else None
         streams = camera_streams(settings, settings.wrist_fovy_deg)
+        requested_log = new_log(settings, env_cfg, args.video, args.only_successful)
         with guard.deferred():
-            dataset, appended, previous = open_dataset(
-                args.repo_id, root, settings, features, streams, args.video, args.append
+            store, log, appended = open_store(
+                args.repo_id, root, settings, features, streams, requested_log, args.append
             )
             created = not appended
             summary.appended = appended
-            if created:
-                write_camera_meta(root, streams)
-        log = previous or {
-            "format": "lpaf-record/1",
-            "settings": _jsonable(settings),
-            "env_config": _env_config_dict(env_cfg),
-            "episodes": [],
-            "failed_seeds": [],
-            "next_seed": 0,
-        }
         first_seed = args.seed if args.seed is not None else int(log.get("next_seed", 0))
         used = {e["seed"] for e in log["episodes"]} | set(log["failed_seeds"])
         max_attempts = args.max_attempts if args.max_attempts is not None else 2 * args.num_episodes + 5
@@ -604,28 +676,25 @@ def record(argv: Sequence[str] | None = None) -> RecordSummary:
             summary.rollout_s += time.perf_counter() - t_ep
             summary.attempted += 1
             if episode.success or not args.only_successful:
-                with guard.deferred():
-                    t_write = time.perf_counter()
-                    write_episode(dataset, episode)
-                    summary.write_s += time.perf_counter() - t_write
-                    summary.saved += 1
-                    summary.frames += len(episode.frames)
-                    summary.episode_seeds.append(seed)
-                    log["episodes"].append(
-                        {
-                            "episode_index": dataset.meta.total_episodes - 1,
-                            "seed": seed,
-                            "success": episode.success,
-                            "length": len(episode.frames),
-                        }
-                    )
-                    log["next_seed"] = seed + 1
-                    atomic_write_json(root / RECORD_LOG_FILE, log)
+                entry = {
+                    "episode_index": store.total_episodes,
+                    "seed": seed,
+                    "success": episode.success,
+                    "length": len(episode.frames),
+                }
+                committed = {**log, "episodes": [*log["episodes"], entry], "next_seed": seed + 1}
+                with guard.deferred():  # the log is published with the episode, in the same commit
+                    store.save_episode(episode.frames, side_files={RECORD_LOG_FILE: committed})
+                log = committed
+                summary.saved += 1
+                summary.frames += len(episode.frames)
+                summary.episode_seeds.append(seed)
                 bar.update(1)
             else:
                 summary.failed += 1
-                log["failed_seeds"].append(seed)
-                log["next_seed"] = seed + 1
+                log = {**log, "failed_seeds": [*log["failed_seeds"], seed], "next_seed": seed + 1}
+                with guard.deferred():
+                    atomic_write_json(root / RECORD_LOG_FILE, log)
             bar.set_postfix(success=f"{summary.saved}/{summary.attempted}", failed=summary.failed)
             seed += 1
         bar.close()
@@ -638,16 +707,13 @@ def record(argv: Sequence[str] | None = None) -> RecordSummary:
         )
     finally:
         with guard.deferred(raise_after=False):
-            if dataset is not None:
-                if dataset.has_pending_frames():
-                    dataset.clear_episode_buffer()
-                dataset.finalize()
-                summary.total_episodes = dataset.meta.total_episodes
+            if store is not None:
+                store.settle()  # after an exception while committing: finish the commit or drop its files
+                summary.total_episodes = store.total_episodes
+                summary.write_s, summary.commit_s = store.timings.write, store.timings.commit
                 if created and summary.total_episodes == 0:
                     # Nothing was recorded into the directory this run made: leave no empty dataset behind.
                     shutil.rmtree(root, ignore_errors=True)
-                elif log is not None:
-                    atomic_write_json(root / RECORD_LOG_FILE, log)
             if env is not None:
                 env.close()
         guard.uninstall()
@@ -693,7 +759,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     print(
         f"lpaf-record {state}: saved {s.saved} episodes ({s.frames} frames), dropped {s.failed} failed expert "
         f"episodes of {s.attempted} attempted, in {s.seconds:.1f} s ({rate:.1f} episodes/min; rollouts "
-        f"{s.rollout_s:.1f} s, writing {s.write_s:.1f} s); dataset now "
+        f"{s.rollout_s:.1f} s, writing {s.write_s:.1f} s, committing {s.commit_s:.1f} s); dataset now "
         f"holds {s.total_episodes} episodes at {s.root}" + (" (appended)" if s.appended else "")
     )
     if s.interrupted:
