@@ -144,10 +144,27 @@ def test_alignment_loss_values():
     assert alignment_loss(-a, a, "cos").item() == pytest.approx(2.0, abs=1e-6)
     assert alignment_loss(3 * a, a, "cos").item() == pytest.approx(0.0, abs=1e-6)  # scale-invariant
     assert alignment_loss(a + 1.0, a, "mse").item() == pytest.approx(1.0, abs=1e-6)
-    b = torch.randn(2, 5, 8, requires_grad=True)
-    alignment_loss(b, b, "cos").backward()  # target side is stop-gradient
     with pytest.raises(ValueError, match="'cos' or 'mse'"):
         alignment_loss(a, a, "l1")
+
+
+@pytest.mark.parametrize("kind", ["cos", "mse"])
+def test_alignment_loss_stops_the_gradient_of_its_target(kind):
+    """The target (reference tokens) is stop-gradient: backward reaches the fused tokens and nothing that made
+    the target, while the same loss without the stop-gradient would move the target too."""
+    torch.manual_seed(0)
+    encoder = torch.nn.Linear(8, 8)  # stands for the encoder that made the reference tokens
+    fused = torch.randn(2, 5, 8, requires_grad=True)
+    target = encoder(torch.randn(2, 5, 8))
+    assert target.requires_grad
+    alignment_loss(fused, target, kind).backward()
+    assert fused.grad is not None and fused.grad.abs().sum() > 0
+    assert encoder.weight.grad is None and encoder.bias.grad is None
+    # The check can fail: with both sides differentiable, the target's encoder does get a gradient.
+    from lerobot_lpaf.policy.fusion import per_sample_alignment
+
+    per_sample_alignment(fused, encoder(torch.randn(2, 5, 8)), kind).mean().backward()
+    assert encoder.weight.grad is not None and encoder.weight.grad.abs().sum() > 0
 
 
 def test_hash_tokenizer_is_stable_and_masked():
