@@ -89,8 +89,12 @@ def test_writes_pngs_and_json_with_every_aux_stream(identity_ckpt, mv_root, tmp_
             assert np.array(s["map_without_fusion"]).shape == (4, 4)
             assert s["mean_without_fusion"] == pytest.approx(np.mean(s["map_without_fusion"]), abs=1e-4)
     # Views that really differ are not all similarity 1; the 90-degree rotations differ more than the shifts.
-    summary = payload["summary"]
-    assert max(s["mean_without_fusion"] for s in summary.values()) < 0.999
+    summary = {key: s["mean_without_fusion"] for key, s in payload["summary"].items()}
+    assert sorted(summary) == sorted(AUX)
+    shifts = [summary[k] for k in AUX if k.endswith("45")]  # +-45 deg streams: the image rolled by 7 px
+    turns = [summary[k] for k in AUX if k.endswith("90")]  # +-90 deg streams: the image turned 90 degrees
+    assert max(summary.values()) < 0.999
+    assert max(turns) < min(shifts), summary
     assert not list(tmp_path.glob(".*tmp"))  # atomic writes leave no temp files
     assert "wrote 3 figure(s)" in capsys.readouterr().out
 
