@@ -1,10 +1,16 @@
 """Hub round trip without a network: a real lerobot-train run with --policy.push_to_hub=true whose HfApi calls
-are intercepted (what would be uploaded), then the download path from a populated offline HF cache."""
+are intercepted (what would be uploaded), then the download path from a populated offline HF cache; and the model
+card LeRobot 0.7.1 writes for an lpaf policy (``lerobot.common.train_utils.generate_model_card``).
+
+The card is checked, not waved through: ``ModelCard.validate`` (which generate_model_card calls) posts the card to
+the Hub's ``/api/validate-yaml`` and cannot run offline, so the tests replace that one request by
+:func:`validate_card_offline`, the same metadata checks done locally, and check the card's content."""
 
 from __future__ import annotations
 
 import fnmatch
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -12,18 +18,127 @@ from types import SimpleNamespace
 
 import pytest
 import torch
-from conftest import REPO_ID, TINY, processed_batch
+import yaml
+from conftest import REPO_ID, TINY, make_config, processed_batch
 
-pytestmark = pytest.mark.slow
 HUB_REPO = "lpaf-test/tiny-lpaf"
+# Card metadata fields of the Hub's model card spec (hub-docs modelcard.md) and the types it accepts.
+CARD_FIELD_TYPES: dict[str, tuple[type, ...]] = {
+    "library_name": (str,),
+    "pipeline_tag": (str,),
+    "license": (str,),
+    "license_name": (str,),
+    "model_name": (str,),
+    "tags": (list,),
+    "metrics": (list,),
+    "datasets": (str, list),
+    "language": (str, list),
+    "base_model": (str, list),
+    "base_model_relation": (str,),
+}
+REPO_ID_PATTERN = re.compile(r"[A-Za-z0-9][\w.-]*/[\w.-]+")
+
+
+def validate_card_offline(card: object) -> dict:
+    """What the Hub's card validation checks that needs no network, checked locally: a YAML metadata block at
+    the top that parses to a mapping; the spec's fields with the types it accepts (lists of non-empty strings,
+    no repeated tag); dataset and base-model ids of the form owner/name; huggingface_hub reading back the same
+    metadata. ``card``: a ModelCard or its text. Returns the metadata; raises ValueError, as ``ModelCard.validate``
+    does for a card the Hub rejects."""
+    from huggingface_hub import ModelCard
+
+    text = card if isinstance(card, str) else str(card)
+    block = re.match(r"---\n(.*?)\n---\n", text, re.S)
+    if block is None:
+        raise ValueError("the card has no YAML metadata block at its top")
+    meta = yaml.safe_load(block.group(1))
+    if not isinstance(meta, dict):
+        raise ValueError(f"the card's metadata is not a mapping: {meta!r}")
+    for key, types in CARD_FIELD_TYPES.items():
+        if key in meta and not isinstance(meta[key], types):
+            raise ValueError(
+                f"card metadata {key}: expected {'/'.join(t.__name__ for t in types)}, found {meta[key]!r}"
+            )
+    lists = {
+        key: [meta[key]] if isinstance(meta.get(key), str) else meta.get(key, []) for key in CARD_FIELD_TYPES
+    }
+    for key in ("tags", "metrics", "datasets", "language", "base_model"):
+        if not all(isinstance(item, str) and item.strip() for item in lists[key]):
+            raise ValueError(f"card metadata {key}: expected non-empty strings, found {meta[key]!r}")
+    if len(set(lists["tags"])) != len(lists["tags"]):
+        raise ValueError(f"card metadata tags: a tag is repeated in {meta['tags']!r}")
+    for repo in lists["datasets"] + lists["base_model"]:
+        if not REPO_ID_PATTERN.fullmatch(repo):
+            raise ValueError(f"card metadata: {repo!r} is not a Hub repo id (owner/name)")
+    if ModelCard(text).data.to_dict() != meta:
+        raise ValueError("huggingface_hub reads other metadata from the card than its YAML block holds")
+    return meta
+
+
+def _check_lpaf_card(text: str, meta: dict) -> None:
+    """The content of LeRobot 0.7.1's card for the tiny lpaf policy trained on the synthetic multiview set."""
+    assert meta["library_name"] == "lerobot" and meta["pipeline_tag"] == "robotics"
+    assert meta["model_name"] == "lpaf" and {"lpaf", "lerobot", "robotics"} <= set(meta["tags"])
+    assert meta["datasets"] in (REPO_ID, [REPO_ID])
+    assert "This is a **lpaf** policy trained with [LeRobot]" in text
+    assert "**Cameras:** `global`, `global_p45`, `global_m45`, `global_p90`, `global_m90`, `wrist`" in text
+    assert "| `observation.images.wrist` | VISUAL | `(3, 48, 48)` |" in text
+    assert "| `observation.state` | STATE | `(2,)` |" in text and "| `action` | ACTION | `(2,)` |" in text
+    assert f"- **Repository:** [{REPO_ID}](https://huggingface.co/datasets/{REPO_ID})" in text
+    assert "- **Episodes:** 3" in text and "- **Frames:** 48" in text and "- **Frame rate:** 10 FPS" in text
+    assert "--policy.type=lpaf" in text and f"--policy.path={HUB_REPO}" in text
+
+
+def test_offline_card_validation_rejects_what_the_hub_rejects():
+    from huggingface_hub import ModelCard
+
+    good = "---\nlibrary_name: lerobot\ntags:\n- lpaf\ndatasets: a/b\n---\n\n# Card\n"
+    assert validate_card_offline(ModelCard(good)) == {
+        "library_name": "lerobot",
+        "tags": ["lpaf"],
+        "datasets": "a/b",
+    }
+    for bad, message in (
+        ("# no metadata\n", "no YAML metadata block"),
+        ("---\n- a\n- b\n---\n", "not a mapping"),
+        ("---\ntags: lpaf\n---\n", "tags: expected list"),
+        ("---\ntags:\n- lpaf\n- lpaf\n---\n", "repeated"),
+        ("---\ntags:\n- ''\n---\n", "non-empty strings"),
+        ("---\ndatasets: [not a repo id]\n---\n", "not a Hub repo id"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            validate_card_offline(bad)
+
+
+def test_model_card_of_an_lpaf_policy(mv_root, mv_meta, monkeypatch):
+    """LeRobot's card for an lpaf policy (what lerobot-train pushes), validated offline, with the policy's type,
+    cameras, features and training dataset."""
+    from huggingface_hub import ModelCard
+    from lerobot.common.train_utils import generate_model_card
+    from lerobot.configs.default import DatasetConfig
+    from lerobot.configs.train import TrainPipelineConfig
+
+    validated = []
+    monkeypatch.setattr(
+        ModelCard, "validate", lambda self, *a, **k: validated.append(validate_card_offline(self))
+    )
+    policy_cfg = make_config(mv_meta)
+    policy_cfg.repo_id = HUB_REPO
+    train_cfg = TrainPipelineConfig(
+        dataset=DatasetConfig(repo_id=REPO_ID, root=str(mv_root)), policy=policy_cfg
+    )
+    card = generate_model_card(policy_cfg, cfg=train_cfg, dataset_meta=mv_meta)
+    assert len(validated) == 1
+    _check_lpaf_card(str(card), validated[0])
 
 
 @pytest.fixture
 def fake_hub(monkeypatch):
-    """Intercept HfApi.create_repo / upload_folder and ModelCard.validate; return what was uploaded."""
+    """Intercept HfApi.create_repo / upload_folder (what would be uploaded) and replace the network request of
+    ModelCard.validate by :func:`validate_card_offline` (the metadata of each card validated)."""
     from huggingface_hub import HfApi, ModelCard
 
-    record = {"repos": [], "commits": [], "validated": 0}
+    record = {"repos": [], "commits": [], "validated": []}
 
     def create_repo(self, repo_id, **kwargs):
         record["repos"].append(repo_id)
@@ -50,7 +165,7 @@ def fake_hub(monkeypatch):
         return SimpleNamespace(repo_url=SimpleNamespace(url=f"https://huggingface.co/{repo_id}"))
 
     def validate(self, *args, **kwargs):
-        record["validated"] += 1
+        record["validated"].append((str(self), validate_card_offline(self)))
 
     monkeypatch.setattr(HfApi, "create_repo", create_repo)
     monkeypatch.setattr(HfApi, "upload_folder", upload_folder)
@@ -70,6 +185,7 @@ def _populate_hf_cache(cache: Path, repo_id: str, files: dict[str, bytes]) -> No
         target.write_bytes(data)
 
 
+@pytest.mark.slow
 def test_push_to_hub_then_offline_download(mv_root, mv_meta, tmp_path, monkeypatch, fake_hub):
     from lerobot.scripts.lerobot_train import train
     from lerobot.utils.import_utils import register_third_party_plugins
@@ -101,9 +217,11 @@ def test_push_to_hub_then_offline_download(mv_root, mv_meta, tmp_path, monkeypat
     train()
 
     assert fake_hub["repos"] and set(fake_hub["repos"]) == {HUB_REPO}
-    assert fake_hub["validated"] == 1
+    assert len(fake_hub["validated"]) == 1
     commits = fake_hub["commits"]
-    assert len(commits) == 3  # policy (weights, configs, card), preprocessor, postprocessor
+    # LeRobot 0.7.1: the policy (weights, config), preprocessor, postprocessor, then model card + train config.
+    assert len(commits) == 4, [c["message"] for c in commits]
+    assert set(commits[-1]["files"]) >= {"README.md", "train_config.json"}
     files = {name: data for commit in commits for name, data in commit["files"].items()}
     expected = {
         "config.json",
@@ -117,8 +235,9 @@ def test_push_to_hub_then_offline_download(mv_root, mv_meta, tmp_path, monkeypat
     }
     assert expected <= set(files), set(files)
     card = files["README.md"].decode()
-    assert "VLA-LPAF" in card and "stage 1 of 3: `action`" in card and "Fusion: `mlp`" in card
-    assert "observation.images.wrist" in card and "library_name: lerobot" in card and "- lpaf" in card
+    validated_text, metadata = fake_hub["validated"][0]
+    assert card.strip() == validated_text.strip()  # the card uploaded is the one validated
+    _check_lpaf_card(card, metadata)
     assert b"lpaf_task_tokenizer" in files["policy_preprocessor.json"]
 
     # Download path: the uploaded files in an offline HF cache, loaded by repo id in a fresh process.
