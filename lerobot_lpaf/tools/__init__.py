@@ -6,6 +6,7 @@
   viewpoints through lerobot-eval's rollout code; resumable results, Wilson intervals, table and plot.
 - ``lpaf-offline-error`` (:mod:`.offline_error`), ``lpaf-heatmap``, ``lpaf-reproduce`` (:mod:`.reproduce`).
 
-Shared helpers: :mod:`.stats` (Wilson score interval), :mod:`.io` (atomic writes).
+Shared helpers: :mod:`.stats` (Wilson score interval), :mod:`.io` (atomic writes), :mod:`.dataset_store`
+(crash-safe episode commits into a LeRobotDataset, repair and append checks, used by lpaf-record).
 Nothing is imported here, so ``import lerobot_lpaf.tools.<tool>`` stays light.
 """
