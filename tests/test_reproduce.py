@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 
 from lerobot_lpaf.tools.reproduce import BUDGETS, Budget, plan_runs
 
@@ -134,7 +135,8 @@ def test_smoke_budget_end_to_end_and_idempotent(tmp_path):
     readme.write_text(
         f"# title\n<!-- RESULTS:results:START -->\nold\n<!-- RESULTS:results:END -->\n{other}tail\n"
     )
-    publish = [f"--publish={tmp_path / 'results'}", f"--readme={readme}"]
+    ship_dir = tmp_path / "checkpoints"
+    publish = [f"--publish={tmp_path / 'results'}", f"--readme={readme}", f"--ship={ship_dir}"]
     proc = subprocess.run(cmd + publish, capture_output=True, text=True, env=env, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     text = readme.read_text()
@@ -153,6 +155,19 @@ def test_smoke_budget_end_to_end_and_idempotent(tmp_path):
     assert "lpaf-sweep" not in proc.stdout and "lpaf-offline-error" not in proc.stdout
     train_logs = {n: s for n, s in logs_before.items() if n.startswith(("train_", "record_"))}
     assert train_logs and all((out / "logs" / n).stat().st_size == s for n, s in train_logs.items())
+
+    # Shipped checkpoints: a card naming the command and commits, and a regression sample the current code meets.
+    from lerobot_lpaf.tools.ship import SAMPLE_FILE, load_sample, predict_sample
+
+    runs = json.loads((out / "summary.json").read_text())["runs"]
+    assert runs["train/reference"]["dirty"] in (True, False) and len(runs["train/reference"]["commit"]) == 40
+    for label, final in (("reference", "reference"), ("mixing", "mixing"), ("lpaf_warp", "lpaf_warp_s3")):
+        shipped = ship_dir / label
+        card = (shipped / "README.md").read_text()
+        assert "Trained by `lpaf-reproduce --task buttons3d --budget smoke" in card and "--ship=" in card
+        assert f"| {final} | {runs[f'train/{final}']['commit']} |" in card
+        sample, expected = load_sample(shipped / SAMPLE_FILE)
+        torch.testing.assert_close(predict_sample(shipped, sample), expected)
 
 
 def test_ablation_subsets_plan_only_what_is_asked():

@@ -875,6 +875,18 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="after the report, copy result data and plots to this folder (e.g. examples/results/X)",
     )
     p.add_argument(
+        "--ship",
+        default=None,
+        help="after the report, copy the final checkpoints of --ship-policies to this folder (e.g. "
+        "examples/checkpoints/X), each with a model card (command, commits, measured success) and a regression "
+        "sample (tests/test_shipped_checkpoints.py)",
+    )
+    p.add_argument(
+        "--ship-policies",
+        default="reference,mixing,lpaf_warp",
+        help="comma list of the policies --ship copies (default: reference,mixing,lpaf_warp)",
+    )
+    p.add_argument(
         "--readme",
         default=None,
         help="with --publish: replace this README's <!-- RESULTS:<publish folder name>:START/END --> block by "
@@ -922,6 +934,30 @@ def main(argv: list[str] | None = None) -> None:
     if args.publish:
         publish(out, Path(args.publish), Path(args.readme) if args.readme else None)
         print(f"published to {args.publish}" + (f" and {args.readme}" if args.readme else ""))
+    if args.ship:
+        from lerobot_lpaf.tools.ship import ship
+
+        labels = [x for x in args.ship_policies.split(",") if x]
+        missing = [x for x in labels if x not in evaluate]
+        if missing:
+            raise SystemExit(
+                f"--ship-policies: {missing} are not among the evaluated policies {list(evaluate)}"
+            )
+        by_name = {r.name: r for r in runs}
+
+        def chain(name: str | None) -> list[str]:
+            return [] if name is None else [*chain(by_name[name].init), name]
+
+        command = "lpaf-reproduce " + " ".join(argv if argv is not None else sys.argv[1:])
+        shipped = ship(
+            out,
+            Path(args.ship),
+            labels,
+            policy_paths(out, {x: evaluate[x] for x in labels}),
+            {x: chain(evaluate[x]) for x in labels},
+            command,
+        )
+        print("shipped " + ", ".join(str(p) for p in shipped))
     print("timings (s): " + json.dumps(timer.data))
 
 

@@ -1,0 +1,26 @@
+"""Every checkpoint shipped under examples/checkpoints/ loads with the current code and still predicts the action
+chunk it predicted when shipped (its regression sample). When the policy code changes in a way that breaks them,
+regenerate them with the command in their model card; never edit them by hand."""
+
+from pathlib import Path
+
+import pytest
+import torch
+
+from lerobot_lpaf.tools.ship import SAMPLE_FILE, load_sample, predict_sample
+
+ROOT = Path(__file__).resolve().parents[1]
+SHIPPED = sorted(p.parent for p in (ROOT / "examples" / "checkpoints").glob(f"*/*/{SAMPLE_FILE}"))
+
+
+def test_checkpoints_are_shipped():
+    names = {p.name for p in SHIPPED}
+    assert {"reference", "mixing"} <= names and len(names) >= 3, names
+
+
+@pytest.mark.parametrize("ckpt", SHIPPED, ids=[f"{p.parent.name}/{p.name}" for p in SHIPPED])
+def test_shipped_checkpoint_matches_the_model_code(ckpt):
+    card = (ckpt / "README.md").read_text()
+    assert "Trained by `lpaf-reproduce" in card and "shipped by `lpaf-reproduce" in card
+    sample, expected = load_sample(ckpt / SAMPLE_FILE)
+    torch.testing.assert_close(predict_sample(ckpt, sample), expected, rtol=1e-4, atol=1e-4)
