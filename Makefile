@@ -10,7 +10,7 @@ export TOKENIZERS_PARALLELISM ?= false
 # Python 3.12: `python3.12` on PATH, else pyenv's 3.12.x, else a clear error.
 PYTHON312 := $(shell command -v python3.12 >/dev/null 2>&1 && PYENV_VERSION=$$(pyenv versions --bare 2>/dev/null | grep -E '^3\.12' | tail -n1) python3.12 -c 'import sys; assert sys.version_info[:2]==(3,12); print(sys.executable)' 2>/dev/null || (ls -d $$(pyenv root 2>/dev/null)/versions/3.12*/bin/python3.12 2>/dev/null | tail -n1))
 
-.PHONY: venv system-packages test demo lint bench contract-test clean-venv
+.PHONY: venv system-packages test demo demo-pipeline lint bench contract-test clean-venv
 
 $(STAMP): pyproject.toml
 	@if [ -z "$(PYTHON312)" ]; then \
@@ -36,6 +36,9 @@ test: system-packages $(STAMP)
 
 demo: system-packages $(STAMP)
 	bash examples/demo.sh
+
+demo-pipeline: system-packages $(STAMP)
+	bash examples/demo_pipeline.sh
 
 # LeRobot's own generic policy tests with lpaf added (not in CI: needs a huggingface/lerobot checkout, cloned at the
 # installed version's tag unless LEROBOT_SRC points at one).

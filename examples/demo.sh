@@ -1,20 +1,34 @@
 #!/usr/bin/env bash
-# `make demo`: the whole moved-camera experiment at its smallest budget (a few minutes on a laptop CPU):
-# records a multiview buttons3d dataset, trains the reference, mixing, affine, LPAF-mlp and LPAF-mixer policies
-# through the three lerobot-train stages, measures the paired-view offline error and a closed-loop viewpoint
-# sweep, and prints the report. Re-running continues where it stopped. The smoke budget trains for a few
-# gradient steps only: it shows the pipeline, not the results (see README, "Results", for those).
+# `make demo`: the effect first, then how it is made.
+#
+# 1. Evaluates the policies shipped in examples/checkpoints/buttons3d_landmark (trained by lpaf-reproduce at the
+#    full budget; each folder's README.md is its model card: command, commits, measured results) with the global
+#    camera moved to -90, -45, 0, 45 and 90 degrees, 10 episodes each, the same episodes for every policy, with
+#    lerobot-eval's rollout code. Prints the success table and where the rollout videos and the plot are.
+# 2. Says how to run the pipeline that makes such policies (record, the three lerobot-train stages, evaluate) on
+#    freshly recorded data at the smoke budget: `make demo-pipeline`.
+# Re-running reuses the cells already evaluated.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${1:-runs/demo}
-export MUJOCO_GL=${MUJOCO_GL:-egl}
-.venv/bin/lpaf-reproduce --task buttons3d --budget smoke --output-dir "$OUT"
+CKPTS=examples/checkpoints/buttons3d_landmark
+labels=()
+for name in reference mixing $(ls "$CKPTS" | grep -v -x -e reference -e mixing); do
+  [[ -f $CKPTS/$name/config.json ]] && labels+=("$name")
+done
+if [[ ${#labels[@]} -eq 0 ]]; then
+  echo "error: no shipped checkpoints under $CKPTS (expected <policy>/config.json folders)" >&2
+  exit 1
+fi
+paths=$(printf "$CKPTS/%s," "${labels[@]}")
+.venv/bin/lpaf-sweep --policy.path="${paths%,}" --labels="$(IFS=,; echo "${labels[*]}")" \
+  --env.type=buttons3d --env.landmark=true --azimuths=-90,-45,0,45,90 --n-episodes=10 --seed=900000 \
+  --eval.batch_size=10 --max-videos=1 --policy.device=cpu --output-dir="$OUT/effect"
 echo
-cat "$OUT/results.md"
+cat "$OUT/effect/table.md"
 echo
-echo "What it did (under $OUT):"
-echo "  data/train, data/probe        LeRobotDatasets recorded by lpaf-record (6 camera streams + state/action/task)"
-echo "  train/<policy>/checkpoints    lerobot-train runs (stage 1, 2, 3 chained with --policy.path)"
-echo "  offline/offline_error.{json,png}   paired-view offline action error per azimuth"
-echo "  sweep/results.{json,csv}, sweep/success_vs_azimuth.png   closed-loop success per azimuth (lerobot-eval rollouts)"
-echo "  logs/                         every command that ran, with its output"
+echo "Per azimuth: $OUT/effect/results.csv; plot: $OUT/effect/success_vs_azimuth.png"
+echo "One rollout per policy and camera position: $OUT/effect/videos/<policy>/<view>/*.mp4"
+echo
+echo "How these policies are made (record a multiview dataset, train the three stages with lerobot-train,"
+echo "evaluate), on fresh data at the smoke budget in about 5 minutes:  make demo-pipeline"

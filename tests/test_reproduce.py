@@ -318,3 +318,34 @@ def test_fingerprint_follows_the_part_sources_only():
         and "configs/buttons3d/stage1_action.json" in sources
     )
     assert "README.md" not in sources
+
+
+def test_report_covers_the_parts_that_ran_and_the_camera_moves(tmp_path):
+    """No offline part: the report still comes out and names it; remount results land in summary.json."""
+    from lerobot_lpaf.tools.reproduce import report
+
+    published = json.loads(
+        (
+            Path(__file__).resolve().parents[1] / "examples/results/buttons3d_landmark_full/summary.json"
+        ).read_text()
+    )
+    entries = [e for e in published["sweep"]["entries"] if e["label"] in ("reference", "mixing")]
+    (tmp_path / "sweep").mkdir()
+    (tmp_path / "sweep" / "results.json").write_text(
+        json.dumps({"format": "lpaf-sweep/1", "entries": entries})
+    )
+    (tmp_path / "remount").mkdir()
+    remounts = [
+        {"key": "a", "label": "reference", "n_success": 3, "n_episodes": 10},
+        {"key": "b", "label": "reference", "n_success": 2, "n_episodes": 10},
+        {"key": "c", "label": "mixing", "n_success": 12, "n_episodes": 20},
+    ]
+    (tmp_path / "remount" / "remounts.json").write_text(json.dumps({"format": "x", "entries": remounts}))
+    (tmp_path / "timings.json").write_text("{}")
+    md = report("buttons3d", "full", tmp_path, {"reference": "reference", "mixing": "mixing"}, 0).read_text()
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["missing_parts"] == ["offline", "small_moves"] and summary["offline"] is None
+    assert summary["remount"]["reference"]["n"] == 20 and summary["remount"]["reference"]["success"] == 0.25
+    assert summary["remount"]["mixing"]["success"] == 0.6
+    assert "Not in this report (their outputs are missing): offline, small_moves." in md
+    assert "| reference | 25.0% [" in md and "(5/20) |" in md and "Paired-view offline error" not in md

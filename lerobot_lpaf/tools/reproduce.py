@@ -45,7 +45,7 @@ import shutil
 import subprocess
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from lerobot_lpaf.tools import provenance
@@ -539,6 +539,83 @@ def sweep(
     timer("sweep", time.perf_counter() - t0)
 
 
+# Random camera moves, each episode at a pose drawn from these ranges (the same poses for every policy):
+# remounts change several pose parameters at once; small moves are a nudged or drifting reference camera.
+MOVE_SETS = {
+    "remount": {
+        "azimuth": "-90,90",
+        "elevation": "35,75",
+        "distance": "0.8,1.05",
+        "fovy": "35,60",
+        "target_offset": "0.05",
+        "roll": "10",
+    },
+    "small_moves": {"azimuth": "-10,10", "elevation": "50,60", "distance": "0.855,0.945"},
+}
+MOVE_SEED_OFFSET = {"remount": 300_000, "small_moves": 400_000}
+
+
+def moves(
+    task: str,
+    kind: str,
+    n: int,
+    paths: dict[str, Path],
+    out: Path,
+    seed: int,
+    timer: Timer,
+    landmark: bool = False,
+    stale: str = "refuse",
+) -> None:
+    """``n`` episodes per policy at random camera poses of ``MOVE_SETS[kind]`` (lpaf-sweep --remount.*)."""
+    done = out / kind / DONE
+    plan = {
+        "policies": {k: str(v) for k, v in paths.items()},
+        "ranges": MOVE_SETS[kind],
+        "episodes": n,
+        "seed": seed + MOVE_SEED_OFFSET[kind],
+    }
+    if finished(done, "sweep", plan, stale):
+        return
+    force = done.exists()
+    t0 = time.perf_counter()
+    cmd = [
+        bin_script("lpaf-sweep"),
+        f"--env.type={task}",
+        f"--output-dir={out / kind}",
+        f"--remount.n={n}",
+        *[f"--remount.{k}={v}" for k, v in MOVE_SETS[kind].items()],
+        f"--seed={plan['seed']}",
+        f"--labels={','.join(paths)}",
+        *([f"--env.landmark={str(landmark).lower()}"] if landmark else []),
+        *(["--force"] if force else []),
+    ]
+    cmd += [f"--policy.path={p}" for p in paths.values()]
+    run_cmd(cmd, out / "logs" / f"{kind}.log")
+    atomic_write_json(done, provenance.record_for("sweep", plan))
+    timer(kind, time.perf_counter() - t0)
+
+
+def move_results(out: Path, kind: str) -> dict[str, dict] | None:
+    """{policy: success, n, 95% interval} of the ``kind`` moves under ``out``, or None when not evaluated."""
+    from lerobot_lpaf.tools.sweep_report import remount_summary
+    from lerobot_lpaf.tools.sweep_store import REMOUNTS_JSON
+
+    path = out / kind / REMOUNTS_JSON
+    if not path.exists():
+        return None
+    rows = remount_summary(json.loads(path.read_text())["entries"])
+    return {
+        r["label"]: {
+            "success": r["success_rate"],
+            "n": r["n_episodes"],
+            "n_success": r["n_success"],
+            "ci95_low": r["ci95_low"],
+            "ci95_high": r["ci95_high"],
+        }
+        for r in rows
+    }
+
+
 HEATMAP_POLICIES = ("lpaf_mlp", "lpaf_mixer", "lpaf_warp")
 HEATMAP_AZIMUTHS = (
     -90,
@@ -585,7 +662,7 @@ def _rate(entries: list[dict]) -> str:
     return f"{100 * k / n:.1f}% [{100 * lo:.1f}, {100 * hi:.1f}] ({k}/{n})"
 
 
-def summary_tables(sweep_res: dict, offline_res: dict, labels: list[str]) -> list[str]:
+def summary_tables(sweep_res: dict, offline_res: dict | None, labels: list[str]) -> list[str]:
     """Markdown tables: success by group of azimuths, success per azimuth, offline error per azimuth."""
     entries = [e for e in sweep_res["entries"] if e["label"] in labels]
     azimuths = sorted({e["azimuth_deg"] for e in entries})
@@ -624,6 +701,8 @@ def summary_tables(sweep_res: dict, offline_res: dict, labels: list[str]) -> lis
             + " | ".join(f"{100 * by_az[a]['success_rate']:.0f}%" if a in by_az else "-" for a in azimuths)
             + " |"
         )
+    if offline_res is None:
+        return md
     off = offline_res["results"]
     off_az = sorted({float(a) for lab in labels if lab in off for a in off[lab]})
     md += [
@@ -717,9 +796,14 @@ def report(
     landmark: bool = False,
     policies: str = "",
 ) -> Path:
-    """summary.json + results.md from the sweep and offline outputs (no number that they did not produce)."""
-    sweep_res = json.loads((out / "sweep" / "results.json").read_text())
-    offline_res = json.loads((out / "offline" / "offline_error.json").read_text())
+    """summary.json + results.md from the outputs of the parts that ran (no number that they did not produce);
+    the parts whose outputs are missing are named in both."""
+    sources = {"sweep": out / "sweep" / "results.json", "offline": out / "offline" / "offline_error.json"}
+    missing = [part for part, path in sources.items() if not path.exists()]
+    sweep_res = json.loads(sources["sweep"].read_text()) if "sweep" not in missing else {"entries": []}
+    offline_res = json.loads(sources["offline"].read_text()) if "offline" not in missing else None
+    move_res = {kind: move_results(out, kind) for kind in MOVE_SETS}
+    missing += [kind for kind, res in move_res.items() if res is None]
     timings = json.loads((out / "timings.json").read_text())
     commit = (
         subprocess.run(
@@ -742,8 +826,10 @@ def report(
         "policies": evaluate,
         "code": provenance.code_state(),
         "runs": run_provenance(out),
+        "missing_parts": missing,
         "sweep": sweep_res,
         "offline": offline_res,
+        **{kind: res for kind, res in move_res.items() if res is not None},
         "timings_s": timings,
     }
     atomic_write_json(out / "summary.json", summary)
@@ -754,8 +840,27 @@ def report(
         f"{b.batch_size} per policy, {b.sweep_episodes} episodes per viewpoint (seeds {seed + 200_000}+).",
         "",
     ]
-    md += summary_tables(sweep_res, offline_res, list(evaluate))
-    md += ablation_tables(sweep_res, list(evaluate))
+    if missing:
+        md += [f"Not in this report (their outputs are missing): {', '.join(missing)}.", ""]
+    if sweep_res["entries"]:
+        md += summary_tables(sweep_res, offline_res, list(evaluate))
+        md += ablation_tables(sweep_res, list(evaluate))
+    for kind, res in move_res.items():
+        if res is None:
+            continue
+        ranges = ", ".join(f"{k} {v}" for k, v in MOVE_SETS[kind].items())
+        md += [
+            "",
+            f"### {kind.replace('_', ' ').capitalize()}: each episode at a random camera pose ({ranges})",
+            "",
+            "| policy | success (95% Wilson interval) |",
+            "|---|---|",
+        ]
+        md += [
+            f"| {lab} | {100 * r['success']:.1f}% [{100 * r['ci95_low']:.1f}, {100 * r['ci95_high']:.1f}] "
+            f"({r['n_success']}/{r['n']}) |"
+            for lab, r in res.items()
+        ]
     md += ["", "### Wall time (s)", "", "| part | seconds |", "|---|---|"]
     md += [f"| {k} | {v} |" for k, v in timings.items()]
     atomic_write_text(out / "results.md", "\n".join(md) + "\n")
@@ -767,14 +872,18 @@ def publish(out: Path, dest: Path, readme: Path | None) -> None:
     README's results block of this folder (between ``<!-- RESULTS:<dest name>:START -->`` and
     ``<!-- RESULTS:<dest name>:END -->``, so that one README can show several runs) by results.md."""
     dest.mkdir(parents=True, exist_ok=True)
-    for src in (
-        out / "summary.json",
-        out / "results.md",
-        out / "sweep" / "results.csv",
-        out / "sweep" / "success_vs_azimuth.png",
-        out / "offline" / "offline_error.png",
-    ):
-        shutil.copy2(src, dest / src.name)
+    copies = {
+        "summary.json": out / "summary.json",
+        "results.md": out / "results.md",
+        "results.csv": out / "sweep" / "results.csv",
+        "success_vs_azimuth.png": out / "sweep" / "success_vs_azimuth.png",
+        "offline_error.png": out / "offline" / "offline_error.png",
+        **{f"{kind}.csv": out / kind / "remounts.csv" for kind in MOVE_SETS},
+        **{f"{kind}_episodes.csv": out / kind / "remount_episodes.csv" for kind in MOVE_SETS},
+    }
+    for name, src in copies.items():
+        if src.exists():  # the parts that ran (results.md names the missing ones)
+            shutil.copy2(src, dest / name)
     # <policy>/heatmap_frame_000000.png -> heatmap_<policy>_frame_000000.png
     figures = {
         f"heatmap_{src.parent.name}_{src.name.removeprefix('heatmap_')}": src
@@ -801,14 +910,19 @@ def publish(out: Path, dest: Path, readme: Path | None) -> None:
             "\nLatent similarity between the reference view's tokens and each auxiliary view's tokens, without "
             "and with the fusion (held-out frame; `lpaf-heatmap`):\n\n" + heat
         )
-    block = (
-        f"{startm}\n{body}\n![success vs azimuth]({rel}/success_vs_azimuth.png)\n"
-        f"![paired-view offline error]({rel}/offline_error.png)\n{heat}{endm}"
+    plots = "".join(
+        f"![{alt}]({rel}/{name})\n"
+        for name, alt in (
+            ("success_vs_azimuth.png", "success vs azimuth"),
+            ("offline_error.png", "offline error"),
+        )
+        if (dest / name).exists() and copies[name].exists()
     )
+    block = f"{startm}\n{body}\n{plots}{heat}{endm}"
     atomic_write_text(readme, text[: text.index(startm)] + block + text[text.index(endm) + len(endm) :])
 
 
-PARTS = ("record", "train", "offline", "heatmap", "sweep", "report")
+PARTS = ("record", "train", "offline", "heatmap", "sweep", "remount", "small_moves", "report")
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -862,6 +976,24 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="torch device for training (cpu, cuda, mps...); default: LeRobot's choice (cuda, then mps, then cpu)",
     )
     p.add_argument(
+        "--sweep-step",
+        type=int,
+        default=None,
+        help="azimuth step of the sweep in degrees (default: the budget's)",
+    )
+    p.add_argument(
+        "--sweep-episodes",
+        type=int,
+        default=None,
+        help="episodes per azimuth and policy (default: the budget's)",
+    )
+    p.add_argument(
+        "--move-episodes",
+        type=int,
+        default=None,
+        help="episodes per policy of the remount and small_moves parts (default: 4 x the sweep's per azimuth)",
+    )
+    p.add_argument(
         "--stale",
         default="refuse",
         choices=STALE_CHOICES,
@@ -902,6 +1034,12 @@ def main(argv: list[str] | None = None) -> None:
     if unknown:
         raise SystemExit(f"--parts: unknown {sorted(unknown)}, expected a subset of {list(PARTS)}")
     b = BUDGETS[args.budget]
+    if args.sweep_step or args.sweep_episodes:
+        b = replace(
+            b,
+            sweep_step_deg=args.sweep_step or b.sweep_step_deg,
+            sweep_episodes=args.sweep_episodes or b.sweep_episodes,
+        )
     out = Path(args.output_dir or f"runs/{args.task}{'_landmark' if args.landmark else ''}_{args.budget}")
     out.mkdir(parents=True, exist_ok=True)
     timer = Timer(out / "timings.json")
@@ -926,6 +1064,10 @@ def main(argv: list[str] | None = None) -> None:
         heatmaps(b, paths, probe, out, timer)
     if "sweep" in parts:
         sweep(args.task, b, paths, out, args.seed, timer, args.landmark, args.stale)
+    for kind in MOVE_SETS:
+        if kind in parts:
+            n = args.move_episodes or 4 * b.sweep_episodes
+            moves(args.task, kind, n, paths, out, args.seed, timer, args.landmark, args.stale)
     if "report" in parts:
         md = report(
             args.task, args.budget, out, evaluate, args.seed, args.ablations, args.landmark, args.policies
