@@ -343,6 +343,7 @@ class Timer:
 
 
 STALE_CHOICES = ("refuse", "rerun", "reuse")
+EVAL_BATCH = 10  # envs stepped together in the sweeps (episode i still runs with seed start + i)
 
 
 def finished(marker: Path, part: str, settings: dict, stale: str) -> bool:
@@ -495,6 +496,7 @@ def offline(paths: dict[str, Path], probe: Path, out: Path, timer: Timer) -> Non
         "--dataset.repo_id=local/probe",
         f"--output-dir={out / 'offline'}",
         f"--labels={','.join(paths)}",
+        f"--eval.batch_size={EVAL_BATCH}",
     ]
     cmd += [f"--policy.path={p}" for p in paths.values()]
     run_cmd(cmd, out / "logs" / "offline.log")
@@ -530,6 +532,7 @@ def sweep(
         f"--n-episodes={b.sweep_episodes}",
         f"--seed={seed + 200_000}",
         f"--labels={','.join(paths)}",
+        f"--eval.batch_size={EVAL_BATCH}",
         *([f"--env.landmark={str(landmark).lower()}"] if landmark else []),
         *(["--force"] if force else []),
     ]
@@ -586,6 +589,7 @@ def moves(
         *[f"--remount.{k}={v}" for k, v in MOVE_SETS[kind].items()],
         f"--seed={plan['seed']}",
         f"--labels={','.join(paths)}",
+        f"--eval.batch_size={EVAL_BATCH}",
         *([f"--env.landmark={str(landmark).lower()}"] if landmark else []),
         *(["--force"] if force else []),
     ]
