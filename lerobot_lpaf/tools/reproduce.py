@@ -496,7 +496,6 @@ def offline(paths: dict[str, Path], probe: Path, out: Path, timer: Timer) -> Non
         "--dataset.repo_id=local/probe",
         f"--output-dir={out / 'offline'}",
         f"--labels={','.join(paths)}",
-        f"--eval.batch_size={EVAL_BATCH}",
     ]
     cmd += [f"--policy.path={p}" for p in paths.values()]
     run_cmd(cmd, out / "logs" / "offline.log")
