@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from lerobot_lpaf.tools.reproduce import BUDGETS, Budget, plan_runs
+from lerobot_lpaf.tools.experiment_plan import BUDGETS, Budget, plan_runs
 
 
 @pytest.mark.parametrize("budget", sorted(BUDGETS))
@@ -203,19 +203,19 @@ def test_ablation_subsets_plan_only_what_is_asked():
 
 
 def test_stage_lr_reads_the_task_config(tmp_path, monkeypatch):
-    from lerobot_lpaf.tools import reproduce
+    from lerobot_lpaf.tools import experiment_plan as plan
 
-    assert reproduce.stage_lr("buttons3d", "stage1_action") == 1e-3
-    assert reproduce.stage_lr("buttons3d", "stage3_joint") == 1e-4
+    assert plan.stage_lr("buttons3d", "stage1_action") == 1e-3
+    assert plan.stage_lr("buttons3d", "stage3_joint") == 1e-4
     (tmp_path / "t").mkdir()
     (tmp_path / "t" / "stage1_action.json").write_text('{"policy": {}}')
-    monkeypatch.setattr(reproduce, "CONFIGS_DIR", tmp_path)
+    monkeypatch.setattr(plan, "CONFIGS_DIR", tmp_path)
     with pytest.raises(ValueError, match="expected a JSON train config with policy.optimizer_lr"):
-        reproduce.stage_lr("t", "stage1_action")
+        plan.stage_lr("t", "stage1_action")
 
 
 def test_ablation_table_pools_each_variant_over_azimuths():
-    from lerobot_lpaf.tools.reproduce import ablation_tables
+    from lerobot_lpaf.tools.experiment_report import ablation_tables
 
     def entry(label, az, k):
         return {"label": label, "azimuth_deg": az, "n_success": k, "n_episodes": 10}
@@ -240,29 +240,29 @@ def test_ablation_table_pools_each_variant_over_azimuths():
 
 
 def test_landmark_reaches_the_recorder_and_the_sweep_and_guards_the_data(tmp_path, monkeypatch):
-    from lerobot_lpaf.tools import reproduce
+    from lerobot_lpaf.tools import experiment_parts as parts
 
     calls: list[list[str]] = []
-    monkeypatch.setattr(reproduce, "run_cmd", lambda cmd, log: calls.append(cmd))
+    monkeypatch.setattr(parts, "run_cmd", lambda cmd, log: calls.append(cmd))
     b = BUDGETS["smoke"]
-    timer = reproduce.Timer(tmp_path / "timings.json")
-    reproduce.record("buttons3d", b, tmp_path, 0, timer, landmark=True)
+    timer = parts.Timer(tmp_path / "timings.json")
+    parts.record("buttons3d", b, tmp_path, 0, timer, landmark=True)
     assert len(calls) == 2 and all("--landmark" in c for c in calls)  # training and probe datasets
-    reproduce.sweep("buttons3d", b, {"p": tmp_path / "ckpt"}, tmp_path, 0, timer, landmark=True)
+    parts.sweep("buttons3d", b, {"p": tmp_path / "ckpt"}, tmp_path, 0, timer, landmark=True)
     assert "--env.landmark=true" in calls[-1]
     # The finished datasets were recorded with the landmark: a run without it must not reuse them.
     with pytest.raises(SystemExit, match="setting .landmark. was True, now False"):
-        reproduce.record("buttons3d", b, tmp_path, 0, timer, landmark=False)
+        parts.record("buttons3d", b, tmp_path, 0, timer, landmark=False)
     calls.clear()
-    reproduce.record("buttons3d", b, tmp_path / "plain", 0, timer)
-    reproduce.sweep("buttons3d", b, {"p": tmp_path / "ckpt"}, tmp_path / "plain", 0, timer)
+    parts.record("buttons3d", b, tmp_path / "plain", 0, timer)
+    parts.sweep("buttons3d", b, {"p": tmp_path / "ckpt"}, tmp_path / "plain", 0, timer)
     assert calls and not any(
         arg == "--landmark" or arg.startswith("--env.landmark") for c in calls for arg in c
     )
 
 
 def test_policy_subset_keeps_the_runs_it_starts_from():
-    from lerobot_lpaf.tools.reproduce import select_policies
+    from lerobot_lpaf.tools.experiment_plan import select_policies
 
     runs, evaluate = plan_runs(BUDGETS["full"], ablations={"frozen"})
     some, ev = select_policies(runs, evaluate, {"lpaf_mlp_frozen", "mixing"})
@@ -278,7 +278,7 @@ def test_finished_parts_record_their_code_and_stale_ones_are_refused_rerun_or_re
     """A finished part's marker records commit, dirty flag and code fingerprint; a later run with other settings
     or other code refuses it (saying why), re-runs it or reuses it, as --stale asks."""
     from lerobot_lpaf.tools import provenance
-    from lerobot_lpaf.tools.reproduce import finished
+    from lerobot_lpaf.tools.experiment_parts import finished
 
     marker = tmp_path / "run" / "LPAF_DONE.json"
     marker.parent.mkdir()
@@ -322,7 +322,7 @@ def test_fingerprint_follows_the_part_sources_only():
 
 def test_report_covers_the_parts_that_ran_and_the_camera_moves(tmp_path):
     """No offline part: the report still comes out and names it; remount results land in summary.json."""
-    from lerobot_lpaf.tools.reproduce import report
+    from lerobot_lpaf.tools.experiment_report import report
 
     published = json.loads(
         (
@@ -349,3 +349,20 @@ def test_report_covers_the_parts_that_ran_and_the_camera_moves(tmp_path):
     assert summary["remount"]["mixing"]["success"] == 0.6
     assert "Not in this report (their outputs are missing): offline, small_moves." in md
     assert "| reference | 25.0% [" in md and "(5/20) |" in md and "Paired-view offline error" not in md
+
+
+def test_the_cli_module_re_exports_the_experiment_modules():
+    """lpaf-reproduce's names stay importable from tools.reproduce, as the very objects of their homes."""
+    from lerobot_lpaf.tools import (
+        experiment_parts,
+        experiment_plan,
+        experiment_publish,
+        experiment_report,
+        reproduce,
+    )
+
+    homes = (experiment_plan, experiment_parts, experiment_report, experiment_publish)
+    for name in reproduce.__all__:
+        home = next((m for m in homes if hasattr(m, name)), reproduce)
+        assert getattr(reproduce, name) is getattr(home, name), name
+    assert reproduce.plan_runs is experiment_plan.plan_runs and reproduce.run_cmd is experiment_parts.run_cmd

@@ -1,0 +1,346 @@
+"""The parts of ``lpaf-reproduce``'s experiment, each an idempotent step through a console script.
+
+:func:`record` (``lpaf-record``), :func:`train` (``lerobot-train``), :func:`offline` (``lpaf-offline-error``),
+:func:`heatmaps` (``lpaf-heatmap``), :func:`sweep` and :func:`moves` (``lpaf-sweep``) each skip what a finished
+earlier run left (a marker file ``LPAF_DONE.json`` with the settings and code state, checked by
+:func:`finished`), run the tool with :func:`run_cmd` (its output teed to ``logs/``) and time themselves with a
+:class:`Timer`. What they run comes from :mod:`.experiment_plan`.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+from lerobot_lpaf.tools import provenance
+from lerobot_lpaf.tools.experiment_plan import (
+    CONFIGS_DIR,
+    MOVE_SEED_OFFSET,
+    MOVE_SETS,
+    Budget,
+    Run,
+    sweep_azimuths,
+)
+from lerobot_lpaf.tools.io import atomic_write_json
+from lerobot_lpaf.tools.record import aux_stream_key
+
+DONE = "LPAF_DONE.json"
+
+
+def bin_script(name: str) -> str:
+    """A console script of the running environment (lerobot-train, lpaf-record...)."""
+    path = Path(sys.executable).parent / name
+    if not path.exists():
+        raise FileNotFoundError(f"{name} not found next to {sys.executable}: install lerobot_policy_lpaf")
+    return str(path)
+
+
+def run_cmd(cmd: list[str], log: Path) -> None:
+    """Run a command, teeing its output to ``log``; raise with the log's tail when it fails."""
+    log.parent.mkdir(parents=True, exist_ok=True)
+    print("$ " + " ".join(cmd), flush=True)
+    with log.open("a") as f:
+        f.write("$ " + " ".join(cmd) + "\n")
+        f.flush()
+        proc = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT)
+    if proc.returncode != 0:
+        tail = "\n".join(log.read_text().splitlines()[-25:])
+        raise RuntimeError(f"command failed (exit {proc.returncode}), log {log}:\n{tail}")
+
+
+class Timer:
+    """Wall time per part, kept in ``timings.json`` across re-runs.
+
+    Each write re-reads the file and merges this process's parts into it, so that two invocations on one
+    output folder (e.g. ``--ablations --parts train`` while the main sweep runs) keep each other's entries.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.own: dict[str, float] = {}
+
+    @property
+    def data(self) -> dict[str, float]:
+        return json.loads(self.path.read_text()) if self.path.exists() else {}
+
+    def __call__(self, part: str, seconds: float) -> None:
+        data = self.data
+        if part not in self.own:  # a part timed by an earlier run of the command accumulates
+            self.own[part] = data.get(part, 0.0)
+        self.own[part] = round(self.own[part] + seconds, 1)
+        atomic_write_json(self.path, {**data, **self.own})
+        print(f"[{part}] {seconds:.0f}s", flush=True)
+
+
+STALE_CHOICES = ("refuse", "rerun", "reuse")
+EVAL_BATCH = 10  # envs stepped together in the sweeps (episode i still runs with seed start + i)
+
+
+def finished(marker: Path, part: str, settings: dict, stale: str) -> bool:
+    """Whether the part whose marker file is ``marker`` is done and may be reused with ``settings`` now.
+
+    A marker whose recorded settings or code fingerprint differ (:func:`provenance.stale_reasons`) is handled by
+    ``stale``: ``refuse`` stops with the reasons, ``rerun`` returns False (the caller redoes the part),
+    ``reuse`` keeps it with a warning."""
+    if not marker.exists():
+        return False
+    reasons = provenance.stale_reasons(json.loads(marker.read_text()), part, settings)
+    if not reasons:
+        return True
+    where = marker.parent
+    if stale == "reuse":
+        print(f"warning: reusing {where} although " + "; ".join(reasons), flush=True)
+        return True
+    if stale == "rerun":
+        print(f"re-running {where}: " + "; ".join(reasons), flush=True)
+        return False
+    raise SystemExit(
+        f"{where} was finished with other settings or code: "
+        + "; ".join(reasons)
+        + ". Pass --stale=rerun to "
+        "redo it (and what depends on it), --stale=reuse to keep it anyway, or use another --output-dir."
+    )
+
+
+def record(
+    task: str, b: Budget, out: Path, seed: int, timer: Timer, landmark: bool = False, stale: str = "refuse"
+) -> tuple[Path, Path]:
+    data, probe = out / "data" / "train", out / "data" / "probe"
+    t0 = time.perf_counter()
+    for root, n, s, aux in (
+        (data, b.episodes, seed, "-90,-45,45,90"),
+        (probe, b.probe_episodes, seed + 100_000, ",".join(str(a) for a in sweep_azimuths(b) if a != 0)),
+    ):
+        settings = {"task": task, "episodes": n, "seed": s, "aux_azimuths": aux, "landmark": landmark}
+        if finished(root / DONE, "record", settings, stale):
+            continue
+        if root.exists():  # interrupted or stale: record it anew
+            shutil.rmtree(root)
+        run_cmd(
+            [
+                bin_script("lpaf-record"),
+                f"--task={task}",
+                f"--root={root}",
+                f"--repo-id=local/{root.name}",
+                f"--num-episodes={n}",
+                f"--seed={s}",
+                f"--aux-azimuths={aux}",
+                *(["--landmark"] if landmark else []),
+            ],
+            out / "logs" / f"record_{root.name}.log",
+        )
+        atomic_write_json(root / DONE, provenance.record_for("record", settings))
+    timer("record", time.perf_counter() - t0)
+    return data, probe
+
+
+def checkpoint_dir(out: Path, run: str, step: int | None = None) -> Path:
+    ckpts = out / "train" / run / "checkpoints"
+    return (ckpts / ("last" if step is None else f"{step:06d}")) / "pretrained_model"
+
+
+def train(
+    task: str,
+    b: Budget,
+    runs: list[Run],
+    data: Path,
+    out: Path,
+    seed: int,
+    timer: Timer,
+    device: str | None = None,
+    stale: str = "refuse",
+) -> None:
+    dataset = json.loads((data / DONE).read_text()).get("settings") if (data / DONE).exists() else None
+    for run in runs:
+        run_dir = out / "train" / run.name
+        parent = out / "train" / run.init / DONE if run.init else None
+        settings = {
+            "run": asdict(run),
+            "task": task,
+            "dataset": dataset,
+            "batch_size": b.batch_size,
+            "save_freq": min(b.save_freq, run.steps),
+            "seed": seed,
+            "device": device,
+            # the run it starts from, as recorded when it finished (a re-run parent makes this one stale)
+            "init_code": json.loads(parent.read_text()).get("code") if parent and parent.exists() else None,
+        }
+        if finished(run_dir / DONE, "train", settings, stale):
+            continue
+        if (run_dir / DONE).exists():  # stale: train it again from scratch
+            shutil.rmtree(run_dir)
+        t0 = time.perf_counter()
+        last = checkpoint_dir(out, run.name)
+        if (last / "train_config.json").exists():  # interrupted: continue from the last checkpoint
+            cmd = [
+                bin_script("lerobot-train"),
+                f"--config_path={last / 'train_config.json'}",
+                "--resume=true",
+            ]
+        else:
+            if run_dir.exists():  # died before its first checkpoint: nothing worth keeping
+                shutil.rmtree(run_dir)
+            stage_cfg = CONFIGS_DIR / task / f"{run.stage}.json"
+            if not stage_cfg.exists():
+                raise FileNotFoundError(f"no stage config {stage_cfg}")
+            cmd = [
+                bin_script("lerobot-train"),
+                f"--config_path={stage_cfg}",
+                f"--dataset.root={data}",
+                "--dataset.repo_id=local/train",
+                f"--output_dir={run_dir}",
+                f"--job_name={run.name}",
+                f"--steps={run.steps}",
+                f"--batch_size={b.batch_size}",
+                f"--seed={seed}",
+                f"--save_freq={min(b.save_freq, run.steps)}",
+                "--policy.push_to_hub=false",
+                "--trackio.enable=false",
+            ]
+            if run.init is not None:
+                cmd.append(f"--policy.path={checkpoint_dir(out, run.init, run.init_step)}")
+            cmd += [f"--{k}={v}" for k, v in run.overrides.items()]
+        if device:
+            cmd.append(f"--policy.device={device}")
+        run_cmd(cmd, out / "logs" / f"train_{run.name}.log")
+        atomic_write_json(run_dir / DONE, provenance.record_for("train", settings))
+        timer(f"train/{run.name}", time.perf_counter() - t0)
+
+
+def policy_paths(out: Path, evaluate: dict[str, str]) -> dict[str, Path]:
+    return {label: checkpoint_dir(out, run) for label, run in evaluate.items()}
+
+
+def offline(paths: dict[str, Path], probe: Path, out: Path, timer: Timer) -> None:
+    res = out / "offline" / "offline_error.json"
+    if res.exists() and set(json.loads(res.read_text())["policies"]) == set(paths):
+        return
+    t0 = time.perf_counter()
+    cmd = [
+        bin_script("lpaf-offline-error"),
+        f"--dataset.root={probe}",
+        "--dataset.repo_id=local/probe",
+        f"--output-dir={out / 'offline'}",
+        f"--labels={','.join(paths)}",
+    ]
+    cmd += [f"--policy.path={p}" for p in paths.values()]
+    run_cmd(cmd, out / "logs" / "offline.log")
+    timer("offline", time.perf_counter() - t0)
+
+
+def sweep(
+    task: str,
+    b: Budget,
+    paths: dict[str, Path],
+    out: Path,
+    seed: int,
+    timer: Timer,
+    landmark: bool = False,
+    stale: str = "refuse",
+) -> None:
+    done = out / "sweep" / DONE
+    plan = {
+        "policies": {k: str(v) for k, v in paths.items()},
+        "azimuths": sweep_azimuths(b),
+        "episodes": b.sweep_episodes,
+        "seed": seed + 200_000,
+    }
+    if finished(done, "sweep", plan, stale):
+        return
+    force = done.exists()  # stale: evaluate every cell again
+    t0 = time.perf_counter()
+    cmd = [
+        bin_script("lpaf-sweep"),
+        f"--env.type={task}",
+        f"--output-dir={out / 'sweep'}",
+        f"--azimuths={','.join(str(a) for a in sweep_azimuths(b))}",
+        f"--n-episodes={b.sweep_episodes}",
+        f"--seed={seed + 200_000}",
+        f"--labels={','.join(paths)}",
+        f"--eval.batch_size={EVAL_BATCH}",
+        *([f"--env.landmark={str(landmark).lower()}"] if landmark else []),
+        *(["--force"] if force else []),
+    ]
+    cmd += [f"--policy.path={p}" for p in paths.values()]
+    run_cmd(cmd, out / "logs" / "sweep.log")  # an interrupted sweep skips the viewpoints it has evaluated
+    atomic_write_json(done, provenance.record_for("sweep", plan))
+    timer("sweep", time.perf_counter() - t0)
+
+
+def moves(
+    task: str,
+    kind: str,
+    n: int,
+    paths: dict[str, Path],
+    out: Path,
+    seed: int,
+    timer: Timer,
+    landmark: bool = False,
+    stale: str = "refuse",
+) -> None:
+    """``n`` episodes per policy at random camera poses of ``MOVE_SETS[kind]`` (lpaf-sweep --remount.*)."""
+    done = out / kind / DONE
+    plan = {
+        "policies": {k: str(v) for k, v in paths.items()},
+        "ranges": MOVE_SETS[kind],
+        "episodes": n,
+        "seed": seed + MOVE_SEED_OFFSET[kind],
+    }
+    if finished(done, "sweep", plan, stale):
+        return
+    force = done.exists()
+    t0 = time.perf_counter()
+    cmd = [
+        bin_script("lpaf-sweep"),
+        f"--env.type={task}",
+        f"--output-dir={out / kind}",
+        f"--remount.n={n}",
+        *[f"--remount.{k}={v}" for k, v in MOVE_SETS[kind].items()],
+        f"--seed={plan['seed']}",
+        f"--labels={','.join(paths)}",
+        f"--eval.batch_size={EVAL_BATCH}",
+        *([f"--env.landmark={str(landmark).lower()}"] if landmark else []),
+        *(["--force"] if force else []),
+    ]
+    cmd += [f"--policy.path={p}" for p in paths.values()]
+    run_cmd(cmd, out / "logs" / f"{kind}.log")
+    atomic_write_json(done, provenance.record_for("sweep", plan))
+    timer(kind, time.perf_counter() - t0)
+
+
+HEATMAP_POLICIES = ("lpaf_mlp", "lpaf_mixer", "lpaf_warp")
+HEATMAP_AZIMUTHS = (
+    -90,
+    -40,
+    40,
+    90,
+)  # two held-out viewpoints between the training views, two training views
+
+
+def heatmaps(b: Budget, paths: dict[str, Path], probe: Path, out: Path, timer: Timer) -> None:
+    """Latent-similarity heatmaps (paper Fig. 3) of the fusion policies on the first frame of a held-out probe
+    episode, for the azimuths of ``HEATMAP_AZIMUTHS`` the probe dataset has."""
+    keys = [aux_stream_key(a) for a in HEATMAP_AZIMUTHS if a in sweep_azimuths(b)]
+    t0 = time.perf_counter()
+    for label in HEATMAP_POLICIES:
+        dest = out / "heatmap" / label
+        if label not in paths or (dest / "heatmap.json").exists():
+            continue
+        run_cmd(
+            [
+                bin_script("lpaf-heatmap"),
+                f"--policy.path={paths[label]}",
+                f"--dataset.root={probe}",
+                "--dataset.repo_id=local/probe",
+                "--frames=0",
+                f"--aux-keys={','.join(keys)}",
+                f"--output-dir={dest}",
+            ],
+            out / "logs" / f"heatmap_{label}.log",
+        )
+    timer("heatmap", time.perf_counter() - t0)

@@ -1,0 +1,350 @@
+"""The plan of ``lpaf-reproduce``'s experiment: budgets, the training runs of every policy, the sweeps' viewpoints.
+
+Nothing here runs anything: :func:`plan_runs` lists the ``lerobot-train`` runs in dependency order and which run
+each evaluated policy ends with, :func:`select_policies` keeps a subset, and the constants say which camera
+poses the sweep and the camera-move parts evaluate. The parts that carry the plan out live in
+:mod:`.experiment_parts`.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+CONFIGS_DIR = Path(__file__).resolve().parents[2] / "configs"
+
+
+@dataclass(frozen=True)
+class Budget:
+    """How big each part of the experiment is."""
+
+    episodes: int  # training episodes recorded (each with every camera stream)
+    probe_episodes: int  # held-out episodes for the paired-view offline error
+    steps: int  # total gradient steps per policy
+    stage_split: tuple[float, float, float]  # share of `steps` for stages 1, 2, 3 of the fusion policies
+    batch_size: int
+    sweep_step_deg: int  # azimuth grid step of the sweep (-90..90)
+    sweep_episodes: int  # closed-loop episodes per viewpoint and policy
+    save_freq: int  # checkpoint period of each training run (resume granularity)
+
+
+BUDGETS = {
+    "smoke": Budget(
+        episodes=4,
+        probe_episodes=2,
+        steps=20,
+        stage_split=(0.5, 0.2, 0.3),
+        batch_size=8,
+        sweep_step_deg=90,
+        sweep_episodes=2,
+        save_freq=10,
+    ),
+    "small": Budget(
+        episodes=300,
+        probe_episodes=10,
+        steps=800,
+        stage_split=(0.5, 0.2, 0.3),
+        batch_size=64,
+        sweep_step_deg=30,
+        sweep_episodes=20,
+        save_freq=200,
+    ),
+    "full": Budget(
+        episodes=2000,
+        probe_episodes=20,
+        steps=1200,
+        stage_split=(0.5, 0.2, 0.3),
+        batch_size=64,
+        sweep_step_deg=10,
+        sweep_episodes=50,
+        save_freq=300,
+    ),
+}
+
+
+@dataclass
+class Run:
+    """One ``lerobot-train`` invocation: a stage config, where it starts from, CLI overrides, its steps."""
+
+    name: str
+    stage: str  # stage1_action | stage2_fusion | stage3_joint (a file in configs/<task>/)
+    steps: int
+    init: str | None = None  # name of the run whose checkpoint this one starts from
+    init_step: int | None = None  # that run's checkpoint step (None = its last)
+    overrides: dict[str, str] = field(default_factory=dict)
+
+
+# The paper's ablations of lpaf_mlp, then the same ones of lpaf_warp plus its synthetic turned views (``warp_``).
+ABLATIONS = (
+    "mse",
+    "onepass",
+    "frozen",
+    "nowrist",
+    "s3lr",
+    "warp_mse",
+    "warp_onepass",
+    "warp_frozen",
+    "warp_noaug",
+)
+
+
+def stage_lr(task: str, stage: str) -> float:
+    """``policy.optimizer_lr`` of ``configs/<task>/<stage>.json``."""
+    path = CONFIGS_DIR / task / f"{stage}.json"
+    try:
+        return float(json.loads(path.read_text())["policy"]["optimizer_lr"])
+    except (OSError, KeyError, ValueError) as err:
+        raise ValueError(f"{path}: expected a JSON train config with policy.optimizer_lr ({err})") from err
+
+
+# ----------------------------------------------------------------------------------------------------------
+# The training runs
+# ----------------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class StageSteps:
+    """Gradient steps of stages 1, 2 and 3 of a fusion policy (``s1 + s2 + s3`` = the budget's steps)."""
+
+    s1: int
+    s2: int
+    s3: int
+
+
+def stage_steps(b: Budget) -> StageSteps:
+    """The budget's steps split into the three stages; stage 1 must end at a checkpoint of the reference run.
+
+    Raises:
+        ValueError: stage 1's length is not a multiple of the budget's ``save_freq``.
+    """
+    s1 = max(1, round(b.steps * b.stage_split[0]))
+    s2 = max(1, round(b.steps * b.stage_split[1]))
+    s3 = max(1, b.steps - s1 - s2)
+    if s1 % b.save_freq:
+        raise ValueError(
+            f"stage-1 length {s1} must be a multiple of save_freq {b.save_freq}: the fusion policies "
+            "start from the reference run's checkpoint at that step"
+        )
+    return StageSteps(s1, s2, s3)
+
+
+def chosen_ablations(ablations: bool | set[str] | frozenset[str]) -> set[str]:
+    """The ablations to plan: True for all of ``ABLATIONS``, else the given subset (checked)."""
+    chosen = set(ABLATIONS) if ablations is True else set(ablations or ())
+    unknown = chosen - set(ABLATIONS)
+    if unknown:
+        raise ValueError(f"unknown ablations {sorted(unknown)}, expected a subset of {list(ABLATIONS)}")
+    return chosen
+
+
+@dataclass
+class _Plan:
+    """The runs planned so far, in dependency order, and {policy label: final run name}."""
+
+    budget: Budget
+    steps: StageSteps
+    runs: list[Run] = field(default_factory=list)
+    evaluate: dict[str, str] = field(default_factory=dict)
+
+    def add(self, label: str, *runs: Run) -> None:
+        """Plan ``runs`` (in order); the policy ``label`` is the last of them."""
+        self.runs += runs
+        self.evaluate[label] = runs[-1].name
+
+    def chain(
+        self,
+        label: str,
+        fusion: str,
+        s2_over: dict[str, str] | None = None,
+        s3_over: dict[str, str] | None = None,
+        stage1: str = "reference",
+    ) -> None:
+        """Stages 2 and 3 of a fusion policy on ``stage1``'s checkpoint at the end of stage 1."""
+        s = self.steps
+        # Two curriculum groups (+-45, then +-90): the second joins halfway through stage 2.
+        s2 = Run(
+            f"{label}_s2",
+            "stage2_fusion",
+            s.s2,
+            init=stage1,
+            init_step=s.s1,
+            overrides={
+                "policy.fusion_type": fusion,
+                "policy.curriculum_steps_per_view": str(max(1, s.s2 // 2)),
+                **(s2_over or {}),
+            },
+        )
+        self.add(
+            label, s2, Run(f"{label}_s3", "stage3_joint", s.s3, init=s2.name, overrides=dict(s3_over or {}))
+        )
+
+
+def _stage1_policies(plan: _Plan) -> None:
+    """The policies trained with the stage-1 config for the whole budget."""
+    steps = plan.budget.steps
+    plan.add("reference", Run("reference", "stage1_action", steps))
+    plan.add("mixing", Run("mixing", "stage1_action", steps, overrides={"policy.view_mixing": "true"}))
+    # The wrist camera alone (no global view at all): what the global view adds over it.
+    wrist_only = {
+        "policy.reference_image_key": "observation.images.wrist",
+        "policy.wrist_image_keys": "[]",
+        "policy.auxiliary_image_keys": "[]",
+    }
+    plan.add("wrist_only", Run("wrist_only", "stage1_action", steps, overrides=wrist_only))
+
+
+def _paper_ablations(plan: _Plan, chosen: set[str], prefix: str, base: str, fusion: str) -> None:
+    """The paper's alignment-loss, curriculum and frozen-policy ablations of the ``base`` chain."""
+    if f"{prefix}mse" in chosen:
+        plan.chain(f"{base}_mse", fusion, {"policy.alignment_loss": "mse"}, {"policy.alignment_loss": "mse"})
+    if f"{prefix}onepass" in chosen:
+        one_pass = {"policy.curriculum": "one_pass"}
+        plan.chain(f"{base}_onepass", fusion, one_pass, one_pass)
+    if f"{prefix}frozen" in chosen:
+        frozen = Run(
+            f"{base}_frozen_s3",
+            "stage3_joint",
+            plan.steps.s3,
+            init=f"{base}_s2",
+            overrides={"policy.freeze_policy": "true"},
+        )
+        plan.add(f"{base}_frozen", frozen)
+
+
+def _mlp_only_ablations(plan: _Plan, chosen: set[str], stage1_lr: float) -> None:
+    """``nowrist`` (reference and lpaf_mlp without the wrist camera) and ``s3lr`` (lpaf_mlp's stage 3 at
+    stage 1's learning rate instead of the stage-3 config's, 10x lower)."""
+    if "nowrist" in chosen:
+        nowrist = {"policy.wrist_image_keys": "[]"}
+        plan.add(
+            "reference_nowrist",
+            Run("reference_nowrist", "stage1_action", plan.budget.steps, overrides=nowrist),
+        )
+        plan.chain("lpaf_mlp_nowrist", "mlp", nowrist, nowrist, stage1="reference_nowrist")
+    if "s3lr" in chosen:
+        s3lr = Run(
+            "lpaf_mlp_s3lr_s3",
+            "stage3_joint",
+            plan.steps.s3,
+            init="lpaf_mlp_s2",
+            overrides={"policy.optimizer_lr": f"{stage1_lr:g}"},
+        )
+        plan.add("lpaf_mlp_s3lr", s3lr)
+
+
+def _controls(plan: _Plan) -> None:
+    """Controls of the fusion chains, from the same stage-1 checkpoint and for the same remaining steps:
+    fine-tuning on the auxiliary views without any fusion (stage 3 with fusion none; its stage 2 would train
+    nothing), and multi-view mixing continued from the reference checkpoint."""
+    s = plan.steps
+    plan.add(
+        "none_ft",
+        Run(
+            "none_ft_s3",
+            "stage3_joint",
+            s.s2 + s.s3,
+            init="reference",
+            init_step=s.s1,
+            overrides={"policy.fusion_type": "none"},
+        ),
+    )
+    plan.add(
+        "mixing_cont",
+        Run(
+            "mixing_cont",
+            "stage1_action",
+            s.s2 + s.s3,
+            init="reference",
+            init_step=s.s1,
+            overrides={"policy.view_mixing": "true"},
+        ),
+    )
+
+
+def _warp_policies(plan: _Plan, chosen: set[str]) -> None:
+    """Ours, planned last: attention and warp fusion, warp on the mixing run, and the warp ablations."""
+    # Input-dependent token routing (what a per-token or fixed-mixing map lacks).
+    plan.chain("lpaf_attn", "attention")
+    # An input-dependent resampling of the token grid by the predicted turn of the camera.
+    plan.chain("lpaf_warp", "warp")
+    # Stacked with multi-view data: the warp chain on the mixing run's stage-1 checkpoint.
+    plan.chain("lpaf_warp_mix", "warp", {"policy.view_mixing": "false"}, stage1="mixing")
+    _paper_ablations(plan, chosen, "warp_", "lpaf_warp", "warp")
+    if "warp_noaug" in chosen:  # the turn predictor learns from the recorded streams only
+        noaug = {"policy.fusion_pose_augment_deg": "0"}
+        plan.chain("lpaf_warp_noaug", "warp", noaug, noaug)
+
+
+def plan_runs(
+    b: Budget, ablations: bool | set[str] | frozenset[str], stage1_lr: float = 1e-3
+) -> tuple[list[Run], dict[str, str]]:
+    """The training runs in dependency order, and {policy label: final run name} for evaluation.
+
+    ``ablations``: True for all of ``ABLATIONS``, or the subset to plan. ``stage1_lr``: the task's stage-1
+    learning rate, which the ``s3lr`` ablation uses for stage 3."""
+    chosen = chosen_ablations(ablations)
+    plan = _Plan(b, stage_steps(b))
+    _stage1_policies(plan)
+    plan.chain("affine", "affine")
+    plan.chain("lpaf_mlp", "mlp")
+    plan.chain("lpaf_mixer", "mixer")
+    _paper_ablations(plan, chosen, "", "lpaf_mlp", "mlp")
+    _mlp_only_ablations(plan, chosen, stage1_lr)
+    _controls(plan)
+    _warp_policies(plan, chosen)
+    return plan.runs, plan.evaluate
+
+
+def select_policies(
+    runs: list[Run], evaluate: dict[str, str], policies: set[str] | None
+) -> tuple[list[Run], dict[str, str]]:
+    """Keep only the policies named in ``policies`` (None: all) and the runs they start from."""
+    if policies is None:
+        return runs, evaluate
+    unknown = policies - set(evaluate)
+    if unknown:
+        raise ValueError(f"unknown policies {sorted(unknown)}, expected a subset of {list(evaluate)}")
+    by_name = {r.name: r for r in runs}
+    needed: set[str] = set()
+    for label in policies:
+        name: str | None = evaluate[label]
+        while name is not None and name not in needed:
+            needed.add(name)
+            name = by_name[name].init
+    return [r for r in runs if r.name in needed], {k: v for k, v in evaluate.items() if k in policies}
+
+
+def run_chain(runs: list[Run], name: str | None) -> list[str]:
+    """The names of the runs that ``name`` starts from, first to last, then ``name`` (none for None)."""
+    by_name = {r.name: r for r in runs}
+
+    def chain(name: str | None) -> list[str]:
+        return [] if name is None else [*chain(by_name[name].init), name]
+
+    return chain(name)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# What is evaluated
+# ----------------------------------------------------------------------------------------------------------
+
+
+def sweep_azimuths(b: Budget) -> list[int]:
+    return list(range(-90, 91, b.sweep_step_deg))
+
+
+# Random camera moves, each episode at a pose drawn from these ranges (the same poses for every policy):
+# remounts change several pose parameters at once; small moves are a nudged or drifting reference camera.
+MOVE_SETS = {
+    "remount": {
+        "azimuth": "-90,90",
+        "elevation": "35,75",
+        "distance": "0.8,1.05",
+        "fovy": "35,60",
+        "target_offset": "0.05",
+        "roll": "10",
+    },
+    "small_moves": {"azimuth": "-10,10", "elevation": "50,60", "distance": "0.855,0.945"},
+}
+MOVE_SEED_OFFSET = {"remount": 300_000, "small_moves": 400_000}

@@ -1,0 +1,257 @@
+"""The report of ``lpaf-reproduce``: ``summary.json`` and ``results.md`` from the outputs of the parts that ran.
+
+Tables of success by azimuth group and per azimuth, of the paired-view offline error, of the paper's ablations
+and of the random camera moves, and each finished part's provenance (commit, dirty flag, LeRobot version,
+settings) read from its marker file. No number here is one the parts did not produce.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from dataclasses import asdict
+from pathlib import Path
+
+from lerobot_lpaf.tools import provenance
+from lerobot_lpaf.tools.experiment_parts import DONE
+from lerobot_lpaf.tools.experiment_plan import BUDGETS, CONFIGS_DIR, MOVE_SETS
+from lerobot_lpaf.tools.io import atomic_write_json, atomic_write_text
+from lerobot_lpaf.tools.stats import wilson_interval
+
+TRAINING_AZIMUTHS = (-90, -45, 0, 45, 90)
+
+
+def _rate(entries: list[dict]) -> str:
+    """'61.0% [51.2, 70.0] (61/100)' over a set of sweep entries (pooled episodes)."""
+    k = sum(e["n_success"] for e in entries)
+    n = sum(e["n_episodes"] for e in entries)
+    if n == 0:
+        return "-"
+    lo, hi = wilson_interval(k, n)
+    return f"{100 * k / n:.1f}% [{100 * lo:.1f}, {100 * hi:.1f}] ({k}/{n})"
+
+
+def summary_tables(sweep_res: dict, offline_res: dict | None, labels: list[str]) -> list[str]:
+    """Markdown tables: success by group of azimuths, success per azimuth, offline error per azimuth."""
+    entries = [e for e in sweep_res["entries"] if e["label"] in labels]
+    azimuths = sorted({e["azimuth_deg"] for e in entries})
+    groups = {
+        "reference view (0)": lambda a: a == 0,
+        "mean over all": lambda a: True,
+        "[0,30]": lambda a: abs(a) <= 30,
+        "(30,60]": lambda a: 30 < abs(a) <= 60,
+        "(60,90]": lambda a: 60 < abs(a) <= 90,
+        "between training views": lambda a: a not in TRAINING_AZIMUTHS,
+    }
+    md = [
+        "### Success rate (pooled episodes, 95% Wilson interval)",
+        "",
+        "| policy | " + " | ".join(groups) + " |",
+        "|---" * (len(groups) + 1) + "|",
+    ]
+    for lab in labels:
+        own = [e for e in entries if e["label"] == lab]
+        md.append(
+            f"| {lab} | "
+            + " | ".join(_rate([e for e in own if f(e["azimuth_deg"])]) for f in groups.values())
+            + " |"
+        )
+    md += [
+        "",
+        "### Success rate per azimuth",
+        "",
+        "| policy | " + " | ".join(f"{a:+.0f}" for a in azimuths) + " |",
+        "|---" * (len(azimuths) + 1) + "|",
+    ]
+    for lab in labels:
+        by_az = {e["azimuth_deg"]: e for e in entries if e["label"] == lab}
+        md.append(
+            f"| {lab} | "
+            + " | ".join(f"{100 * by_az[a]['success_rate']:.0f}%" if a in by_az else "-" for a in azimuths)
+            + " |"
+        )
+    if offline_res is None:
+        return md
+    off = offline_res["results"]
+    off_az = sorted({float(a) for lab in labels if lab in off for a in off[lab]})
+    md += [
+        "",
+        f"### Paired-view offline error (mean L2 over a {offline_res['horizon']}-step chunk, action units; "
+        f"{offline_res['frames']} held-out frames)",
+        "",
+        "| policy | " + " | ".join(f"{a:+.0f}" for a in off_az) + " |",
+        "|---" * (len(off_az) + 1) + "|",
+    ]
+    for lab in labels:
+        if lab in off:
+            md.append(f"| {lab} | " + " | ".join(f"{off[lab][f'{a:g}']['mean']:.1f}" for a in off_az) + " |")
+    return md
+
+
+# The paper's ablations (Tables 3-5 and the wrist study): variant name -> policy label, the first row the baseline.
+ABLATION_TABLES = {
+    "alignment loss": {"cos (lpaf_mlp)": "lpaf_mlp", "mse": "lpaf_mlp_mse"},
+    "auxiliary views in stage 2": {"progressive (lpaf_mlp)": "lpaf_mlp", "one pass": "lpaf_mlp_onepass"},
+    "policy in stage 3": {"trainable (lpaf_mlp)": "lpaf_mlp", "frozen": "lpaf_mlp_frozen"},
+    "stage-3 learning rate": {"stage-3 config's (lpaf_mlp)": "lpaf_mlp", "stage 1's": "lpaf_mlp_s3lr"},
+    "wrist camera": {
+        "with (lpaf_mlp)": "lpaf_mlp",
+        "without (lpaf_mlp)": "lpaf_mlp_nowrist",
+        "with (reference)": "reference",
+        "without (reference)": "reference_nowrist",
+    },
+    "alignment loss, warp": {"cos (lpaf_warp)": "lpaf_warp", "mse": "lpaf_warp_mse"},
+    "auxiliary views in stage 2, warp": {
+        "progressive (lpaf_warp)": "lpaf_warp",
+        "one pass": "lpaf_warp_onepass",
+    },
+    "policy in stage 3, warp": {"trainable (lpaf_warp)": "lpaf_warp", "frozen": "lpaf_warp_frozen"},
+    "synthetic turned views, warp": {"with (lpaf_warp)": "lpaf_warp", "without": "lpaf_warp_noaug"},
+}
+
+
+ABLATION_BASELINES = {
+    "reference",
+    "lpaf_mlp",
+    "lpaf_warp",
+}  # the main-comparison policies the ablations are compared with
+
+
+def ablation_tables(sweep_res: dict, labels: list[str]) -> list[str]:
+    """The paper-style ablation table: mean success over all azimuths (and the (60,90] bin) per variant."""
+    rows = []
+    for study, variants in ABLATION_TABLES.items():
+        present = {name: lab for name, lab in variants.items() if lab in labels}
+        if not set(present.values()) - ABLATION_BASELINES:  # none of this study's ablation runs was evaluated
+            continue
+        for name, lab in present.items():
+            own = [e for e in sweep_res["entries"] if e["label"] == lab]
+            far = [e for e in own if abs(e["azimuth_deg"]) > 60]
+            rows.append(f"| {study} | {name} | {_rate(own)} | {_rate(far)} |")
+    if not rows:
+        return []
+    return [
+        "",
+        "### Ablations (mean success over all azimuths, pooled episodes, 95% Wilson interval)",
+        "",
+        "| study | variant | mean over all | (60,90] |",
+        "|---|---|---|---|",
+        *rows,
+    ]
+
+
+def move_results(out: Path, kind: str) -> dict[str, dict] | None:
+    """{policy: success, n, 95% interval} of the ``kind`` moves under ``out``, or None when not evaluated."""
+    from lerobot_lpaf.tools.sweep_report import remount_summary
+    from lerobot_lpaf.tools.sweep_store import REMOUNTS_JSON
+
+    path = out / kind / REMOUNTS_JSON
+    if not path.exists():
+        return None
+    rows = remount_summary(json.loads(path.read_text())["entries"])
+    return {
+        r["label"]: {
+            "success": r["success_rate"],
+            "n": r["n_episodes"],
+            "n_success": r["n_success"],
+            "ci95_low": r["ci95_low"],
+            "ci95_high": r["ci95_high"],
+        }
+        for r in rows
+    }
+
+
+def run_provenance(out: Path) -> dict[str, dict]:
+    """{part: commit, dirty flag, LeRobot version, fingerprint and settings} of every finished part under ``out``
+    (recordings ``data/<name>``, training runs ``train/<name>``, the sweep), read from their marker files."""
+    markers = {f"data/{p.parent.name}": p for p in sorted((out / "data").glob(f"*/{DONE}"))}
+    markers |= {f"train/{p.parent.name}": p for p in sorted((out / "train").glob(f"*/{DONE}"))}
+    if (out / "sweep" / DONE).exists():
+        markers["sweep"] = out / "sweep" / DONE
+    runs = {}
+    for name, marker in markers.items():
+        recorded = json.loads(marker.read_text())
+        code = recorded.get("code") or {"commit": "unrecorded", "dirty": None}
+        runs[name] = {**code, "settings": recorded.get("settings")}
+    return runs
+
+
+def report(
+    task: str,
+    budget: str,
+    out: Path,
+    evaluate: dict[str, str],
+    seed: int,
+    ablations: str = "",
+    landmark: bool = False,
+    policies: str = "",
+) -> Path:
+    """summary.json + results.md from the outputs of the parts that ran (no number that they did not produce);
+    the parts whose outputs are missing are named in both."""
+    sources = {"sweep": out / "sweep" / "results.json", "offline": out / "offline" / "offline_error.json"}
+    missing = [part for part, path in sources.items() if not path.exists()]
+    sweep_res = json.loads(sources["sweep"].read_text()) if "sweep" not in missing else {"entries": []}
+    offline_res = json.loads(sources["offline"].read_text()) if "offline" not in missing else None
+    move_res = {kind: move_results(out, kind) for kind in MOVE_SETS}
+    missing += [kind for kind, res in move_res.items() if res is None]
+    timings = json.loads((out / "timings.json").read_text())
+    commit = (
+        subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=CONFIGS_DIR.parent
+        ).stdout.strip()
+        or "unknown"
+    )
+    b = BUDGETS[budget]
+    summary = {
+        "task": task,
+        "budget": budget,
+        "budget_settings": asdict(b),
+        "seed": seed,
+        "commit": commit,
+        "command": f"lpaf-reproduce --task {task} --budget {budget} --seed {seed}"
+        + (" --landmark" if landmark else "")
+        + (f" --ablations {ablations}" if ablations else "")
+        + (f" --policies {policies}" if policies else ""),
+        "landmark": landmark,
+        "policies": evaluate,
+        "code": provenance.code_state(),
+        "runs": run_provenance(out),
+        "missing_parts": missing,
+        "sweep": sweep_res,
+        "offline": offline_res,
+        **{kind: res for kind, res in move_res.items() if res is not None},
+        "timings_s": timings,
+    }
+    atomic_write_json(out / "summary.json", summary)
+    md = [
+        f"## {task}, budget `{budget}` (seed {seed}, commit {commit})",
+        "",
+        f"Command: `{summary['command']}`. {b.episodes} training episodes, {b.steps} gradient steps of batch "
+        f"{b.batch_size} per policy, {b.sweep_episodes} episodes per viewpoint (seeds {seed + 200_000}+).",
+        "",
+    ]
+    if missing:
+        md += [f"Not in this report (their outputs are missing): {', '.join(missing)}.", ""]
+    if sweep_res["entries"]:
+        md += summary_tables(sweep_res, offline_res, list(evaluate))
+        md += ablation_tables(sweep_res, list(evaluate))
+    for kind, res in move_res.items():
+        if res is None:
+            continue
+        ranges = ", ".join(f"{k} {v}" for k, v in MOVE_SETS[kind].items())
+        md += [
+            "",
+            f"### {kind.replace('_', ' ').capitalize()}: each episode at a random camera pose ({ranges})",
+            "",
+            "| policy | success (95% Wilson interval) |",
+            "|---|---|",
+        ]
+        md += [
+            f"| {lab} | {100 * r['success']:.1f}% [{100 * r['ci95_low']:.1f}, {100 * r['ci95_high']:.1f}] "
+            f"({r['n_success']}/{r['n']}) |"
+            for lab, r in res.items()
+        ]
+    md += ["", "### Wall time (s)", "", "| part | seconds |", "|---|---|"]
+    md += [f"| {k} | {v} |" for k, v in timings.items()]
+    atomic_write_text(out / "results.md", "\n".join(md) + "\n")
+    return out / "results.md"
