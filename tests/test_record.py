@@ -496,11 +496,12 @@ def test_video_storage_matches_images(tmp_path):
 
 
 def test_landmark_option_reaches_the_env():
-    from lerobot_lpaf.tools.record import _settings_from_args, build_parser, env_config_kwargs, make_env
+    from lerobot_lpaf.tools.record_args import build_parser, settings_from_args
+    from lerobot_lpaf.tools.record_settings import env_config_kwargs, make_env
 
     args = ["--task=buttons3d", "--repo-id=local/x"]
-    assert env_config_kwargs(_settings_from_args(build_parser().parse_args(args)))["landmark"] is False
-    settings = _settings_from_args(build_parser().parse_args([*args, "--landmark"]))
+    assert env_config_kwargs(settings_from_args(build_parser().parse_args(args)))["landmark"] is False
+    settings = settings_from_args(build_parser().parse_args([*args, "--landmark"]))
     env, cfg = make_env(settings)
     try:
         assert cfg.landmark is True and env.unwrapped.landmark is True

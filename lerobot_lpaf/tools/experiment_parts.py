@@ -27,7 +27,7 @@ from lerobot_lpaf.tools.experiment_plan import (
     sweep_azimuths,
 )
 from lerobot_lpaf.tools.io import atomic_write_json
-from lerobot_lpaf.tools.record import aux_stream_key
+from lerobot_lpaf.tools.record_settings import aux_stream_key
 
 DONE = "LPAF_DONE.json"
 

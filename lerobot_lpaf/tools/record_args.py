@@ -1,0 +1,207 @@
+"""``lpaf-record``'s command line: the parser, and the recording settings it asks for (checked)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+from lerobot_lpaf.tools.cli import HelpFormatter
+from lerobot_lpaf.tools.record_loop import RecordJob
+from lerobot_lpaf.tools.record_settings import TASKS, RecordSettings, aux_stream_key
+
+
+def parse_azimuths(text: str, option: str = "--aux-azimuths") -> list[float]:
+    """Parse a comma list of azimuths in degrees (empty string: none). Raises ValueError naming the option."""
+    text = text.strip()
+    if not text:
+        return []
+    out: list[float] = []
+    for part in text.split(","):
+        try:
+            value = float(part)
+        except ValueError:
+            raise ValueError(
+                f"{option}: expected a comma list of angles in degrees (e.g. -90,-45,45,90), "
+                f"found {part.strip()!r} in {text!r}"
+            ) from None
+        if not math.isfinite(value):
+            raise ValueError(f"{option}: expected finite angles, found {part.strip()!r}")
+        out.append(value)
+    if len(set(out)) != len(out):
+        raise ValueError(f"{option}: found a repeated angle in {text!r}")
+    return out
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="lpaf-record",
+        description=(
+            "Record scripted-expert episodes of a 3D task into a LeRobotDataset v3 with a reference global "
+            "camera, auxiliary global cameras rendered at the same instant, a wrist camera, state and action. "
+            "Any kill, SIGKILL included, keeps every finished episode; an existing dataset is never overwritten."
+        ),
+        formatter_class=HelpFormatter,
+    )
+    p.add_argument("--task", required=True, help=f"env type to record: one of {', '.join(TASKS)}.")
+    p.add_argument(
+        "--repo-id", required=True, help="dataset repo id stored in the metadata, e.g. local/pusht3d_mv."
+    )
+    p.add_argument(
+        "--root",
+        type=Path,
+        default=None,
+        help="dataset directory (default: $HF_LEROBOT_HOME/<repo-id>). Must be new, empty, or (with --append) "
+        "an existing dataset recorded with the same streams.",
+    )
+    p.add_argument("--num-episodes", type=int, default=50, help="episodes to save in the dataset.")
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help="seed of the first attempted episode; attempt i uses seed+i (default: 0, or with --append the "
+        "seed after the last one used in the dataset).",
+    )
+    p.add_argument("--image-size", type=int, default=96, help="side of every (square) camera image, pixels.")
+    p.add_argument(
+        "--reference-azimuth",
+        type=float,
+        default=0.0,
+        help="azimuth (deg) of the reference global camera, stored as observation.images.global.",
+    )
+    p.add_argument(
+        "--aux-azimuths",
+        default="-90,-45,45,90",
+        help="comma list of azimuths (deg) of the auxiliary global cameras, each stored as "
+        "observation.images.global_{p|m}<|angle|> (empty string: none).",
+    )
+    p.add_argument(
+        "--elevation",
+        type=float,
+        default=None,
+        help="elevation (deg) of every global camera (default: the env's).",
+    )
+    p.add_argument(
+        "--distance",
+        type=float,
+        default=None,
+        help="distance (m) of the global cameras from the table centre (default: the env's).",
+    )
+    p.add_argument(
+        "--fovy",
+        type=float,
+        default=None,
+        help="vertical field of view (deg) of the global cameras (default: the env's).",
+    )
+    p.add_argument(
+        "--wrist-fovy",
+        type=float,
+        default=None,
+        help="field of view (deg) of the wrist camera (default: the env's).",
+    )
+    p.add_argument("--no-wrist", action="store_true", help="record without the wrist camera stream.")
+    p.add_argument(
+        "--landmark",
+        action="store_true",
+        help="add the scene's landmark behind the far wall (--env.landmark=true), which makes the global "
+        "camera's azimuth visible in its image; evaluate with the same --env.landmark.",
+    )
+    storage = p.add_mutually_exclusive_group()
+    storage.add_argument(
+        "--images",
+        dest="video",
+        action="store_false",
+        help="store frames as PNG images (the default: fast to decode on CPU).",
+    )
+    storage.add_argument(
+        "--video",
+        dest="video",
+        action="store_true",
+        help="store frames as MP4 videos (smaller, slower to decode).",
+    )
+    p.set_defaults(video=False)
+    ok = p.add_mutually_exclusive_group()
+    ok.add_argument(
+        "--only-successful",
+        dest="only_successful",
+        action="store_true",
+        help="drop expert episodes that fail (the default) and report how many.",
+    )
+    ok.add_argument(
+        "--keep-failed",
+        dest="only_successful",
+        action="store_false",
+        help="also save episodes where the expert failed.",
+    )
+    p.set_defaults(only_successful=True)
+    p.add_argument(
+        "--max-attempts",
+        type=int,
+        default=None,
+        help="stop after this many expert episodes even if "
+        "fewer than --num-episodes succeeded (default: 2 * num-episodes + 5).",
+    )
+    p.add_argument("--max-steps", type=int, default=None, help="episode step limit (default: the env's).")
+    p.add_argument(
+        "--append",
+        "--resume",
+        dest="append",
+        action="store_true",
+        help="add episodes to the existing dataset at --root, which must have been recorded with the same "
+        "settings (every difference is listed, nothing is written); what a killed recording left is first "
+        "finished or dropped.",
+    )
+    return p
+
+
+def settings_from_args(args: argparse.Namespace) -> RecordSettings:
+    if args.task not in TASKS:
+        raise ValueError(f"--task: expected one of {', '.join(TASKS)}, found {args.task!r}")
+    aux = parse_azimuths(args.aux_azimuths)
+    if args.reference_azimuth in aux:
+        raise ValueError(f"--aux-azimuths: {args.reference_azimuth:g} is the reference azimuth already")
+    keys = [aux_stream_key(a) for a in aux]
+    if len(set(keys)) != len(keys):
+        raise ValueError(f"--aux-azimuths: angles {aux} give the same stream name twice ({keys})")
+    if args.num_episodes < 1:
+        raise ValueError(f"--num-episodes: expected an integer >= 1, found {args.num_episodes}")
+    if args.max_steps is not None and args.max_steps < 1:
+        raise ValueError(f"--max-steps: expected an integer >= 1, found {args.max_steps}")
+    from lerobot.envs.configs import EnvConfig
+
+    import lerobot_lpaf.envs  # noqa: F401  (registers the env configs)
+    from lerobot_lpaf.envs.camera import CameraPose
+
+    defaults = EnvConfig.get_choice_class(args.task)
+    distance = args.distance if args.distance is not None else defaults.camera_distance
+    elevation = args.elevation if args.elevation is not None else defaults.camera_elevation
+    fovy = args.fovy if args.fovy is not None else defaults.camera_fovy
+    for a in [args.reference_azimuth, *aux]:  # validates every pose with the env's own checks
+        CameraPose(a, elevation_deg=elevation, distance_m=distance, fovy_deg=fovy)
+    return RecordSettings(
+        task=args.task,
+        image_size=(args.image_size, args.image_size),
+        reference_azimuth_deg=float(args.reference_azimuth),
+        aux_azimuths_deg=aux,
+        elevation_deg=float(elevation),
+        distance_m=float(distance),
+        fovy_deg=float(fovy),
+        wrist=not args.no_wrist,
+        landmark=args.landmark,
+        wrist_fovy_deg=args.wrist_fovy,
+        max_steps=args.max_steps,
+    )
+
+
+def job_from_args(args: argparse.Namespace, root: Path) -> RecordJob:
+    """What the parsed options ask to record into the dataset at ``root``."""
+    return RecordJob(
+        repo_id=args.repo_id,
+        root=root,
+        num_episodes=args.num_episodes,
+        seed=args.seed,
+        max_attempts=args.max_attempts,
+        use_videos=args.video,
+        only_successful=args.only_successful,
+        append=args.append,
+    )

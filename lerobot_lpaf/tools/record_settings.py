@@ -1,0 +1,105 @@
+"""What shapes the data ``lpaf-record`` records: stream names, the recording settings, the env built from them,
+the LeRobot features and the camera metadata of every stream."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from lerobot_lpaf.multiview.camera_meta import CameraStreamMeta
+
+TASKS = ("pusht3d", "buttons3d")
+FPS = 10
+REFERENCE_KEY = "observation.images.global"
+WRIST_KEY = "observation.images.wrist"
+
+
+def aux_stream_key(azimuth_deg: float) -> str:
+    """Feature key of an auxiliary global camera: ``observation.images.global_{p|m}{abs(angle):g}`` with any
+    ``.`` replaced by ``_`` (45 -> ``global_p45``, -90 -> ``global_m90``, 22.5 -> ``global_p22_5``)."""
+    sign = "m" if azimuth_deg < 0 else "p"
+    return f"{REFERENCE_KEY}_{sign}" + f"{abs(azimuth_deg):g}".replace(".", "_")
+
+
+@dataclass
+class RecordSettings:
+    """Everything that shapes the recorded data (stored in ``meta/lpaf_record.json``)."""
+
+    task: str
+    image_size: tuple[int, int]
+    reference_azimuth_deg: float
+    aux_azimuths_deg: list[float]
+    elevation_deg: float
+    distance_m: float
+    fovy_deg: float
+    wrist: bool
+    wrist_fovy_deg: float | None
+    max_steps: int | None
+    landmark: bool = False
+
+
+def make_env(settings: RecordSettings):
+    """Build the task's gymnasium env through its LeRobot env config (same kwargs as lerobot-eval)."""
+    import gymnasium as gym
+    from lerobot.envs.configs import EnvConfig
+
+    import lerobot_lpaf.envs  # noqa: F401  (registers the env configs and gym ids)
+
+    cls = EnvConfig.get_choice_class(settings.task)
+    cfg = cls(**env_config_kwargs(settings))
+    env = gym.make(cfg.gym_id, disable_env_checker=True, **cfg.gym_kwargs)
+    return env, cfg
+
+
+def env_config_kwargs(settings: RecordSettings) -> dict[str, Any]:
+    """The env config fields (``lerobot_lpaf.envs.configs.TableTopEnvConfig``) the recorder's options set."""
+    kwargs: dict[str, Any] = {
+        "image_size": settings.image_size[0],
+        "camera_azimuth": settings.reference_azimuth_deg,
+        "camera_elevation": settings.elevation_deg,
+        "camera_distance": settings.distance_m,
+        "camera_fovy": settings.fovy_deg,
+        "wrist_enabled": settings.wrist,
+        "landmark": settings.landmark,
+    }
+    if settings.wrist_fovy_deg is not None:
+        kwargs["wrist_fovy"] = settings.wrist_fovy_deg
+    if settings.max_steps is not None:
+        kwargs["episode_length"] = settings.max_steps
+    return kwargs
+
+
+def build_features(
+    settings: RecordSettings, use_videos: bool = False, state_dim: int = 2, action_dim: int = 2
+) -> dict[str, dict]:
+    """LeRobotDataset feature spec: camera streams (H, W, 3) as ``image`` or ``video``, state and action."""
+    h, w = settings.image_size
+    image = {
+        "dtype": "video" if use_videos else "image",
+        "shape": (h, w, 3),
+        "names": ["height", "width", "channels"],
+    }
+    features: dict[str, dict] = {REFERENCE_KEY: dict(image)}
+    for a in settings.aux_azimuths_deg:
+        features[aux_stream_key(a)] = dict(image)
+    if settings.wrist:
+        features[WRIST_KEY] = dict(image)
+    features["observation.state"] = {"dtype": "float32", "shape": (state_dim,), "names": ["x", "y"]}
+    features["action"] = {"dtype": "float32", "shape": (action_dim,), "names": ["x", "y"]}
+    return features
+
+
+def camera_streams(settings: RecordSettings, wrist_fovy: float | None) -> dict[str, CameraStreamMeta]:
+    pose = {
+        "elevation_deg": settings.elevation_deg,
+        "distance_m": settings.distance_m,
+        "fovy_deg": settings.fovy_deg,
+    }
+    out = {
+        REFERENCE_KEY: CameraStreamMeta(role="reference", azimuth_deg=settings.reference_azimuth_deg, **pose)
+    }
+    for a in settings.aux_azimuths_deg:
+        out[aux_stream_key(a)] = CameraStreamMeta(role="auxiliary", azimuth_deg=a, **pose)
+    if settings.wrist:
+        out[WRIST_KEY] = CameraStreamMeta(role="wrist", fovy_deg=wrist_fovy)
+    return out
