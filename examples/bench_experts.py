@@ -9,7 +9,6 @@ prints the success rate with a 95% Wilson interval, mean episode length and wall
 from __future__ import annotations
 
 import argparse
-import math
 import shlex
 import sys
 import time
@@ -20,17 +19,7 @@ from lerobot.envs.factory import make_env_config
 
 import lerobot_lpaf  # noqa: F401  (registers the env types)
 from lerobot_lpaf.envs.experts import make_expert
-
-
-def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
-    """95% Wilson score interval of a binomial proportion."""
-    if n == 0:
-        return (0.0, 1.0)
-    p = successes / n
-    denom = 1 + z**2 / n
-    centre = (p + z**2 / (2 * n)) / denom
-    half = z * math.sqrt(p * (1 - p) / n + z**2 / (4 * n**2)) / denom
-    return (max(0.0, centre - half), min(1.0, centre + half))
+from lerobot_lpaf.tools.stats import wilson_interval
 
 
 def run(env_type: str, episodes: int, seed_start: int) -> dict:

@@ -27,21 +27,23 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_lpaf.multiview.camera_meta import read_camera_meta
 from lerobot_lpaf.policy.fusion import WarpFusion
-from lerobot_lpaf.tools.heatmap import _as_float_image
+from lerobot_lpaf.tools.batches import as_float_image
+from lerobot_lpaf.tools.heatmap import global_tokens
 from lerobot_lpaf.tools.loading import load_policy
 
 
-def global_tokens(policy, pre, items: list[dict], key: str) -> torch.Tensor:
-    """(F, N, D) un-fused tokens of the frames with the stream ``key`` as the global image."""
+def stream_tokens(policy, pre, items: list[dict], key: str) -> torch.Tensor:
+    """(F, Ng, D) un-fused global tokens of the frames with the stream ``key`` as the global image (the first
+    of :func:`lerobot_lpaf.tools.heatmap.global_tokens`; the warp fusion reads only the global tokens)."""
     roles = policy.roles
     batch = {k: torch.stack([it[k] for it in items]) for k in roles.wrist}
     if policy.state_proj is not None:
         batch["observation.state"] = torch.stack([it["observation.state"] for it in items])
-    batch[roles.reference] = torch.stack([_as_float_image(it[key]) for it in items])
+    batch[roles.reference] = torch.stack([as_float_image(it[key]) for it in items])
     batch["task"] = [it["task"] for it in items]
     batch = pre(batch)
     with torch.no_grad():
-        return policy.encode_views(batch[roles.reference], batch)
+        return global_tokens(policy, batch[roles.reference], batch)[0]
 
 
 def frames(dataset: LeRobotDataset, n: int) -> list[dict]:
@@ -55,7 +57,7 @@ def search(policy, pre, dataset: LeRobotDataset, n: int, angles: int) -> None:
     warp = WarpFusion(grid, tokens_n, dim, hidden_dim=8, pose_hidden_dim=8, search_angles=angles).eval()
     items = frames(dataset, n)
     ng = warp.num_global
-    ref = global_tokens(policy, pre, items, policy.roles.reference)[:, :ng]
+    ref = stream_tokens(policy, pre, items, policy.roles.reference)[:, :ng]
     meta = read_camera_meta(dataset.root)
     candidates = warp.candidate_turns()  # (K,)
     print(
@@ -63,7 +65,7 @@ def search(policy, pre, dataset: LeRobotDataset, n: int, angles: int) -> None:
     )
     print(f"{'stream':28s} {'azimuth':>8s} {'cos-raw':>8s} {'mse-centred':>12s}")
     for key in policy.roles.auxiliary:
-        aux = global_tokens(policy, pre, items, key)
+        aux = stream_tokens(policy, pre, items, key)
         scores = {}
         for name, inputs, target, kind in (
             ("cos-raw", aux, ref, "cos"),
@@ -91,7 +93,7 @@ def turns(policy, pre, dataset: LeRobotDataset, n: int) -> None:
     print(f"{'azimuth':>8s} {'predicted turn (deg): mean':>28s} {'std':>6s}")
     for azimuth, key in streams:
         with torch.no_grad():
-            angle = torch.rad2deg(policy.fusion.predict_angle(global_tokens(policy, pre, items, key)))
+            angle = torch.rad2deg(policy.fusion.predict_angle(stream_tokens(policy, pre, items, key)))
         print(f"{azimuth:8.0f} {float(angle.mean()):28.1f} {float(angle.std()):6.1f}")
 
 

@@ -15,6 +15,7 @@ from lerobot.configs import FeatureType, PolicyFeature
 
 from lerobot_lpaf.policy import make_lpaf_pre_post_processors
 from lerobot_lpaf.tools import heatmap
+from lerobot_lpaf.tools.loading import load_policy
 
 REF = "observation.images.global"
 AUX = [f"observation.images.global_{s}" for s in ("p45", "m45", "p90", "m90")]
@@ -134,7 +135,7 @@ def test_maps_match_a_direct_computation(perturbed_ckpt, mv_root, mv_meta):
     """The maps are the cosine similarity of the policy's own global tokens, fused on global + wrist."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    policy, pre = heatmap.load_policy(perturbed_ckpt)
+    policy, pre, _ = load_policy(perturbed_ckpt, required_type="lpaf")
     item = LeRobotDataset(REPO_ID, root=mv_root)[7]
     maps = heatmap.frame_maps(policy, pre, item, [AUX[2]])
     with torch.no_grad():

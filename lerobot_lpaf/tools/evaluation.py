@@ -132,9 +132,12 @@ def load_policy_config(path: str, device: str | None) -> Any:
     return cfg
 
 
-def load_policy(path: str, label: str, cfg: Any, env_cfg: Any, rename_map: dict) -> LoadedPolicy:
-    """Load a policy like lerobot-eval does: ``make_policy`` with the env config, then the saved processors
-    with the device / rename overrides lerobot-eval passes."""
+def load_policy_for_env(path: str, label: str, cfg: Any, env_cfg: Any, rename_map: dict) -> LoadedPolicy:
+    """Load a policy for rollouts in an env like lerobot-eval does: ``make_policy`` with the env config, then
+    the saved processors with the device / rename overrides lerobot-eval passes.
+
+    (For a policy and its processors from a checkpoint alone, without an env, see
+    :func:`lerobot_lpaf.tools.loading.load_policy`.)"""
     from lerobot.policies import make_policy, make_pre_post_processors
 
     policy = make_policy(cfg=cfg, env_cfg=env_cfg, rename_map=rename_map)

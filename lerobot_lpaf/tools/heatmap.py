@@ -46,33 +46,21 @@ from torch import Tensor
 from lerobot_lpaf.multiview.camera_meta import CAMERA_META_FILE, CameraStreamMeta, read_camera_meta
 from lerobot_lpaf.paths import require_dataset_root
 from lerobot_lpaf.policy.fusion import WarpFusion
+from lerobot_lpaf.tools.batches import as_float_image
 from lerobot_lpaf.tools.cli import HelpFormatter
 from lerobot_lpaf.tools.io import atomic_save_figure, atomic_write_json
-from lerobot_lpaf.tools.loading import load_policy as load_saved_policy
+from lerobot_lpaf.tools.loading import load_policy
 
 HEATMAP_JSON = "heatmap.json"
 RESULTS_FORMAT = "lpaf-heatmap/1"
 DEFAULT_NUM_FRAMES = 3
 # Show a progress bar from this many frames on.
 PROGRESS_MIN_FRAMES = 5
-# Keys of a dataset item that are bookkeeping, not model inputs.
-_ITEM_BOOKKEEPING = ("index", "episode_index", "frame_index", "timestamp", "task_index")
 
 
 # ----------------------------------------------------------------------------------------------------------
 # Inputs: policy, dataset streams, frames
 # ----------------------------------------------------------------------------------------------------------
-
-
-def load_policy(path: str, device: str = "cpu") -> tuple[Any, Any]:
-    """(policy in eval mode, saved preprocessor) of an lpaf ``pretrained_model`` directory or Hub id.
-
-    Raises:
-        ValueError: the checkpoint holds a policy of another type than ``lpaf`` (the tool reads the fusion
-            module and the encoder tokens of LPAF).
-    """
-    policy, pre, _ = load_saved_policy(path, device, required_type="lpaf", tool="lpaf-heatmap")
-    return policy, pre
 
 
 def dataset_camera_meta(root: Path) -> dict[str, CameraStreamMeta]:
@@ -201,12 +189,8 @@ class FrameMaps:
     fused_on_reference_grid: bool = False
 
 
-def _as_float_image(img: Tensor) -> Tensor:
-    return img.float() / 255.0 if img.dtype == torch.uint8 else img.float()
-
-
 def _to_hwc(img: Tensor) -> np.ndarray:
-    return _as_float_image(img).permute(1, 2, 0).clamp(0, 1).cpu().numpy()
+    return as_float_image(img).permute(1, 2, 0).clamp(0, 1).cpu().numpy()
 
 
 @torch.no_grad()
@@ -225,7 +209,7 @@ def frame_maps(policy: Any, pre: Any, item: Mapping[str, Any], aux_keys: Sequenc
         for k, v in item.items()
         if isinstance(v, Tensor) and k in policy.config.input_features and k not in global_keys
     }
-    batch[roles.reference] = torch.stack([_as_float_image(item[k]) for k in streams])  # (1+K, 3, H, W)
+    batch[roles.reference] = torch.stack([as_float_image(item[k]) for k in streams])  # (1+K, 3, H, W)
     batch["task"] = [item.get("task", "")] * bsize
     batch = pre(batch)
     unfused, fused = global_tokens(policy, batch[roles.reference], batch)  # (1+K, Ng, Dv) each
@@ -411,7 +395,8 @@ def run(argv: Sequence[str] | None = None) -> HeatmapResult:
     aux_keys = resolve_aux_keys(camera_meta, requested, list(features))
     frames = parse_frames(args.frames, len(dataset))
 
-    policy, pre = load_policy(args.policy_path, args.device)
+    # The tool reads the fusion module and the encoder tokens of LPAF: another policy type is refused.
+    policy, pre, _ = load_policy(args.policy_path, args.device, required_type="lpaf", tool="lpaf-heatmap")
     check_inputs(policy, features, aux_keys)
 
     out_dir: Path = args.output_dir

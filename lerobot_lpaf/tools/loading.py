@@ -15,6 +15,10 @@ def load_policy(
 ) -> tuple[Any, Any, Any]:
     """(policy in eval mode, preprocessor, postprocessor) from a ``pretrained_model`` dir or a Hub id.
 
+    The one loader of a checkpoint for the tools that run a policy on dataset frames (``lpaf-offline-error``,
+    ``lpaf-heatmap``, the shipping regression check, the probes under ``examples/``); the sweep's rollouts
+    build the policy for an env config instead (:func:`lerobot_lpaf.tools.evaluation.load_policy_for_env`).
+
     Raises:
         ValueError: ``required_type`` is given and the checkpoint holds another policy type.
         FileNotFoundError: ``path`` looks like a local directory (not a Hub id) and does not exist.

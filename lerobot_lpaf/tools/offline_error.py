@@ -29,6 +29,7 @@ from tqdm import tqdm
 
 from lerobot_lpaf.multiview.camera_meta import read_camera_meta
 from lerobot_lpaf.paths import require_dataset_root
+from lerobot_lpaf.tools.batches import ITEM_BOOKKEEPING, as_float_image
 from lerobot_lpaf.tools.io import atomic_save_figure, atomic_write_json, policy_label
 from lerobot_lpaf.tools.loading import load_policy
 
@@ -77,10 +78,10 @@ def offline_error(
                 and k not in all_stream_keys
                 and k != ACTION
                 and not k.endswith("_is_pad")
-                and k not in ("index", "episode_index", "frame_index", "timestamp", "task_index")
+                and k not in ITEM_BOOKKEEPING
             }
             img = torch.stack([it[key] for it in items])
-            batch[reference_key] = img.float() / 255.0 if img.dtype == torch.uint8 else img
+            batch[reference_key] = as_float_image(img)
             batch["task"] = [it["task"] for it in items]
             batch = pre(batch)
             chunk = policy.predict_action_chunk(batch)  # (B, chunk, A), normalized

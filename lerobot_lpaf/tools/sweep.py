@@ -56,8 +56,8 @@ from lerobot_lpaf.tools.evaluation import (
     LoadedPolicy,
     derive_label,
     evaluate_cell,
-    load_policy,
     load_policy_config,
+    load_policy_for_env,
     make_base_env_config,
     make_labels,
     policy_identity,
@@ -133,8 +133,8 @@ __all__ = [
     "derive_label",
     "env_settings",
     "evaluate_cell",
-    "load_policy",
     "load_policy_config",
+    "load_policy_for_env",
     "main",
     "make_base_env_config",
     "make_entry",
@@ -455,7 +455,7 @@ def run_sweep(
             continue
         if loaded is None or loaded.path != paths[i]:
             loaded = None  # free the previous policy first
-            loaded = load_policy(paths[i], labels[i], policy_cfgs[i], base_env, rename_map)
+            loaded = load_policy_for_env(paths[i], labels[i], policy_cfgs[i], base_env, rename_map)
         videos_dir = output_dir / "videos" / _slug(labels[i]) / name
         t0 = time.perf_counter()
         info = evaluate_cell(

@@ -118,6 +118,18 @@ def _episode_stats(per_episode: list[dict]) -> dict[str, Any]:
     }
 
 
+def _policy_fields(label: str, policy_id: dict, policy_type: str, env: dict) -> dict:
+    """The fields of a results.json or remounts.json entry that say which policy ran in which env."""
+    return {
+        "label": label,
+        "policy_path": policy_id["path"],
+        "policy_weights_sha256": policy_id["weights_sha256"],
+        "policy_type": policy_type,
+        "env_type": env["type"],
+        "env": env,
+    }
+
+
 def make_entry(
     *,
     key: str,
@@ -140,12 +152,7 @@ def make_entry(
     stats = _episode_stats(per_episode)
     return {
         "key": key,
-        "label": label,
-        "policy_path": policy_id["path"],
-        "policy_weights_sha256": policy_id["weights_sha256"],
-        "policy_type": policy_type,
-        "env_type": env["type"],
-        "env": env,
+        **_policy_fields(label, policy_id, policy_type, env),
         "azimuth_deg": float(vp.azimuth_deg),
         "elevation_deg": float(effective_elevation),
         "distance_m": pose.get("distance_m"),
@@ -197,12 +204,7 @@ def make_remount_entry(
     return {
         "key": key,
         "kind": "remount",
-        "label": label,
-        "policy_path": policy_id["path"],
-        "policy_weights_sha256": policy_id["weights_sha256"],
-        "policy_type": policy_type,
-        "env_type": env["type"],
-        "env": env,
+        **_policy_fields(label, policy_id, policy_type, env),
         "ranges": ranges,
         "start_seed": start_seed,
         **stats,
