@@ -233,6 +233,41 @@ def offline(paths: dict[str, Path], probe: Path, out: Path, timer: Timer) -> Non
     timer("offline", time.perf_counter() - t0)
 
 
+def run_sweep(
+    task: str,
+    name: str,
+    plan: dict,
+    grid_args: list[str],
+    paths: dict[str, Path],
+    out: Path,
+    timer: Timer,
+    landmark: bool = False,
+    stale: str = "refuse",
+) -> None:
+    """One ``lpaf-sweep`` of ``paths`` into ``out / name`` over the cameras of ``grid_args``, skipped when it
+    finished with ``plan`` (its ``seed`` the first episode's); an interrupted one skips the cells it evaluated."""
+    done = out / name / DONE
+    if finished(done, "sweep", plan, stale):
+        return
+    force = done.exists()  # stale: evaluate every cell again
+    t0 = time.perf_counter()
+    cmd = [
+        bin_script("lpaf-sweep"),
+        f"--env.type={task}",
+        f"--output-dir={out / name}",
+        *grid_args,
+        f"--seed={plan['seed']}",
+        f"--labels={','.join(paths)}",
+        f"--eval.batch_size={EVAL_BATCH}",
+        *([f"--env.landmark={str(landmark).lower()}"] if landmark else []),
+        *(["--force"] if force else []),
+    ]
+    cmd += [f"--policy.path={p}" for p in paths.values()]
+    run_cmd(cmd, out / "logs" / f"{name}.log")
+    atomic_write_json(done, provenance.record_for("sweep", plan))
+    timer(name, time.perf_counter() - t0)
+
+
 def sweep(
     task: str,
     b: Budget,
@@ -243,33 +278,18 @@ def sweep(
     landmark: bool = False,
     stale: str = "refuse",
 ) -> None:
-    done = out / "sweep" / DONE
+    """``b.sweep_episodes`` episodes per policy at every azimuth of the budget's sweep."""
     plan = {
         "policies": {k: str(v) for k, v in paths.items()},
         "azimuths": sweep_azimuths(b),
         "episodes": b.sweep_episodes,
         "seed": seed + 200_000,
     }
-    if finished(done, "sweep", plan, stale):
-        return
-    force = done.exists()  # stale: evaluate every cell again
-    t0 = time.perf_counter()
-    cmd = [
-        bin_script("lpaf-sweep"),
-        f"--env.type={task}",
-        f"--output-dir={out / 'sweep'}",
+    grid = [
         f"--azimuths={','.join(str(a) for a in sweep_azimuths(b))}",
         f"--n-episodes={b.sweep_episodes}",
-        f"--seed={seed + 200_000}",
-        f"--labels={','.join(paths)}",
-        f"--eval.batch_size={EVAL_BATCH}",
-        *([f"--env.landmark={str(landmark).lower()}"] if landmark else []),
-        *(["--force"] if force else []),
     ]
-    cmd += [f"--policy.path={p}" for p in paths.values()]
-    run_cmd(cmd, out / "logs" / "sweep.log")  # an interrupted sweep skips the viewpoints it has evaluated
-    atomic_write_json(done, provenance.record_for("sweep", plan))
-    timer("sweep", time.perf_counter() - t0)
+    run_sweep(task, "sweep", plan, grid, paths, out, timer, landmark, stale)
 
 
 def moves(
@@ -284,33 +304,14 @@ def moves(
     stale: str = "refuse",
 ) -> None:
     """``n`` episodes per policy at random camera poses of ``MOVE_SETS[kind]`` (lpaf-sweep --remount.*)."""
-    done = out / kind / DONE
     plan = {
         "policies": {k: str(v) for k, v in paths.items()},
         "ranges": MOVE_SETS[kind],
         "episodes": n,
         "seed": seed + MOVE_SEED_OFFSET[kind],
     }
-    if finished(done, "sweep", plan, stale):
-        return
-    force = done.exists()
-    t0 = time.perf_counter()
-    cmd = [
-        bin_script("lpaf-sweep"),
-        f"--env.type={task}",
-        f"--output-dir={out / kind}",
-        f"--remount.n={n}",
-        *[f"--remount.{k}={v}" for k, v in MOVE_SETS[kind].items()],
-        f"--seed={plan['seed']}",
-        f"--labels={','.join(paths)}",
-        f"--eval.batch_size={EVAL_BATCH}",
-        *([f"--env.landmark={str(landmark).lower()}"] if landmark else []),
-        *(["--force"] if force else []),
-    ]
-    cmd += [f"--policy.path={p}" for p in paths.values()]
-    run_cmd(cmd, out / "logs" / f"{kind}.log")
-    atomic_write_json(done, provenance.record_for("sweep", plan))
-    timer(kind, time.perf_counter() - t0)
+    grid = [f"--remount.n={n}", *[f"--remount.{k}={v}" for k, v in MOVE_SETS[kind].items()]]
+    run_sweep(task, kind, plan, grid, paths, out, timer, landmark, stale)
 
 
 HEATMAP_POLICIES = ("lpaf_mlp", "lpaf_mixer", "lpaf_warp")
