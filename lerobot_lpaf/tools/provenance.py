@@ -22,6 +22,7 @@ PART_SOURCES: dict[str, tuple[str, ...]] = {
     "record": (
         "lerobot_lpaf/envs/*.py",
         "lerobot_lpaf/tools/record*.py",
+        "lerobot_lpaf/tools/dataset_store.py",
         "lerobot_lpaf/multiview/camera_meta.py",
     ),
     "train": ("lerobot_lpaf/policy/*.py", "lerobot_lpaf/multiview/*.py", "configs/*/*.json"),
