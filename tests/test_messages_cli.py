@@ -44,6 +44,15 @@ def test_bad_config_value_is_printed_by_lerobot_train():
         assert "`fusion_type` must be one of ['mlp', 'mixer'" in out, out[-2000:]
 
 
+def test_stage_config_without_policy_path_says_which_flag_to_pass(tmp_path):
+    """The stage-2/3 configs' placeholder path reaches the user through LeRobot's own Hub-id error."""
+    for config, previous in (("stage2_fusion.json", "stage-1"), ("stage3_joint.json", "stage-2")):
+        out = _train(config, tmp_path / "data", tmp_path / config, ok=False)
+        assert f"MISSING: pass --policy.path=<{previous} run>/checkpoints/last/pretrained_model" in out, out[
+            -2000:
+        ]
+
+
 @pytest.mark.slow
 def test_stage2_message_gives_stage1_flags_that_work(tmp_path):
     """Two global cameras, no lpaf_cameras.json: stage 1 warns, stage 2 says which stage-1 flags to pass, and
