@@ -14,7 +14,7 @@ from pathlib import Path
 
 from lerobot_lpaf.tools import provenance
 from lerobot_lpaf.tools.experiment_parts import DONE
-from lerobot_lpaf.tools.experiment_plan import BUDGETS, CONFIGS_DIR, MOVE_SETS
+from lerobot_lpaf.tools.experiment_plan import BUDGETS, CONFIGS_DIR, MOVE_SETS, Budget
 from lerobot_lpaf.tools.io import atomic_write_json, atomic_write_text
 from lerobot_lpaf.tools.stats import wilson_interval
 
@@ -185,6 +185,8 @@ def report(
     ablations: str = "",
     landmark: bool = False,
     policies: str = "",
+    budget_used: Budget | None = None,
+    command_extra: str = "",
 ) -> Path:
     """summary.json + results.md from the outputs of the parts that ran (no number that they did not produce);
     the parts whose outputs are missing are named in both."""
@@ -201,7 +203,7 @@ def report(
         ).stdout.strip()
         or "unknown"
     )
-    b = BUDGETS[budget]
+    b = budget_used or BUDGETS[budget]
     summary = {
         "task": task,
         "budget": budget,
@@ -211,7 +213,8 @@ def report(
         "command": f"lpaf-reproduce --task {task} --budget {budget} --seed {seed}"
         + (" --landmark" if landmark else "")
         + (f" --ablations {ablations}" if ablations else "")
-        + (f" --policies {policies}" if policies else ""),
+        + (f" --policies {policies}" if policies else "")
+        + command_extra,
         "landmark": landmark,
         "policies": evaluate,
         "code": provenance.code_state(),

@@ -295,8 +295,26 @@ def run_parts(
             n = args.move_episodes or 4 * b.sweep_episodes
             moves(args.task, kind, n, paths, out, args.seed, timer, args.landmark, args.stale)
     if "report" in parts:
+        extra = "".join(
+            f" --{flag} {value}"
+            for flag, value in (
+                ("sweep-step", args.sweep_step),
+                ("sweep-episodes", args.sweep_episodes),
+                ("move-episodes", args.move_episodes),
+            )
+            if value
+        )
         md = report(
-            args.task, args.budget, out, evaluate, args.seed, args.ablations, args.landmark, args.policies
+            args.task,
+            args.budget,
+            out,
+            evaluate,
+            args.seed,
+            args.ablations,
+            args.landmark,
+            args.policies,
+            budget_used=b,
+            command_extra=extra,
         )
         print(f"wrote {md}")
 
