@@ -25,8 +25,6 @@ paths=$(printf "$CKPTS/%s," "${labels[@]}")
   --env.type=buttons3d --env.landmark=true --azimuths=-90,-45,0,45,90 --n-episodes=10 --seed=900000 \
   --eval.batch_size=10 --max-videos=1 --policy.device=cpu --output-dir="$OUT/effect"
 echo
-cat "$OUT/effect/table.md"
-echo
 echo "Per azimuth: $OUT/effect/results.csv; plot: $OUT/effect/success_vs_azimuth.png"
 echo "One rollout per policy and camera position: $OUT/effect/videos/<policy>/<view>/*.mp4"
 echo
