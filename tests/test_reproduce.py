@@ -6,6 +6,7 @@ import math
 import os
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -366,3 +367,21 @@ def test_the_cli_module_re_exports_the_experiment_modules():
         home = next((m for m in homes if hasattr(m, name)), reproduce)
         assert getattr(reproduce, name) is getattr(home, name), name
     assert reproduce.plan_runs is experiment_plan.plan_runs and reproduce.run_cmd is experiment_parts.run_cmd
+
+
+def test_a_sweep_with_more_policies_evaluates_only_the_new_cells(tmp_path, monkeypatch):
+    """Adding a policy to a finished sweep runs lpaf-sweep again without --force (its finished cells stay)."""
+    from lerobot_lpaf.tools import experiment_parts
+
+    calls: list[list[str]] = []
+    monkeypatch.setattr(experiment_parts, "run_cmd", lambda cmd, log: calls.append(cmd))
+    b, timer = BUDGETS["smoke"], experiment_parts.Timer(tmp_path / "timings.json")
+    experiment_parts.sweep("buttons3d", b, {"a": tmp_path / "a"}, tmp_path, 0, timer)
+    experiment_parts.sweep("buttons3d", b, {"a": tmp_path / "a"}, tmp_path, 0, timer)
+    assert len(calls) == 1  # finished: nothing to do
+    experiment_parts.sweep("buttons3d", b, {"a": tmp_path / "a", "b": tmp_path / "b"}, tmp_path, 0, timer)
+    assert len(calls) == 2 and "--force" not in calls[-1] and "--labels=a,b" in calls[-1]
+    with pytest.raises(SystemExit, match="setting 'episodes'"):  # any other change is still stale
+        experiment_parts.sweep(
+            "buttons3d", replace(b, sweep_episodes=3), {"a": tmp_path / "a"}, tmp_path, 0, timer
+        )

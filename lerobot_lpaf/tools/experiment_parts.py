@@ -233,6 +233,17 @@ def offline(paths: dict[str, Path], probe: Path, out: Path, timer: Timer) -> Non
     timer("offline", time.perf_counter() - t0)
 
 
+def only_policies_added(old: dict, plan: dict) -> bool:
+    """Whether sweep ``plan`` is the finished ``old`` one with more policies and nothing else changed."""
+    rest = {k: v for k, v in plan.items() if k != "policies"}
+    old_policies = old.get("policies") or {}
+    return (
+        {k: v for k, v in old.items() if k != "policies"} == rest
+        and all(plan["policies"].get(label) == path for label, path in old_policies.items())
+        and set(plan["policies"]) > set(old_policies)
+    )
+
+
 def run_sweep(
     task: str,
     name: str,
@@ -247,9 +258,14 @@ def run_sweep(
     """One ``lpaf-sweep`` of ``paths`` into ``out / name`` over the cameras of ``grid_args``, skipped when it
     finished with ``plan`` (its ``seed`` the first episode's); an interrupted one skips the cells it evaluated."""
     done = out / name / DONE
-    if finished(done, "sweep", plan, stale):
+    old = (json.loads(done.read_text()).get("settings") or {}) if done.exists() else None
+    if old is not None and only_policies_added(old, plan):
+        # New policies only: evaluate their cells; the finished cells stay unless their code is stale.
+        force = not finished(done, "sweep", old, stale)
+    elif finished(done, "sweep", plan, stale):
         return
-    force = done.exists()  # stale: evaluate every cell again
+    else:
+        force = done.exists()  # stale: evaluate every cell again
     t0 = time.perf_counter()
     cmd = [
         bin_script("lpaf-sweep"),
