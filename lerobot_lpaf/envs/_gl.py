@@ -20,9 +20,7 @@ import sys
 
 
 def choose_gl_backend() -> str | None:
-    """The backend MuJoCo will use: the user's ``MUJOCO_GL``, else egl / osmesa by installed libraries."""
-    if "MUJOCO_GL" in os.environ or "mujoco" in sys.modules:
-        return os.environ.get("MUJOCO_GL")
+    """The headless backend the installed libraries allow: egl, else osmesa, else None (MuJoCo's default)."""
     if ctypes.util.find_library("EGL"):
         return "egl"
     if ctypes.util.find_library("OSMesa"):
@@ -31,7 +29,8 @@ def choose_gl_backend() -> str | None:
 
 
 def _set_gl_backend() -> None:
-    """Set ``MUJOCO_GL`` to :func:`choose_gl_backend` unless the user set it or mujoco is imported already."""
+    """Set ``MUJOCO_GL`` to :func:`choose_gl_backend` unless the user set it or mujoco is imported already (its
+    backend is fixed then)."""
     if "mujoco" not in sys.modules and "MUJOCO_GL" not in os.environ:
         backend = choose_gl_backend()
         if backend is not None:

@@ -305,13 +305,7 @@ def select_policies(
     unknown = policies - set(evaluate)
     if unknown:
         raise ValueError(f"unknown policies {sorted(unknown)}, expected a subset of {list(evaluate)}")
-    by_name = {r.name: r for r in runs}
-    needed: set[str] = set()
-    for label in policies:
-        name: str | None = evaluate[label]
-        while name is not None and name not in needed:
-            needed.add(name)
-            name = by_name[name].init
+    needed = {name for label in policies for name in run_chain(runs, evaluate[label])}
     return [r for r in runs if r.name in needed], {k: v for k, v in evaluate.items() if k in policies}
 
 

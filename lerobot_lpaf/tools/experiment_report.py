@@ -8,13 +8,12 @@ settings) read from its marker file. No number here is one the parts did not pro
 from __future__ import annotations
 
 import json
-import subprocess
 from dataclasses import asdict
 from pathlib import Path
 
 from lerobot_lpaf.tools import provenance
 from lerobot_lpaf.tools.experiment_parts import DONE
-from lerobot_lpaf.tools.experiment_plan import BUDGETS, CONFIGS_DIR, MOVE_SETS, Budget
+from lerobot_lpaf.tools.experiment_plan import BUDGETS, MOVE_SETS, Budget
 from lerobot_lpaf.tools.io import atomic_write_json, atomic_write_text
 from lerobot_lpaf.tools.stats import wilson_interval
 
@@ -197,12 +196,8 @@ def report(
     move_res = {kind: move_results(out, kind) for kind in MOVE_SETS}
     missing += [kind for kind, res in move_res.items() if res is None]
     timings = json.loads((out / "timings.json").read_text())
-    commit = (
-        subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=CONFIGS_DIR.parent
-        ).stdout.strip()
-        or "unknown"
-    )
+    code = provenance.code_state()
+    commit = code["commit"][:7]
     b = budget_used or BUDGETS[budget]
     summary = {
         "task": task,
@@ -217,7 +212,7 @@ def report(
         + command_extra,
         "landmark": landmark,
         "policies": evaluate,
-        "code": provenance.code_state(),
+        "code": code,
         "runs": run_provenance(out),
         "missing_parts": missing,
         "sweep": sweep_res,
