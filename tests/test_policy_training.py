@@ -175,3 +175,44 @@ def test_warp_fusion_losses_per_stage_and_save_load(mv_meta, mv_root, tmp_path):
     loss, info = joint.forward(batch)
     expected = info["action_loss"] + info["alignment_loss"] + 0.5 * info["pose_loss"]
     assert loss.item() == pytest.approx(expected, rel=1e-5)
+
+
+def test_rectify_fusion_losses_per_stage_and_save_load(mv_meta, mv_root, tmp_path):
+    """rectify: starts as the identity (same actions as without fusion); stage 2 trains only the fusion with
+    alignment + corner loss; stage 3 adds both to the action loss; a checkpoint reloads with the same
+    regressor and predictions."""
+    from lerobot_lpaf.policy import LpafPolicy
+
+    fusion = make_policy(
+        mv_meta, "fusion", pretrained_path="unused", fusion_type="rectify", reference_pair_prob=0.3
+    )
+    batch = processed_batch(fusion.config, mv_meta, mv_root, batch_size=16)
+    fusion.eval()
+    images = batch[fusion.roles.reference]
+    torch.testing.assert_close(fusion.global_input(images), images, atol=1e-5, rtol=0)  # identity at init
+    fusion.train()
+    loss, info = fusion.forward(batch)
+    assert {"alignment_loss", "pose_loss", "aligned_shift"} <= set(info) and "action_loss" not in info
+    assert loss.item() == pytest.approx(info["alignment_loss"] + info["pose_loss"], rel=1e-5)
+    before = _snapshot(fusion)
+    loss.backward()
+    AdamWConfig(lr=1e-2, weight_decay=0.0).build(fusion.get_optim_params()).step()
+    assert _changed_groups(fusion, before) == {"fusion"}
+    assert any(
+        not torch.equal(p, before[f"fusion.regressor.{n}"])
+        for n, p in fusion.fusion.regressor.named_parameters()
+    )
+
+    fusion.save_pretrained(tmp_path / "s2")
+    loaded = LpafPolicy.from_pretrained(tmp_path / "s2")
+    fusion.eval()
+    loaded.eval()
+    torch.testing.assert_close(loaded.predict_action_chunk(batch), fusion.predict_action_chunk(batch))
+
+    cfg = loaded.config
+    cfg.training_stage, cfg.fusion_pose_weight = "joint", 0.5
+    joint = LpafPolicy.from_pretrained(tmp_path / "s2", config=cfg)
+    joint.train()
+    loss, info = joint.forward(batch)
+    expected = info["action_loss"] + info["alignment_loss"] + 0.5 * info["pose_loss"]
+    assert loss.item() == pytest.approx(expected, rel=1e-5)

@@ -33,6 +33,7 @@ FUSION_TYPES = (
     "none",
     "attention",
     "warp",
+    "rectify",
 )  # append only: the index is saved in checkpoints
 ALIGNMENT_LOSSES = ("cos", "mse")
 TRAINING_STAGES = ("action", "fusion", "joint")
@@ -115,23 +116,38 @@ class LpafConfig(PreTrainedConfig):
     # paper: LLaVA-style per-token 2-layer MLP), mixer (MLP-Mixer block: token- and channel-mixing, can move
     # information between patch positions with one fixed map), attention (ours: input-dependent token routing,
     # queries with a learned per-position offset), warp (ours: predicts the camera's turn and resamples the
-    # global token grid with a learned homography of it, then the per-token MLP), affine (per-channel
-    # scale+shift, FTM baseline), none.
+    # global token grid with a learned homography of it, then the per-token MLP), rectify (ours: predicts the
+    # homography that maps the global image onto the reference view, resamples the image with it before the
+    # encoder, then the per-token MLP), affine (per-channel scale+shift, FTM baseline), none.
     fusion_type: str = "mlp"
     # Hidden size of the mlp fusion (also inside warp), of the mixer's channel-mixing MLP and of the attention
     # fusion's q/k/v.
     fusion_hidden_dim: int = 64
     # Hidden size of the mixer's token-mixing MLP.
     fusion_token_hidden_dim: int = 64
-    # warp fusion: hidden size of the turn predictor (it reads 4 channels of every global token).
+    # warp and rectify fusions: hidden size of the pose predictor's head (warp: the turn predictor, which reads 4
+    # channels of every global token; rectify: the corner regressor).
     fusion_pose_hidden_dim: int = 32
     # warp fusion: candidate turns over the full circle that the training-time search tries (36: every 10 deg).
     fusion_search_angles: int = 36
-    # warp fusion: weight of the turn predictor's loss in stages fusion and joint.
+    # warp and rectify fusions: weight of the pose loss (the turn predictor's, the corner regressor's) in stages
+    # fusion and joint.
     fusion_pose_weight: float = 1.0
     # warp fusion: the turn predictor also learns from synthetic views, the inputs resampled by a random extra
     # turn of up to this many degrees (fills the angles between the training cameras; 0: off).
     fusion_pose_augment_deg: float = 45.0
+    # rectify fusion: side (pixels) of the image its homography regressor reads (the global image is
+    # area-resized to it).
+    fusion_rectify_size: int = 48
+    # rectify fusion: channels of the regressor's convolutions.
+    fusion_rectify_width: int = 32
+    # rectify fusion: starting turns (evenly spaced over the full circle) of the training-time photometric
+    # alignment that finds where each auxiliary camera's view lands in the reference view.
+    fusion_align_starts: int = 8
+    # rectify fusion: the regressor also learns from synthetic views (training inputs warped by a random
+    # homography turned by up to this many degrees, scaled, shifted and skewed; 0: off). 180 covers the full
+    # circle of camera azimuths.
+    fusion_rectify_turn_deg: float = 180.0
     # Alignment loss between reference tokens and fused auxiliary tokens (paper eq. 4): cos (1 - cosine
     # similarity per token, averaged; the paper's best) or mse.
     alignment_loss: str = "cos"
@@ -234,6 +250,18 @@ class LpafConfig(PreTrainedConfig):
                 "fusion_pose_weight >= 0 and fusion_pose_augment_deg in [0, 180], found "
                 f"{self.fusion_search_angles}, {self.fusion_pose_hidden_dim}, {self.fusion_pose_weight} and "
                 f"{self.fusion_pose_augment_deg}."
+            )
+        if (
+            self.fusion_rectify_size < 16
+            or self.fusion_rectify_width < 1
+            or self.fusion_align_starts < 1
+            or not 0 <= self.fusion_rectify_turn_deg <= 180
+        ):
+            raise ValueError(
+                "rectify fusion settings: fusion_rectify_size must be >= 16, fusion_rectify_width >= 1, "
+                "fusion_align_starts >= 1 and fusion_rectify_turn_deg in [0, 180], found "
+                f"{self.fusion_rectify_size}, {self.fusion_rectify_width}, {self.fusion_align_starts} and "
+                f"{self.fusion_rectify_turn_deg}."
             )
         if not 0.0 <= self.reference_pair_prob <= 1.0:
             raise ValueError(f"`reference_pair_prob` must be in [0, 1], found {self.reference_pair_prob}.")

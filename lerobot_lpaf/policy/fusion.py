@@ -13,6 +13,11 @@ stage-1 policy behaves the same with or without it.
   the global token grid with the homography of that turn, then applies the paper's per-token MLP. It moves
   content between patch positions by an amount that depends on the input, with 9 learned numbers for the
   geometry and no camera calibration.
+- ``rectify`` (:class:`RectifyFusion`, ours): predicts the homography that maps the global image onto the
+  reference view and resamples the image with it before the encoder (any azimuth, height, distance, field of
+  view, look-at offset or roll of the camera moves a table's picture by a homography), then the per-token MLP.
+  Its regressor learns from photometric alignment of the reference/auxiliary pairs and from synthetic views;
+  no camera calibration or pose is given.
 - ``affine`` (:class:`AffineFusion`, FTM baseline): per-channel scale and shift, initialised to 1 and 0.
 - ``none`` (:class:`nn.Identity`): no fusion.
 """
@@ -25,6 +30,7 @@ import torch
 import torch.nn.functional as F  # noqa: N812
 from torch import Tensor, nn
 
+from . import homography as hg
 from .configuration_lpaf import FUSION_TYPES, LpafConfig
 
 
@@ -307,6 +313,132 @@ class WarpFusion(nn.Module):
         return (1.0 - (cos * torch.cos(angle) + sin * torch.sin(angle))).mean()
 
 
+class CornerRegressor(nn.Module):
+    """Small CNN: global image -> the corners (:mod:`.homography`) that rectify it onto the reference view.
+
+    (B, 3, H, W) -> area-resized to (size, size) -> four stride-2 convolutions -> MLP -> (B, 4, 2) corners.
+    The last layer starts at zero, so the first prediction is the identity (the canonical points)."""
+
+    def __init__(self, size: int, width: int, hidden_dim: int):
+        super().__init__()
+        self.size = size
+        layers: list[nn.Module] = []
+        in_ch, side = 3, size
+        for i in range(4):
+            out_ch = width // 2 if i == 0 else width
+            layers += [
+                nn.Conv2d(in_ch, out_ch, 5 if i == 0 else 3, stride=2, padding=2 if i == 0 else 1),
+                nn.GELU(),
+            ]
+            in_ch, side = out_ch, (side + 1) // 2
+        self.features = nn.Sequential(*layers, nn.Flatten())
+        self.head = nn.Sequential(
+            nn.Linear(in_ch * side * side, hidden_dim), nn.GELU(), nn.Linear(hidden_dim, 8)
+        )
+        nn.init.zeros_(self.head[2].weight)
+        nn.init.zeros_(self.head[2].bias)
+
+    def forward(self, images: Tensor) -> Tensor:  # (B, 3, H, W) -> (B, 4, 2)
+        small = F.interpolate(images, size=(self.size, self.size), mode="area")
+        offsets = self.head(self.features(small)).view(-1, 4, 2)
+        return hg.canonical(images.device, offsets.dtype) + offsets
+
+
+class RectifyFusion(nn.Module):
+    """Rectification of the global image onto the reference view, then the paper's per-token MLP.
+
+    Geometry: a camera moved anywhere above a planar workspace sees it through a homography of the reference
+    image. :class:`CornerRegressor` predicts that homography from the global image alone (four corners) and
+    :meth:`rectify` resamples the image with it before the vision encoder; the tokens of the rectified image
+    then go through the per-token MLP (:meth:`forward`), which absorbs what a homography cannot (what stands
+    off the plane, what the moved camera does not see). Nothing about the camera is given.
+
+    Training (the policy's ``forward``): :meth:`alignment_targets` finds, for every auxiliary stream, the corners
+    that photometrically align its images with the reference images of the same frames (multi-start
+    alignment, cached per stream and refined at every step); the reference stream's target is the identity.
+    The regressor regresses onto those targets and onto synthetic views (:meth:`pose_loss`). Stage 2 rectifies
+    with the targets (teacher forcing); stage 3 and inference with the prediction. At init the prediction is
+    the identity and the MLP's output layer is zero, so the module is the identity.
+
+    Args:
+        dim: D, the token width.
+        hidden_dim: Hidden size of the per-token MLP.
+        regressor_size: Side of the image the regressor reads.
+        regressor_width: Channels of the regressor.
+        regressor_hidden_dim: Hidden size of the regressor's head.
+        align_starts: Starting turns of the training-time alignment.
+        synthetic_turn: Largest turn (radians) of the synthetic views; 0 turns them off.
+    """
+
+    align_samples = 8  # frames per stream and step the alignment uses (the stream's pose is shared)
+
+    def __init__(
+        self,
+        dim: int,
+        hidden_dim: int,
+        regressor_size: int,
+        regressor_width: int,
+        regressor_hidden_dim: int,
+        align_starts: int,
+        synthetic_turn: float,
+    ):
+        super().__init__()
+        self.regressor = CornerRegressor(regressor_size, regressor_width, regressor_hidden_dim)
+        self.mlp = MLPFusion(dim, hidden_dim)
+        self.align_starts, self.synthetic_turn = align_starts, synthetic_turn
+        self._targets: dict[int, Tensor] = {}  # stream slot -> its aligned corners (4, 2), this process only
+
+    def predict_corners(self, images: Tensor) -> Tensor:  # (B, 3, H, W) -> (B, 4, 2)
+        return self.regressor(images)
+
+    def rectify(self, images: Tensor, corners: Tensor | None = None) -> Tensor:
+        """Images resampled onto the reference view: (B, 3, H, W) -> (B, 3, H, W); ``corners`` (B, 4, 2)
+        override the prediction (teacher forcing)."""
+        if corners is None:
+            corners = self.predict_corners(images)
+        return hg.warp_images(images, corners)
+
+    def forward(self, tokens: Tensor) -> Tensor:  # (B, N, D) -> (B, N, D), tokens of rectified images
+        return self.mlp(tokens)
+
+    @torch.no_grad()
+    def alignment_targets(self, images: Tensor, reference: Tensor, view_index: Tensor) -> Tensor:
+        """The corners that align each sample's image with its reference image: (B, 3, H, W) x 2, (B,) ->
+        (B, 4, 2). Samples of one stream share one camera pose, hence one target: aligned from
+        ``align_starts`` turns the first time the stream is seen, then refined from the cached target."""
+        targets = hg.canonical(images.device).expand(images.shape[0], 4, 2).clone()
+        for view in view_index.unique().tolist():
+            if view == 0:
+                continue  # the reference stream: identity
+            members = (view_index == view).nonzero().flatten()[: self.align_samples]
+            cached = self._targets.get(view)
+            if cached is None:
+                turns = torch.arange(self.align_starts, device=images.device) * (
+                    2 * math.pi / self.align_starts
+                )
+                starts, iters, sizes = hg.turned_canonical(turns), (25, 25), (24, 48)
+            else:
+                starts, iters, sizes = cached[None], (10,), (48,)
+            corners, _ = hg.align_shared(images[members], reference[members], starts, iters, sizes)
+            self._targets[view] = corners
+            targets[view_index == view] = corners
+        return targets
+
+    def pose_loss(self, images: Tensor, targets: Tensor) -> Tensor:
+        """Corner regression loss (smooth L1, normalised image units) on the images and, in training mode
+        with ``synthetic_turn > 0``, on as many synthetic views: each image warped by a random homography,
+        whose target is the image's own target moved by that homography. (B, 3, H, W), (B, 4, 2) -> scalar."""
+        if self.training and self.synthetic_turn > 0:
+            with torch.no_grad():
+                b = images.shape[0]
+                moves = hg.random_corners(b, max_turn_deg=math.degrees(self.synthetic_turn)).to(images.device)
+                synthetic = hg.warp_images(images, hg.invert_corners(moves))
+                move_h = hg.homography_from_points(hg.canonical(images.device).expand(b, 4, 2), moves)
+                images = torch.cat([images, synthetic])
+                targets = torch.cat([targets, hg.apply_homography(move_h, targets)])
+        return F.smooth_l1_loss(self.predict_corners(images), targets, beta=0.05)
+
+
 def wrap_angle(angle: Tensor) -> Tensor:
     """Angles (radians) wrapped into [-pi, pi)."""
     return torch.remainder(angle + math.pi, 2 * math.pi) - math.pi
@@ -346,6 +478,16 @@ def make_fusion(
             config.fusion_pose_hidden_dim,
             config.fusion_search_angles,
             math.radians(config.fusion_pose_augment_deg),
+        )
+    if config.fusion_type == "rectify":
+        return RectifyFusion(
+            dim,
+            config.fusion_hidden_dim,
+            config.fusion_rectify_size,
+            config.fusion_rectify_width,
+            config.fusion_pose_hidden_dim,
+            config.fusion_align_starts,
+            math.radians(config.fusion_rectify_turn_deg),
         )
     if config.fusion_type == "affine":
         return AffineFusion(dim)

@@ -57,8 +57,9 @@ from lerobot_lpaf.paths import require_checkpoint_dir
 
 from .configuration_lpaf import FUSION_TYPES, TRAINING_STAGES, LpafConfig
 from .encoders import LanguageEncoder, TimmEncoder, ViTEncoder
-from .fusion import WarpFusion, make_fusion, per_sample_alignment
+from .fusion import RectifyFusion, WarpFusion, make_fusion, per_sample_alignment
 from .head import ActionChunkHead, l1_chunk_loss
+from .homography import canonical
 from .processor_lpaf import task_words
 
 STAGE_CHECKPOINT_HINT = {
@@ -301,6 +302,14 @@ class LpafPolicy(PreTrainedPolicy):
                 tokens = [self.vision(img) for img in images]
         return torch.cat([t + self.camera_embed[i] for i, t in enumerate(tokens)], dim=1)
 
+    def global_input(self, images: Tensor, corners: Tensor | None = None) -> Tensor:
+        """The global image the encoder reads: rectified onto the reference view by the ``rectify`` fusion
+        (at ``corners`` (B, 4, 2) when given, else at its prediction), as it is for every other fusion:
+        (B, 3, H, W) -> (B, 3, H, W)."""
+        if isinstance(self.fusion, RectifyFusion):
+            return self.fusion.rectify(images, corners)
+        return images
+
     def decode_actions(self, fused: Tensor, batch: dict[str, Tensor]) -> Tensor:
         """Fused tokens (B, N, Dv) + language/state of the batch -> normalised action chunk (B, T, A).
 
@@ -394,7 +403,7 @@ class LpafPolicy(PreTrainedPolicy):
         """Normalised action chunk (B, chunk_size, A) for an observation batch. The global image under the
         reference key may come from any viewpoint: it goes through the fusion like every global image."""
         self._check_inference_batch(batch)
-        tokens = self.encode_views(batch[self.roles.reference], batch)
+        tokens = self.encode_views(self.global_input(batch[self.roles.reference]), batch)
         return self.decode_actions(self.fusion(tokens), batch)
 
     @torch.no_grad()
@@ -439,10 +448,18 @@ class LpafPolicy(PreTrainedPolicy):
             "active_views": float(len(sel.keys)),
             "reference_share": float((sel.view_index == 0).float().mean()),
         }
+        rectify = isinstance(self.fusion, RectifyFusion) and cfg.training_stage != "action"
+        if rectify:  # where each stream's view lands in the reference view (the regressor's targets)
+            corners = self.fusion.alignment_targets(sel.inputs, sel.reference, sel.view_index)
         if cfg.training_stage == "fusion":
             with torch.no_grad():
                 target = self.encode_views(sel.reference, batch)
-                inputs = target if bool((sel.view_index == 0).all()) else self.encode_views(sel.inputs, batch)
+                if rectify:  # teacher forcing: rectify at the aligned corners
+                    inputs = self.encode_views(self.global_input(sel.inputs, corners), batch)
+                elif bool((sel.view_index == 0).all()):
+                    inputs = target
+                else:
+                    inputs = self.encode_views(sel.inputs, batch)
             warp = isinstance(self.fusion, WarpFusion)  # resample at the searched turn, learn to predict it
             angle = self.fusion.search_angle(inputs, target, sel.view_index) if warp else None
             fused = self.fusion(inputs, angle) if warp else self.fusion(inputs)
@@ -450,9 +467,16 @@ class LpafPolicy(PreTrainedPolicy):
             info["alignment_loss"] = loss.item()
             if warp:
                 loss = loss + self._pose_loss(inputs, angle, info)
+            if rectify:
+                loss = loss + self._corner_loss(sel.inputs, corners, info)
             return loss, info
 
-        inputs = self.encode_views(sel.inputs, batch)
+        if rectify:  # the predicted rectification, as at inference (the regressor learns from its own loss)
+            with torch.no_grad():
+                predicted = self.fusion.predict_corners(sel.inputs)
+            inputs = self.encode_views(self.global_input(sel.inputs, predicted), batch)
+        else:
+            inputs = self.encode_views(sel.inputs, batch)
         fused = self.fusion(inputs)
         pred = self.decode_actions(fused, batch)
         action_loss = l1_chunk_loss(pred, batch[ACTION], batch.get("action_is_pad"))
@@ -467,7 +491,17 @@ class LpafPolicy(PreTrainedPolicy):
             if isinstance(self.fusion, WarpFusion):
                 angle = self.fusion.search_angle(inputs, target, sel.view_index)
                 loss = loss + self._pose_loss(inputs, angle, info)
+            if rectify:
+                loss = loss + self._corner_loss(sel.inputs, corners, info)
         return loss, info
+
+    def _corner_loss(self, images: Tensor, corners: Tensor, info: dict[str, float]) -> Tensor:
+        """Weighted corner-regressor loss of the rectify fusion towards the aligned ``corners`` (B, 4, 2); logs
+        it and the mean distance of the aligned corners from the identity (normalised image units)."""
+        pose = self.fusion.pose_loss(images, corners)
+        info["pose_loss"] = pose.item()
+        info["aligned_shift"] = float((corners - canonical(corners.device)).norm(dim=-1).mean())
+        return self.config.fusion_pose_weight * pose
 
     def _pose_loss(self, inputs: Tensor, angle: Tensor, info: dict[str, float]) -> Tensor:
         """Weighted turn-predictor loss of the warp fusion towards the searched ``angle`` (B,); logs it and the

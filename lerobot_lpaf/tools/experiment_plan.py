@@ -263,13 +263,17 @@ def _controls(plan: _Plan) -> None:
 
 
 def _warp_policies(plan: _Plan, chosen: set[str]) -> None:
-    """Ours, planned last: attention and warp fusion, warp on the mixing run, and the warp ablations."""
+    """Ours, planned last: attention, warp and rectify fusion, each of the last two also on the mixing run, and
+    the warp ablations."""
     # Input-dependent token routing (what a per-token or fixed-mixing map lacks).
     plan.chain("lpaf_attn", "attention")
     # An input-dependent resampling of the token grid by the predicted turn of the camera.
     plan.chain("lpaf_warp", "warp")
     # Stacked with multi-view data: the warp chain on the mixing run's stage-1 checkpoint.
     plan.chain("lpaf_warp_mix", "warp", {"policy.view_mixing": "false"}, stage1="mixing")
+    # The global image rectified onto the reference view by a predicted homography (any camera move).
+    plan.chain("lpaf_rect", "rectify")
+    plan.chain("lpaf_rect_mix", "rectify", {"policy.view_mixing": "false"}, stage1="mixing")
     _paper_ablations(plan, chosen, "warp_", "lpaf_warp", "warp")
     if "warp_noaug" in chosen:  # the turn predictor learns from the recorded streams only
         noaug = {"policy.fusion_pose_augment_deg": "0"}
