@@ -12,8 +12,11 @@
 - ``lpaf-reproduce`` (:mod:`.reproduce`, the CLI): the experiment's plan (:mod:`.experiment_plan`), the parts
   that carry it out through the other tools (:mod:`.experiment_parts`), the report (:mod:`.experiment_report`),
   ``--publish`` (:mod:`.experiment_publish`) and ``--ship`` (:mod:`.ship`).
+- ``lpaf-combine`` (:mod:`.combine`, the CLI): several training seeds of one lpaf-reproduce experiment read,
+  checked and combined with layout-bootstrap intervals (:mod:`.multiseed`), their tables and plot
+  (:mod:`.multiseed_report`), published with lpaf-reproduce's ``--publish`` helpers.
 
-Shared helpers: :mod:`.stats` (Wilson score interval), :mod:`.io` (atomic writes), :mod:`.dataset_store`
+Shared helpers: :mod:`.stats` (Wilson score interval, bootstrap over layouts), :mod:`.io` (atomic writes), :mod:`.dataset_store`
 (crash-safe episode commits into a LeRobotDataset, repair and append checks, used by lpaf-record),
 :mod:`.loading` (a policy and its processors from a checkpoint), :mod:`.batches` (dataset items as model inputs).
 Nothing is imported here, so ``import lerobot_lpaf.tools.<tool>`` stays light.

@@ -1,7 +1,8 @@
 """Plots of ``lpaf-sweep`` (matplotlib, Agg backend, written atomically).
 
 - ``success_vs_azimuth.png``: success rate vs azimuth, one curve per policy (colour) and other pose settings
-  (line style), shaded 95% Wilson intervals; the full circle [-180, 180] when the azimuths go past +-90.
+  (line style), shaded between each entry's ``ci95_low`` and ``ci95_high`` (lpaf-sweep's 95% Wilson intervals;
+  lpaf-combine's layout-bootstrap intervals); the full circle [-180, 180] when the azimuths go past +-90.
 - ``success_vs_<dimension>.png``: the same against each other pose dimension the grid sweeps.
 - ``heatmap_azimuth_elevation.png``: one panel per policy, success per (azimuth, elevation) cell in five
   distinct colours (20% steps), value written in each cell.
@@ -114,7 +115,8 @@ def _plot_curves(entries: Sequence[dict], x_dim: str, path: Path, title: str, xl
 
 
 def plot_success(entries: Sequence[dict], path: Path, title: str) -> None:
-    """Success rate vs azimuth, one curve per (policy, other pose settings), shaded 95% Wilson intervals."""
+    """Success rate vs azimuth, one curve per (policy, other pose settings), shaded between the entries'
+    ``ci95_low`` and ``ci95_high`` (Wilson intervals of lpaf-sweep's entries, bootstrap ones of lpaf-combine's)."""
     _plot_curves(entries, "azimuth_deg", path, title, "global camera azimuth (deg)")
 
 

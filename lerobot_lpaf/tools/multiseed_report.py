@@ -1,0 +1,220 @@
+"""The outputs of ``lpaf-combine``: ``summary.json``, ``results.md`` and ``success_vs_azimuth.png`` of a combined
+summary (:func:`.multiseed.combine`).
+
+results.md: per metric (mean over all azimuths, the [0,30] and (60,90] |azimuth| bands, remounts, small moves)
+a table of each policy's per-seed mean [interval], across-seed mean [interval] and min-max spread; the paired
+differences against the baselines; the success per azimuth averaged over the seeds. The plot is lpaf-sweep's
+(:func:`.sweep_plots.plot_success`) fed the per-azimuth means and their layout-bootstrap bands.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from lerobot_lpaf.tools.io import atomic_write_json, atomic_write_text
+from lerobot_lpaf.tools.multiseed import BANDS, SUMMARY_JSON
+from lerobot_lpaf.tools.sweep_plots import PLOT_PNG, plot_success
+
+RESULTS_MD = "results.md"
+# Metric -> what its table's title says it is.
+METRIC_TITLES = {
+    "sweep": "mean over all azimuths",
+    "[0,30]": "|azimuth| in [0,30]",
+    "(60,90]": "|azimuth| in (60,90]",
+    "remount": "random remounts (each episode at a random camera pose)",
+    "small_moves": "small moves (each episode at a slightly moved reference camera)",
+}
+
+
+def _block(entry: dict[str, Any] | None, metric: str) -> dict[str, Any] | None:
+    """The block of ``metric`` in a per-seed, across-seed or difference entry (the sweep's is the entry)."""
+    if entry is None:
+        return None
+    if metric == "sweep":
+        return entry if "ci95" in entry else None
+    if metric in BANDS:
+        return entry["bands"][metric]
+    return entry[metric]
+
+
+def _pct(block: dict[str, Any] | None, key: str = "mean_success", signed: bool = False) -> str:
+    """'61.0% [51.2, 70.0]' (or '+5.2 [-1.0, 11.3]' for a difference in points), '-' when missing."""
+    if block is None:
+        return "-"
+    lo, hi = block["ci95"]
+    if signed:
+        return f"{100 * block[key]:+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}]"
+    return f"{100 * block[key]:.1f}% [{100 * lo:.1f}, {100 * hi:.1f}]"
+
+
+def _metric_table(combined: dict[str, Any], metric: str) -> list[str]:
+    seeds = [str(s) for s in combined["seeds"]]
+    rows = []
+    for policy, entry in combined["across_seeds"].items():
+        across = _block(entry, metric)
+        if across is None:
+            continue
+        per = [_pct(_block(combined["per_seed"][s].get(policy), metric)) for s in seeds]
+        lo, hi = across["spread"]
+        flag = (
+            ""
+            if len(across["seeds"]) == len(seeds)
+            else " (seeds " + ", ".join(map(str, across["seeds"])) + ")"
+        )
+        rows.append(
+            f"| {policy}{flag} | " + " | ".join(per) + f" | {_pct(across)} | {100 * lo:.1f}-{100 * hi:.1f} |"
+        )
+    if not rows:
+        return []
+    return [
+        "",
+        f"### Success, {METRIC_TITLES[metric]}",
+        "",
+        "| policy | "
+        + " | ".join(f"seed {s}" for s in seeds)
+        + " | across seeds [95% CI] | spread (min-max) |",
+        "|---" * (len(seeds) + 3) + "|",
+        *rows,
+    ]
+
+
+def _difference_table(combined: dict[str, Any]) -> list[str]:
+    rows = []
+    for baseline, others in combined["differences"].items():
+        for policy, entry in others.items():
+            cells = [_pct(_block(entry, m), "mean_difference", signed=True) for m in METRIC_TITLES]
+            if all(c == "-" for c in cells):
+                continue
+            seeds = entry.get("seeds") or []
+            rows.append(
+                f"| {policy} - {baseline} | " + " | ".join(cells) + f" | {', '.join(map(str, seeds))} |"
+            )
+    if not rows:
+        return []
+    return [
+        "",
+        "### Paired differences (percentage points, policy minus baseline, across-seed mean [95% CI])",
+        "",
+        "| policy - baseline | all azimuths | [0,30] | (60,90] | remount | small moves | seeds (all azimuths) |",
+        "|---|---|---|---|---|---|---|",
+        *rows,
+    ]
+
+
+def _azimuth_table(combined: dict[str, Any]) -> list[str]:
+    rows_of = combined["per_azimuth"]
+    azimuths = list(dict.fromkeys(r["azimuth_deg"] for rows in rows_of.values() for r in rows))
+    if len(azimuths) < sum(len(rows) for rows in rows_of.values()) / max(len(rows_of), 1):
+        return []  # the grid varies more than the azimuth: the JSON and the plot have the cells
+    md = [
+        "",
+        "### Success per azimuth, mean over the seeds",
+        "",
+        "| policy | " + " | ".join(f"{a:+.0f}" for a in azimuths) + " |",
+        "|---" * (len(azimuths) + 1) + "|",
+    ]
+    for policy, rows in rows_of.items():
+        by_az = {r["azimuth_deg"]: r for r in rows}
+        md.append(
+            f"| {policy} | "
+            + " | ".join(f"{100 * by_az[a]['mean_success']:.0f}%" if a in by_az else "-" for a in azimuths)
+            + " |"
+        )
+    return md
+
+
+def _provenance(combined: dict[str, Any]) -> list[str]:
+    md = [
+        "",
+        "### Seeds",
+        "",
+        "| seed | folder | command | commit | dirty | missing parts |",
+        "|---|---|---|---|---|---|",
+    ]
+    for s in map(str, combined["seeds"]):
+        code = combined["code"].get(s) or {}
+        md.append(
+            f"| {s} | `{combined['sources'][s]}` | `{combined['commands'][s]}` | {str(code.get('commit'))[:7]} | "
+            f"{code.get('dirty')} | {', '.join(combined['missing_parts'][s]) or '-'} |"
+        )
+    return md
+
+
+def results_markdown(combined: dict[str, Any]) -> str:
+    """The combined results as markdown (a ``##`` title, then ``###`` sections)."""
+    seeds = combined["seeds"]
+    b = combined["budget_settings"] or {}
+    boot = combined["bootstrap"]
+    md = [
+        f"## {combined['task']}, budget `{combined['budget']}`, {len(seeds)} training seeds "
+        f"({', '.join(map(str, seeds))}), combined",
+        "",
+        f"{b.get('steps')} gradient steps per policy, {b.get('sweep_episodes')} episodes per viewpoint and seed. "
+        "Each seed's number is the mean success over the sweep's azimuths (or a band of them, or the "
+        "camera-move episodes) and its layouts (episode seeds, the same at every azimuth and for every policy); "
+        "the across-seed number is the mean of the seeds' numbers. Intervals: 95% "
+        f"{boot['scheme']} ({boot['n_resamples']} resamples, rng seed {boot['rng_seed']}).",
+    ]
+    commits = {str((c or {}).get("commit"))[:7] for c in combined["code"].values()}
+    dirty = [s for s, c in combined["code"].items() if (c or {}).get("dirty")]
+    if len(commits) > 1:
+        md += ["", f"The seeds ran at different commits ({', '.join(sorted(commits))}): see the Seeds table."]
+    if dirty:
+        md += ["", f"Seeds {', '.join(dirty)} ran from a dirty working tree."]
+    if combined["incomplete"]:
+        md += [
+            "",
+            "Not in every seed (their across-seed numbers are over the seeds listed): "
+            + "; ".join(
+                f"{p} (seeds {', '.join(map(str, v['seeds']))})" for p, v in combined["incomplete"].items()
+            )
+            + ".",
+        ]
+    shared = combined.get("layouts", {}).get("sweep", {}).get("shared_by_all_seeds", 0)
+    if len(seeds) > 1 and shared:
+        md += [
+            "",
+            f"{shared} of the sweep's layouts are shared by every seed (its episode seeds start at the training "
+            "seed + 200000); each seed's layouts are resampled on their own, so the intervals leave out that the "
+            "seeds' layout luck is shared.",
+        ]
+    for metric in METRIC_TITLES:
+        md += _metric_table(combined, metric)
+    md += _difference_table(combined)
+    md += _azimuth_table(combined)
+    md += _provenance(combined)
+    return "\n".join(md) + "\n"
+
+
+def plot_entries(combined: dict[str, Any]) -> list[dict[str, Any]]:
+    """The per-azimuth means shaped like lpaf-sweep entries (``success_rate``, ``ci95_low`` / ``ci95_high`` the
+    layout-bootstrap interval) for :func:`.sweep_plots.plot_success`."""
+    return [
+        {
+            **{k: v for k, v in r.items() if k not in ("mean_success", "ci95", "per_seed", "seeds")},
+            "label": policy,
+            "success_rate": r["mean_success"],
+            "ci95_low": r["ci95"][0],
+            "ci95_high": r["ci95"][1],
+        }
+        for policy, rows in combined["per_azimuth"].items()
+        for r in rows
+    ]
+
+
+def write_outputs(combined: dict[str, Any], out: Path) -> list[Path]:
+    """summary.json, results.md and success_vs_azimuth.png of ``combined`` under ``out``; returns their paths."""
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [
+        atomic_write_json(out / SUMMARY_JSON, combined),
+        atomic_write_text(out / RESULTS_MD, results_markdown(combined)),
+    ]
+    seeds = ", ".join(map(str, combined["seeds"]))
+    title = (
+        f"{combined['task']}, budget {combined['budget']}: success vs azimuth, mean over training seeds {seeds} "
+        "(shaded: 95% layout bootstrap)"
+    )
+    plot_success(plot_entries(combined), out / PLOT_PNG, title)
+    paths.append(out / PLOT_PNG)
+    return paths

@@ -1,0 +1,303 @@
+"""lpaf-combine: the layout bootstrap (stats), the combined summary of synthetic per-seed lpaf-reproduce folders
+checked against hand-computed numbers, the settings check, and the CLI's outputs and README block."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lerobot_lpaf.tools import combine as combine_cli
+from lerobot_lpaf.tools.multiseed import SeedMismatchError, combine, read_seed
+from lerobot_lpaf.tools.stats import layout_bootstrap, paired_layout_bootstrap, seeds_layout_bootstrap
+
+AZIMUTHS = (-90.0, 0.0, 45.0, 90.0)
+BUDGET = {"episodes": 4, "steps": 20, "batch_size": 8, "sweep_step_deg": 45, "sweep_episodes": 4}
+RUN_OF = {"reference": "reference", "mixing": "mixing", "lpaf_warp": "lpaf_warp_s3"}
+
+
+# ----------------------------------------------------------------------------------------------------------
+# The bootstrap
+# ----------------------------------------------------------------------------------------------------------
+
+
+def test_layout_bootstrap_resamples_whole_layouts_and_widens_when_they_disagree():
+    # Every layout succeeds at exactly one of the two cells: the mean over cells is 0.5 whatever layouts
+    # are drawn, so an interval that keeps each drawn layout in every cell has no width.
+    agree = np.array([[1, 0, 1, 0, 1, 0], [0, 1, 0, 1, 0, 1]], dtype=bool)
+    # Same mean, but three layouts succeed everywhere and three fail everywhere.
+    disagree = np.array([[1, 1, 1, 0, 0, 0], [1, 1, 1, 0, 0, 0]], dtype=bool)
+    a, d = layout_bootstrap(agree), layout_bootstrap(disagree)
+    assert a.mean == d.mean == 0.5
+    assert a.high - a.low == pytest.approx(0.0, abs=1e-12)
+    assert d.low < 0.5 < d.high and d.high - d.low > 0.4
+    assert layout_bootstrap(disagree, rng_seed=3) == layout_bootstrap(disagree, rng_seed=3)  # deterministic
+
+
+def test_layout_bootstrap_equals_resampling_the_columns_of_every_cell():
+    """The definition, written out: each replicate draws the seeds' layout columns (one generator, seed after
+    seed), keeps them in every cell, and averages the seeds' means."""
+    rng = np.random.default_rng(11)
+    per_seed = [rng.random((3, 5)) < 0.5, rng.random((3, 7)) < 0.3]
+    got = seeds_layout_bootstrap(per_seed, n_resamples=500, rng_seed=5)
+    draws = np.random.default_rng(5)
+    idx = [draws.integers(0, s.shape[1], size=(500, s.shape[1])) for s in per_seed]
+    reps = [np.mean([s[:, i[r]].mean() for s, i in zip(per_seed, idx, strict=True)]) for r in range(500)]
+    assert (got.low, got.high) == pytest.approx(tuple(np.quantile(reps, [0.025, 0.975])))
+    # The statistic weighs every seed the same (not the pooled episodes).
+    assert got.mean == pytest.approx((per_seed[0].mean() + per_seed[1].mean()) / 2)
+
+
+def test_training_seeds_are_averaged_not_resampled():
+    """Seed 0 succeeds on every layout, seed 1 on none: no layout noise, so the interval of the across-seed
+    mean is the point 0.5 (resampling the seeds would give [0, 1])."""
+    got = seeds_layout_bootstrap([np.ones((2, 4), bool), np.zeros((2, 6), bool)])
+    assert (got.mean, got.low, got.high) == pytest.approx((0.5, 0.5, 0.5))
+
+
+def test_paired_difference_uses_the_same_layouts_for_both_policies():
+    """b is a with one episode flipped: the paired difference is known to within that episode, far tighter
+    than either policy's own interval (an unpaired bootstrap would be about sqrt(2) times as wide as a's)."""
+    rng = np.random.default_rng(0)
+    a = rng.random((4, 40)) < 0.5
+    b = a.copy()
+    b[0, 0] = not b[0, 0]
+    own, diff = layout_bootstrap(a), paired_layout_bootstrap(a, b)
+    assert diff.mean == pytest.approx(a.mean() - b.mean())
+    assert diff.low <= diff.mean <= diff.high
+    assert diff.high - diff.low < 0.25 * (own.high - own.low)
+    with pytest.raises(ValueError, match="shapes"):
+        paired_layout_bootstrap(a, b[:, :-1])
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Synthetic per-seed folders
+# ----------------------------------------------------------------------------------------------------------
+
+
+def _layouts(seed: int) -> list[int]:
+    return [200_000 + seed + i for i in range(4)]
+
+
+def write_seed(
+    root: Path,
+    seed: int,
+    sweep: dict[str, dict[float, list[int]]],
+    moves: dict[str, dict[str, list[int]]],
+    budget: dict | None = None,
+    reversed_cells: tuple[float, ...] = (),
+) -> Path:
+    """An lpaf-reproduce output folder of training seed ``seed``: summary.json with one sweep entry per
+    (policy, azimuth) holding the per-layout outcomes ``sweep[policy][azimuth]`` (episode seeds
+    200000 + seed + i; written in reverse order at ``reversed_cells``), and ``<kind>/remount_episodes.csv``."""
+    out = root / f"seed{seed}"
+    entries = []
+    for label, cells in sweep.items():
+        for az, ok in cells.items():
+            seeds, succ = _layouts(seed), [bool(x) for x in ok]
+            if az in reversed_cells:
+                seeds, succ = seeds[::-1], succ[::-1]
+            entries.append(
+                {
+                    "label": label,
+                    "azimuth_deg": az,
+                    "elevation_deg": 55.0,
+                    "distance_m": 0.9,
+                    "fovy_deg": 45.0,
+                    "target_offset_m": [0.0, 0.0],
+                    "roll_deg": 0.0,
+                    "n_episodes": len(ok),
+                    "n_success": sum(ok),
+                    "success_rate": sum(ok) / len(ok),
+                    "seeds": seeds,
+                    "successes": succ,
+                }
+            )
+    for kind, by_policy in moves.items():
+        (out / kind).mkdir(parents=True)
+        with open(out / kind / "remount_episodes.csv", "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["label", "seed", "success", "max_reward"])
+            for label, ok in by_policy.items():
+                w.writerows([label, 300_000 + seed + i, int(x), float(x)] for i, x in enumerate(ok))
+    summary = {
+        "task": "buttons3d",
+        "budget": "smoke",
+        "budget_settings": {**BUDGET, **(budget or {})},
+        "seed": seed,
+        "commit": f"abc{seed}",
+        "command": f"lpaf-reproduce --task buttons3d --budget smoke --seed {seed}",
+        "landmark": True,
+        "policies": {label: RUN_OF[label] for label in sweep},
+        "code": {"commit": f"abc{seed}def", "dirty": seed == 1, "lerobot": "0.7.1"},
+        "runs": {
+            f"train/{RUN_OF[label]}": {"commit": f"abc{seed}def", "dirty": False, "settings": {}}
+            for label in sweep
+        },
+        "missing_parts": ["offline"],
+        "sweep": {"format": "lpaf-sweep/1", "entries": entries},
+        "timings_s": {},
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "summary.json").write_text(json.dumps(summary))
+    return out
+
+
+def two_seeds(tmp_path: Path) -> list[Path]:
+    """Seed 0: reference, mixing, lpaf_warp, remount and small moves; seed 1: reference and mixing, remount only.
+    Seed 1's mixing succeeds at exactly half the cells on every layout (its 0-degree cell written in reverse
+    episode order), so its per-seed interval has no width when layouts are matched by episode seed."""
+    s0 = {
+        "reference": {-90.0: [0, 0, 0, 0], 0.0: [1, 1, 1, 0], 45.0: [0, 1, 0, 0], 90.0: [0, 0, 1, 0]},
+        "mixing": {-90.0: [1, 0, 1, 0], 0.0: [1, 1, 0, 1], 45.0: [1, 0, 0, 1], 90.0: [0, 1, 1, 0]},
+        "lpaf_warp": {-90.0: [1, 1, 1, 1], 0.0: [1, 1, 1, 1], 45.0: [1, 1, 1, 0], 90.0: [1, 1, 0, 1]},
+    }
+    s1 = {
+        "reference": dict.fromkeys(AZIMUTHS, [1, 0, 0, 0]),
+        "mixing": {-90.0: [1, 1, 0, 0], 0.0: [0, 0, 1, 1], 45.0: [1, 1, 0, 0], 90.0: [0, 0, 1, 1]},
+    }
+    m0 = {
+        "remount": {"reference": [1, 0, 1, 1], "mixing": [0, 0, 1, 1], "lpaf_warp": [1, 1, 1, 1]},
+        "small_moves": {"reference": [1, 1, 1, 1], "mixing": [1, 0, 1, 0], "lpaf_warp": [1, 1, 0, 1]},
+    }
+    m1 = {"remount": {"reference": [1, 1, 0, 0], "mixing": [1, 0, 0, 0]}}
+    return [write_seed(tmp_path, 0, s0, m0), write_seed(tmp_path, 1, s1, m1, reversed_cells=(0.0,))]
+
+
+def _contains(block: dict, key: str = "mean_success") -> bool:
+    lo, hi = block["ci95"]
+    return lo - 1e-12 <= block[key] <= hi + 1e-12
+
+
+def test_combined_numbers_match_the_hand_computed_ones(tmp_path):
+    c = combine([read_seed(p) for p in reversed(two_seeds(tmp_path))], n_resamples=300)
+    assert c["seeds"] == [0, 1]  # sorted, whatever the order given
+    ref0, ref1 = c["per_seed"]["0"]["reference"], c["per_seed"]["1"]["reference"]
+    assert ref0["mean_success"] == 5 / 16 and ref0["n_episodes"] == 16 and ref0["n_layouts"] == 4
+    assert ref1["mean_success"] == 4 / 16
+    assert (
+        ref0["bands"]["[0,30]"]["mean_success"] == 3 / 4 and ref1["bands"]["[0,30]"]["mean_success"] == 1 / 4
+    )
+    assert ref0["bands"]["(60,90]"]["mean_success"] == 1 / 8 and ref0["bands"]["(60,90]"]["n_episodes"] == 8
+    assert ref0["remount"]["mean_success"] == 3 / 4 and ref1["remount"]["mean_success"] == 1 / 2
+    assert ref1["small_moves"] is None  # seed 1 has no small moves
+
+    ref = c["across_seeds"]["reference"]
+    assert ref["mean_success"] == pytest.approx(9 / 32) and ref["spread"] == [1 / 4, 5 / 16]
+    assert ref["std"] == pytest.approx(np.std([5 / 16, 4 / 16], ddof=1))
+    assert ref["bands"]["[0,30]"]["mean_success"] == pytest.approx(1 / 2)
+    assert ref["bands"]["(60,90]"]["mean_success"] == pytest.approx((1 / 8 + 2 / 8) / 2)
+    assert ref["remount"]["mean_success"] == pytest.approx(5 / 8) and ref["remount"]["seeds"] == [0, 1]
+    assert ref["small_moves"]["mean_success"] == 1.0 and ref["small_moves"]["seeds"] == [0]
+    assert c["across_seeds"]["mixing"]["mean_success"] == pytest.approx((9 / 16 + 8 / 16) / 2)
+
+    # Layouts matched by episode seed, not by position: seed 1's mixing is 0.5 on every layout.
+    assert c["per_seed"]["1"]["mixing"]["ci95"] == pytest.approx([0.5, 0.5])
+    # Every interval holds its point estimate; seed 0's reference varies over layouts, so it has width.
+    for block in (ref0, ref1, ref, ref["bands"]["[0,30]"], ref["remount"], c["across_seeds"]["mixing"]):
+        assert _contains(block)
+    assert ref0["ci95"][1] - ref0["ci95"][0] > 0.05
+
+    # Paired differences: reference - mixing is -1/4 in both seeds.
+    d = c["differences"]["mixing"]["reference"]
+    assert d["mean_difference"] == pytest.approx(-1 / 4) and d["spread"] == pytest.approx([-1 / 4, -1 / 4])
+    assert d["per_seed"]["0"]["mean_difference"] == pytest.approx(-1 / 4) and _contains(d, "mean_difference")
+    assert d["remount"]["mean_difference"] == pytest.approx(((3 - 2) / 4 + (2 - 1) / 4) / 2)
+    assert c["baselines"] == ["mixing", "reference"]
+    assert set(c["differences"]["reference"]) == {"lpaf_warp"}  # reference - mixing is not listed twice
+    assert c["differences"]["reference"]["lpaf_warp"]["seeds"] == [0]
+
+    # A policy absent from a seed: reported for the seeds it has, flagged.
+    warp = c["across_seeds"]["lpaf_warp"]
+    assert warp["complete"] is False and warp["seeds"] == [0] and warp["mean_success"] == 14 / 16
+    assert c["incomplete"] == {"lpaf_warp": {"seeds": [0], "missing_seeds": [1]}}
+    assert c["across_seeds"]["reference"]["complete"] is True and "lpaf_warp" not in c["per_seed"]["1"]
+
+    rows = {r["azimuth_deg"]: r for r in c["per_azimuth"]["reference"]}
+    assert list(rows) == list(AZIMUTHS)
+    assert rows[0.0]["mean_success"] == pytest.approx((3 / 4 + 1 / 4) / 2)
+    assert rows[0.0]["per_seed"] == {"0": 0.75, "1": 0.25}
+    assert c["missing_parts"] == {"0": ["offline"], "1": ["offline", "small_moves"]}
+    assert c["runs"]["seed1/train/mixing"] == {"commit": "abc1def", "dirty": False}
+    assert (
+        c["runs"]["seed0/train/lpaf_warp_s3"]["commit"] == "abc0def"
+        and "seed1/train/lpaf_warp_s3" not in c["runs"]
+    )
+    assert c["layouts"]["sweep"] == {"per_seed": {"0": 4, "1": 4}, "shared_by_all_seeds": 3}
+
+
+def test_folders_that_differ_in_more_than_the_seed_are_refused(tmp_path):
+    s0, _ = two_seeds(tmp_path)
+    odd = write_seed(
+        tmp_path / "odd", 1, {"reference": dict.fromkeys(AZIMUTHS, [1, 0, 0, 0])}, {}, {"steps": 40}
+    )
+    with pytest.raises(SeedMismatchError, match=r"budget_settings\.steps: 20 \(seed 0.*40 \(seed 1") as err:
+        combine([read_seed(s0), read_seed(odd)])
+    assert "rerun the odd folder" in str(err.value) and "budget_settings.episodes" not in str(err.value)
+    fewer = write_seed(tmp_path / "fewer", 2, {"reference": {0.0: [1, 0, 0, 0], 90.0: [1, 0, 0, 0]}}, {})
+    with pytest.raises(SeedMismatchError, match="sweep azimuths"):
+        combine([read_seed(s0), read_seed(fewer)])
+    with pytest.raises(SeedMismatchError, match="same training seed"):
+        combine([read_seed(s0), read_seed(s0)])
+    with pytest.raises(SystemExit, match=r"(?s)lpaf-combine: .*budget_settings\.steps"):
+        combine_cli.main([str(s0), str(odd), "--out", str(tmp_path / "c")])
+    assert not (tmp_path / "c").exists()
+
+
+def test_cli_writes_the_outputs_and_publishes_a_readme_block(tmp_path, capsys):
+    s0, s1 = two_seeds(tmp_path)
+    readme = tmp_path / "README.md"
+    other = "<!-- RESULTS:other:START -->\nkept\n<!-- RESULTS:other:END -->\n"
+    readme.write_text(
+        f"# title\n<!-- RESULTS:seeds:START -->\nold\n<!-- RESULTS:seeds:END -->\n{other}tail\n"
+    )
+    dest, out = tmp_path / "examples" / "results" / "seeds", tmp_path / "combined"
+    argv = [
+        str(s0),
+        str(s1),
+        "--out",
+        str(out),
+        "--resamples",
+        "200",
+        "--publish",
+        str(dest),
+        "--readme",
+        str(readme),
+    ]
+    combine_cli.main(argv)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["seeds"] == [0, 1] and summary["bootstrap"]["n_resamples"] == 200
+    md = (out / "results.md").read_text()
+    assert md.startswith("## buttons3d, budget `smoke`, 2 training seeds (0, 1), combined")
+    ref = summary["across_seeds"]["reference"]
+    assert f"| reference | 31.2% [{100 * summary['per_seed']['0']['reference']['ci95'][0]:.1f}" in md
+    assert f"| 28.1% [{100 * ref['ci95'][0]:.1f}, {100 * ref['ci95'][1]:.1f}] | 25.0-31.2 |" in md
+    assert "| lpaf_warp (seeds 0) | 87.5% [" in md and "| reference - mixing | -25.0 [" in md
+    assert "| reference | 12% | 50% | 25% | 25% |" in md  # per azimuth, mean over the seeds
+    assert (out / "success_vs_azimuth.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert {p.name for p in dest.iterdir()} == {"summary.json", "results.md", "success_vs_azimuth.png"}
+    text = readme.read_text()
+    block = text[text.index("<!-- RESULTS:seeds:START -->") : text.index("<!-- RESULTS:seeds:END -->")]
+    assert "\nold\n" not in block and block.count("### buttons3d, budget `smoke`") == 1
+    assert md.replace("## ", "### ", 1) in block
+    assert (
+        "![success vs azimuth, mean over the training seeds](examples/results/seeds/success_vs_azimuth.png)"
+        in block
+    )
+    assert text.startswith("# title\n") and text.endswith(f"{other}tail\n")
+    with pytest.raises(SystemExit, match="--readme needs --publish"):
+        combine_cli.main([str(s0), str(s1), "--out", str(out), "--readme", str(readme)])
+
+
+def test_cli_help_documents_every_option(capsys):
+    with pytest.raises(SystemExit) as done:
+        combine_cli.parse_args(["--help"])
+    assert done.value.code == 0
+    text = capsys.readouterr().out
+    actions = [a for a in combine_cli.build_parser()._actions if a.dest != "help"]
+    assert {a.dest for a in actions} == {"folders", "out", "resamples", "rng_seed", "publish", "readme"}
+    for a in actions:
+        assert a.help and (a.option_strings[0] if a.option_strings else a.metavar) in text, a.dest
