@@ -386,7 +386,7 @@ class RectifyFusion(nn.Module):
         self.regressor = CornerRegressor(regressor_size, regressor_width, regressor_hidden_dim)
         self.mlp = MLPFusion(dim, hidden_dim)
         self.align_starts, self.synthetic_turn = align_starts, synthetic_turn
-        self._targets: dict[int, Tensor] = {}  # stream slot -> its aligned corners (4, 2), this process only
+        self._targets: dict[str, Tensor] = {}  # stream key -> its aligned corners (4, 2), this process only
 
     def predict_corners(self, images: Tensor) -> Tensor:  # (B, 3, H, W) -> (B, 4, 2)
         return self.regressor(images)
@@ -402,16 +402,19 @@ class RectifyFusion(nn.Module):
         return self.mlp(tokens)
 
     @torch.no_grad()
-    def alignment_targets(self, images: Tensor, reference: Tensor, view_index: Tensor) -> Tensor:
+    def alignment_targets(
+        self, images: Tensor, reference: Tensor, view_index: Tensor, keys: tuple[str, ...]
+    ) -> Tensor:
         """The corners that align each sample's image with its reference image: (B, 3, H, W) x 2, (B,) ->
-        (B, 4, 2). Samples of one stream share one camera pose, hence one target: aligned from
-        ``align_starts`` turns the first time the stream is seen, then refined from the cached target."""
+        (B, 4, 2); ``view_index`` indexes ``keys``, the streams' names (0: the reference stream). Samples of
+        one stream share one camera pose, hence one target: aligned from ``align_starts`` turns the first time
+        the stream is seen, then refined from the cached target."""
         targets = hg.canonical(images.device).expand(images.shape[0], 4, 2).clone()
         for view in view_index.unique().tolist():
             if view == 0:
                 continue  # the reference stream: identity
             members = (view_index == view).nonzero().flatten()[: self.align_samples]
-            cached = self._targets.get(view)
+            cached = self._targets.get(keys[view])
             if cached is None:
                 turns = torch.arange(self.align_starts, device=images.device) * (
                     2 * math.pi / self.align_starts
@@ -420,7 +423,7 @@ class RectifyFusion(nn.Module):
             else:
                 starts, iters, sizes = cached[None], (10,), (48,)
             corners, _ = hg.align_shared(images[members], reference[members], starts, iters, sizes)
-            self._targets[view] = corners
+            self._targets[keys[view]] = corners
             targets[view_index == view] = corners
         return targets
 

@@ -450,7 +450,7 @@ class LpafPolicy(PreTrainedPolicy):
         }
         rectify = isinstance(self.fusion, RectifyFusion) and cfg.training_stage != "action"
         if rectify:  # where each stream's view lands in the reference view (the regressor's targets)
-            corners = self.fusion.alignment_targets(sel.inputs, sel.reference, sel.view_index)
+            corners = self.fusion.alignment_targets(sel.inputs, sel.reference, sel.view_index, sel.keys)
         if cfg.training_stage == "fusion":
             with torch.no_grad():
                 target = self.encode_views(sel.reference, batch)
