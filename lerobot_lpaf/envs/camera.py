@@ -444,3 +444,25 @@ def project_points(
         u = width / 2 + focal * local[:, 0] / depth
         v = height / 2 - focal * local[:, 1] / depth
     return np.stack([u, v], axis=1), depth
+
+
+def table_plane_corners(reference: CameraPose, pose: CameraPose, image_size: int) -> np.ndarray:
+    """Where the table-plane points seen at the canonical points of the reference image appear in the image of
+    ``pose``: the corners (normalised image coordinates, see ``lerobot_lpaf.policy.homography``) of the exact
+    homography that rectifies the table plane of ``pose``'s picture onto the reference picture, (4, 2).
+
+    This uses both cameras' calibration: it is the ground truth the rectify fusion estimates without it (for
+    tests and the oracle)."""
+    from lerobot_lpaf.policy.homography import CANONICAL
+
+    rot, pos = reference.rotation_matrix(), reference.position()
+    focal = 0.5 * image_size / math.tan(math.radians(reference.fovy_deg) / 2)
+    points = []
+    for x, y in CANONICAL:  # the ray through each canonical point, to the table plane z = TABLE_CENTRE[2]
+        u, v = (x + 1) / 2 * image_size, (y + 1) / 2 * image_size
+        ray = rot @ np.array([(u - image_size / 2) / focal, -(v - image_size / 2) / focal, -1.0])
+        points.append(pos + (TABLE_CENTRE[2] - pos[2]) / ray[2] * ray)
+    uv, _ = project_points(
+        pose.position(), pose.rotation_matrix(), pose.fovy_deg, image_size, image_size, np.array(points)
+    )
+    return uv / image_size * 2 - 1

@@ -1,0 +1,69 @@
+"""The rectify fusion's geometry: four-point homographies, warping, inversion, and the photometric alignment
+that gives its regressor its targets, checked against the exact table-plane homography of rendered views."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from lerobot_lpaf.policy import homography as hg
+
+
+def test_identity_corners_reproduce_the_image_and_inverse_corners_undo_a_warp():
+    images = torch.rand(3, 3, 24, 24)
+    ident = hg.canonical().expand(3, 4, 2)
+    torch.testing.assert_close(hg.warp_images(images, ident), images, atol=1e-5, rtol=0)
+    moves = hg.random_corners(3, torch.Generator().manual_seed(0), max_turn_deg=30, jitter=0.05)
+    back = hg.invert_corners(hg.invert_corners(moves))
+    torch.testing.assert_close(back, moves, atol=1e-4, rtol=0)
+    h = hg.homography_from_points(hg.canonical().expand(3, 4, 2), moves)
+    torch.testing.assert_close(hg.apply_homography(h, hg.canonical().expand(3, 4, 2)), moves, atol=1e-5, rtol=0)
+
+
+def test_quarter_turn_corners_rotate_the_picture():
+    image = torch.zeros(1, 1, 8, 8)
+    image[0, 0, 0, 7] = 1.0  # top-right pixel
+    quarter = hg.turned_canonical(torch.tensor([math.pi / 2]))  # reads the input turned by +90 deg
+    out = hg.warp_images(image, quarter, padding="zeros")
+    # output pixel u reads the input at R(90) u: the top-right input pixel lands at the top-left
+    assert out[0, 0].argmax().item() == 0
+
+
+@pytest.fixture(scope="module")
+def rendered_pairs():
+    import gymnasium as gym
+
+    import lerobot_lpaf.envs  # noqa: F401
+    from lerobot_lpaf.envs.camera import CameraPose, table_plane_corners
+
+    env = gym.make("lerobot_lpaf/Buttons3D-v0", disable_env_checker=True, landmark=True, image_size=96)
+    reference = CameraPose(0.0)
+    pose = CameraPose(60.0, 65.0, 1.0, 40.0, (0.03, -0.02), 5.0)  # a remount: every pose parameter changed
+    refs, auxs = [], []
+    for seed in range(4):
+        env.reset(seed=seed)
+        views = env.unwrapped.render_global_views({"r": reference, "a": pose})
+        refs.append(views["r"])
+        auxs.append(views["a"])
+    env.close()
+
+    def tensor(images):
+        return torch.tensor(np.stack(images)).permute(0, 3, 1, 2).float() / 255
+
+    truth = torch.tensor(table_plane_corners(reference, pose, 96), dtype=torch.float32)
+    return tensor(auxs), tensor(refs), truth
+
+
+def test_alignment_recovers_the_table_plane_homography_of_a_remount(rendered_pairs):
+    """Multi-start photometric alignment of four frames of a remounted camera finds the exact table-plane
+    homography (computed from both cameras' calibration, which the alignment never sees) within 2 pixels."""
+    aux, ref, truth = rendered_pairs
+    starts = hg.turned_canonical(torch.arange(8) * (2 * math.pi / 8))
+    found, err = hg.align_shared(aux, ref, starts)
+    pixels = (found - truth).norm(dim=-1).mean().item() * 48  # normalised units -> pixels at 96 px
+    assert pixels < 2.0, (found, truth)
+    identity_err = hg.photometric_error(aux, ref, hg.canonical().expand(4, 4, 2)).mean()
+    assert err < 0.5 * identity_err
