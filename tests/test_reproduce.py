@@ -385,3 +385,152 @@ def test_a_sweep_with_more_policies_evaluates_only_the_new_cells(tmp_path, monke
         experiment_parts.sweep(
             "buttons3d", replace(b, sweep_episodes=3), {"a": tmp_path / "a"}, tmp_path, 0, timer
         )
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Several training seeds: --data-from (shared recorded data) and --eval-seed (shared evaluation layouts)
+# ----------------------------------------------------------------------------------------------------------
+
+
+def _fake_tools(monkeypatch) -> list[list[str]]:
+    """Every console tool the parts would run is recorded, not run (the parts still write their markers)."""
+    from lerobot_lpaf.tools import experiment_parts as parts
+
+    calls: list[list[str]] = []
+    monkeypatch.setattr(parts, "run_cmd", lambda cmd, log: calls.append(cmd))
+    return calls
+
+
+def test_data_from_trains_on_another_folders_data_without_recording(tmp_path, monkeypatch):
+    from lerobot_lpaf.tools import experiment_parts as parts
+    from lerobot_lpaf.tools import reproduce
+
+    calls = _fake_tools(monkeypatch)
+    seed0 = tmp_path / "seed0"
+    parts.record("buttons3d", BUDGETS["smoke"], seed0, 0, parts.Timer(tmp_path / "t.json"))
+    calls.clear()
+    seed1 = tmp_path / "seed1"
+    argv = ["--budget=smoke", "--seed=1", f"--output-dir={seed1}", "--policies=reference"]
+    reproduce.main([*argv, f"--data-from={seed0}", "--parts=record,train,report"])
+
+    assert not any("lpaf-record" in c[0] for c in calls)  # nothing recorded
+    (train_cmd,) = calls
+    assert f"--dataset.root={seed0 / 'data' / 'train'}" in train_cmd and "--seed=1" in train_cmd
+    assert not (seed1 / "data" / "train").exists()
+    # The training run's recorded dataset settings are the shared recording's (seed 0).
+    shared = json.loads((seed0 / "data" / "train" / "LPAF_DONE.json").read_text())
+    marker = json.loads((seed1 / "train" / "reference" / "LPAF_DONE.json").read_text())
+    assert marker["settings"]["dataset"] == shared["settings"] and shared["settings"]["seed"] == 0
+    summary = json.loads((seed1 / "summary.json").read_text())
+    runs = summary["runs"]
+    assert runs["data/train"]["from"] == str(seed0) and runs["data/train"]["settings"]["seed"] == 0
+    assert runs["data/probe"]["settings"]["seed"] == 100_000
+    assert runs["data/train"]["commit"] == shared["code"]["commit"]
+    assert summary["data_from"] == str(seed0) and f"--data-from {seed0}" in summary["command"]
+    md = (seed1 / "results.md").read_text()
+    assert f"Data shared from `{seed0}` (`--data-from`): recorded there with seed 0 (probe seed 100000" in md
+
+    # Again: nothing to do. Without --data-from, a part that reads the data refuses (it would train elsewhere).
+    reproduce.main([*argv, f"--data-from={seed0}", "--parts=record,train"])
+    assert len(calls) == 1
+    with pytest.raises(SystemExit, match="trains on the data of .*seed0.*pass --data-from again"):
+        reproduce.main([*argv, "--parts=train"])
+    reproduce.main([*argv, "--parts=report"])  # the report still names the shared data
+    assert json.loads((seed1 / "summary.json").read_text())["runs"]["data/train"]["from"] == str(seed0)
+
+
+def test_data_from_refuses_unfinished_or_differently_recorded_data(tmp_path, monkeypatch):
+    from lerobot_lpaf.tools import experiment_parts as parts
+    from lerobot_lpaf.tools import provenance
+
+    _fake_tools(monkeypatch)
+    b, timer = BUDGETS["smoke"], parts.Timer(tmp_path / "t.json")
+    with pytest.raises(SystemExit, match=r"data/train is not a finished recording \(no LPAF_DONE.json\)"):
+        parts.shared_data(tmp_path / "empty", "buttons3d", b, tmp_path / "out", False)
+    landmark = tmp_path / "landmark"
+    parts.record("buttons3d", b, landmark, 0, timer, landmark=True)
+    with pytest.raises(SystemExit) as err:
+        parts.shared_data(landmark, "buttons3d", replace(b, episodes=6), tmp_path / "out", False)
+    text = str(err.value)
+    assert "its recorded data is not what this run would record" in text
+    assert (
+        "data/train episodes: 4 there, 6 here" in text
+        and "data/train landmark: True there, False here" in text
+    )
+    assert "data/probe landmark: True there, False here" in text and "seed" not in text.split("differ)")[1]
+    assert "drop --data-from to record this run's own data" in text
+    assert not (tmp_path / "out" / "data" / parts.SHARED_DATA).exists()
+    # Another sweep step: the probe's azimuths differ.
+    with pytest.raises(SystemExit, match=r"data/probe aux_azimuths: '-90,90' there, '-90,-45,45,90' here"):
+        parts.shared_data(landmark, "buttons3d", replace(b, sweep_step_deg=45), tmp_path / "out", True)
+    with pytest.raises(SystemExit, match="this run's own output folder"):
+        parts.shared_data(landmark, "buttons3d", b, landmark, True)
+    # The recording code changed since: refused unless --stale=reuse (it is read-only from here).
+    monkeypatch.setattr(provenance, "fingerprint", lambda part: "0" * 16)
+    with pytest.raises(SystemExit, match="stale: the code it depends on changed.*read-only from here"):
+        parts.shared_data(landmark, "buttons3d", b, tmp_path / "out", True)
+    data, probe = parts.shared_data(landmark, "buttons3d", b, tmp_path / "out", True, stale="reuse")
+    assert (data, probe) == (landmark / "data" / "train", landmark / "data" / "probe")
+
+
+def test_eval_seed_sets_the_evaluation_episodes_and_makes_a_finished_sweep_stale(tmp_path, monkeypatch):
+    from lerobot_lpaf.tools import experiment_parts as parts
+
+    calls = _fake_tools(monkeypatch)
+    b, timer, paths = BUDGETS["smoke"], parts.Timer(tmp_path / "t.json"), {"p": tmp_path / "ckpt"}
+
+    def seeds() -> list[str]:
+        return [a for c in calls for a in c if a.startswith("--seed=")]
+
+    # Default: from the training seed, as before --eval-seed (folders made then stay valid).
+    parts.sweep("buttons3d", b, paths, tmp_path / "default", 3, timer)
+    for kind in ("remount", "small_moves"):
+        parts.moves("buttons3d", kind, 4, paths, tmp_path / "default", 3, timer)
+    assert seeds() == ["--seed=200003", "--seed=300003", "--seed=400003"]
+    calls.clear()
+    parts.sweep("buttons3d", b, paths, tmp_path / "e", 3, timer, eval_seed=900_000)
+    for kind in ("remount", "small_moves"):
+        parts.moves("buttons3d", kind, 4, paths, tmp_path / "e", 3, timer, eval_seed=900_000)
+    assert seeds() == ["--seed=900000", "--seed=1000000", "--seed=1100000"]
+    # Another training seed with the same --eval-seed: the same episodes, the finished sweep reused.
+    calls.clear()
+    parts.sweep("buttons3d", b, paths, tmp_path / "e", 4, timer, eval_seed=900_000)
+    assert calls == []
+    # A finished sweep evaluated with other episode seeds is stale: refused, or re-run from scratch.
+    with pytest.raises(SystemExit, match="setting 'seed' was 200003, now 7"):
+        parts.sweep("buttons3d", b, paths, tmp_path / "default", 3, timer, eval_seed=7)
+    with pytest.raises(SystemExit, match="setting 'seed' was 300003, now 100007"):
+        parts.moves("buttons3d", "remount", 4, paths, tmp_path / "default", 3, timer, eval_seed=7)
+    parts.sweep("buttons3d", b, paths, tmp_path / "default", 3, timer, stale="rerun", eval_seed=7)
+    assert "--seed=7" in calls[-1] and "--force" in calls[-1]
+
+
+def test_report_names_the_evaluation_seeds_of_eval_seed(tmp_path, monkeypatch):
+    from lerobot_lpaf.tools import reproduce
+
+    calls = _fake_tools(monkeypatch)
+    out = tmp_path / "x"
+    argv = ["--budget=smoke", "--seed=2", f"--output-dir={out}", "--policies=reference", "--eval-seed=900000"]
+    reproduce.main([*argv, "--parts=sweep,remount,report"])
+    assert [a for c in calls for a in c if a.startswith("--seed=")] == ["--seed=900000", "--seed=1000000"]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["eval_seed"] == 900_000 and summary["eval_seeds"] == {
+        "sweep": 900_000,
+        "remount": 1_000_000,
+    }
+    assert summary["command"].endswith("--eval-seed 900000") and summary["data_from"] is None
+    md = (out / "results.md").read_text()
+    assert "episodes per viewpoint (seeds 900000+)" in md
+    assert "Evaluation episode seeds (layouts, set by --eval-seed): sweep 900000+, remount 1000000+." in md
+
+
+def test_help_documents_data_from_and_eval_seed(capsys):
+    from lerobot_lpaf.tools import reproduce
+
+    with pytest.raises(SystemExit) as done:
+        reproduce.parse_args(["--help"])
+    assert done.value.code == 0
+    text = " ".join(capsys.readouterr().out.split())
+    assert "--data-from DIR" in text and "read-only, recorded with DIR's seed" in text
+    assert "--eval-seed E" in text and "E+i" in text and "remount E+100000+i" in text
+    assert "small_moves E+200000+i" in text and "Default: --seed + 200000" in text

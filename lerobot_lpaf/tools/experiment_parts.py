@@ -4,7 +4,8 @@
 :func:`heatmaps` (``lpaf-heatmap``), :func:`sweep` and :func:`moves` (``lpaf-sweep``) each skip what a finished
 earlier run left (a marker file ``LPAF_DONE.json`` with the settings and code state, checked by
 :func:`finished`), run the tool with :func:`run_cmd` (its output teed to ``logs/``) and time themselves with a
-:class:`Timer`. What they run comes from :mod:`.experiment_plan`.
+:class:`Timer`. What they run comes from :mod:`.experiment_plan`. Instead of :func:`record`,
+:func:`shared_data` (``--data-from``) takes the finished recordings of another output folder, read-only.
 """
 
 from __future__ import annotations
@@ -20,16 +21,19 @@ from pathlib import Path
 from lerobot_lpaf.tools import provenance
 from lerobot_lpaf.tools.experiment_plan import (
     CONFIGS_DIR,
-    MOVE_SEED_OFFSET,
     MOVE_SETS,
     Budget,
     Run,
+    first_episode_seed,
     sweep_azimuths,
 )
 from lerobot_lpaf.tools.io import atomic_write_json
 from lerobot_lpaf.tools.record_settings import aux_stream_key
 
 DONE = "LPAF_DONE.json"
+# ``<output>/data/SHARED_DATA``: the folder whose recordings this one uses (``--data-from``) and their markers.
+SHARED_DATA = "LPAF_SHARED_DATA.json"
+RECORDINGS = ("train", "probe")  # the datasets under ``<output>/data/``
 
 
 def bin_script(name: str) -> str:
@@ -107,16 +111,39 @@ def finished(marker: Path, part: str, settings: dict, stale: str) -> bool:
     )
 
 
+def record_plan(task: str, b: Budget, seed: int, landmark: bool = False) -> dict[str, dict]:
+    """The recorded settings of the training dataset (``train``, seed ``seed``) and of the held-out probe
+    dataset (``probe``, seed ``seed`` + 100000, seen from every sweep azimuth), as their markers hold them."""
+    return {
+        "train": {
+            "task": task,
+            "episodes": b.episodes,
+            "seed": seed,
+            "aux_azimuths": "-90,-45,45,90",
+            "landmark": landmark,
+        },
+        "probe": {
+            "task": task,
+            "episodes": b.probe_episodes,
+            "seed": seed + 100_000,
+            "aux_azimuths": ",".join(str(a) for a in sweep_azimuths(b) if a != 0),
+            "landmark": landmark,
+        },
+    }
+
+
 def record(
     task: str, b: Budget, out: Path, seed: int, timer: Timer, landmark: bool = False, stale: str = "refuse"
 ) -> tuple[Path, Path]:
     data, probe = out / "data" / "train", out / "data" / "probe"
     t0 = time.perf_counter()
-    for root, n, s, aux in (
-        (data, b.episodes, seed, "-90,-45,45,90"),
-        (probe, b.probe_episodes, seed + 100_000, ",".join(str(a) for a in sweep_azimuths(b) if a != 0)),
-    ):
-        settings = {"task": task, "episodes": n, "seed": s, "aux_azimuths": aux, "landmark": landmark}
+    for name, settings in record_plan(task, b, seed, landmark).items():
+        root, n, s, aux = (
+            out / "data" / name,
+            settings["episodes"],
+            settings["seed"],
+            settings["aux_azimuths"],
+        )
         if finished(root / DONE, "record", settings, stale):
             continue
         if root.exists():  # interrupted or stale: record it anew
@@ -137,6 +164,94 @@ def record(
         atomic_write_json(root / DONE, provenance.record_for("record", settings))
     timer("record", time.perf_counter() - t0)
     return data, probe
+
+
+def _refuse_shared(src: Path, what: str, fix: str) -> SystemExit:
+    return SystemExit(f"--data-from {src}: {what}. {fix}, or drop --data-from to record this run's own data.")
+
+
+def shared_data(
+    src: Path, task: str, b: Budget, out: Path, landmark: bool = False, stale: str = "refuse"
+) -> tuple[Path, Path]:
+    """``--data-from``: the finished training and probe datasets of another lpaf-reproduce output folder
+    ``src``, used read-only instead of recording them (any seed; the rest of their recorded settings must be
+    what :func:`record` would record here).
+
+    Writes ``out/data/SHARED_DATA`` (``src`` as given, resolved, and a copy of both datasets' markers) for the
+    report. A dataset whose recording code changed since is refused unless ``stale`` is ``reuse`` (it cannot
+    be re-recorded from here).
+
+    Returns:
+        The training and probe dataset roots under ``src``.
+
+    Raises:
+        SystemExit: ``src`` is this output folder, a dataset there is missing or unfinished, its settings
+            differ (each difference named) or its code is stale, with what to do.
+    """
+    if src.resolve() == out.resolve():
+        raise _refuse_shared(
+            src, "that is this run's own output folder", "Name another lpaf-reproduce folder"
+        )
+    expected = record_plan(task, b, 0, landmark)
+    markers: dict[str, dict] = {}
+    differences = []
+    for name, settings in expected.items():
+        marker = src / "data" / name / DONE
+        if not marker.exists():
+            pointer = src / "data" / SHARED_DATA
+            hint = (
+                f" (it uses the data of {json.loads(pointer.read_text())['from']}: pass that folder)"
+                if pointer.exists()
+                else ""
+            )
+            raise _refuse_shared(
+                src,
+                f"{marker.parent} is not a finished recording (no {DONE}){hint}",
+                f"Finish it first (lpaf-reproduce --parts record --output-dir {src} with this run's --task, "
+                "--budget, --landmark and --sweep-step)",
+            )
+        recorded = json.loads(marker.read_text())
+        old = recorded.get("settings")
+        if old is None:
+            raise _refuse_shared(
+                src,
+                f"{marker} records no settings (made before provenance was recorded)",
+                f"Re-record it (lpaf-reproduce --parts record --stale=rerun --output-dir {src})",
+            )
+        differences += [
+            f"data/{name} {key}: {old.get(key)!r} there, {settings.get(key)!r} here"
+            for key in sorted((set(old) | set(settings)) - {"seed"})
+            if old.get(key) != settings.get(key)
+        ]
+        markers[f"data/{name}"] = recorded
+    if differences:
+        raise SystemExit(
+            f"--data-from {src}: its recorded data is not what this run would record (the seed may "
+            "differ):\n  "
+            + "\n  ".join(differences)
+            + "\nName a folder recorded with this run's --task, --budget, --landmark and --sweep-step (the "
+            "probe's azimuths follow the sweep step), pass the ones it was recorded with, or drop --data-from "
+            "to record this run's own data."
+        )
+    for name, recorded in markers.items():
+        reasons = provenance.stale_reasons(recorded, "record", recorded["settings"])
+        if not reasons:
+            continue
+        if stale != "reuse":
+            raise _refuse_shared(
+                src,
+                f"{name} there is stale: " + "; ".join(reasons),
+                "It is read-only from here: re-record it (lpaf-reproduce --parts record --stale=rerun "
+                f"--output-dir {src}), pass --stale=reuse to use it anyway",
+            )
+        print(f"warning: using {src / name} although " + "; ".join(reasons), flush=True)
+    for name in RECORDINGS:
+        if (out / "data" / name / DONE).exists():
+            print(f"note: {out / 'data' / name} is not used (--data-from {src})", flush=True)
+    atomic_write_json(
+        out / "data" / SHARED_DATA, {"from": str(src), "path": str(src.resolve()), "markers": markers}
+    )
+    return src / "data" / "train", src / "data" / "probe"
 
 
 def checkpoint_dir(out: Path, run: str, step: int | None = None) -> Path:
@@ -293,13 +408,15 @@ def sweep(
     timer: Timer,
     landmark: bool = False,
     stale: str = "refuse",
+    eval_seed: int | None = None,
 ) -> None:
-    """``b.sweep_episodes`` episodes per policy at every azimuth of the budget's sweep."""
+    """``b.sweep_episodes`` episodes per policy at every azimuth of the budget's sweep, episode ``i`` at every
+    azimuth with episode seed ``E + i`` (``E`` = ``eval_seed``, by default training ``seed`` + 200000)."""
     plan = {
         "policies": {k: str(v) for k, v in paths.items()},
         "azimuths": sweep_azimuths(b),
         "episodes": b.sweep_episodes,
-        "seed": seed + 200_000,
+        "seed": first_episode_seed("sweep", seed, eval_seed),
     }
     grid = [
         f"--azimuths={','.join(str(a) for a in sweep_azimuths(b))}",
@@ -318,13 +435,16 @@ def moves(
     timer: Timer,
     landmark: bool = False,
     stale: str = "refuse",
+    eval_seed: int | None = None,
 ) -> None:
-    """``n`` episodes per policy at random camera poses of ``MOVE_SETS[kind]`` (lpaf-sweep --remount.*)."""
+    """``n`` episodes per policy at random camera poses of ``MOVE_SETS[kind]`` (lpaf-sweep --remount.*),
+    episode ``i`` with episode seed ``E + 100000 + i`` (remount) or ``E + 200000 + i`` (small_moves), ``E`` =
+    ``eval_seed`` (by default training ``seed`` + 200000)."""
     plan = {
         "policies": {k: str(v) for k, v in paths.items()},
         "ranges": MOVE_SETS[kind],
         "episodes": n,
-        "seed": seed + MOVE_SEED_OFFSET[kind],
+        "seed": first_episode_seed(kind, seed, eval_seed),
     }
     grid = [f"--remount.n={n}", *[f"--remount.{k}={v}" for k, v in MOVE_SETS[kind].items()]]
     run_sweep(task, kind, plan, grid, paths, out, timer, landmark, stale)

@@ -345,4 +345,28 @@ MOVE_SETS = {
     },
     "small_moves": {"azimuth": "-10,10", "elevation": "50,60", "distance": "0.855,0.945"},
 }
-MOVE_SEED_OFFSET = {"remount": 300_000, "small_moves": 400_000}
+
+# Episode seeds of the evaluation parts. Episode i of a part runs with seed (its first episode seed) + i,
+# the first ones counted from --eval-seed E: sweep E, remount E + 100000, small_moves E + 200000. Without
+# --eval-seed, E is the training seed + DEFAULT_EVAL_SEED_OFFSET, so that every training seed gets its own
+# layouts (and the folders made before --eval-seed existed keep their recorded seeds).
+DEFAULT_EVAL_SEED_OFFSET = 200_000
+EVAL_SEED_OFFSET = {"sweep": 0, "remount": 100_000, "small_moves": 200_000}
+# The camera-move parts' first episode seeds as offsets from the training seed (the default --eval-seed).
+MOVE_SEED_OFFSET = {kind: DEFAULT_EVAL_SEED_OFFSET + EVAL_SEED_OFFSET[kind] for kind in MOVE_SETS}
+
+
+def eval_seed_of(seed: int, eval_seed: int | None = None) -> int:
+    """The first episode seed E of the evaluation parts: ``eval_seed``, or by default ``seed`` + 200000."""
+    return seed + DEFAULT_EVAL_SEED_OFFSET if eval_seed is None else eval_seed
+
+
+def first_episode_seed(part: str, seed: int, eval_seed: int | None = None) -> int:
+    """The episode seed of the first episode of evaluation part ``part`` (sweep, remount, small_moves).
+
+    Args:
+        part: a key of :data:`EVAL_SEED_OFFSET`.
+        seed: the training seed (``--seed``).
+        eval_seed: ``--eval-seed`` (None: the default, ``seed`` + 200000).
+    """
+    return eval_seed_of(seed, eval_seed) + EVAL_SEED_OFFSET[part]

@@ -2,7 +2,8 @@
 
 Tables of success by azimuth group and per azimuth, of the paired-view offline error, of the paper's ablations
 and of the random camera moves, and each finished part's provenance (commit, dirty flag, LeRobot version,
-settings) read from its marker file. No number here is one the parts did not produce.
+settings) read from its marker file (for data shared with ``--data-from``, the copy of the other folder's
+markers taken when it was used). No number here is one the parts did not produce.
 """
 
 from __future__ import annotations
@@ -12,8 +13,15 @@ from dataclasses import asdict
 from pathlib import Path
 
 from lerobot_lpaf.tools import provenance
-from lerobot_lpaf.tools.experiment_parts import DONE
-from lerobot_lpaf.tools.experiment_plan import BUDGETS, MOVE_SETS, Budget
+from lerobot_lpaf.tools.experiment_parts import DONE, SHARED_DATA
+from lerobot_lpaf.tools.experiment_plan import (
+    BUDGETS,
+    EVAL_SEED_OFFSET,
+    MOVE_SETS,
+    Budget,
+    eval_seed_of,
+    first_episode_seed,
+)
 from lerobot_lpaf.tools.io import atomic_write_json, atomic_write_text
 from lerobot_lpaf.tools.stats import wilson_interval
 
@@ -160,19 +168,64 @@ def move_results(out: Path, kind: str) -> dict[str, dict] | None:
     }
 
 
+def shared_data_of(out: Path) -> dict | None:
+    """What ``out/data/SHARED_DATA`` says (``from``, ``path``, the shared datasets' ``markers``), or None when
+    ``out`` uses its own recordings."""
+    pointer = out / "data" / SHARED_DATA
+    return json.loads(pointer.read_text()) if pointer.exists() else None
+
+
+def _entry(recorded: dict) -> dict:
+    code = recorded.get("code") or {"commit": "unrecorded", "dirty": None}
+    return {**code, "settings": recorded.get("settings")}
+
+
 def run_provenance(out: Path) -> dict[str, dict]:
     """{part: commit, dirty flag, LeRobot version, fingerprint and settings} of every finished part under ``out``
-    (recordings ``data/<name>``, training runs ``train/<name>``, the sweep), read from their marker files."""
+    (recordings ``data/<name>``, training runs ``train/<name>``, the sweep), read from their marker files.
+
+    With data shared from another folder (``--data-from``) the ``data/<name>`` entries are that folder's
+    recordings, each with ``from`` (the folder as given) in place of this folder's own (unused) data."""
     markers = {f"data/{p.parent.name}": p for p in sorted((out / "data").glob(f"*/{DONE}"))}
     markers |= {f"train/{p.parent.name}": p for p in sorted((out / "train").glob(f"*/{DONE}"))}
     if (out / "sweep" / DONE).exists():
         markers["sweep"] = out / "sweep" / DONE
-    runs = {}
-    for name, marker in markers.items():
-        recorded = json.loads(marker.read_text())
-        code = recorded.get("code") or {"commit": "unrecorded", "dirty": None}
-        runs[name] = {**code, "settings": recorded.get("settings")}
+    runs = {name: _entry(json.loads(marker.read_text())) for name, marker in markers.items()}
+    shared = shared_data_of(out)
+    if shared is not None:
+        runs = {k: v for k, v in runs.items() if not k.startswith("data/")}
+        runs = {
+            **{name: {**_entry(m), "from": shared["from"]} for name, m in shared["markers"].items()},
+            **runs,
+        }
     return runs
+
+
+def evaluated_seeds(out: Path) -> dict[str, int]:
+    """{part: first episode seed} of the evaluation parts (sweep, remount, small_moves) finished under ``out``,
+    as their markers recorded them."""
+    seeds = {}
+    for part in EVAL_SEED_OFFSET:
+        marker = out / part / DONE
+        if marker.exists():
+            settings = json.loads(marker.read_text()).get("settings") or {}
+            if "seed" in settings:
+                seeds[part] = int(settings["seed"])
+    return seeds
+
+
+def data_line(out: Path, seed: int) -> str:
+    """The report's sentence on where the training and probe data came from."""
+    shared = shared_data_of(out)
+    if shared is None:
+        return f"Data recorded by this run (seed {seed}; probe seed {seed + 100_000})."
+    settings = {name: (m.get("settings") or {}) for name, m in shared["markers"].items()}
+    commit = str((shared["markers"]["data/train"].get("code") or {}).get("commit", "unrecorded"))[:7]
+    return (
+        f"Data shared from `{shared['from']}` (`--data-from`): recorded there with seed "
+        f"{settings['data/train'].get('seed')} (probe seed {settings['data/probe'].get('seed')}, commit "
+        f"{commit}), not by this run."
+    )
 
 
 def report(
@@ -186,9 +239,11 @@ def report(
     policies: str = "",
     budget_used: Budget | None = None,
     command_extra: str = "",
+    eval_seed: int | None = None,
 ) -> Path:
     """summary.json + results.md from the outputs of the parts that ran (no number that they did not produce);
-    the parts whose outputs are missing are named in both."""
+    the parts whose outputs are missing are named in both. ``eval_seed`` is ``--eval-seed`` (None: its default,
+    ``seed`` + 200000); ``command_extra`` the command's other flags beyond the named arguments."""
     sources = {"sweep": out / "sweep" / "results.json", "offline": out / "offline" / "offline_error.json"}
     missing = [part for part, path in sources.items() if not path.exists()]
     sweep_res = json.loads(sources["sweep"].read_text()) if "sweep" not in missing else {"entries": []}
@@ -199,11 +254,17 @@ def report(
     code = provenance.code_state()
     commit = code["commit"][:7]
     b = budget_used or BUDGETS[budget]
+    first_eval = eval_seed_of(seed, eval_seed)
+    evaluated = evaluated_seeds(out)  # what the finished parts used, whatever this run's --eval-seed
+    shared = shared_data_of(out)
     summary = {
         "task": task,
         "budget": budget,
         "budget_settings": asdict(b),
         "seed": seed,
+        "eval_seed": evaluated.get("sweep", first_eval),
+        "eval_seeds": evaluated,
+        "data_from": None if shared is None else shared["from"],
         "commit": commit,
         "command": f"lpaf-reproduce --task {task} --budget {budget} --seed {seed}"
         + (" --landmark" if landmark else "")
@@ -225,9 +286,22 @@ def report(
         f"## {task}, budget `{budget}` (seed {seed}, commit {commit})",
         "",
         f"Command: `{summary['command']}`. {b.episodes} training episodes, {b.steps} gradient steps of batch "
-        f"{b.batch_size} per policy, {b.sweep_episodes} episodes per viewpoint (seeds {seed + 200_000}+).",
+        f"{b.batch_size} per policy, {b.sweep_episodes} episodes per viewpoint "
+        f"(seeds {evaluated.get('sweep', first_eval)}+).",
         "",
     ]
+    default = {part: first_episode_seed(part, seed) for part in evaluated}
+    if shared is not None or evaluated != default:
+        layouts = ", ".join(f"{part.replace('_', ' ')} {first}+" for part, first in evaluated.items())
+        md += [
+            data_line(out, seed)
+            + (
+                f" Evaluation episode seeds (layouts, set by --eval-seed): {layouts}."
+                if evaluated != default
+                else ""
+            ),
+            "",
+        ]
     if missing:
         md += [f"Not in this report (their outputs are missing): {', '.join(missing)}.", ""]
     if sweep_res["entries"]:

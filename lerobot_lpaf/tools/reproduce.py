@@ -35,6 +35,16 @@ views (``warp_noaug``).
 
 Stage 1 of the fusion policies is the reference run's checkpoint at step S1, so that stage 1 + 2 + 3 = S steps
 for every fusion policy and the reference run has S steps too.
+
+Several training seeds of one experiment (combined by ``lpaf-combine``) can share the recorded data and the
+evaluation layouts, so that only the training seed differs:
+
+    lpaf-reproduce --budget full --landmark --seed 0 --eval-seed 900000 --output-dir runs/x_seed0
+    lpaf-reproduce --budget full --landmark --seed 1 --eval-seed 900000 --data-from runs/x_seed0 \
+        --output-dir runs/x_seed1
+
+``--data-from`` trains and probes on the finished datasets of another output folder (read-only, recorded with
+that folder's seed) instead of recording; ``--eval-seed`` gives every seed the same evaluation episodes.
 """
 
 # This module is the CLI (parse_args + main). The plan lives in experiment_plan, the parts that carry it out in
@@ -54,6 +64,7 @@ from lerobot_lpaf.tools.experiment_parts import (
     EVAL_BATCH,
     HEATMAP_AZIMUTHS,
     HEATMAP_POLICIES,
+    SHARED_DATA,
     STALE_CHOICES,
     Timer,
     bin_script,
@@ -65,6 +76,7 @@ from lerobot_lpaf.tools.experiment_parts import (
     policy_paths,
     record,
     run_cmd,
+    shared_data,
     sweep,
     train,
 )
@@ -107,12 +119,14 @@ __all__ = [
     "MOVE_SEED_OFFSET",
     "MOVE_SETS",
     "PARTS",
+    "SHARED_DATA",
     "STALE_CHOICES",
     "TRAINING_AZIMUTHS",
     "Budget",
     "Run",
     "Timer",
     "ablation_tables",
+    "shared_data",
     "bin_script",
     "checkpoint_dir",
     "finished",
@@ -160,7 +174,30 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="everything goes here (default runs/<task>_<budget>, runs/<task>_landmark_<budget> with --landmark)",
     )
     p.add_argument(
-        "--seed", type=int, default=0, help="seed for recording, training and the sweep's episodes"
+        "--seed",
+        type=int,
+        default=0,
+        help="training seed S; also the recording's (training data S, probe S+100000; not with --data-from) "
+        "and, without --eval-seed, the evaluation episodes' (from S+200000)",
+    )
+    p.add_argument(
+        "--data-from",
+        default=None,
+        metavar="DIR",
+        help="train and probe on the finished recorded datasets (data/train, data/probe) of another "
+        "lpaf-reproduce output folder instead of recording them: read-only, recorded with DIR's seed, refused "
+        "when unfinished or recorded with other settings (task, episodes, landmark, auxiliary azimuths); e.g. "
+        "training seeds 1 and 2 on seed 0's data",
+    )
+    p.add_argument(
+        "--eval-seed",
+        type=int,
+        default=None,
+        metavar="E",
+        help="first episode seed of the evaluation parts: episode i of the sweep runs with seed E+i (at "
+        "every azimuth), of remount E+100000+i, of small_moves E+200000+i; pass the same E to every training "
+        "seed to evaluate them all on the same layouts. Default: --seed + 200000 (each training seed its own "
+        "layouts). A finished evaluation part with another E is stale (see --stale)",
     )
     p.add_argument(
         "--ablations",
@@ -268,6 +305,32 @@ def planned_runs(args: argparse.Namespace, b: Budget) -> tuple[list[Run], dict[s
         raise SystemExit(f"--ablations/--policies: {err}") from err
 
 
+def data_roots(
+    args: argparse.Namespace, parts: list[str], b: Budget, out: Path, timer: Timer
+) -> tuple[Path, Path]:
+    """The training and probe datasets: another folder's (``--data-from``, checked by :func:`shared_data`), or
+    this folder's own, recorded when ``record`` is among ``parts``.
+
+    Raises:
+        SystemExit: no ``--data-from`` where a part that reads the data would run on a folder that an earlier
+            run pointed at another folder's data (its policies were trained on that data).
+    """
+    if args.data_from is not None:
+        if "record" in parts:
+            print(f"record: using the recorded data of {args.data_from} (--data-from)", flush=True)
+        return shared_data(Path(args.data_from), args.task, b, out, args.landmark, args.stale)
+    pointer = out / "data" / SHARED_DATA
+    if pointer.exists() and {"record", "train", "offline", "heatmap"} & set(parts):
+        raise SystemExit(
+            f"{out} trains on the data of {json.loads(pointer.read_text())['from']} (an earlier run with "
+            f"--data-from): pass --data-from again, or delete {pointer} to record and use this folder's own "
+            "data"
+        )
+    if "record" in parts:
+        return record(args.task, b, out, args.seed, timer, args.landmark, args.stale)
+    return out / "data" / "train", out / "data" / "probe"
+
+
 def run_parts(
     args: argparse.Namespace,
     parts: list[str],
@@ -278,9 +341,7 @@ def run_parts(
     evaluate: dict[str, str],
 ) -> None:
     """The experiment's ``parts``, in the order of ``PARTS``."""
-    data, probe = out / "data" / "train", out / "data" / "probe"
-    if "record" in parts:
-        data, probe = record(args.task, b, out, args.seed, timer, args.landmark, args.stale)
+    data, probe = data_roots(args, parts, b, out, timer)
     if "train" in parts:
         train(args.task, b, runs, data, out, args.seed, timer, args.device, args.stale)
     paths = policy_paths(out, evaluate)
@@ -289,11 +350,11 @@ def run_parts(
     if "heatmap" in parts:
         heatmaps(b, paths, probe, out, timer)
     if "sweep" in parts:
-        sweep(args.task, b, paths, out, args.seed, timer, args.landmark, args.stale)
+        sweep(args.task, b, paths, out, args.seed, timer, args.landmark, args.stale, args.eval_seed)
     for kind in MOVE_SETS:
         if kind in parts:
             n = args.move_episodes or 4 * b.sweep_episodes
-            moves(args.task, kind, n, paths, out, args.seed, timer, args.landmark, args.stale)
+            moves(args.task, kind, n, paths, out, args.seed, timer, args.landmark, args.stale, args.eval_seed)
     if "report" in parts:
         extra = "".join(
             f" --{flag} {value}"
@@ -303,6 +364,10 @@ def run_parts(
                 ("move-episodes", args.move_episodes),
             )
             if value
+        ) + "".join(
+            f" --{flag} {value}"
+            for flag, value in (("eval-seed", args.eval_seed), ("data-from", args.data_from))
+            if value is not None
         )
         md = report(
             args.task,
@@ -315,6 +380,7 @@ def run_parts(
             args.policies,
             budget_used=b,
             command_extra=extra,
+            eval_seed=args.eval_seed,
         )
         print(f"wrote {md}")
 
