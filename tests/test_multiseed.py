@@ -12,6 +12,7 @@ import pytest
 
 from lerobot_lpaf.tools import combine as combine_cli
 from lerobot_lpaf.tools.multiseed import SeedMismatchError, combine, read_seed
+from lerobot_lpaf.tools.multiseed_report import results_markdown
 from lerobot_lpaf.tools.stats import layout_bootstrap, paired_layout_bootstrap, seeds_layout_bootstrap
 
 AZIMUTHS = (-90.0, 0.0, 45.0, 90.0)
@@ -58,6 +59,31 @@ def test_training_seeds_are_averaged_not_resampled():
     assert (got.mean, got.low, got.high) == pytest.approx((0.5, 0.5, 0.5))
 
 
+def test_shared_layouts_draw_one_resample_for_every_seed():
+    """Two seeds on the same six layouts. Where they agree on which layouts are hard, one shared draw moves
+    both seeds' means together (wider than independent draws, which average that luck away); where they
+    disagree exactly, the across-seed mean is 0.5 on every layout and the shared draw has no width."""
+    hard = np.array([1, 1, 1, 0, 0, 0], dtype=bool)
+    agree, disagree = [hard, hard.copy()], [hard, ~hard]
+    shared, own = (seeds_layout_bootstrap(agree, shared_layouts=x) for x in (True, False))
+    assert shared.mean == own.mean == 0.5
+    assert shared.high - shared.low > 1.2 * (own.high - own.low)
+    opposite = seeds_layout_bootstrap(disagree, shared_layouts=True)
+    assert (opposite.low, opposite.high) == pytest.approx((0.5, 0.5))
+    assert seeds_layout_bootstrap(disagree).high - seeds_layout_bootstrap(disagree).low > 0.2
+    # The definition: one (replicates, layouts) index draw, the same columns for every seed.
+    rng = np.random.default_rng(2)
+    per_seed = [rng.random((3, 5)) < 0.5, rng.random((3, 5)) < 0.4]
+    got = seeds_layout_bootstrap(per_seed, n_resamples=400, rng_seed=9, shared_layouts=True)
+    idx = np.random.default_rng(9).integers(0, 5, size=(400, 5))
+    reps = [np.mean([s[:, i].mean() for s in per_seed]) for i in idx]
+    assert (got.low, got.high) == pytest.approx(tuple(np.quantile(reps, [0.025, 0.975])))
+    # One seed: both schemes are the same bootstrap.
+    assert seeds_layout_bootstrap([hard], shared_layouts=True) == seeds_layout_bootstrap([hard])
+    with pytest.raises(ValueError, match="same layouts for every seed"):
+        seeds_layout_bootstrap([hard, hard[:4]], shared_layouts=True)
+
+
 def test_paired_difference_uses_the_same_layouts_for_both_policies():
     """b is a with one episode flipped: the paired difference is known to within that episode, far tighter
     than either policy's own interval (an unpaired bootstrap would be about sqrt(2) times as wide as a's)."""
@@ -78,8 +104,9 @@ def test_paired_difference_uses_the_same_layouts_for_both_policies():
 # ----------------------------------------------------------------------------------------------------------
 
 
-def _layouts(seed: int) -> list[int]:
-    return [200_000 + seed + i for i in range(4)]
+def _first_layout(seed: int, eval_seed: int | None) -> int:
+    """lpaf-reproduce's first sweep episode seed: --eval-seed, by default the training seed + 200000."""
+    return 200_000 + seed if eval_seed is None else eval_seed
 
 
 def write_seed(
@@ -89,15 +116,18 @@ def write_seed(
     moves: dict[str, dict[str, list[int]]],
     budget: dict | None = None,
     reversed_cells: tuple[float, ...] = (),
+    eval_seed: int | None = None,
 ) -> Path:
     """An lpaf-reproduce output folder of training seed ``seed``: summary.json with one sweep entry per
-    (policy, azimuth) holding the per-layout outcomes ``sweep[policy][azimuth]`` (episode seeds
-    200000 + seed + i; written in reverse order at ``reversed_cells``), and ``<kind>/remount_episodes.csv``."""
+    (policy, azimuth) holding the per-layout outcomes ``sweep[policy][azimuth]`` (episode seeds E + i, E =
+    ``eval_seed`` or by default 200000 + seed; written in reverse order at ``reversed_cells``), and
+    ``<kind>/remount_episodes.csv`` (episode seeds E + 100000 + i)."""
     out = root / f"seed{seed}"
+    first = _first_layout(seed, eval_seed)
     entries = []
     for label, cells in sweep.items():
         for az, ok in cells.items():
-            seeds, succ = _layouts(seed), [bool(x) for x in ok]
+            seeds, succ = [first + i for i in range(len(ok))], [bool(x) for x in ok]
             if az in reversed_cells:
                 seeds, succ = seeds[::-1], succ[::-1]
             entries.append(
@@ -122,7 +152,7 @@ def write_seed(
             w = csv.writer(f)
             w.writerow(["label", "seed", "success", "max_reward"])
             for label, ok in by_policy.items():
-                w.writerows([label, 300_000 + seed + i, int(x), float(x)] for i, x in enumerate(ok))
+                w.writerows([label, first + 100_000 + i, int(x), float(x)] for i, x in enumerate(ok))
     summary = {
         "task": "buttons3d",
         "budget": "smoke",
@@ -226,7 +256,11 @@ def test_combined_numbers_match_the_hand_computed_ones(tmp_path):
         c["runs"]["seed0/train/lpaf_warp_s3"]["commit"] == "abc0def"
         and "seed1/train/lpaf_warp_s3" not in c["runs"]
     )
-    assert c["layouts"]["sweep"] == {"per_seed": {"0": 4, "1": 4}, "shared_by_all_seeds": 3}
+    assert c["layouts"]["sweep"] == {
+        "per_seed": {"0": 4, "1": 4},
+        "shared_by_all_seeds": 3,
+        "shared_draw": False,
+    }
 
 
 def test_folders_that_differ_in_more_than_the_seed_are_refused(tmp_path):
@@ -301,3 +335,47 @@ def test_cli_help_documents_every_option(capsys):
     assert {a.dest for a in actions} == {"folders", "out", "resamples", "rng_seed", "publish", "readme"}
     for a in actions:
         assert a.help and (a.option_strings[0] if a.option_strings else a.metavar) in text, a.dest
+
+
+def test_seeds_on_the_same_layouts_share_the_bootstrap_draw(tmp_path):
+    """Seeds evaluated with the same --eval-seed: one layout resample for every seed (here the seeds agree on
+    which layouts are hard, so the interval is wider than with independent draws); results.md says so."""
+    ok = {"reference": dict.fromkeys(AZIMUTHS, [1, 1, 0, 0]), "mixing": dict.fromkeys(AZIMUTHS, [1, 0, 1, 0])}
+    moves = {"remount": {"reference": [1, 1, 0, 0], "mixing": [1, 0, 1, 0]}}
+    folders = [write_seed(tmp_path, s, ok, moves, eval_seed=900_000) for s in (0, 1)]
+    c = combine([read_seed(p) for p in folders], n_resamples=400)
+    for part in ("sweep", "remount"):
+        assert c["layouts"][part] == {
+            "per_seed": {"0": 4, "1": 4},
+            "shared_by_all_seeds": 4,
+            "shared_draw": True,
+        }
+    per_seed = [np.array([[1, 1, 0, 0]] * len(AZIMUTHS), dtype=bool)] * 2
+    shared = seeds_layout_bootstrap(per_seed, n_resamples=400, shared_layouts=True)
+    own = seeds_layout_bootstrap(per_seed, n_resamples=400)
+    assert shared.high - shared.low > own.high - own.low
+    ref = c["across_seeds"]["reference"]
+    assert ref["ci95"] == pytest.approx([shared.low, shared.high])
+    assert ref["remount"]["ci95"] == pytest.approx([shared.low, shared.high])
+    row = c["per_azimuth"]["reference"][0]
+    assert row["ci95"] == pytest.approx([shared.low, shared.high])
+    # Paired differences draw the same shared layouts for both policies and every seed.
+    d = c["differences"]["mixing"]["reference"]
+    diff = seeds_layout_bootstrap(
+        per_seed, [np.array([[1, 0, 1, 0]] * len(AZIMUTHS), bool)] * 2, 400, 0, 0.95, True
+    )
+    assert d["ci95"] == pytest.approx([diff.low, diff.high])
+    md = results_markdown(c)
+    assert (
+        "Every seed was evaluated on the same layouts (lpaf-reproduce --eval-seed) in the sweep (4 layouts)"
+        in md
+    )
+    assert "one resample of those layouts shared by every seed" in md and "resampled on their own" not in md
+
+    # The default episode seeds overlap in 3 of 4 layouts: independent draws, and the note says so.
+    c = combine([read_seed(p) for p in two_seeds(tmp_path / "default")], n_resamples=100)
+    md = results_markdown(c)
+    assert (
+        "Each seed's layouts are resampled on their own in the sweep (3 of them shared by every seed)" in md
+    )
+    assert "same --eval-seed" in md and "shared by every seed, since" not in md

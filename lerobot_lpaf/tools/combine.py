@@ -1,7 +1,8 @@
 """``lpaf-combine``: several training seeds of one ``lpaf-reproduce`` experiment in one result.
 
-    lpaf-reproduce --task buttons3d --budget full --landmark --seed 0 --output-dir runs/x_seed0
-    lpaf-reproduce --task buttons3d --budget full --landmark --seed 1 --output-dir runs/x_seed1
+    lpaf-reproduce --task buttons3d --budget full --landmark --seed 0 --eval-seed 900000 --output-dir runs/x_seed0
+    lpaf-reproduce --task buttons3d --budget full --landmark --seed 1 --eval-seed 900000 \
+        --data-from runs/x_seed0 --output-dir runs/x_seed1
     lpaf-combine runs/x_seed0 runs/x_seed1 --out runs/x_seeds \\
         --publish examples/results/x_seeds --readme README.md
 
@@ -15,9 +16,11 @@ differs). Outputs under --out:
     results.md              the tables of those numbers
     success_vs_azimuth.png  success vs azimuth averaged over the seeds, shaded layout-bootstrap band
 
-The bootstrap resamples each seed's layouts (episode seeds, the same at every azimuth and for every policy)
-with replacement, the same drawn layouts at every azimuth and for both sides of a difference, and averages
-the seeds; the training seeds are not resampled (see lerobot_lpaf.tools.stats.seeds_layout_bootstrap).
+The bootstrap resamples the layouts (episode seeds, the same at every azimuth and for every policy) with
+replacement, the same drawn layouts at every azimuth and for both sides of a difference, and averages the
+seeds: one draw shared by every seed where the seeds were evaluated on the same layouts (the same
+lpaf-reproduce --eval-seed), each seed's own draw otherwise; the training seeds are not resampled (see
+lerobot_lpaf.tools.stats.seeds_layout_bootstrap).
 """
 
 from __future__ import annotations

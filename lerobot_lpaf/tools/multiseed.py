@@ -9,6 +9,13 @@ the mean success over the sweep's azimuths, its two |azimuth| bands, the remount
 layout-bootstrap intervals (:func:`.stats.seeds_layout_bootstrap`), the across-seed means, their spread and
 intervals, paired differences against the baselines, the per-azimuth means and every seed's provenance.
 The tables and the plot of that summary are :mod:`.multiseed_report`'s.
+
+The bootstrap of an across-seed number draws its layouts (episode seeds) in one of two ways, per part (sweep,
+remount, small_moves): when every seed in it was evaluated on the same layouts (``lpaf-reproduce
+--eval-seed E`` for every seed; ``layouts.<part>.shared_draw``), one resample of those layouts per replicate,
+shared by every seed, since a hard layout is hard for every seed; otherwise (the default episode seeds, which
+start at the training seed + 200000, so that seeds overlap in all but a few layouts) each seed's own layouts
+are resampled independently.
 """
 
 from __future__ import annotations
@@ -42,10 +49,12 @@ METRICS = ("sweep", *BANDS, *MOVE_KINDS)
 # The pose fields of a sweep entry, copied into the per-azimuth rows.
 POSE_FIELDS = ("azimuth_deg", "elevation_deg", "distance_m", "fovy_deg", "target_offset_m", "roll_deg")
 BOOTSTRAP_SCHEME = (
-    "percentile interval of a bootstrap over layouts (episode seeds): each replicate redraws, within each "
-    "training seed, that seed's layouts with replacement, the same drawn layouts at every azimuth and for both "
-    "policies of a difference, and averages the seeds' means; the training seeds themselves are not resampled "
-    "(their spread is reported beside the interval)"
+    "percentile interval of a bootstrap over layouts (episode seeds): each replicate redraws layouts with "
+    "replacement, the same drawn layouts at every azimuth and for both policies of a difference, and averages "
+    "the seeds' means; where the seeds were evaluated on the same layouts (layouts.<part>.shared_draw) one "
+    "draw is shared by every seed (a hard layout is hard for every seed), otherwise each seed's layouts are "
+    "redrawn on their own; the training seeds themselves are not resampled (their spread is reported beside "
+    "the interval)"
 )
 
 
@@ -289,9 +298,26 @@ class _Boot:
     rng_seed: int
 
     def __call__(
-        self, per_seed: Sequence[np.ndarray], baseline: Sequence[np.ndarray] | None = None
+        self,
+        per_seed: Sequence[np.ndarray],
+        baseline: Sequence[np.ndarray] | None = None,
+        layouts: Sequence[Sequence[int]] | None = None,
     ) -> Interval:
-        return seeds_layout_bootstrap(per_seed, baseline, self.n_resamples, self.rng_seed, LEVEL)
+        """The interval of ``per_seed`` (minus ``baseline``); ``layouts`` (each seed's episode seeds, the
+        arrays' columns) decide the scheme: one shared draw when several seeds have the same ones."""
+        return seeds_layout_bootstrap(
+            per_seed, baseline, self.n_resamples, self.rng_seed, LEVEL, shared_layouts=same_layouts(layouts)
+        )
+
+
+def same_layouts(layouts: Sequence[Sequence[int]] | None) -> bool:
+    """Whether several seeds were evaluated on the very same layouts (episode seeds, in the same order)."""
+    return layouts is not None and len(layouts) > 1 and len({tuple(x) for x in layouts}) == 1
+
+
+def _layouts_of(s: SeedOutcomes, metric: str) -> list[int]:
+    """The episode seeds behind the columns of ``metric``'s arrays in seed ``s`` (the sweep's for a band)."""
+    return s.move_layouts[metric] if metric in MOVE_KINDS else s.layouts
 
 
 def _across(
@@ -300,8 +326,10 @@ def _across(
     arrays: Sequence[np.ndarray],
     baseline: Sequence[np.ndarray] | None,
     key: str,
+    layouts: Sequence[Sequence[int]],
 ) -> dict[str, Any] | None:
-    """Across-seed block of one metric: mean, interval, spread and std of the per-seed means, the seeds."""
+    """Across-seed block of one metric: mean, interval, spread and std of the per-seed means, the seeds;
+    ``layouts`` the seeds' episode seeds (the arrays' columns)."""
     if not arrays:
         return None
     each = [
@@ -309,7 +337,7 @@ def _across(
     ]
     means = [i.mean for i in each]
     block = {
-        **_interval(boot(arrays, baseline), key),
+        **_interval(boot(arrays, baseline, layouts), key),
         "spread": [min(means), max(means)],
         "std": float(np.std(means, ddof=1)) if len(means) > 1 else 0.0,
         "seeds": seeds,
@@ -352,13 +380,14 @@ def _pair(boot: _Boot, seeds: Sequence[SeedOutcomes], policy: str, baseline: str
             a = _metrics(s, policy)[metric]
             b = a if baseline is None else _metrics(s, baseline)[metric]
             if a is not None and b is not None:
-                have.append((s.seed, a, b))
+                have.append((s, a, b))
         blocks[metric] = _across(
             boot,
-            [seed for seed, _, _ in have],
+            [s.seed for s, _, _ in have],
             [a for _, a, _ in have],
             None if baseline is None else [b for _, _, b in have],
             "mean_success" if baseline is None else "mean_difference",
+            [_layouts_of(s, metric) for s, _, _ in have],
         )
     return _nest(blocks)
 
@@ -367,30 +396,42 @@ def _per_azimuth(boot: _Boot, seeds: Sequence[SeedOutcomes], policy: str) -> lis
     """One row per sweep cell: its pose, the across-seed mean success, interval and each seed's rate."""
     rows = []
     for i, pose in enumerate(seeds[0].cell_poses):
-        have = [(s.seed, s.sweep[policy][i]) for s in seeds if policy in s.sweep]
+        have = [(s, s.sweep[policy][i]) for s in seeds if policy in s.sweep]
         rows.append(
             {
                 **pose,
-                **_interval(boot([a for _, a in have]), "mean_success"),
-                "per_seed": {str(seed): float(a.mean()) for seed, a in have},
-                "seeds": [seed for seed, _ in have],
+                **_interval(boot([a for _, a in have], None, [s.layouts for s, _ in have]), "mean_success"),
+                "per_seed": {str(s.seed): float(a.mean()) for s, a in have},
+                "seeds": [s.seed for s, _ in have],
             }
         )
     return rows
 
 
 def _layouts(seeds: Sequence[SeedOutcomes]) -> dict[str, dict[str, Any]]:
-    """Per part: each seed's number of layouts (episode seeds) and how many of them every seed shares."""
-    sets = {"sweep": {s.seed: set(s.layouts) for s in seeds}}
-    sets |= {k: {s.seed: set(s.move_layouts[k]) for s in seeds if k in s.move_layouts} for k in MOVE_KINDS}
+    """Per part: each seed's number of layouts (episode seeds), how many of them every seed shares, and
+    whether every seed has the very same ones (``shared_draw``: the bootstrap then draws one resample of them
+    for every seed)."""
+    lists = {"sweep": {s.seed: s.layouts for s in seeds}}
+    lists |= {k: {s.seed: s.move_layouts[k] for s in seeds if k in s.move_layouts} for k in MOVE_KINDS}
     return {
         part: {
             "per_seed": {str(seed): len(x) for seed, x in own.items()},
-            "shared_by_all_seeds": len(set.intersection(*own.values())) if len(own) == len(seeds) else 0,
+            "shared_by_all_seeds": (
+                len(set.intersection(*map(set, own.values()))) if len(own) == len(seeds) else 0
+            ),
+            "shared_draw": len(own) == len(seeds) and same_layouts(list(own.values())),
         }
-        for part, own in sets.items()
+        for part, own in lists.items()
         if own
     }
+
+
+def _data_of(summary: dict) -> dict[str, Any]:
+    """Where a seed's training data came from: ``from`` (the folder of ``--data-from``, None for its own) and
+    the recording ``seed`` (None when its summary does not record it)."""
+    train = (summary.get("runs") or {}).get("data/train") or {}
+    return {"from": summary.get("data_from"), "seed": (train.get("settings") or {}).get("seed")}
 
 
 def combine(
@@ -405,8 +446,9 @@ def combine(
     ``complete``; bands and camera moves the same), ``differences[baseline][policy]`` (``mean_difference``,
     paired, with ``per_seed``; a baseline is compared with the baselines after it in ``BASELINES`` only, so
     that no pair appears twice), ``per_azimuth[policy]`` (one row per sweep cell), ``layouts`` (per part, each
-    seed's layout count and how many every seed shares), ``incomplete`` (policies absent from some seeds),
-    ``missing_parts`` and ``runs`` (``seed<s>/<run>``: commit, dirty) with each
+    seed's layout count, how many every seed shares and ``shared_draw``), ``incomplete`` (policies absent
+    from some seeds), ``missing_parts``, ``data`` (per seed: ``from``, the folder its data is shared from, and
+    the recording's ``seed``) and ``runs`` (``seed<s>/<run>``: commit, dirty) with each
     seed's ``code``, ``command`` and source folder.
     """
     seeds = sorted(seeds, key=lambda s: s.seed)
@@ -461,6 +503,7 @@ def combine(
         },
         "sources": {str(s.seed): str(s.folder) for s in seeds},
         "commands": {str(s.seed): s.summary.get("command") for s in seeds},
+        "data": {str(s.seed): _data_of(s.summary) for s in seeds},
         "code": {str(s.seed): s.summary.get("code") for s in seeds},
         "runs": {
             f"seed{s.seed}/{name}": {"commit": run.get("commit"), "dirty": run.get("dirty")}

@@ -129,15 +129,56 @@ def _provenance(combined: dict[str, Any]) -> list[str]:
         "",
         "### Seeds",
         "",
-        "| seed | folder | command | commit | dirty | missing parts |",
-        "|---|---|---|---|---|---|",
+        "| seed | folder | command | data | commit | dirty | missing parts |",
+        "|---|---|---|---|---|---|---|",
     ]
     for s in map(str, combined["seeds"]):
         code = combined["code"].get(s) or {}
+        data = (combined.get("data") or {}).get(s) or {}
+        recorded = "own" if data.get("from") is None else f"from `{data['from']}`"
+        if data.get("seed") is not None:
+            recorded += f", recorded with seed {data['seed']}"
         md.append(
-            f"| {s} | `{combined['sources'][s]}` | `{combined['commands'][s]}` | {str(code.get('commit'))[:7]} | "
-            f"{code.get('dirty')} | {', '.join(combined['missing_parts'][s]) or '-'} |"
+            f"| {s} | `{combined['sources'][s]}` | `{combined['commands'][s]}` | {recorded} | "
+            f"{str(code.get('commit'))[:7]} | {code.get('dirty')} | "
+            f"{', '.join(combined['missing_parts'][s]) or '-'} |"
         )
+    return md
+
+
+def _layout_note(combined: dict[str, Any]) -> list[str]:
+    """Which bootstrap draw each part's intervals used: one shared by every seed where the seeds were evaluated
+    on the same layouts, each seed's own otherwise (and how many layouts the seeds share anyway)."""
+    if len(combined["seeds"]) < 2:
+        return []
+    names = {"sweep": "the sweep", "remount": "the remounts", "small_moves": "the small moves"}
+    shared, own = [], []
+    for part, info in combined.get("layouts", {}).items():
+        counts = set(info["per_seed"].values())
+        if info.get("shared_draw"):
+            shared.append(f"{names.get(part, part)} ({counts.pop()} layouts)")
+        elif info.get("shared_by_all_seeds"):
+            own.append(
+                f"{names.get(part, part)} ({info['shared_by_all_seeds']} of them shared by every seed)"
+            )
+    md = []
+    if shared:
+        md += [
+            "",
+            "Every seed was evaluated on the same layouts (lpaf-reproduce --eval-seed) in "
+            + ", ".join(shared)
+            + ": each bootstrap replicate draws one resample of those layouts shared by every seed, since a "
+            "layout that is hard is hard for every seed.",
+        ]
+    if own:
+        md += [
+            "",
+            "Each seed's layouts are resampled on their own in "
+            + ", ".join(own)
+            + " (the default episode seeds start at the training seed + 200000, so consecutive seeds share "
+            "most of them): the intervals leave out that the seeds' layout luck is partly shared. Pass the "
+            "same --eval-seed to every seed's lpaf-reproduce to evaluate them on the same layouts.",
+        ]
     return md
 
 
@@ -171,14 +212,7 @@ def results_markdown(combined: dict[str, Any]) -> str:
             )
             + ".",
         ]
-    shared = combined.get("layouts", {}).get("sweep", {}).get("shared_by_all_seeds", 0)
-    if len(seeds) > 1 and shared:
-        md += [
-            "",
-            f"{shared} of the sweep's layouts are shared by every seed (its episode seeds start at the training "
-            "seed + 200000); each seed's layouts are resampled on their own, so the intervals leave out that the "
-            "seeds' layout luck is shared.",
-        ]
+    md += _layout_note(combined)
     for metric in METRIC_TITLES:
         md += _metric_table(combined, metric)
     md += _difference_table(combined)

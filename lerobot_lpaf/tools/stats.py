@@ -84,17 +84,27 @@ def seeds_layout_bootstrap(
     n_resamples: int = DEFAULT_RESAMPLES,
     rng_seed: int = 0,
     level: float = 0.95,
+    shared_layouts: bool = False,
 ) -> Interval:
     """Layout bootstrap of the mean success over cells, averaged over training seeds (or of a paired difference).
 
-    Scheme. Training seed ``i`` was evaluated on its own set of ``L_i`` layouts (episode seeds), each layout in
-    every cell (azimuth): ``per_seed[i]`` has shape ``(n_cells, L_i)``. The statistic is the across-seed mean
-    of each seed's mean over its cells and layouts (every seed weighs the same). One bootstrap replicate draws,
-    within each training seed independently, ``L_i`` of its layouts with replacement, keeps the drawn columns
-    in every cell (layouts are shared across cells, so a layout that is hard everywhere stays hard everywhere)
-    and recomputes the statistic; the interval is the ``level`` percentile interval of ``n_resamples``
-    replicates. With ``baseline`` (same shapes, same layouts per seed as ``per_seed``) the statistic is the
-    difference ``per_seed - baseline`` and both sides use the same drawn layouts (a paired bootstrap).
+    Scheme. Training seed ``i`` was evaluated on a set of ``L_i`` layouts (episode seeds), each layout in every
+    cell (azimuth): ``per_seed[i]`` has shape ``(n_cells, L_i)``. The statistic is the across-seed mean of each
+    seed's mean over its cells and layouts (every seed weighs the same). One bootstrap replicate draws layouts
+    with replacement, keeps the drawn columns in every cell (layouts are shared across cells, so a layout that
+    is hard everywhere stays hard everywhere) and recomputes the statistic; the interval is the ``level``
+    percentile interval of ``n_resamples`` replicates. How the layouts are drawn:
+
+    - ``shared_layouts=False`` (each seed evaluated on its own layouts): within each training seed
+      independently, ``L_i`` of its layouts;
+    - ``shared_layouts=True`` (every seed evaluated on the same layouts, column ``j`` the same layout in every
+      seed's array, e.g. ``lpaf-reproduce --eval-seed``): one draw of ``L`` layout indices per replicate, used
+      for every seed, so that a layout hard for every seed weighs on every seed at once (independent draws
+      would average that shared layout luck away and give too narrow an interval when the seeds agree on
+      which layouts are hard).
+
+    With ``baseline`` (same shapes, same layouts per seed as ``per_seed``) the statistic is the difference
+    ``per_seed - baseline`` and both sides use the same drawn layouts (a paired bootstrap).
 
     The interval is the evaluation noise of these trained policies: the training seeds are fixed, not
     resampled (with two or three of them a resample of seeds says little); report their spread beside it.
@@ -104,14 +114,17 @@ def seeds_layout_bootstrap(
         baseline: optional, the same for the policy subtracted.
         n_resamples: bootstrap replicates.
         rng_seed: seed of the numpy generator; the same inputs and seed give the same interval, and inputs of
-            the same shapes get the same drawn layouts.
+            the same shapes get the same drawn layouts (one seed: both schemes draw the same).
         level: two-sided coverage of the percentile interval.
+        shared_layouts: draw one layout resample shared by every seed (their arrays must have the same number
+            of layouts, in the same order) rather than one per seed.
 
     Returns:
         :class:`Interval` with the statistic on the data and the percentile bounds.
 
     Raises:
-        ValueError: no seed, a baseline whose seeds or shapes differ, a bad ``n_resamples`` or ``level``.
+        ValueError: no seed, a baseline whose seeds or shapes differ, shared layouts of unequal counts, a bad
+            ``n_resamples`` or ``level``.
     """
     if not per_seed:
         raise ValueError("expected at least one training seed's outcomes, found none")
@@ -126,11 +139,21 @@ def seeds_layout_bootstrap(
             raise ValueError(f"expected the same (cells, layouts) shapes as the baseline, found {shapes}")
         scores = [s - layout_scores(b) for s, b in zip(scores, baseline, strict=True)]
     rng = np.random.default_rng(rng_seed)
-    replicates = np.zeros(n_resamples)
-    for s in scores:
-        drawn = rng.integers(0, s.size, size=(n_resamples, s.size))
-        replicates += s[drawn].mean(axis=1)
-    replicates /= len(scores)
+    if shared_layouts:
+        sizes = {s.size for s in scores}
+        if len(sizes) != 1:
+            raise ValueError(
+                f"expected the same layouts for every seed (shared), found counts {sorted(sizes)}"
+            )
+        # Averaging over seeds commutes with drawing the same columns: resample the across-seed layout means.
+        drawn = rng.integers(0, scores[0].size, size=(n_resamples, scores[0].size))
+        replicates = np.mean(scores, axis=0)[drawn].mean(axis=1)
+    else:
+        replicates = np.zeros(n_resamples)
+        for s in scores:
+            drawn = rng.integers(0, s.size, size=(n_resamples, s.size))
+            replicates += s[drawn].mean(axis=1)
+        replicates /= len(scores)
     alpha = (1.0 - level) / 2.0
     low, high = np.quantile(replicates, [alpha, 1.0 - alpha])
     return Interval(float(np.mean([s.mean() for s in scores])), float(low), float(high))
