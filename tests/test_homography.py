@@ -20,7 +20,9 @@ def test_identity_corners_reproduce_the_image_and_inverse_corners_undo_a_warp():
     back = hg.invert_corners(hg.invert_corners(moves))
     torch.testing.assert_close(back, moves, atol=1e-4, rtol=0)
     h = hg.homography_from_points(hg.canonical().expand(3, 4, 2), moves)
-    torch.testing.assert_close(hg.apply_homography(h, hg.canonical().expand(3, 4, 2)), moves, atol=1e-5, rtol=0)
+    torch.testing.assert_close(
+        hg.apply_homography(h, hg.canonical().expand(3, 4, 2)), moves, atol=1e-5, rtol=0
+    )
 
 
 def test_quarter_turn_corners_rotate_the_picture():
@@ -67,3 +69,31 @@ def test_alignment_recovers_the_table_plane_homography_of_a_remount(rendered_pai
     assert pixels < 2.0, (found, truth)
     identity_err = hg.photometric_error(aux, ref, hg.canonical().expand(4, 4, 2)).mean()
     assert err < 0.5 * identity_err
+
+
+def test_oracle_rectifies_with_the_exact_homography_of_the_cell_pose(mv_meta):
+    """set_oracle gives a rectify policy the table-plane homography of the evaluated camera pose (its global
+    image is then warped by exactly those corners); None restores the prediction; other fusions refuse."""
+    import dataclasses
+
+    from conftest import make_policy
+
+    from lerobot_lpaf.envs.camera import CameraPose, table_plane_corners
+    from lerobot_lpaf.envs.configs import Buttons3DEnvConfig
+    from lerobot_lpaf.tools.evaluation import LoadedPolicy, set_oracle
+
+    policy = make_policy(mv_meta, "fusion", pretrained_path="unused", fusion_type="rectify")
+    loaded = LoadedPolicy("rect", "unused", {}, policy, None, None)
+    base = Buttons3DEnvConfig(image_size=96)
+    moved = dataclasses.replace(base, camera_azimuth=45.0, camera_elevation=65.0)
+    set_oracle(loaded, base, moved)
+    truth = torch.tensor(
+        table_plane_corners(CameraPose(0.0), CameraPose(45.0, 65.0), 96), dtype=torch.float32
+    )
+    images = torch.rand(2, 3, 16, 16)
+    torch.testing.assert_close(policy.fusion.predict_corners(images), truth.expand(2, 4, 2))
+    torch.testing.assert_close(policy.global_input(images), hg.warp_images(images, truth.expand(2, 4, 2)))
+    set_oracle(loaded, base, None)
+    torch.testing.assert_close(policy.fusion.predict_corners(images), hg.canonical().expand(2, 4, 2))
+    with pytest.raises(ValueError, match="fusion_type='rectify'"):
+        set_oracle(LoadedPolicy("mlp", "unused", {}, make_policy(mv_meta), None, None), base, moved)

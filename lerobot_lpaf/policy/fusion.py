@@ -387,8 +387,13 @@ class RectifyFusion(nn.Module):
         self.mlp = MLPFusion(dim, hidden_dim)
         self.align_starts, self.synthetic_turn = align_starts, synthetic_turn
         self._targets: dict[str, Tensor] = {}  # stream key -> its aligned corners (4, 2), this process only
+        # Corners (4, 2) used instead of the prediction when set: the oracle evaluation gives the exact
+        # homography of a known camera pose here (``lerobot_lpaf.tools.evaluation.set_oracle``). Not saved.
+        self.fixed_corners: Tensor | None = None
 
     def predict_corners(self, images: Tensor) -> Tensor:  # (B, 3, H, W) -> (B, 4, 2)
+        if self.fixed_corners is not None:
+            return self.fixed_corners.to(images.device, images.dtype).expand(images.shape[0], 4, 2)
         return self.regressor(images)
 
     def rectify(self, images: Tensor, corners: Tensor | None = None) -> Tensor:

@@ -153,6 +153,45 @@ def load_policy_for_env(path: str, label: str, cfg: Any, env_cfg: Any, rename_ma
     return LoadedPolicy(label, path, policy_identity(path), policy, preprocessor, postprocessor)
 
 
+def set_oracle(lp: LoadedPolicy, reference_env_cfg: Any, env_cfg: Any | None) -> None:
+    """Make a ``rectify`` policy rectify with the exact table-plane homography from ``env_cfg``'s fixed camera
+    pose to ``reference_env_cfg``'s (the camera the policy was trained on), instead of predicting it: the
+    oracle, an upper bound that is given the calibration. ``env_cfg`` None: back to the prediction.
+
+    Raises:
+        ValueError: the policy has no rectify fusion.
+    """
+    import torch
+
+    from lerobot_lpaf.envs.camera import CameraPose, table_plane_corners
+    from lerobot_lpaf.policy.fusion import RectifyFusion
+    from lerobot_lpaf.tools.sweep_grid import pose_of
+
+    fusion = getattr(lp.policy, "fusion", None)
+    if not isinstance(fusion, RectifyFusion):
+        raise ValueError(
+            f"the oracle of {lp.label!r} needs an lpaf policy with fusion_type='rectify', found "
+            f"{type(lp.policy).__name__} with {type(fusion).__name__}: evaluate it without the oracle"
+        )
+    if env_cfg is None:
+        fusion.fixed_corners = None
+        return
+
+    def pose(cfg: Any) -> CameraPose:
+        fields = pose_of(cfg)
+        return CameraPose(
+            fields["azimuth_deg"],
+            fields["elevation_deg"],
+            fields["distance_m"],
+            fields["fovy_deg"],
+            tuple(fields["target_offset_m"] or (0.0, 0.0)),
+            fields["roll_deg"] or 0.0,
+        )
+
+    corners = table_plane_corners(pose(reference_env_cfg), pose(env_cfg), int(env_cfg.image_size))
+    fusion.fixed_corners = torch.tensor(corners, dtype=torch.float32)
+
+
 def evaluate_cell(
     lp: LoadedPolicy,
     env_cfg: Any,

@@ -22,6 +22,7 @@ from lerobot_lpaf.tools import provenance
 from lerobot_lpaf.tools.experiment_plan import (
     CONFIGS_DIR,
     MOVE_SETS,
+    ORACLES,
     Budget,
     Run,
     first_episode_seed,
@@ -332,6 +333,7 @@ def policy_paths(out: Path, evaluate: dict[str, str]) -> dict[str, Path]:
 
 
 def offline(paths: dict[str, Path], probe: Path, out: Path, timer: Timer) -> None:
+    paths = {label: path for label, path in paths.items() if label not in ORACLES}  # grid-only
     res = out / "offline" / "offline_error.json"
     if res.exists() and set(json.loads(res.read_text())["policies"]) == set(paths):
         return
@@ -389,6 +391,7 @@ def run_sweep(
         *grid_args,
         f"--seed={plan['seed']}",
         f"--labels={','.join(paths)}",
+        f"--oracle-labels={','.join(label for label in paths if label in ORACLES)}",
         f"--eval.batch_size={EVAL_BATCH}",
         *([f"--env.landmark={str(landmark).lower()}"] if landmark else []),
         *(["--force"] if force else []),
@@ -439,7 +442,8 @@ def moves(
 ) -> None:
     """``n`` episodes per policy at random camera poses of ``MOVE_SETS[kind]`` (lpaf-sweep --remount.*),
     episode ``i`` with episode seed ``E + 100000 + i`` (remount) or ``E + 200000 + i`` (small_moves), ``E`` =
-    ``eval_seed`` (by default training ``seed`` + 200000)."""
+    ``eval_seed`` (by default training ``seed`` + 200000). The oracle labels are grid-only: not evaluated here."""
+    paths = {label: path for label, path in paths.items() if label not in ORACLES}
     plan = {
         "policies": {k: str(v) for k, v in paths.items()},
         "ranges": MOVE_SETS[kind],

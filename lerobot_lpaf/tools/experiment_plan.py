@@ -280,6 +280,11 @@ def _warp_policies(plan: _Plan, chosen: set[str]) -> None:
         plan.chain("lpaf_warp_noaug", "warp", noaug, noaug)
 
 
+# Oracle labels: the checkpoint of the policy named here, evaluated on the sweep with the exact homography of each
+# viewpoint's camera pose instead of its prediction (lpaf-sweep --oracle-labels): the upper bound of rectify.
+ORACLES = {"lpaf_rect_oracle": "lpaf_rect"}
+
+
 def plan_runs(
     b: Budget, ablations: bool | set[str] | frozenset[str], stage1_lr: float = 1e-3
 ) -> tuple[list[Run], dict[str, str]]:
@@ -297,6 +302,8 @@ def plan_runs(
     _mlp_only_ablations(plan, chosen, stage1_lr)
     _controls(plan)
     _warp_policies(plan, chosen)
+    for oracle, policy in ORACLES.items():
+        plan.evaluate[oracle] = plan.evaluate[policy]
     return plan.runs, plan.evaluate
 
 

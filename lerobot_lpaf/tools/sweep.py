@@ -61,6 +61,7 @@ from lerobot_lpaf.tools.evaluation import (
     make_base_env_config,
     make_labels,
     policy_identity,
+    set_oracle,
     split_paths,
 )
 from lerobot_lpaf.tools.sweep_grid import (
@@ -206,6 +207,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="comma list of policy names for tables and the plot, one per policy "
         "(default: derived from the path, e.g. run_name@step).",
+    )
+    p.add_argument(
+        "--oracle-labels",
+        default="",
+        help="comma list of --labels whose (rectify) policy rectifies with the exact table-plane homography of "
+        "each viewpoint's camera pose instead of its prediction: the oracle, an upper bound given the "
+        "calibration. Grid cells only (remount poses change per episode: oracle labels skip them).",
     )
     p.add_argument(
         "--env.type", dest="env_type", required=True, help="LeRobot env type, e.g. pusht3d or buttons3d."
@@ -397,6 +405,11 @@ def run_sweep(
     try:
         paths = split_paths(args.policy_paths)
         labels = make_labels(paths, args.labels)
+        oracles = {x.strip() for x in args.oracle_labels.split(",") if x.strip()}
+        if oracles - set(labels):
+            raise ValueError(
+                f"--oracle-labels: {sorted(oracles - set(labels))} are not among --labels {labels}"
+            )
         remount = parse_remount(args)
         values = grid_values(args, remount)
         rename_map = json.loads(args.rename_map)
@@ -429,7 +442,9 @@ def run_sweep(
     chunks = remount.chunks(args.seed) if remount is not None else []
     cells: list[tuple[int, Any]] = []
     for i in range(len(paths)):
-        cells += [(i, vp) for vp in viewpoints] + [(i, chunk) for chunk in chunks]
+        cells += [(i, vp) for vp in viewpoints]
+        if labels[i] not in oracles:
+            cells += [(i, chunk) for chunk in chunks]
     bar = tqdm(total=len(cells), desc="lpaf-sweep (policy, cell)", unit="cell", dynamic_ncols=True)
     n_done = n_skipped = 0
     loaded: LoadedPolicy | None = None
@@ -442,6 +457,8 @@ def run_sweep(
             env_cfg, name, active_store = env_cfgs[cell], cell.name, store
         env = env_settings(env_cfg)
         identity = policy_identity(paths[i]) if loaded is None or loaded.path != paths[i] else loaded.identity
+        if labels[i] in oracles:
+            identity = {**identity, "oracle": "table-plane homography of the cell's camera pose"}
         if is_remount:
             key = remount_key(identity, env, start_seed, n)
         else:
@@ -456,6 +473,10 @@ def run_sweep(
         if loaded is None or loaded.path != paths[i]:
             loaded = None  # free the previous policy first
             loaded = load_policy_for_env(paths[i], labels[i], policy_cfgs[i], base_env, rename_map)
+        if labels[i] in oracles:
+            set_oracle(loaded, base_env, env_cfg)
+        elif getattr(getattr(loaded.policy, "fusion", None), "fixed_corners", None) is not None:
+            set_oracle(loaded, base_env, None)  # the same checkpoint under a label without the oracle
         videos_dir = output_dir / "videos" / _slug(labels[i]) / name
         t0 = time.perf_counter()
         info = evaluate_cell(
