@@ -21,7 +21,7 @@ from lerobot.utils.constants import ACTION, OBS_LANGUAGE_ATTENTION_MASK, OBS_LAN
 
 from lerobot_lpaf.policy import LpafConfig, LpafPolicy
 
-FUSIONS = ("none", "mlp", "mixer", "attention", "warp", "affine")
+FUSIONS = ("none", "mlp", "mixer", "attention", "warp", "rectify", "affine")
 
 
 def build(fusion: str, size: int, hidden_dim: int = 64) -> LpafPolicy:
