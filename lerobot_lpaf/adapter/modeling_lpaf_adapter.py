@@ -1,0 +1,501 @@
+"""The ``lpaf_adapter`` policy: an LPAF fusion module inside a policy you already have.
+
+Per observation (ACT shown; the other bases are alike, see :mod:`lerobot_lpaf.adapter.vision_sites`)::
+
+    reference image ─ base vision encoder ─ fusion ─ rest of the base (projection, transformer, head) ─ actions
+     (from any view)   (B, C, h, w) = (B, N, D) tokens   (B, N, D)
+
+The fusion runs on the reference camera's features only (wrist and other cameras of the base are untouched),
+at inference on whatever image arrives under the reference key, as ``lpaf``'s fusion does. It starts as the
+identity, so the adapter acts exactly as the base until it is trained:
+
+- stage ``fusion`` (2): the base is frozen and in eval mode. Per step, the base's forward runs up to its
+  encoder on the reference view (the target) and on the selected view (reference or auxiliary, drawn by lpaf's
+  :class:`~lerobot_lpaf.multiview.transform.MultiviewTransform` and curriculum); the hook keeps the encoder
+  features and stops the forward there. The loss is lpaf's alignment loss between the fused selected-view
+  features and the reference features (+ the turn predictor's loss for ``warp``).
+- stage ``joint`` (3): the selected view replaces the reference image and the base's own ``forward`` gives the
+  loss through the fusion (+ ``alignment_weight`` x alignment). The base's parameters train as the base's own
+  recipe trains them (its ``get_optim_params`` and ``requires_grad``), unless ``freeze_base``.
+
+Checkpoints hold the base's config (``config.base_config``) and weights (``base.*``) next to the fusion's
+(``fusion.*``) and lpaf's persistent state (``fusion_type_id``, ``curriculum_position``).
+"""
+
+from __future__ import annotations
+
+import copy
+import logging
+import math
+from pathlib import Path
+from typing import Any
+
+import torch
+from lerobot.configs import FeatureType, PolicyFeature, PreTrainedConfig
+from lerobot.policies.pretrained import PreTrainedPolicy
+from lerobot.policies.utils import log_model_loading_keys
+from lerobot.utils.device_utils import resolve_safetensors_device
+from torch import Tensor, nn
+
+from lerobot_lpaf.multiview.camera_meta import read_camera_meta
+from lerobot_lpaf.multiview.curriculum import ViewCurriculum
+from lerobot_lpaf.multiview.transform import CameraRoles, MultiviewTransform, resolve_camera_roles, view_generator
+from lerobot_lpaf.paths import require_checkpoint_dir
+from lerobot_lpaf.policy.configuration_lpaf import FUSION_TYPES, TRAINING_STAGES
+from lerobot_lpaf.policy.fusion import WarpFusion, make_fusion
+from lerobot_lpaf.policy.modeling_lpaf import alignment_loss, read_weights
+
+from .configuration_lpaf_adapter import (
+    NO_DOWNLOAD_OVERRIDES,
+    LpafAdapterConfig,
+    encode_policy_config,
+)
+from .vision_sites import EncoderReached, FusionHook, vision_site
+
+# What building each VLM base needs that an offline machine may not have (the message of the error raised when
+# the base cannot be built).
+OFFLINE_NEEDS = {
+    "smolvla": (
+        "SmolVLA builds its VLM from the Hugging Face Hub even without pretrained weights: SmolVLMWithExpertModel "
+        "calls AutoConfig.from_pretrained and AutoProcessor.from_pretrained(config.vlm_model_name), so offline "
+        "(HF_HUB_OFFLINE=1) it can be built only when that repo is in the local Hugging Face cache; it needs "
+        "transformers (pip install 'lerobot[smolvla]')."
+    ),
+    "pi0": (
+        "pi0 builds PaliGemma from a config in code, but only at its fixed sizes (paligemma_variant gemma_2b, "
+        "action_expert_variant gemma_300m: about 3.3B parameters, there is no tiny pi0), its processors load the "
+        "tokenizer config.text_tokenizer_name from the Hugging Face Hub (offline: only from the local cache), and "
+        "it needs transformers (pip install 'lerobot[pi]')."
+    ),
+}
+OFFLINE_NEEDS["pi05"] = OFFLINE_NEEDS["pi0"].replace("pi0 ", "pi0.5 ")
+
+
+def base_build_error(base_type: str, err: Exception) -> RuntimeError:
+    """The error raised when the base policy cannot be built (a missing package or an offline Hub)."""
+    needs = OFFLINE_NEEDS.get(base_type, "")
+    return RuntimeError(
+        f"lpaf_adapter cannot build its {base_type!r} base policy here: {type(err).__name__}: {err}. {needs}".strip()
+    )
+
+
+def build_base(config: LpafAdapterConfig, base_cfg: PreTrainedConfig, load_weights: bool) -> PreTrainedPolicy:
+    """The base policy: loaded from ``config.base_policy_path`` (``load_weights``, the first wrap), else built
+    with random weights from its config (the adapter's checkpoint then loads every weight). The base is built
+    with its ``NO_DOWNLOAD_OVERRIDES`` (no ImageNet download: its checkpoint holds the backbone's weights)."""
+    from lerobot.policies.factory import get_policy_class
+
+    construction = copy.copy(base_cfg)
+    for name, value in NO_DOWNLOAD_OVERRIDES.get(base_cfg.type, {}).items():
+        setattr(construction, name, value)
+    try:
+        base_cls = get_policy_class(base_cfg.type)
+        if load_weights:
+            return base_cls.from_pretrained(config.base_policy_path, config=construction)
+        return base_cls(construction)
+    except ImportError as err:
+        raise base_build_error(base_cfg.type, err) from err
+    except OSError as err:  # Hub errors offline (LocalEntryNotFoundError, OfflineModeIsEnabled) are OSErrors
+        if base_cfg.type in OFFLINE_NEEDS:
+            raise base_build_error(base_cfg.type, err) from err
+        raise
+
+
+class LpafAdapterPolicy(PreTrainedPolicy):
+    """A base policy with an LPAF fusion module after its vision encoder (see module docstring).
+
+    Args:
+        config: The adapter's config; on the first wrap its ``base_policy_path`` names the base checkpoint and
+            ``input_features`` are the dataset's (after ``--rename_map``), else it comes from an adapter
+            checkpoint (``base_config`` set).
+        dataset_stats: Unused (normalisation is done by the processors); accepted for lerobot.
+        dataset_meta: Dataset metadata; its ``root`` is read for ``meta/lpaf_cameras.json`` (camera roles).
+    """
+
+    config_class = LpafAdapterConfig
+    name = "lpaf_adapter"
+
+    def __init__(
+        self,
+        config: LpafAdapterConfig,
+        dataset_stats: dict | None = None,
+        dataset_meta: Any = None,
+        **kwargs: Any,
+    ):
+        if not isinstance(config, LpafAdapterConfig):
+            raise TypeError(f"LpafAdapterPolicy needs an LpafAdapterConfig, found {type(config).__name__}.")
+        super().__init__(config)
+        first_wrap = config.base_config is None
+        base_cfg = config.base_policy_config()
+        self.base = build_base(config, base_cfg, load_weights=first_wrap)
+        if first_wrap:
+            config.base_config = encode_policy_config(base_cfg)
+            if config.training_stage == "joint":
+                logging.warning(
+                    "lpaf_adapter: STAGE 2 SKIPPED? Stage 'joint' starts from the base policy itself: the fusion "
+                    "starts as the identity. Run stage 2 (training_stage=fusion) first unless this is intended."
+                )
+
+        meta = dataset_meta if dataset_meta is not None else getattr(config, "_runtime_dataset_meta", None)
+        self.roles = self._resolve_roles(config, base_cfg, getattr(meta, "root", None))
+        config.merge_auxiliary_features()
+        ref_shape = tuple(config.input_features[self.roles.reference].shape)
+
+        # --- fusion on the base's reference-camera features ---------------------------------------------
+        self.site = vision_site(self.base, self.roles.reference, ref_shape)
+        num_tokens, dim, grid = self.site.token_shape
+        if config.fusion_type is None:
+            config.fusion_type = "warp" if grid is not None else "mlp"
+        self.fusion = make_fusion(config, num_tokens, dim, grid)
+        self.hook = FusionHook(self.site, self.roles.reference, self._fuse)
+        logging.info(
+            f"lpaf_adapter: {config.fusion_type} fusion on the {base_cfg.type} base's {self.roles.reference} "
+            f"features ({num_tokens} tokens of {dim}, grid {grid}); {self.roles.describe()}"
+        )
+
+        # --- persistent training state (as lpaf's) ------------------------------------------------------
+        self.register_buffer("fusion_type_id", torch.tensor(FUSION_TYPES.index(config.fusion_type)))
+        self.register_buffer("curriculum_position", torch.tensor([self.stage_id, 0]))
+        self.curriculum = ViewCurriculum(
+            self.roles.auxiliary,
+            self.roles.auxiliary_angles,
+            self.roles.reference_angle,
+            config.curriculum,
+            config.curriculum_steps_per_view,
+        )
+        self.multiview = MultiviewTransform(
+            self.roles, config.training_stage, self.curriculum, False, config.reference_pair_prob
+        )
+        self._apply_stage_freezing()
+
+    # ------------------------------------------------------------------------------------------------------
+    # Set-up
+    # ------------------------------------------------------------------------------------------------------
+    @staticmethod
+    def _resolve_roles(
+        config: LpafAdapterConfig, base_cfg: PreTrainedConfig, dataset_root: str | Path | None
+    ) -> CameraRoles:
+        """Camera roles: the reference is one of the base's image features, the base's other cameras stay its
+        own inputs, the auxiliary streams come from the config or the dataset's lpaf_cameras.json. Sets the
+        adapter's features to the base's + the auxiliary streams and writes the roles back into ``config``."""
+        base_images = list(base_cfg.image_features)
+        if not base_images:
+            raise ValueError(
+                f"the {base_cfg.type} base policy has no image input (its config.image_features is empty), so "
+                "it has no vision encoder to put the fusion after."
+            )
+        features = {**(config.input_features or {}), **config.auxiliary_features} or dict(base_cfg.input_features)
+        check_base_features(base_cfg, features, config.output_features)
+        camera_meta = read_camera_meta(dataset_root)
+        reference = config.reference_image_key
+        if reference is None:
+            refs = [k for k in base_images if k in camera_meta and camera_meta[k].role == "reference"]
+            if refs:
+                reference = refs[0]
+            elif len(base_images) == 1:
+                reference = base_images[0]
+            else:
+                raise ValueError(
+                    f"the base policy reads several cameras {base_images} and the dataset's lpaf_cameras.json "
+                    "names none of them the reference: pass --policy.reference_image_key=<the one whose view "
+                    "the auxiliary cameras replace>."
+                )
+        if reference not in base_images:
+            raise ValueError(
+                f"reference_image_key={reference!r} is not an image input of the base policy: {base_images}."
+            )
+        reference_angle = config.reference_view_angle
+        if reference_angle is None:  # the dataset's reference entry, also when --rename_map renamed it
+            ref_meta = [m for m in camera_meta.values() if m.role == "reference" and m.azimuth_deg is not None]
+            reference_angle = ref_meta[0].azimuth_deg if len(ref_meta) == 1 else None
+        image_keys = [k for k, ft in features.items() if ft.type is FeatureType.VISUAL]
+        roles = resolve_camera_roles(
+            image_keys,
+            camera_meta,
+            reference=reference,
+            auxiliary=config.auxiliary_image_keys,
+            wrist=[k for k in base_images if k != reference],
+            auxiliary_angles=config.auxiliary_view_angles,
+            reference_angle=reference_angle,
+        )
+        if not roles.auxiliary:
+            unnamed = [k for k in image_keys if k not in base_images]
+            raise ValueError(
+                f"lpaf_adapter trains on reference/auxiliary view pairs but no auxiliary camera is known (camera "
+                f"roles: {roles.describe()}). Name them with --policy.auxiliary_image_keys (among {unnamed}) and "
+                "--policy.auxiliary_view_angles='[<azimuth deg>, ...]', or record the dataset with lpaf-record "
+                "(it writes meta/lpaf_cameras.json)."
+            )
+        ref_shape = tuple(base_cfg.image_features[reference].shape)
+        wrong = {k: tuple(features[k].shape) for k in roles.auxiliary if tuple(features[k].shape) != ref_shape}
+        if wrong:
+            raise ValueError(
+                f"the auxiliary streams must have the reference image's size {ref_shape} ({reference}), found "
+                f"{wrong}."
+            )
+        config.input_features = {**base_cfg.input_features, **{k: features[k] for k in roles.auxiliary}}
+        config.output_features = dict(base_cfg.output_features)
+        config.normalization_mapping = dict(getattr(base_cfg, "normalization_mapping", {}) or {})
+        config.reference_image_key = roles.reference
+        config.auxiliary_image_keys = list(roles.auxiliary)
+        if roles.auxiliary and all(a is not None for a in roles.auxiliary_angles):
+            config.auxiliary_view_angles = [float(a) for a in roles.auxiliary_angles]
+        config.reference_view_angle = roles.reference_angle
+        return roles
+
+    @property
+    def stage_id(self) -> int:
+        return TRAINING_STAGES.index(self.config.training_stage)
+
+    @property
+    def base_frozen(self) -> bool:
+        return self.config.training_stage == "fusion" or self.config.freeze_base
+
+    def _apply_stage_freezing(self) -> None:
+        """Stage fusion / freeze_base: the base is frozen (and kept in eval mode by :meth:`train`); stage joint:
+        the base's parameters keep the ``requires_grad`` its own constructor gave them."""
+        if self.base_frozen:
+            self.base.requires_grad_(False)
+        self.fusion.requires_grad_(True)
+
+    def train(self, mode: bool = True) -> LpafAdapterPolicy:
+        super().train(mode)
+        if self.base_frozen:
+            self.base.eval()  # a frozen base encodes as at inference (no dropout, no random crop)
+        return self
+
+    def get_optim_params(self) -> list[dict]:
+        """The fusion's parameters, then (stage joint, base not frozen) the base's own parameter groups."""
+        groups = [{"params": list(self.fusion.parameters())}]
+        if self.base_frozen:
+            return groups
+        base_groups = self.base.get_optim_params()
+        if isinstance(base_groups, dict):
+            base_groups = [base_groups]
+        base_groups = list(base_groups)
+        if base_groups and not isinstance(base_groups[0], dict):  # an iterable of parameters
+            base_groups = [{"params": base_groups}]
+        for group in base_groups:
+            params = [p for p in group["params"] if p.requires_grad]
+            if params:
+                groups.append({**group, "params": params})
+        return groups
+
+    # ------------------------------------------------------------------------------------------------------
+    # Inference: the base's own, with the fusion hooked in
+    # ------------------------------------------------------------------------------------------------------
+    def _fuse(self, tokens: Tensor) -> Tensor:  # (R, N, D) -> (R, N, D)
+        return self.fusion(tokens)
+
+    def _batch_size(self, batch: dict[str, Any]) -> int:
+        return int(batch[self.roles.reference].shape[0])
+
+    def reset(self) -> None:
+        self.base.reset()
+
+    def drop_queued_actions(self) -> None:
+        self.base.drop_queued_actions()
+
+    def count_queued_actions(self) -> int:
+        return self.base.count_queued_actions()
+
+    @torch.no_grad()
+    def select_action(self, batch: dict[str, Tensor], **kwargs: Any) -> Tensor:
+        """The base's ``select_action`` with the fused reference features (the image under the reference key
+        may come from any viewpoint)."""
+        self.hook.start("fuse", self._batch_size(batch))
+        try:
+            return self.base.select_action(batch, **kwargs)
+        finally:
+            self.hook.stop()
+
+    @torch.no_grad()
+    def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs: Any) -> Tensor:
+        """The base's ``predict_action_chunk`` with the fused reference features."""
+        self.hook.start("fuse", self._batch_size(batch))
+        try:
+            return self.base.predict_action_chunk(batch, **kwargs)
+        finally:
+            self.hook.stop()
+
+    # ------------------------------------------------------------------------------------------------------
+    # Training
+    # ------------------------------------------------------------------------------------------------------
+    @property
+    def curriculum_step(self) -> int:
+        """Optimizer steps done in the current stage (0 when the buffer comes from another stage)."""
+        stage, step = (int(v) for v in self.curriculum_position.tolist())
+        return step if stage == self.stage_id else 0
+
+    def update(self) -> None:
+        """Advance the curriculum position (lerobot-train calls this after every optimizer step), and the base's
+        own ``update`` where it has one."""
+        self.curriculum_position.copy_(torch.tensor([self.stage_id, self.curriculum_step + 1]))
+        if callable(getattr(self.base, "update", None)) and not self.base_frozen:
+            self.base.update()
+
+    def encoder_tokens(self, batch: dict[str, Any]) -> Tensor:
+        """Un-fused features of the image under the reference key, as the base computes them: the base's
+        forward, stopped by the hook once its encoder has run. (B, ...) batch -> (R, N, D), R = B x the
+        observation steps the base encodes per sample."""
+        self.hook.start("capture", self._batch_size(batch))
+        try:
+            self.base.forward(dict(batch))
+        except EncoderReached:
+            pass
+        finally:
+            self.hook.stop()
+        if not self.hook.captured:
+            raise RuntimeError(
+                f"the {self.base.config.type} base's forward never ran its vision encoder on "
+                f"{self.roles.reference}: its features cannot be aligned."
+            )
+        return torch.cat(self.hook.captured)
+
+    def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, float]]:
+        """Training loss of the current stage on a normalised batch (see module docstring)."""
+        cfg = self.config
+        step = self.curriculum_step
+        sel = self.multiview.select(batch, step, view_generator(cfg.multiview_seed, cfg.training_stage, step))
+        info: dict[str, float] = {
+            "curriculum_step": float(step),
+            "active_views": float(len(sel.keys)),
+            "reference_share": float((sel.view_index == 0).float().mean()),
+        }
+        substituted = dict(batch, **{self.roles.reference: sel.inputs})
+        if cfg.training_stage == "fusion":
+            with torch.no_grad():
+                target = self.encoder_tokens(batch)  # (R, N, D)
+                same = bool((sel.view_index == 0).all())
+                inputs = target if same else self.encoder_tokens(substituted)
+            view_index = self._row_views(sel.view_index, target)
+            warp = isinstance(self.fusion, WarpFusion)
+            angle = self.fusion.search_angle(inputs, target, view_index) if warp else None
+            fused = self.fusion(inputs, angle) if warp else self.fusion(inputs)
+            loss = alignment_loss(fused, target, cfg.alignment_loss)
+            info["alignment_loss"] = loss.item()
+            if warp:
+                loss = loss + self._pose_loss(inputs, angle, info)
+            return loss, info
+
+        record = cfg.alignment_weight > 0
+        self.hook.start("fuse", self._batch_size(batch), record=record)
+        try:
+            loss, base_info = self.base.forward(substituted)
+        finally:
+            self.hook.stop()
+        info["base_loss"] = float(loss.item())
+        info.update({k: float(v) for k, v in (base_info or {}).items() if isinstance(v, (int, float))})
+        if record and self.hook.fused:
+            inputs, fused = torch.cat(self.hook.inputs), torch.cat(self.hook.fused)
+            with torch.no_grad():
+                target = self.encoder_tokens(batch)
+            align = alignment_loss(fused, target, cfg.alignment_loss)
+            info["alignment_loss"] = align.item()
+            loss = loss + cfg.alignment_weight * align
+            if isinstance(self.fusion, WarpFusion):
+                angle = self.fusion.search_angle(inputs.detach(), target, self._row_views(sel.view_index, target))
+                loss = loss + cfg.alignment_weight * self._pose_loss(inputs.detach(), angle, info)
+        return loss, info
+
+    @staticmethod
+    def _row_views(view_index: Tensor, rows: Tensor) -> Tensor:
+        """The stream of each feature row: (B,) -> (R,), R = B x rows per sample (the base's obs steps)."""
+        per_sample = rows.shape[0] // view_index.shape[0]
+        return view_index.to(rows.device).repeat_interleave(per_sample)
+
+    def _pose_loss(self, inputs: Tensor, angle: Tensor, info: dict[str, float]) -> Tensor:
+        """Weighted turn-predictor loss of the warp fusion towards the searched ``angle``; logs it."""
+        pose = self.fusion.pose_loss(inputs, angle)
+        info["pose_loss"] = pose.item()
+        info["searched_turn_deg"] = float(angle.abs().mean()) * 180.0 / math.pi
+        return self.config.fusion_pose_weight * pose
+
+    # ------------------------------------------------------------------------------------------------------
+    # Checkpoints
+    # ------------------------------------------------------------------------------------------------------
+    @classmethod
+    def from_pretrained(
+        cls, pretrained_name_or_path: str | Path, *, config: PreTrainedConfig | None = None, **kwargs: Any
+    ) -> LpafAdapterPolicy:
+        """Load an lpaf_adapter checkpoint (local folder or Hub id; ``base_policy_path`` is not read). Given a
+        checkpoint of a base policy and an adapter ``config`` (what lerobot-train does on the first run from
+        ``--policy.base_policy_path``), wrap that base instead."""
+        require_checkpoint_dir(pretrained_name_or_path)
+        hub_keys = ("force_download", "resume_download", "proxies", "token", "cache_dir", "local_files_only")
+        hub = {k: kwargs[k] for k in hub_keys if k in kwargs}
+        saved = PreTrainedConfig.from_pretrained(pretrained_name_or_path, revision=kwargs.get("revision"), **hub)
+        if config is None:
+            config = saved
+        if not isinstance(config, LpafAdapterConfig):
+            raise ValueError(
+                f"{pretrained_name_or_path} holds a {saved.type!r} policy checkpoint and no lpaf_adapter config "
+                "was given: wrap it with LpafAdapterPolicy(LpafAdapterConfig(base_policy_path=...)) or "
+                "lerobot-train --policy.type=lpaf_adapter --policy.base_policy_path=<it>."
+            )
+        if saved.type != "lpaf_adapter":  # a base checkpoint: the first adapter run
+            if config.base_config is None and not config.has_base_path:
+                config.base_policy_path = str(pretrained_name_or_path)
+            extra = {k: kwargs[k] for k in ("dataset_stats", "dataset_meta") if k in kwargs}
+            policy = cls(config, **extra)
+            policy.to(config.device)
+            policy.eval()
+            return policy
+        return super().from_pretrained(pretrained_name_or_path, config=config, **kwargs)
+
+    @classmethod
+    def _load_as_safetensor(
+        cls, model: LpafAdapterPolicy, model_file: str, map_location: str, strict: bool
+    ) -> LpafAdapterPolicy:
+        state = read_weights(model_file, str(resolve_safetensors_device(map_location)))
+        if "fusion_type_id" not in state or "curriculum_position" not in state:
+            raise ValueError(
+                f"{model_file} is not an lpaf_adapter checkpoint (no 'fusion_type_id' / 'curriculum_position')."
+            )
+        saved_fusion = FUSION_TYPES[int(state["fusion_type_id"])]
+        if saved_fusion != model.config.fusion_type:
+            raise ValueError(
+                f"{model_file} was trained with fusion_type={saved_fusion!r} but the config asks for "
+                f"fusion_type={model.config.fusion_type!r}: keep --policy.fusion_type={saved_fusion}, or wrap the "
+                "base policy again with the new fusion type."
+            )
+        expected = model.state_dict()
+        wrong = [k for k, v in state.items() if k in expected and v.shape != expected[k].shape]
+        missing, unexpected = model.load_state_dict(
+            {k: v for k, v in state.items() if k not in wrong}, strict=False
+        )
+        if wrong or missing or unexpected:  # always strict: a partly loaded policy would act on random weights
+            raise RuntimeError(
+                f"{model_file} does not match this lpaf_adapter model: other shapes {wrong[:8]}, missing keys "
+                f"{missing[:8]}, unexpected keys {unexpected[:8]}. The config asks for other fusion sizes "
+                "(fusion_*) or another base than the checkpoint was saved with: do not override them when "
+                "loading it."
+            )
+        log_model_loading_keys(missing, unexpected)
+        return model
+
+
+def check_base_features(
+    base_cfg: PreTrainedConfig, features: dict[str, PolicyFeature], outputs: dict[str, PolicyFeature] | None
+) -> None:
+    """Raise ValueError when the data (after --rename_map) lacks an input of the base policy or gives it another
+    shape, or its action has another size."""
+    missing = [k for k in base_cfg.input_features if k not in features]
+    if missing:
+        raise ValueError(
+            f"the dataset has no {missing}, which the {base_cfg.type} base policy reads (features found after "
+            f"--rename_map: {sorted(features)}). Map the dataset's names onto the base's with "
+            "--rename_map='{\"observation.images.<dataset camera>\": \"<base image key>\"}'."
+        )
+    shapes = {
+        k: (tuple(features[k].shape), tuple(ft.shape))
+        for k, ft in base_cfg.input_features.items()
+        if tuple(features[k].shape) != tuple(ft.shape)
+    }
+    base_action = base_cfg.action_feature
+    action = (outputs or {}).get("action")
+    if base_action is not None and action is not None and tuple(action.shape) != tuple(base_action.shape):
+        shapes["action"] = (tuple(action.shape), tuple(base_action.shape))
+    if shapes:
+        listed = ", ".join(f"{k}: data {a}, base {b}" for k, (a, b) in shapes.items())
+        raise ValueError(f"the data does not fit the {base_cfg.type} base policy: {listed}.")
