@@ -10,4 +10,9 @@ from .configuration_lpaf_adapter import SUPPORTED_BASE_TYPES, LpafAdapterConfig
 from .modeling_lpaf_adapter import LpafAdapterPolicy
 from .processor_lpaf_adapter import make_lpaf_adapter_pre_post_processors
 
-__all__ = ["SUPPORTED_BASE_TYPES", "LpafAdapterConfig", "LpafAdapterPolicy", "make_lpaf_adapter_pre_post_processors"]
+__all__ = [
+    "SUPPORTED_BASE_TYPES",
+    "LpafAdapterConfig",
+    "LpafAdapterPolicy",
+    "make_lpaf_adapter_pre_post_processors",
+]

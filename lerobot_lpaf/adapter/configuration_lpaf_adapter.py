@@ -146,7 +146,9 @@ class LpafAdapterConfig(PreTrainedConfig):
         if not 0.0 <= self.reference_pair_prob <= 1.0:
             raise ValueError(f"`reference_pair_prob` must be in [0, 1], found {self.reference_pair_prob}.")
         if self.curriculum_steps_per_view < 1:
-            raise ValueError(f"`curriculum_steps_per_view` must be >= 1, found {self.curriculum_steps_per_view}.")
+            raise ValueError(
+                f"`curriculum_steps_per_view` must be >= 1, found {self.curriculum_steps_per_view}."
+            )
         if self.alignment_weight < 0:
             raise ValueError(f"`alignment_weight` must be >= 0, found {self.alignment_weight}.")
         if self.base_config is not None and self.base_config.get("type") not in SUPPORTED_BASE_TYPES:
@@ -273,4 +275,3 @@ def decode_policy_config(encoded: dict[str, Any]) -> PreTrainedConfig:
         raise ValueError(unsupported_base_message(policy_type))
     data.pop("trust_remote_code", None)
     return draccus.decode(PreTrainedConfig.get_choice_class(policy_type), data)
-

@@ -35,11 +35,16 @@ from lerobot.configs import FeatureType, PolicyFeature, PreTrainedConfig
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.policies.utils import log_model_loading_keys
 from lerobot.utils.device_utils import resolve_safetensors_device
-from torch import Tensor, nn
+from torch import Tensor
 
 from lerobot_lpaf.multiview.camera_meta import read_camera_meta
 from lerobot_lpaf.multiview.curriculum import ViewCurriculum
-from lerobot_lpaf.multiview.transform import CameraRoles, MultiviewTransform, resolve_camera_roles, view_generator
+from lerobot_lpaf.multiview.transform import (
+    CameraRoles,
+    MultiviewTransform,
+    resolve_camera_roles,
+    view_generator,
+)
 from lerobot_lpaf.paths import require_checkpoint_dir
 from lerobot_lpaf.policy.configuration_lpaf import FUSION_TYPES, TRAINING_STAGES
 from lerobot_lpaf.policy.fusion import WarpFusion, make_fusion
@@ -50,7 +55,7 @@ from .configuration_lpaf_adapter import (
     LpafAdapterConfig,
     encode_policy_config,
 )
-from .vision_sites import EncoderReached, FusionHook, vision_site
+from .vision_sites import EncoderReached, FusionHook, no_image_message, vision_site
 
 # What building each VLM base needs that an offline machine may not have (the message of the error raised when
 # the base cannot be built).
@@ -127,6 +132,8 @@ class LpafAdapterPolicy(PreTrainedPolicy):
         super().__init__(config)
         first_wrap = config.base_config is None
         base_cfg = config.base_policy_config()
+        if not base_cfg.image_features:
+            raise ValueError(no_image_message(base_cfg.type))
         self.base = build_base(config, base_cfg, load_weights=first_wrap)
         if first_wrap:
             config.base_config = encode_policy_config(base_cfg)
@@ -179,21 +186,20 @@ class LpafAdapterPolicy(PreTrainedPolicy):
         own inputs, the auxiliary streams come from the config or the dataset's lpaf_cameras.json. Sets the
         adapter's features to the base's + the auxiliary streams and writes the roles back into ``config``."""
         base_images = list(base_cfg.image_features)
-        if not base_images:
-            raise ValueError(
-                f"the {base_cfg.type} base policy has no image input (its config.image_features is empty), so "
-                "it has no vision encoder to put the fusion after."
-            )
-        features = {**(config.input_features or {}), **config.auxiliary_features} or dict(base_cfg.input_features)
+        features = {**(config.input_features or {}), **config.auxiliary_features} or dict(
+            base_cfg.input_features
+        )
         check_base_features(base_cfg, features, config.output_features)
         camera_meta = read_camera_meta(dataset_root)
         reference = config.reference_image_key
-        if reference is None:
+        if reference is None:  # the dataset's reference, else the base's only camera, else the renamed one
             refs = [k for k in base_images if k in camera_meta and camera_meta[k].role == "reference"]
             if refs:
                 reference = refs[0]
             elif len(base_images) == 1:
                 reference = base_images[0]
+            elif len(renamed := _renamed_reference(base_images, camera_meta, features)) == 1:
+                reference = renamed[0]
             else:
                 raise ValueError(
                     f"the base policy reads several cameras {base_images} and the dataset's lpaf_cameras.json "
@@ -206,7 +212,9 @@ class LpafAdapterPolicy(PreTrainedPolicy):
             )
         reference_angle = config.reference_view_angle
         if reference_angle is None:  # the dataset's reference entry, also when --rename_map renamed it
-            ref_meta = [m for m in camera_meta.values() if m.role == "reference" and m.azimuth_deg is not None]
+            ref_meta = [
+                m for m in camera_meta.values() if m.role == "reference" and m.azimuth_deg is not None
+            ]
             reference_angle = ref_meta[0].azimuth_deg if len(ref_meta) == 1 else None
         image_keys = [k for k, ft in features.items() if ft.type is FeatureType.VISUAL]
         roles = resolve_camera_roles(
@@ -227,7 +235,9 @@ class LpafAdapterPolicy(PreTrainedPolicy):
                 "(it writes meta/lpaf_cameras.json)."
             )
         ref_shape = tuple(base_cfg.image_features[reference].shape)
-        wrong = {k: tuple(features[k].shape) for k in roles.auxiliary if tuple(features[k].shape) != ref_shape}
+        wrong = {
+            k: tuple(features[k].shape) for k in roles.auxiliary if tuple(features[k].shape) != ref_shape
+        }
         if wrong:
             raise ValueError(
                 f"the auxiliary streams must have the reference image's size {ref_shape} ({reference}), found "
@@ -394,7 +404,9 @@ class LpafAdapterPolicy(PreTrainedPolicy):
             info["alignment_loss"] = align.item()
             loss = loss + cfg.alignment_weight * align
             if isinstance(self.fusion, WarpFusion):
-                angle = self.fusion.search_angle(inputs.detach(), target, self._row_views(sel.view_index, target))
+                angle = self.fusion.search_angle(
+                    inputs.detach(), target, self._row_views(sel.view_index, target)
+                )
                 loss = loss + cfg.alignment_weight * self._pose_loss(inputs.detach(), angle, info)
         return loss, info
 
@@ -424,7 +436,9 @@ class LpafAdapterPolicy(PreTrainedPolicy):
         require_checkpoint_dir(pretrained_name_or_path)
         hub_keys = ("force_download", "resume_download", "proxies", "token", "cache_dir", "local_files_only")
         hub = {k: kwargs[k] for k in hub_keys if k in kwargs}
-        saved = PreTrainedConfig.from_pretrained(pretrained_name_or_path, revision=kwargs.get("revision"), **hub)
+        saved = PreTrainedConfig.from_pretrained(
+            pretrained_name_or_path, revision=kwargs.get("revision"), **hub
+        )
         if config is None:
             config = saved
         if not isinstance(config, LpafAdapterConfig):
@@ -464,7 +478,9 @@ class LpafAdapterPolicy(PreTrainedPolicy):
         missing, unexpected = model.load_state_dict(
             {k: v for k, v in state.items() if k not in wrong}, strict=False
         )
-        if wrong or missing or unexpected:  # always strict: a partly loaded policy would act on random weights
+        if (
+            wrong or missing or unexpected
+        ):  # always strict: a partly loaded policy would act on random weights
             raise RuntimeError(
                 f"{model_file} does not match this lpaf_adapter model: other shapes {wrong[:8]}, missing keys "
                 f"{missing[:8]}, unexpected keys {unexpected[:8]}. The config asks for other fusion sizes "
@@ -473,6 +489,15 @@ class LpafAdapterPolicy(PreTrainedPolicy):
             )
         log_model_loading_keys(missing, unexpected)
         return model
+
+
+def _renamed_reference(base_images: list[str], camera_meta: dict, features: dict) -> list[str]:
+    """The base cameras that can be the dataset's reference camera under another name: when --rename_map renamed
+    the reference of lpaf_cameras.json away (it is not among the features), the base cameras the file does not
+    know."""
+    if not any(m.role == "reference" and k not in features for k, m in camera_meta.items()):
+        return []
+    return [k for k in base_images if k not in camera_meta]
 
 
 def check_base_features(
@@ -485,7 +510,7 @@ def check_base_features(
         raise ValueError(
             f"the dataset has no {missing}, which the {base_cfg.type} base policy reads (features found after "
             f"--rename_map: {sorted(features)}). Map the dataset's names onto the base's with "
-            "--rename_map='{\"observation.images.<dataset camera>\": \"<base image key>\"}'."
+            '--rename_map=\'{"observation.images.<dataset camera>": "<base image key>"}\'.'
         )
     shapes = {
         k: (tuple(features[k].shape), tuple(ft.shape))

@@ -34,7 +34,9 @@ def reference_stats_for_auxiliary(
     return out
 
 
-def _with_reference_stats(config: LpafAdapterConfig, overrides: dict[str, Any] | None) -> dict[str, Any] | None:
+def _with_reference_stats(
+    config: LpafAdapterConfig, overrides: dict[str, Any] | None
+) -> dict[str, Any] | None:
     """Normalizer overrides whose ``stats`` give the auxiliary streams the reference's statistics."""
     if not overrides or "normalizer_processor" not in overrides:
         return overrides
@@ -58,7 +60,9 @@ def make_lpaf_adapter_pre_post_processors(
     base_cfg = copy.copy(config.base_policy_config())
     base_cfg.input_features = dict(config.input_features or {})
     base_cfg.output_features = dict(config.output_features or {})
-    return make_pre_post_processors(base_cfg, dataset_stats=reference_stats_for_auxiliary(config, dataset_stats))
+    return make_pre_post_processors(
+        base_cfg, dataset_stats=reference_stats_for_auxiliary(config, dataset_stats)
+    )
 
 
 def make_lpaf_adapter_pre_post_processors_from_pretrained(

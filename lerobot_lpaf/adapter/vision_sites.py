@@ -23,7 +23,6 @@ channels, with token grid (h, w); SigLIP patch tokens have a (sqrt N, sqrt N) gr
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -259,9 +258,3 @@ def vision_site(policy: nn.Module, reference_key: str, image_shape: tuple[int, .
     if grid is not None and grid[0] * grid[1] != n:
         site.token_shape = (n, site.token_shape[1], None)
     return site
-
-
-def square_grid(num_tokens: int) -> tuple[int, int] | None:
-    """(s, s) when ``num_tokens`` is a perfect square s*s, else None."""
-    side = math.isqrt(num_tokens)
-    return (side, side) if side * side == num_tokens else None

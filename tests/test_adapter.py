@@ -1,0 +1,497 @@
+"""The ``lpaf_adapter`` policy on tiny bases built and trained here, offline, on the CPU: ACT (ResNet-18 from
+scratch) and Diffusion Policy end to end (wrap, identity at init, stage 2, save, reload without the base path,
+stage 3, select_action); the hook's row bookkeeping for the VLM towers' layouts; the clear errors for the bases
+that cannot be built offline (SmolVLA, pi0, pi0.5) and for unsupported ones; a base whose camera is named
+otherwise than the dataset's, through LeRobot's ``rename_map`` and the real lerobot-train / lerobot-eval."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+import torch
+from conftest import REPO_ID
+from lerobot.configs import FeatureType, PolicyFeature, PreTrainedConfig
+from lerobot.utils.feature_utils import dataset_to_policy_features
+from safetensors.torch import load_file
+
+from lerobot_lpaf.adapter import SUPPORTED_BASE_TYPES, LpafAdapterConfig, LpafAdapterPolicy
+from lerobot_lpaf.adapter.vision_sites import FusionHook, VisionSite
+
+ROOT = Path(__file__).resolve().parents[1]
+REF, WRIST, STATE = "observation.images.global", "observation.images.wrist", "observation.state"
+TOP = "observation.images.top"  # the renamed base's camera
+AUX = [f"observation.images.global_{s}" for s in ("p45", "m45", "p90", "m90")]
+TINY_ACT = {
+    "pretrained_backbone_weights": None,
+    "dim_model": 32,
+    "n_heads": 2,
+    "dim_feedforward": 64,
+    "n_encoder_layers": 1,
+    "n_decoder_layers": 1,
+    "chunk_size": 4,
+    "n_action_steps": 2,
+    "use_vae": False,
+}
+TINY_DIFFUSION = {
+    "pretrained_backbone_weights": None,
+    "n_obs_steps": 2,
+    "horizon": 8,
+    "n_action_steps": 4,
+    "down_dims": (16, 32),
+    "kernel_size": 3,
+    "n_groups": 4,
+    "diffusion_step_embed_dim": 16,
+    "num_train_timesteps": 10,
+    "num_inference_steps": 2,
+    "noise_scheduler_type": "DDIM",
+    "crop_shape": None,
+    "spatial_softmax_num_keypoints": 8,
+    "use_separate_rgb_encoder_per_camera": False,  # one encoder for all cameras: (b s n) interleaved rows
+}
+_DATASETS: dict = {}  # (root, delta timestamps) -> LeRobotDataset, opened once per test session
+
+
+def _features(meta) -> dict[str, PolicyFeature]:
+    return dataset_to_policy_features(meta.features)
+
+
+def train_tiny_base(cfg, meta, root: Path, out: Path, steps: int = 2, rename: dict | None = None) -> Path:
+    """Train a tiny in-tree policy a few steps directly on the synthetic dataset and save it (weights, config,
+    processors) like lerobot-train does: the base checkpoint an adapter wraps."""
+    from lerobot.policies.factory import get_policy_class, make_pre_post_processors
+    from lerobot.processor import rename_batch_keys, rename_stats
+
+    torch.manual_seed(0)
+    policy = get_policy_class(cfg.type)(cfg)
+    stats = rename_stats(meta.stats, rename or {})
+    pre, post = make_pre_post_processors(cfg, dataset_stats=stats)
+    opt = torch.optim.AdamW(policy.parameters(), lr=1e-3)
+    for step in range(steps):
+        loss, _ = policy.forward(pre(rename_batch_keys(training_batch(cfg, meta, root, seed=step), rename)))
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    for obj in (policy, pre, post):
+        obj.save_pretrained(out)
+    return out
+
+
+def training_batch(cfg, meta, root: Path, batch_size: int = 4, seed: int = 0) -> dict:
+    """One raw collated batch with the delta timestamps ``cfg`` asks for (observation history, action chunk)."""
+    from lerobot.datasets.factory import resolve_delta_timestamps
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    deltas = resolve_delta_timestamps(cfg, meta)
+    key = (str(root), json.dumps(deltas, sort_keys=True))
+    if key not in _DATASETS:
+        _DATASETS[key] = LeRobotDataset(REPO_ID, root=root, delta_timestamps=deltas)
+    ds = _DATASETS[key]
+    loader = torch.utils.data.DataLoader(
+        ds, batch_size=batch_size, shuffle=True, generator=torch.Generator().manual_seed(seed)
+    )
+    return next(iter(loader))
+
+
+def act_config(meta, images=(REF, WRIST), rename: dict | None = None, **overrides):
+    """A tiny ACT config on the dataset's features (renamed by ``rename``) for the cameras ``images``."""
+    from lerobot.policies.act.configuration_act import ACTConfig
+    from lerobot.processor import rename_keys
+
+    cfg = ACTConfig(device="cpu", push_to_hub=False, **{**TINY_ACT, **overrides})
+    feats = rename_keys(_features(meta), rename or {})
+    cfg.input_features = {k: feats[k] for k in (*images, STATE)}
+    cfg.output_features = {"action": feats["action"]}
+    return cfg
+
+
+def wrap(base_dir: Path, meta, rename: dict | None = None, **overrides) -> LpafAdapterPolicy:
+    """The adapter as lerobot-train's make_policy builds it on the first run (dataset features, renamed)."""
+    from lerobot.policies.factory import make_policy
+
+    cfg = LpafAdapterConfig(base_policy_path=str(base_dir), device="cpu", push_to_hub=False, **overrides)
+    return make_policy(cfg, ds_meta=meta, rename_map=rename)
+
+
+def processors(policy: LpafAdapterPolicy, meta, rename: dict | None = None):
+    """The adapter's processors as lerobot-train makes them (from its pretrained path, with its overrides)."""
+    from lerobot.policies.factory import make_pre_post_processors
+    from lerobot.processor import rename_stats
+
+    cfg = policy.config
+    stats = rename_stats(meta.stats, rename or {})
+    return make_pre_post_processors(
+        cfg,
+        pretrained_path=cfg.pretrained_path,
+        preprocessor_overrides={
+            "device_processor": {"device": "cpu"},
+            "normalizer_processor": {
+                "features": {**cfg.input_features, **cfg.output_features},
+                "norm_map": cfg.normalization_mapping,
+                "stats": stats,
+            },
+            "rename_observations_processor": {"rename_map": rename or {}},
+        },
+        postprocessor_overrides={
+            "unnormalizer_processor": {
+                "features": cfg.output_features,
+                "norm_map": cfg.normalization_mapping,
+                "stats": stats,
+            }
+        },
+    )
+
+
+def run_steps(
+    policy: LpafAdapterPolicy, pre, meta, root: Path, steps: int, lr: float = 1e-2, batch_size: int = 4
+) -> list[dict]:
+    """A few optimizer steps the way lerobot-train does them (get_optim_params, forward, update)."""
+    from lerobot.processor import rename_batch_keys
+
+    policy.train()
+    opt = torch.optim.AdamW(policy.get_optim_params(), lr=lr)
+    infos = []
+    rename = pre.steps[0].rename_map
+    for step in range(steps):
+        batch = pre(
+            rename_batch_keys(training_batch(policy.config, meta, root, batch_size, seed=step), rename)
+        )
+        loss, info = policy.forward(batch)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        policy.update()
+        infos.append(info)
+    return infos
+
+
+def _inference_only(batch: dict) -> dict:
+    return {k: v for k, v in batch.items() if k not in AUX}
+
+
+def _changed(before: dict, after: dict) -> set[str]:
+    return {k for k in before if not torch.equal(before[k], after[k])}
+
+
+def _state(policy) -> dict:
+    return {k: v.detach().clone() for k, v in policy.state_dict().items()}
+
+
+# ---------------------------------------------------------------------------------------------------------
+# ACT and Diffusion Policy end to end
+# ---------------------------------------------------------------------------------------------------------
+def test_act_base_end_to_end(mv_root, mv_meta, tmp_path):
+    from lerobot.policies.act.modeling_act import ACTPolicy
+
+    base_dir = train_tiny_base(act_config(mv_meta), mv_meta, mv_root, tmp_path / "base", steps=1)
+    policy = wrap(base_dir, mv_meta, curriculum_steps_per_view=1)
+    assert policy.config.fusion_type == "warp"  # the default: the ResNet feature map is a token grid
+    assert (
+        policy.roles.reference == REF
+        and policy.roles.wrist == (WRIST,)
+        and policy.roles.auxiliary == tuple(AUX)
+    )
+    assert policy.site.token_shape == (4, 512, (2, 2))  # layer4 of a ResNet-18 at 48x48: 2x2 x 512
+    pre, post = processors(policy, mv_meta)
+    batch = pre(training_batch(policy.config, mv_meta, mv_root))
+    norm = next(s for s in pre.steps if type(s).__name__ == "NormalizerProcessorStep")
+    for key in AUX:  # the auxiliary streams are normalised with the reference's statistics
+        torch.testing.assert_close(norm.stats[key]["mean"], norm.stats[REF]["mean"])
+
+    # The fusion starts as the identity: the same actions as the base, also on another view under REF.
+    base = ACTPolicy.from_pretrained(base_dir)
+    inference = _inference_only(batch)
+    torch.testing.assert_close(policy.predict_action_chunk(inference), base.predict_action_chunk(inference))
+    moved = dict(inference, **{REF: batch[AUX[2]]})
+    torch.testing.assert_close(policy.predict_action_chunk(moved), base.predict_action_chunk(moved))
+
+    # Stage 2 trains the fusion only, on the alignment loss (+ the warp turn predictor's).
+    before = _state(policy)
+    infos = run_steps(policy, pre, mv_meta, mv_root, steps=2, batch_size=8)
+    assert {"alignment_loss", "pose_loss"} <= set(infos[0]) and "base_loss" not in infos[0]
+    assert [i["active_views"] for i in infos] == [3.0, 5.0]  # +-45, then +-90 (one step per view group)
+    changed = _changed(before, _state(policy))
+    assert changed and {k.split(".")[0] for k in changed} == {"fusion", "curriculum_position"}
+    policy.eval()
+    assert not torch.allclose(policy.predict_action_chunk(moved), base.predict_action_chunk(moved))
+
+    # A self-contained checkpoint: it loads with the base checkpoint gone.
+    ckpt = tmp_path / "s2"
+    for obj in (policy, pre, post):
+        obj.save_pretrained(ckpt)
+    saved = json.loads((ckpt / "config.json").read_text())
+    assert saved["type"] == "lpaf_adapter" and saved["base_config"]["type"] == "act"
+    assert set(saved["input_features"]) == {REF, WRIST, STATE} and set(saved["auxiliary_features"]) == set(
+        AUX
+    )
+    shutil.rmtree(base_dir)
+    loaded = LpafAdapterPolicy.from_pretrained(ckpt)
+    torch.testing.assert_close(loaded.predict_action_chunk(moved), policy.predict_action_chunk(moved))
+
+    # Stage 3: fusion + base on ACT's own loss with the auxiliary views substituted; ACT's own param groups.
+    cfg3 = PreTrainedConfig.from_pretrained(ckpt, cli_overrides=["--training_stage=joint"])
+    stage3 = LpafAdapterPolicy.from_pretrained(ckpt, config=cfg3)
+    groups = stage3.get_optim_params()
+    assert len(groups) == 3 and groups[2]["lr"] == stage3.base.config.optimizer_lr_backbone
+    before = _state(stage3)
+    infos = run_steps(stage3, pre, mv_meta, mv_root, steps=1, lr=1e-3)
+    assert "l1_loss" in infos[0] and "base_loss" in infos[0]
+    changed = {k.split(".")[0] for k in _changed(before, _state(stage3))}
+    assert {"fusion", "base"} <= changed
+    stage3.eval()
+    stage3.reset()
+    assert stage3.select_action(inference).shape == (4, 2)
+
+
+def test_diffusion_base_end_to_end(mv_root, mv_meta, tmp_path):
+    pytest.importorskip("diffusers")
+    from lerobot.policies.diffusion.configuration_diffusion import DiffusionConfig
+    from lerobot.policies.diffusion.modeling_diffusion import DiffusionPolicy
+
+    cfg = DiffusionConfig(device="cpu", push_to_hub=False, **TINY_DIFFUSION)
+    feats = _features(mv_meta)
+    cfg.input_features = {k: feats[k] for k in (REF, WRIST, STATE)}
+    cfg.output_features = {"action": feats["action"]}
+    base_dir = train_tiny_base(cfg, mv_meta, mv_root, tmp_path / "base", steps=1)
+    policy = wrap(base_dir, mv_meta, fusion_type="mlp")
+    assert policy.site.layout == "interleaved" and policy.site.token_shape[2] == (2, 2)
+    pre, _ = processors(policy, mv_meta)
+    batch = pre(training_batch(policy.config, mv_meta, mv_root))  # images (B, 2 obs steps, C, H, W)
+    base = DiffusionPolicy.from_pretrained(base_dir)
+    noise = torch.randn(4, cfg.horizon, 2)
+    inference = _inference_only(batch)
+    torch.testing.assert_close(
+        policy.predict_action_chunk(inference, noise=noise), base.predict_action_chunk(inference, noise=noise)
+    )
+    before = _state(policy)
+    infos = run_steps(policy, pre, mv_meta, mv_root, steps=2)
+    assert "alignment_loss" in infos[0]
+    assert {k.split(".")[0] for k in _changed(before, _state(policy))} == {"fusion", "curriculum_position"}
+
+    policy.save_pretrained(tmp_path / "s2")
+    cfg3 = PreTrainedConfig.from_pretrained(tmp_path / "s2", cli_overrides=["--training_stage=joint"])
+    stage3 = LpafAdapterPolicy.from_pretrained(tmp_path / "s2", config=cfg3)
+    before = _state(stage3)
+    run_steps(stage3, pre, mv_meta, mv_root, steps=1, lr=1e-3)
+    assert {"fusion", "base"} <= {k.split(".")[0] for k in _changed(before, _state(stage3))}
+    stage3.eval()
+    stage3.reset()
+    single = {k: v[:, -1] if k.startswith("observation.") else v for k, v in inference.items()}
+    assert stage3.select_action(single).shape == (4, 2)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# The hook's rows, for every layout (the VLM towers' included, with a stand-in tower)
+# ---------------------------------------------------------------------------------------------------------
+class _Tower(torch.nn.Module):
+    """Stands in for a SigLIP tower: an output whose ``last_hidden_state`` is (R, N, D)."""
+
+    def forward(self, pixel_values):  # (R, N, D) -> namespace(last_hidden_state=(R, N, D))
+        return SimpleNamespace(last_hidden_state=pixel_values * 1.0)
+
+
+@pytest.mark.parametrize(
+    ("layout", "calls", "expected"),
+    [
+        ("camera_major", [3, 3, 3], [3, 4, 5]),  # one call per camera (ACT, SmolVLA, pi0 training)
+        ("camera_major", [9], [3, 4, 5]),  # cameras concatenated (pi0 / pi0.5 inference)
+        ("interleaved", [9], [1, 4, 7]),  # (b s n) rows of Diffusion Policy's shared encoder
+    ],
+)
+def test_hook_fuses_only_the_reference_rows(layout, calls, expected):
+    tower = _Tower()
+    site = VisionSite(tower, ("cam0", "ref", "cam2"), layout, "tokens", (4, 2, (2, 2)))
+    hook = FusionHook(site, "ref", lambda tokens: tokens + 100.0)
+    rows = torch.arange(sum(calls), dtype=torch.float32)[:, None, None].expand(-1, 4, 2)
+    hook.start("fuse", batch_size=3)
+    outs = [tower(chunk).last_hidden_state for chunk in rows.split(calls)]
+    fused = torch.cat(outs)[:, 0, 0]
+    assert [i for i, v in enumerate(fused.tolist()) if v >= 100] == expected
+    hook.start("capture", batch_size=3)
+    from lerobot_lpaf.adapter.vision_sites import EncoderReached
+
+    with pytest.raises(EncoderReached):
+        for chunk in rows.split(calls):
+            tower(chunk)
+    assert torch.cat(hook.captured)[:, 0, 0].tolist() == [float(i) for i in expected]
+    hook.stop()
+    assert torch.equal(tower(rows).last_hidden_state, rows)  # off: the base runs as it is
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Bases that cannot be built offline, and unsupported ones
+# ---------------------------------------------------------------------------------------------------------
+def _save_config_only(cfg, out: Path, meta) -> Path:
+    feats = _features(meta)
+    cfg.input_features = {k: feats[k] for k in (REF, STATE)}
+    cfg.output_features = {"action": feats["action"]}
+    out.mkdir(parents=True)
+    cfg._save_pretrained(out)
+    return out
+
+
+@pytest.mark.parametrize("base_type", ["smolvla", "pi0", "pi05"])
+def test_vlm_bases_say_what_cannot_be_done_offline(base_type, mv_meta, tmp_path, monkeypatch):
+    """SmolVLA's constructor downloads its VLM's config and processor; pi0 / pi0.5 exist only at 3.3B parameters
+    and load a Hub tokenizer; all three need transformers. Here (offline, and without transformers unless it is
+    installed) the adapter says so instead of failing somewhere inside the base."""
+    from lerobot.policies.factory import make_policy_config
+
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    base_dir = _save_config_only(make_policy_config(base_type, device="cpu"), tmp_path / "base", mv_meta)
+    cfg = LpafAdapterConfig(base_policy_path=str(base_dir), device="cpu")
+    feats = _features(mv_meta)
+    cfg.input_features = {k: v for k, v in feats.items() if k != "action"}
+    cfg.output_features = {"action": feats["action"]}
+    if base_type == "smolvla":
+        expected = r"AutoConfig.from_pretrained and AutoProcessor.from_pretrained.*offline"
+    else:
+        expected = r"3.3B parameters, there is no tiny pi0.*tokenizer .*from the Hugging Face Hub"
+    with pytest.raises(RuntimeError, match=rf"cannot build its '{base_type}' base policy here: .*{expected}"):
+        LpafAdapterPolicy(cfg)
+
+
+def test_unsupported_base_and_missing_base_path(mv_meta, tmp_path):
+    from lerobot.policies.factory import make_policy_config
+
+    base_dir = _save_config_only(make_policy_config("vqbet", device="cpu"), tmp_path / "vqbet", mv_meta)
+    supported = str(list(SUPPORTED_BASE_TYPES)).replace("[", r"\[").replace("]", r"\]")
+    with pytest.raises(
+        ValueError, match=rf"cannot adapt a 'vqbet' policy: .*supports the base policy types {supported}"
+    ):
+        LpafAdapterConfig(base_policy_path=str(base_dir), device="cpu").base_policy_config()
+    with pytest.raises(ValueError, match="pass --policy.base_policy_path="):
+        LpafAdapterConfig(device="cpu").observation_delta_indices  # noqa: B018  (what lerobot-train asks first)
+    placeholder = json.loads((ROOT / "configs/buttons3d/adapter_stage2_fusion.json").read_text())
+    cfg = LpafAdapterConfig(base_policy_path=placeholder["policy"]["base_policy_path"], device="cpu")
+    assert cfg.pretrained_path is None
+    with pytest.raises(ValueError, match="pass --policy.base_policy_path="):
+        cfg.action_delta_indices  # noqa: B018
+
+
+def test_act_without_images_has_no_encoder_to_hook(mv_meta, tmp_path):
+    from lerobot.policies.act.configuration_act import ACTConfig
+
+    act = ACTConfig(device="cpu", pretrained_backbone_weights=None)
+    act.input_features = {
+        STATE: _features(mv_meta)[STATE],
+        "observation.environment_state": PolicyFeature(FeatureType.ENV, (4,)),
+    }
+    act.output_features = {"action": _features(mv_meta)["action"]}
+    (tmp_path / "b").mkdir()
+    act._save_pretrained(tmp_path / "b")
+    with pytest.raises(ValueError, match="no image input .* no vision encoder"):
+        LpafAdapterPolicy(LpafAdapterConfig(base_policy_path=str(tmp_path / "b"), device="cpu"))
+
+
+# ---------------------------------------------------------------------------------------------------------
+# A base with other camera names: LeRobot's rename_map, through lerobot-train and lerobot-eval
+# ---------------------------------------------------------------------------------------------------------
+RENAME = {REF: TOP}
+
+
+def test_renamed_base_camera_needs_the_rename_map(mv_root, mv_meta, tmp_path):
+    base_dir = train_tiny_base(
+        act_config(mv_meta, images=(TOP,), rename=RENAME), mv_meta, mv_root, tmp_path / "b", 1, RENAME
+    )
+    with pytest.raises(ValueError, match=r"the dataset has no \['observation.images.top'\].*--rename_map="):
+        wrap(base_dir, mv_meta)
+    policy = wrap(base_dir, mv_meta, rename=RENAME)
+    assert policy.roles.reference == TOP and policy.roles.auxiliary == tuple(AUX)
+    assert policy.roles.reference_angle == 0.0 and policy.config.auxiliary_view_angles == [
+        45.0,
+        -45.0,
+        90.0,
+        -90.0,
+    ]
+    pre, _ = processors(policy, mv_meta, RENAME)
+    infos = run_steps(policy, pre, mv_meta, mv_root, steps=1)
+    assert infos[0]["alignment_loss"] >= 0
+
+
+@pytest.mark.slow
+def test_adapter_stage_configs_with_rename_map_through_lerobot_train_and_eval(
+    mv_root, mv_meta, tmp_path, monkeypatch
+):
+    """configs/buttons3d/adapter_stage{2,3}_*.json chained by lerobot-train (in this process) on a base whose
+    camera is observation.images.top, then lerobot-eval of the result on pusht3d, all with --rename_map."""
+    pytest.importorskip("mujoco")
+    from lerobot.scripts.lerobot_eval import eval_main
+    from lerobot.scripts.lerobot_train import train
+    from lerobot.utils.import_utils import register_third_party_plugins
+
+    base_dir = train_tiny_base(
+        act_config(mv_meta, images=(TOP, WRIST), rename=RENAME), mv_meta, mv_root, tmp_path / "b", 1, RENAME
+    )
+    rename = f"--rename_map={json.dumps(RENAME)}"
+    common = [
+        f"--dataset.repo_id={REPO_ID}",
+        f"--dataset.root={mv_root}",
+        "--batch_size=4",
+        "--num_workers=0",
+        "--log_freq=1",
+        "--policy.device=cpu",
+        "--steps=2",
+        "--save_freq=2",
+        rename,
+    ]
+    register_third_party_plugins()
+    configs = ROOT / "configs" / "buttons3d"
+    argv = [
+        "lerobot-train",
+        f"--config_path={configs / 'adapter_stage2_fusion.json'}",
+        f"--policy.base_policy_path={base_dir}",
+        "--policy.curriculum_steps_per_view=1",
+        f"--output_dir={tmp_path / 's2'}",
+        *common,
+    ]
+    monkeypatch.setattr(sys, "argv", argv)
+    train()
+    s2 = tmp_path / "s2" / "checkpoints" / "last" / "pretrained_model"
+    assert load_file(str(s2 / "model.safetensors"))["curriculum_position"].tolist() == [1, 2]
+    assert json.loads((s2 / "config.json").read_text())["reference_image_key"] == TOP
+
+    argv = [
+        "lerobot-train",
+        f"--config_path={configs / 'adapter_stage3_joint.json'}",
+        f"--policy.path={s2}",
+        f"--output_dir={tmp_path / 's3'}",
+        *common,
+    ]
+    monkeypatch.setattr(sys, "argv", argv)
+    train()
+    s3 = tmp_path / "s3" / "checkpoints" / "last" / "pretrained_model"
+    w2, w3 = load_file(str(s2 / "model.safetensors")), load_file(str(s3 / "model.safetensors"))
+    assert {k.split(".")[0] for k in w2 if not torch.equal(w2[k], w3[k])} >= {"fusion", "base"}
+
+    shutil.rmtree(base_dir)  # lerobot-eval needs the adapter checkpoint only
+    argv = [
+        "lerobot-eval",
+        f"--policy.path={s3}",
+        "--env.type=pusht3d",
+        "--env.image_size=48",
+        "--env.episode_length=4",
+        "--eval.n_episodes=1",
+        "--eval.batch_size=1",
+        "--policy.device=cpu",
+        rename,
+        f"--output_dir={tmp_path / 'eval'}",
+    ]
+    monkeypatch.setattr(sys, "argv", argv)
+    eval_main()
+    info = json.loads((tmp_path / "eval" / "eval_info.json").read_text())
+    assert "pc_success" in json.dumps(info)
+
+
+def test_delta_indices_are_the_bases(mv_meta, tmp_path):
+    cfg = act_config(mv_meta)
+    base_dir = tmp_path / "b"
+    base_dir.mkdir()
+    cfg._save_pretrained(base_dir)
+    adapter = LpafAdapterConfig(base_policy_path=str(base_dir), device="cpu")
+    assert adapter.action_delta_indices == list(range(TINY_ACT["chunk_size"]))
+    assert adapter.observation_delta_indices is None and adapter.pretrained_path == base_dir
