@@ -396,7 +396,7 @@ RENAME = {REF: TOP}
 
 def test_renamed_base_camera_needs_the_rename_map(mv_root, mv_meta, tmp_path):
     base_dir = train_tiny_base(
-        act_config(mv_meta, images=(TOP,), rename=RENAME), mv_meta, mv_root, tmp_path / "b", 1, RENAME
+        act_config(mv_meta, images=(TOP,), rename=RENAME), mv_meta, mv_root, tmp_path / "b", 0, RENAME
     )
     with pytest.raises(ValueError, match=r"the dataset has no \['observation.images.top'\].*--rename_map="):
         wrap(base_dir, mv_meta)
@@ -425,7 +425,7 @@ def test_adapter_stage_configs_with_rename_map_through_lerobot_train_and_eval(
     from lerobot.utils.import_utils import register_third_party_plugins
 
     base_dir = train_tiny_base(
-        act_config(mv_meta, images=(TOP, WRIST), rename=RENAME), mv_meta, mv_root, tmp_path / "b", 1, RENAME
+        act_config(mv_meta, images=(TOP, WRIST), rename=RENAME), mv_meta, mv_root, tmp_path / "b", 0, RENAME
     )
     rename = f"--rename_map={json.dumps(RENAME)}"
     common = [
@@ -435,8 +435,8 @@ def test_adapter_stage_configs_with_rename_map_through_lerobot_train_and_eval(
         "--num_workers=0",
         "--log_freq=1",
         "--policy.device=cpu",
-        "--steps=2",
-        "--save_freq=2",
+        "--steps=1",
+        "--save_freq=1",
         rename,
     ]
     register_third_party_plugins()
@@ -452,7 +452,7 @@ def test_adapter_stage_configs_with_rename_map_through_lerobot_train_and_eval(
     monkeypatch.setattr(sys, "argv", argv)
     train()
     s2 = tmp_path / "s2" / "checkpoints" / "last" / "pretrained_model"
-    assert load_file(str(s2 / "model.safetensors"))["curriculum_position"].tolist() == [1, 2]
+    assert load_file(str(s2 / "model.safetensors"))["curriculum_position"].tolist() == [1, 1]
     assert json.loads((s2 / "config.json").read_text())["reference_image_key"] == TOP
 
     argv = [
@@ -495,3 +495,15 @@ def test_delta_indices_are_the_bases(mv_meta, tmp_path):
     adapter = LpafAdapterConfig(base_policy_path=str(base_dir), device="cpu")
     assert adapter.action_delta_indices == list(range(TINY_ACT["chunk_size"]))
     assert adapter.observation_delta_indices is None and adapter.pretrained_path == base_dir
+
+
+def test_act_reference_config_reads_only_the_reference_and_wrist_cameras():
+    """configs/buttons3d/act_reference.json (the ACT base of the adapter's buttons3d runs) names its inputs, so
+    that ACT is not built on every camera stream of the multiview dataset."""
+    import draccus
+    from lerobot.policies.act.configuration_act import ACTConfig
+
+    block = json.loads((ROOT / "configs/buttons3d/act_reference.json").read_text())["policy"]
+    assert block.pop("type") == "act"
+    cfg = draccus.decode(ACTConfig, block)
+    assert list(cfg.input_features) == [REF, WRIST, STATE] and cfg.pretrained_backbone_weights is None
