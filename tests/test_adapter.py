@@ -18,6 +18,7 @@ from conftest import REPO_ID
 from lerobot.configs import FeatureType, PolicyFeature, PreTrainedConfig
 from lerobot.utils.feature_utils import dataset_to_policy_features
 from safetensors.torch import load_file
+from test_hub import fake_hub  # noqa: F401, F811  (fixture: intercepted Hub uploads)
 
 from lerobot_lpaf.adapter import SUPPORTED_BASE_TYPES, LpafAdapterConfig, LpafAdapterPolicy
 from lerobot_lpaf.adapter.vision_sites import FusionHook, VisionSite
@@ -415,10 +416,18 @@ def test_renamed_base_camera_needs_the_rename_map(mv_root, mv_meta, tmp_path):
 
 @pytest.mark.slow
 def test_adapter_stage_configs_with_rename_map_through_lerobot_train_and_eval(
-    mv_root, mv_meta, tmp_path, monkeypatch
+    mv_root,
+    mv_meta,
+    tmp_path,
+    monkeypatch,
+    fake_hub,  # noqa: F811  (the fixture imported from test_hub)
 ):
     """configs/buttons3d/adapter_stage{2,3}_*.json chained by lerobot-train (in this process) on a base whose
-    camera is observation.images.top, then lerobot-eval of the result on pusht3d, all with --rename_map."""
+    camera is observation.images.top, stage 3 pushed to the (intercepted) Hub, then lerobot-eval of the Hub id
+    from an offline HF cache on pusht3d with the base checkpoint gone, all with --rename_map."""
+    import huggingface_hub.constants
+    from test_hub import _populate_hf_cache
+
     pytest.importorskip("mujoco")
     from lerobot.scripts.lerobot_eval import eval_main
     from lerobot.scripts.lerobot_train import train
@@ -460,6 +469,8 @@ def test_adapter_stage_configs_with_rename_map_through_lerobot_train_and_eval(
         f"--config_path={configs / 'adapter_stage3_joint.json'}",
         f"--policy.path={s2}",
         f"--output_dir={tmp_path / 's3'}",
+        "--policy.push_to_hub=true",
+        "--policy.repo_id=lpaf-test/tiny-adapter",
         *common,
     ]
     monkeypatch.setattr(sys, "argv", argv)
@@ -468,10 +479,14 @@ def test_adapter_stage_configs_with_rename_map_through_lerobot_train_and_eval(
     w2, w3 = load_file(str(s2 / "model.safetensors")), load_file(str(s3 / "model.safetensors"))
     assert {k.split(".")[0] for k in w2 if not torch.equal(w2[k], w3[k])} >= {"fusion", "base"}
 
+    uploaded = {name: data for commit in fake_hub["commits"] for name, data in commit["files"].items()}
+    assert {"config.json", "model.safetensors", "policy_preprocessor.json", "README.md"} <= set(uploaded)
+    _populate_hf_cache(tmp_path / "hub", "lpaf-test/tiny-adapter", uploaded)
+    monkeypatch.setattr(huggingface_hub.constants, "HF_HUB_CACHE", str(tmp_path / "hub"))
     shutil.rmtree(base_dir)  # lerobot-eval needs the adapter checkpoint only
     argv = [
         "lerobot-eval",
-        f"--policy.path={s3}",
+        "--policy.path=lpaf-test/tiny-adapter",
         "--env.type=pusht3d",
         "--env.image_size=48",
         "--env.episode_length=4",
