@@ -471,6 +471,24 @@ def test_data_from_refuses_unfinished_or_differently_recorded_data(tmp_path, mon
         parts.shared_data(landmark, "buttons3d", b, tmp_path / "out", True)
     data, probe = parts.shared_data(landmark, "buttons3d", b, tmp_path / "out", True, stale="reuse")
     assert (data, probe) == (landmark / "data" / "train", landmark / "data" / "probe")
+    # A marker of the first format (settings at the top, no task, no code state): read with the dataset's own
+    # task, and stale (its code is unrecorded), so it is used only with --stale=reuse.
+    monkeypatch.undo()
+    _fake_tools(monkeypatch)
+    for name in ("train", "probe"):
+        root = landmark / "data" / name
+        settings = json.loads((root / parts.DONE).read_text())["settings"]
+        (root / parts.DONE).write_text(json.dumps({k: v for k, v in settings.items() if k != "task"}))
+        (root / "meta").mkdir(exist_ok=True)
+        (root / "meta" / "lpaf_record.json").write_text(json.dumps({"settings": {"task": "buttons3d"}}))
+    with pytest.raises(
+        SystemExit, match="stale: the code it depends on changed \\(made at commit unrecorded"
+    ):
+        parts.shared_data(landmark, "buttons3d", b, tmp_path / "out", True)
+    parts.shared_data(landmark, "buttons3d", b, tmp_path / "out", True, stale="reuse")
+    shared = json.loads((tmp_path / "out" / "data" / parts.SHARED_DATA).read_text())
+    assert shared["markers"]["data/train"]["settings"]["task"] == "buttons3d"
+    assert shared["markers"]["data/train"]["legacy_marker"] is True
 
 
 def test_eval_seed_sets_the_evaluation_episodes_and_makes_a_finished_sweep_stale(tmp_path, monkeypatch):

@@ -167,6 +167,17 @@ def record(
     return data, probe
 
 
+def legacy_record_marker(recorded: dict, root: Path) -> dict:
+    """A recording marker of the first format (its settings at the top level, no task and no code state) in
+    today's form: the task read from the dataset's own ``meta/lpaf_record.json``, the code state unrecorded (so
+    it is stale for :func:`provenance.stale_reasons`). Other markers are returned unchanged."""
+    if "settings" in recorded or "episodes" not in recorded:
+        return recorded
+    log = root / "meta" / "lpaf_record.json"
+    task = json.loads(log.read_text())["settings"]["task"] if log.exists() else None
+    return {"settings": {"task": task, **recorded}, "code": {"commit": "unrecorded"}, "legacy_marker": True}
+
+
 def _refuse_shared(src: Path, what: str, fix: str) -> SystemExit:
     return SystemExit(f"--data-from {src}: {what}. {fix}, or drop --data-from to record this run's own data.")
 
@@ -211,7 +222,7 @@ def shared_data(
                 f"Finish it first (lpaf-reproduce --parts record --output-dir {src} with this run's --task, "
                 "--budget, --landmark and --sweep-step)",
             )
-        recorded = json.loads(marker.read_text())
+        recorded = legacy_record_marker(json.loads(marker.read_text()), marker.parent)
         old = recorded.get("settings")
         if old is None:
             raise _refuse_shared(
