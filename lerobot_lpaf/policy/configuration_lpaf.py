@@ -148,6 +148,13 @@ class LpafConfig(PreTrainedConfig):
     # homography turned by up to this many degrees, scaled, shifted and skewed; 0: off). 180 covers the full
     # circle of camera azimuths.
     fusion_rectify_turn_deg: float = 180.0
+    # rectify fusion: Adam steps of the photometric refinement of the regressor's corners against the mean
+    # reference view, at every prediction (two thirds at half size; 0: the regressor alone).
+    fusion_refine_iters: int = 30
+    # rectify fusion, inference: Adam steps that update each episode's corners from the previous prediction
+    # (the camera stays put or drifts within an episode; the first prediction of an episode gets
+    # fusion_refine_iters). 0: refine every prediction from the regressor anew.
+    fusion_track_iters: int = 5
     # Alignment loss between reference tokens and fused auxiliary tokens (paper eq. 4): cos (1 - cosine
     # similarity per token, averaged; the paper's best) or mse.
     alignment_loss: str = "cos"
@@ -256,12 +263,15 @@ class LpafConfig(PreTrainedConfig):
             or self.fusion_rectify_width < 1
             or self.fusion_align_starts < 1
             or not 0 <= self.fusion_rectify_turn_deg <= 180
+            or self.fusion_refine_iters < 0
+            or self.fusion_track_iters < 0
         ):
             raise ValueError(
                 "rectify fusion settings: fusion_rectify_size must be >= 16, fusion_rectify_width >= 1, "
-                "fusion_align_starts >= 1 and fusion_rectify_turn_deg in [0, 180], found "
-                f"{self.fusion_rectify_size}, {self.fusion_rectify_width}, {self.fusion_align_starts} and "
-                f"{self.fusion_rectify_turn_deg}."
+                "fusion_align_starts >= 1, fusion_rectify_turn_deg in [0, 180], fusion_refine_iters >= 0 and "
+                f"fusion_track_iters >= 0, found {self.fusion_rectify_size}, {self.fusion_rectify_width}, "
+                f"{self.fusion_align_starts}, {self.fusion_rectify_turn_deg}, {self.fusion_refine_iters} and "
+                f"{self.fusion_track_iters}."
             )
         if not 0.0 <= self.reference_pair_prob <= 1.0:
             raise ValueError(f"`reference_pair_prob` must be in [0, 1], found {self.reference_pair_prob}.")

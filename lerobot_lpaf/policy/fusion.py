@@ -371,6 +371,7 @@ class RectifyFusion(nn.Module):
     """
 
     align_samples = 8  # frames per stream and step the alignment uses (the stream's pose is shared)
+    synthetic_per_image = 2  # synthetic views per training image in the corner loss
 
     def __init__(
         self,
@@ -381,9 +382,17 @@ class RectifyFusion(nn.Module):
         regressor_hidden_dim: int,
         align_starts: int,
         synthetic_turn: float,
+        refine_iters: int = 0,
+        track_iters: int = 0,
     ):
         super().__init__()
         self.regressor = CornerRegressor(regressor_size, regressor_width, regressor_hidden_dim)
+        self.refine_iters, self.track_iters = refine_iters, track_iters
+        # The mean reference view the prediction is refined against (normalised images, regressor size): a
+        # running mean over the reference images of stages 2 and 3, saved with the checkpoint.
+        self.register_buffer("template", torch.zeros(1, 3, regressor_size, regressor_size))
+        self.register_buffer("template_count", torch.zeros(()))
+        self._tracked: Tensor | None = None  # inference: each batch row's last corners (see reset_tracking)
         self.mlp = MLPFusion(dim, hidden_dim)
         self.align_starts, self.synthetic_turn = align_starts, synthetic_turn
         self._targets: dict[str, Tensor] = {}  # stream key -> its aligned corners (4, 2), this process only
@@ -392,9 +401,48 @@ class RectifyFusion(nn.Module):
         self.fixed_corners: Tensor | None = None
 
     def predict_corners(self, images: Tensor) -> Tensor:  # (B, 3, H, W) -> (B, 4, 2)
+        """The corners that rectify ``images``: the regressor's, refined photometrically against the template
+        (``refine_iters`` Adam steps, two thirds at half size). At inference each batch row's corners are kept
+        and the next call starts from them with ``track_iters`` steps (the camera stays put or drifts within an
+        episode); :meth:`reset_tracking` forgets them."""
         if self.fixed_corners is not None:
             return self.fixed_corners.to(images.device, images.dtype).expand(images.shape[0], 4, 2)
-        return self.regressor(images)
+        if self.refine_iters <= 0 or float(self.template_count) == 0:
+            return self.regressor(images)
+        size = self.regressor.size
+        tracked = self._tracked
+        if (
+            not self.training
+            and tracked is not None
+            and tracked.shape[0] == images.shape[0]
+            and self.track_iters
+        ):
+            corners = hg.refine(images, self.template, tracked, (self.track_iters,), (size,))
+        else:
+            coarse = max(1, 2 * self.refine_iters // 3)
+            corners = hg.refine(
+                images,
+                self.template,
+                self.regressor(images),
+                (coarse, self.refine_iters - coarse),
+                (size // 2, size),
+            )
+        if not self.training:
+            self._tracked = corners
+        return corners
+
+    def reset_tracking(self) -> None:
+        """Forget the corners kept between inference calls (a new episode: the camera may have moved)."""
+        self._tracked = None
+
+    @torch.no_grad()
+    def update_template(self, reference: Tensor) -> None:
+        """Add reference images (B, 3, H, W) to the running mean the prediction is refined against."""
+        size = self.regressor.size
+        small = F.interpolate(reference, size=(size, size), mode="area")
+        n, b = self.template_count, reference.shape[0]
+        self.template.copy_((self.template * n + small.sum(0, keepdim=True)) / (n + b))
+        self.template_count.add_(b)
 
     def rectify(self, images: Tensor, corners: Tensor | None = None) -> Tensor:
         """Images resampled onto the reference view: (B, 3, H, W) -> (B, 3, H, W); ``corners`` (B, 4, 2)
@@ -433,18 +481,21 @@ class RectifyFusion(nn.Module):
         return targets
 
     def pose_loss(self, images: Tensor, targets: Tensor) -> Tensor:
-        """Corner regression loss (smooth L1, normalised image units) on the images and, in training mode
-        with ``synthetic_turn > 0``, on as many synthetic views: each image warped by a random homography,
-        whose target is the image's own target moved by that homography. (B, 3, H, W), (B, 4, 2) -> scalar."""
+        """Corner regression loss (smooth L1, normalised image units) of the regressor on the images and, in
+        training mode with ``synthetic_turn > 0``, on ``synthetic_per_image`` synthetic views of each: the image
+        warped by a random homography, whose target is the image's own target moved by that homography.
+        (B, 3, H, W), (B, 4, 2) -> scalar."""
         if self.training and self.synthetic_turn > 0:
             with torch.no_grad():
-                b = images.shape[0]
-                moves = hg.random_corners(b, max_turn_deg=math.degrees(self.synthetic_turn)).to(images.device)
-                synthetic = hg.warp_images(images, hg.invert_corners(moves))
-                move_h = hg.homography_from_points(hg.canonical(images.device).expand(b, 4, 2), moves)
+                src = images.repeat(self.synthetic_per_image, 1, 1, 1)  # (S * B, 3, H, W)
+                src_targets = targets.repeat(self.synthetic_per_image, 1, 1)
+                n = src.shape[0]
+                moves = hg.random_corners(n, max_turn_deg=math.degrees(self.synthetic_turn)).to(images.device)
+                synthetic = hg.warp_images(src, hg.invert_corners(moves))
+                move_h = hg.homography_from_points(hg.canonical(images.device).expand(n, 4, 2), moves)
                 images = torch.cat([images, synthetic])
-                targets = torch.cat([targets, hg.apply_homography(move_h, targets)])
-        return F.smooth_l1_loss(self.predict_corners(images), targets, beta=0.05)
+                targets = torch.cat([targets, hg.apply_homography(move_h, src_targets)])
+        return F.smooth_l1_loss(self.regressor(images), targets, beta=0.05)
 
 
 def wrap_angle(angle: Tensor) -> Tensor:
@@ -496,6 +547,8 @@ def make_fusion(
             config.fusion_pose_hidden_dim,
             config.fusion_align_starts,
             math.radians(config.fusion_rectify_turn_deg),
+            config.fusion_refine_iters,
+            config.fusion_track_iters,
         )
     if config.fusion_type == "affine":
         return AffineFusion(dim)

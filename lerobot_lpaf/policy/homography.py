@@ -91,9 +91,9 @@ def random_corners(
     n: int,
     generator: torch.Generator | None = None,
     max_turn_deg: float = 180.0,
-    scale: tuple[float, float] = (0.75, 1.3),
+    scale: tuple[float, float] = (0.6, 1.6),
     shift: float = 0.15,
-    jitter: float = 0.12,
+    jitter: float = 0.15,
 ) -> Tensor:
     """Corners of random view changes: the canonical points turned by up to ``max_turn_deg``, scaled, shifted
     and each moved by up to ``jitter`` (perspective): (n, 4, 2). They cover what a camera moved around a table
@@ -163,3 +163,35 @@ def align_shared(
         err = per_start_error(src, dst)
         best = int(err.argmin())
         return corners.detach()[best], err[best]
+
+
+def refine(
+    images: Tensor,
+    template: Tensor,
+    corners: Tensor,
+    iters: tuple[int, ...] = (20, 10),
+    sizes: tuple[int, ...] = (24, 48),
+    lr: float = 0.03,
+) -> Tensor:
+    """Per-sample photometric refinement of corners against one template (what every rectified image should
+    look like, e.g. the mean reference view): Adam on each sample's error, coarse to fine.
+
+    Args:
+        images: (B, C, H, W) views to rectify.
+        template: (1, C, h, w) the target of every sample.
+        corners: (B, 4, 2) starting corners.
+    Returns:
+        (B, 4, 2) refined corners (no gradient).
+    """
+    b = images.shape[0]
+    corners = corners.detach().clone().requires_grad_(True)
+    opt = torch.optim.Adam([corners], lr=lr)
+    with torch.enable_grad():
+        for steps, side in zip(iters, sizes, strict=True):
+            src = F.interpolate(images.detach(), size=(side, side), mode="area")
+            dst = F.interpolate(template, size=(side, side), mode="area").expand(b, -1, -1, -1)
+            for _ in range(steps):
+                opt.zero_grad(set_to_none=True)
+                photometric_error(src, dst, corners).sum().backward()
+                opt.step()
+    return corners.detach()

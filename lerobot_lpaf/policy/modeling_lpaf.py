@@ -332,8 +332,10 @@ class LpafPolicy(PreTrainedPolicy):
     # Inference path
     # ------------------------------------------------------------------------------------------------------
     def reset(self) -> None:
-        """Clear the action queue (call at every environment reset)."""
+        """Clear the action queue and the rectify fusion's tracked corners (call at every environment reset)."""
         self._action_queue: deque[Tensor] = deque(maxlen=self.config.n_action_steps)
+        if isinstance(getattr(self, "fusion", None), RectifyFusion):
+            self.fusion.reset_tracking()
 
     def _check_inference_batch(self, batch: dict[str, Any]) -> None:
         """Check an inference batch against what the policy was trained on: raise for missing inputs or images
@@ -451,6 +453,7 @@ class LpafPolicy(PreTrainedPolicy):
         rectify = isinstance(self.fusion, RectifyFusion) and cfg.training_stage != "action"
         if rectify:  # where each stream's view lands in the reference view (the regressor's targets)
             corners = self.fusion.alignment_targets(sel.inputs, sel.reference, sel.view_index, sel.keys)
+            self.fusion.update_template(sel.reference)
         if cfg.training_stage == "fusion":
             with torch.no_grad():
                 target = self.encode_views(sel.reference, batch)

@@ -24,8 +24,6 @@ from typing import Any
 def split_paths(values: Iterable[str]) -> list[str]:
     """Flatten repeated ``--policy.path`` options, each possibly a comma list."""
     paths = [p.strip() for v in values for p in v.split(",") if p.strip()]
-    if len(set(paths)) != len(paths):
-        raise ValueError(f"--policy.path: the same policy is given twice in {paths}")
     return paths
 
 
