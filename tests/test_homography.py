@@ -97,3 +97,14 @@ def test_oracle_rectifies_with_the_exact_homography_of_the_cell_pose(mv_meta):
     torch.testing.assert_close(policy.fusion.predict_corners(images), hg.canonical().expand(2, 4, 2))
     with pytest.raises(ValueError, match="fusion_type='rectify'"):
         set_oracle(LoadedPolicy("mlp", "unused", {}, make_policy(mv_meta), None, None), base, moved)
+
+
+def test_refinement_against_a_template_recovers_a_perturbed_homography(rendered_pairs):
+    """refine: from corners off by a few pixels, photometric refinement of each image against one template
+    (here the reference view of the same frame) moves them to the exact table-plane homography."""
+    aux, ref, truth = rendered_pairs
+    start = truth.expand(1, 4, 2) + torch.tensor([[0.08, -0.06], [0.05, 0.07], [-0.07, 0.04], [0.06, -0.05]])
+    before = (start - truth).norm(dim=-1).mean().item() * 48
+    refined = hg.refine(aux[:1], ref[:1], start)
+    after = (refined - truth).norm(dim=-1).mean().item() * 48
+    assert before > 3.0 and after < 1.5, (before, after)
