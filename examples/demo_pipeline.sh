@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # `make demo-pipeline`: the whole moved-camera experiment at its smallest budget (a few minutes on a laptop CPU):
-# records a multiview buttons3d dataset, trains the reference, mixing and LPAF policies through the three
-# lerobot-train stages, measures the paired-view offline error and a closed-loop viewpoint sweep, and prints the
-# report. Re-running continues where it stopped. The smoke budget trains for a few gradient steps only: it shows
-# the pipeline, not the effect (`make demo` shows that, with the shipped policies).
+# records a multiview buttons3d dataset (on the scene with the landmark, the default), trains the reference, mixing
+# and LPAF policies through the three lerobot-train stages, measures the paired-view offline error and a
+# closed-loop viewpoint sweep, and prints the report. Re-running continues where it stopped. The smoke budget
+# trains for a few gradient steps only: it shows the pipeline, not the effect (`make demo` shows that, with the
+# shipped policies).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${1:-runs/demo_pipeline}

@@ -14,10 +14,11 @@ between ``moved`` and the closer ``turned`` image, beside the difference between
 unrelated episodes (the scale of "different").
 Usage::
 
-    python examples/probe_view_symmetry.py [--episodes 20] [--azimuths=0,45,90] [--size 96] [--landmark]
+    python examples/probe_view_symmetry.py [--episodes 20] [--azimuths=0,45,90] [--size 96] [--no-landmark]
 
-``--landmark`` adds the env's landmark (``--env.landmark=true``: the far wall in another colour with a block
-behind it), which breaks the symmetry.
+The scene is the env's default, with its landmark (``--env.landmark=true``: the far wall in another colour with
+a block behind it), which breaks the symmetry; ``--no-landmark`` (``--env.landmark=false``) probes the
+4-fold-symmetric table without it.
 """
 
 from __future__ import annotations
@@ -36,7 +37,20 @@ def main() -> None:
     p.add_argument("--episodes", type=int, default=20, help="random states (episode seeds 0..N-1)")
     p.add_argument("--azimuths", default="0,45,90", help="comma list of global-camera azimuths, degrees")
     p.add_argument("--size", type=int, default=96, help="image side, pixels")
-    p.add_argument("--landmark", action="store_true", help="with the env's landmark behind the far wall")
+    scene = p.add_mutually_exclusive_group()
+    scene.add_argument(
+        "--landmark",
+        dest="landmark",
+        action="store_true",
+        help="with the env's landmark behind the far wall (the default; kept for older commands)",
+    )
+    scene.add_argument(
+        "--no-landmark",
+        dest="landmark",
+        action="store_false",
+        help="the 4-fold-symmetric table without the landmark (--env.landmark=false)",
+    )
+    p.set_defaults(landmark=True)
     args = p.parse_args()
     azimuths = [float(a) for a in args.azimuths.split(",")]
     print("command:", " ".join(["python", *sys.argv]))
@@ -67,7 +81,7 @@ def main() -> None:
             env.set_layout(buttons, pusher)
     unrelated = [float(np.abs(refs[i] - refs[i + 1]).mean()) for i in range(len(refs) - 1)]
     print(
-        f"\nbuttons3d{' with landmark' if args.landmark else ''}, {args.episodes} states, {args.size}x{args.size} global images, mean |pixel difference|"
+        f"\nbuttons3d{' with landmark' if args.landmark else ' without landmark'}, {args.episodes} states, {args.size}x{args.size} global images, mean |pixel difference|"
     )
     print(
         f"{'azimuth a':>9s} {'vs layout rotated by a, from 0 deg':>36s} {'vs layout rotated 90, from a+-90':>33s}"

@@ -1,6 +1,9 @@
 """Render the README pictures of the envs into examples/media/ (global views at 5 azimuths, wrist views).
 
 python examples/render_env_media.py --out examples/media
+
+Each sim on its default scene, with the landmark behind the far wall (``<sim>_landmark_*``), and on the
+4-fold-symmetric table (``landmark=False``, ``<sim>_symmetric_*``).
 """
 
 from __future__ import annotations
@@ -38,9 +41,10 @@ def main() -> None:
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     for name, env, seed, steps in (
-        ("pusht3d", PushT3DEnv(image_size=96, render_size=args.size), 1, 25),
-        ("buttons3d", Buttons3DEnv(image_size=96, render_size=args.size), 3, 4),
+        ("pusht3d_landmark", PushT3DEnv(image_size=96, render_size=args.size, landmark=True), 1, 25),
+        ("pusht3d_symmetric", PushT3DEnv(image_size=96, render_size=args.size, landmark=False), 1, 25),
         ("buttons3d_landmark", Buttons3DEnv(image_size=96, render_size=args.size, landmark=True), 3, 4),
+        ("buttons3d_symmetric", Buttons3DEnv(image_size=96, render_size=args.size, landmark=False), 3, 4),
     ):
         obs = _mid_episode(env, seed, steps)
         views = env.render_global_views({f"{a:g}": CameraPose(a) for a in AZIMUTHS}, size=args.size)

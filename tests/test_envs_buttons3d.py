@@ -176,4 +176,6 @@ def test_landmark_is_visible_from_every_azimuth_and_does_not_collide():
         renderer.close()
     finally:
         env.close()
-    assert "landmark" not in Buttons3DEnv(image_size=SIZE).sim.xml
+    # The landmark is the default; landmark=False is the 4-fold-symmetric table (nothing of the landmark left).
+    assert 'name="landmark"' in Buttons3DEnv(image_size=SIZE).sim.xml
+    assert "landmark" not in Buttons3DEnv(image_size=SIZE, landmark=False).sim.xml

@@ -38,10 +38,9 @@ def test_config_defaults_features_and_kwargs(env_type, steps):
     assert policy_features[f"{OBS_IMAGES}.global"].shape == (3, 64, 64)
     assert policy_features[f"{OBS_IMAGES}.wrist"].type is FeatureType.VISUAL
     assert policy_features[OBS_STATE].shape == (2,) and policy_features[ACTION].shape == (2,)
-    assert (
-        cfg.gym_kwargs["landmark"] is False
-        and make_env_config(env_type, landmark=True).gym_kwargs["landmark"]
-    )
+    # The scene with the landmark is the default; the 4-fold-symmetric table is the explicit opt-out.
+    assert cfg.landmark is True and cfg.gym_kwargs["landmark"] is True
+    assert make_env_config(env_type, landmark=False).gym_kwargs["landmark"] is False
     no_wrist = make_env_config(env_type, wrist_enabled=False)
     assert f"{OBS_IMAGES}.wrist" not in env_to_policy_features(no_wrist)
 
@@ -80,6 +79,53 @@ def test_cli_parsing_validates_at_config_time():
     with pytest.raises(draccus.utils.ParsingError) as err:
         draccus.parse(_Cli, args=["--env.type=pusht3d", "--env.camera_elevation=95"])
     assert "--env.camera_elevation must be in" in str(err.value.__cause__)
+
+
+def test_cli_landmark_is_the_default_and_false_opts_out():
+    for env_type in ("pusht3d", "buttons3d"):
+        assert draccus.parse(_Cli, args=[f"--env.type={env_type}"]).env.landmark is True
+        assert (
+            draccus.parse(_Cli, args=[f"--env.type={env_type}", "--env.landmark=true"]).env.landmark is True
+        )
+        assert (
+            draccus.parse(_Cli, args=[f"--env.type={env_type}", "--env.landmark=false"]).env.landmark is False
+        )
+
+
+def _global_view(cfg: EnvConfig) -> tuple[np.ndarray, gym.Env]:
+    """The first global observation of episode 0 of ``cfg``'s env (as lerobot-eval builds it), and the env."""
+    env = gym.make(cfg.gym_id, disable_env_checker=True, **cfg.gym_kwargs)
+    obs, _ = env.reset(seed=0)
+    return obs["pixels"]["global"].astype(int), env
+
+
+@pytest.mark.parametrize("env_type", ["pusht3d", "buttons3d"])
+def test_default_env_config_renders_the_landmark_a_policy_can_see_at_96_px(env_type):
+    import mujoco
+
+    size = 96
+    default, env = _global_view(make_env_config(env_type, image_size=size))
+    try:
+        symmetric, plain_env = _global_view(make_env_config(env_type, image_size=size, landmark=False))
+        plain_env.close()
+        # The default image is not the symmetric table's: the coloured far wall and the block behind it differ
+        # in well over a hundred of the 96x96 pixels, and by far more than rendering noise.
+        changed = np.abs(default - symmetric).max(axis=-1) > 30
+        assert changed.sum() >= 100, changed.sum()
+        # And the landmark is in view from every training azimuth (>= 100 pixels of it at 96 px).
+        model = env.unwrapped.sim.model
+        gid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "landmark")
+        assert gid >= 0
+        renderer = mujoco.Renderer(model, size, size)
+        renderer.enable_segmentation_rendering()
+        sim = env.unwrapped.sim
+        for azimuth in (-90.0, -45.0, 0.0, 45.0, 90.0):
+            sim.set_global_pose(env.unwrapped.camera_pose.replace(azimuth_deg=azimuth))
+            renderer.update_scene(sim.data, camera=sim.global_cam_id)
+            assert (renderer.render()[..., 0] == gid).sum() >= 100, azimuth
+        renderer.close()
+    finally:
+        env.close()
 
 
 def test_registration_is_idempotent():

@@ -55,6 +55,24 @@ def test_wrist_can_be_disabled():
     env.close()
 
 
+def test_landmark_is_the_default_in_a_colour_no_task_object_has():
+    from lerobot_lpaf.envs.pusht3d import BLOCK_RGBA, GOAL_RGBA
+    from lerobot_lpaf.envs.scene import LANDMARK_RGBA, PUSHER_RGBA
+
+    default, symmetric = PushT3DEnv(image_size=SIZE), PushT3DEnv(image_size=SIZE, landmark=False)
+    try:
+        assert default.landmark is True and 'name="landmark"' in default.sim.xml
+        assert symmetric.landmark is False and "landmark" not in symmetric.sim.xml
+        # Not the slate grey of the T block (buttons3d's blue-grey landmark nearly is), the goal or the pusher.
+        block, goal = (np.array(c.split(), dtype=float)[:3] for c in (BLOCK_RGBA, GOAL_RGBA))
+        assert np.linalg.norm(np.subtract(LANDMARK_RGBA[:3], block)) < 0.15
+        for colour in (block, goal, PUSHER_RGBA[:3]):
+            assert np.linalg.norm(np.subtract(default.landmark_rgba[:3], colour)) > 0.35, colour
+    finally:
+        default.close()
+        symmetric.close()
+
+
 def test_initial_state_distribution_is_gym_pushts(env):
     for seed in (0, 7, 123):
         obs, _ = env.reset(seed=seed)

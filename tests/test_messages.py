@@ -3,6 +3,7 @@ config values wrong ends in a message that names what was expected, what was fou
 
 from __future__ import annotations
 
+import json
 import logging
 from pathlib import Path
 
@@ -206,6 +207,43 @@ def test_unknown_images_and_unseen_tasks_warn_once(mv_meta, mv_root, tmp_path, c
     assert "ignoring the image inputs ['observation.images.top']" in warnings[0]
     assert "'Push the T-shaped block onto the target.' is none of the 2 task(s)" in warnings[1]
     assert "--env.type" in warnings[1]
+
+
+def test_training_scene_travels_in_the_config_and_another_env_scene_is_named(tmp_path, caplog):
+    """Training records the dataset's scene (meta/lpaf_record.json) in config.json; loading the checkpoint says
+    which it was; an env of the other scene gets a message with both scenes and the flag that matches."""
+    from lerobot_lpaf.policy.modeling_lpaf import scene_mismatch_message
+
+    root = tmp_path / "ds"
+    make_multiview_dataset(root, n_episodes=1, n_frames=8)
+    log = root / "meta" / "lpaf_record.json"
+    log.write_text(json.dumps({"settings": {"landmark": True}}))
+    policy = make_policy(LeRobotDatasetMetadata(REPO_ID, root=root))
+    assert policy.config.training_landmark is True
+    policy.save_pretrained(tmp_path / "s1")
+    with caplog.at_level(logging.INFO):
+        loaded = LpafPolicy.from_pretrained(tmp_path / "s1")
+    assert loaded.config.training_landmark is True
+    assert "lpaf: trained on the scene with the landmark" in _messages(caplog, logging.INFO)
+    assert scene_mismatch_message(loaded.config, True, "s1") is None
+    message = scene_mismatch_message(loaded.config, False, "s1")
+    assert message is not None
+    assert message.startswith(
+        "s1 was trained on the scene with the landmark (--env.landmark=true, the default)"
+    )
+    assert "config.json), but the env shows the 4-fold-symmetric table without the landmark" in message
+    assert "pass --env.landmark=true to evaluate it on the scene it was trained on" in message
+    # A later stage on a dataset of the other scene (a log from before the flag: the symmetric table) has seen
+    # both: not known, so nothing to warn about at evaluation.
+    log.write_text(json.dumps({"settings": {}}))
+    caplog.clear()
+    with caplog.at_level(logging.WARNING):
+        stage2 = _stage(
+            tmp_path / "s1", LeRobotDatasetMetadata(REPO_ID, root=root), "--training_stage=fusion"
+        )
+    assert stage2.config.training_landmark is None
+    assert "training_landmark is set to None" in _messages(caplog, logging.WARNING)
+    assert scene_mismatch_message(stage2.config, False, "s2") is None
 
 
 # --------------------------------------------------------------------------------------------------------------

@@ -344,7 +344,7 @@ def test_sigkill_keeps_finished_episodes_and_append_goes_on(tmp_path, capsys):
 
 @pytest.fixture(scope="module")
 def buttons_root(tmp_path_factory) -> Path:
-    """A buttons3d dataset of one episode, one aux camera, images, no landmark."""
+    """A buttons3d dataset of one episode, one aux camera, images, the default scene (with the landmark)."""
     root = tmp_path_factory.mktemp("append") / "buttons"
     rec.record(_argv(root, "buttons3d", 1, "--aux-azimuths=45"))
     return root
@@ -364,7 +364,12 @@ def _tree(root: Path) -> dict[str, bytes]:
                 "episode length in steps (--max-steps): expected 60 (as recorded), found 300 (this command)",
             ],
         ),
-        (["--landmark"], ["landmark (--landmark): expected False (as recorded), found True (this command)"]),
+        (
+            ["--no-landmark"],
+            [
+                "landmark (--landmark / --no-landmark): expected True (as recorded), found False (this command)"
+            ],
+        ),
         (
             [
                 "--image-size=48",
@@ -405,6 +410,33 @@ def test_append_refuses_other_settings(buttons_root, capsys, extra, differences)
     assert "or record into a new --root" in err
     assert _tree(buttons_root) == before
     assert _load(buttons_root).num_episodes == 1
+
+
+def test_append_to_a_dataset_recorded_before_the_landmark_flag(tmp_path, capsys):
+    """A dataset whose recording log has no landmark setting was recorded before the flag existed, on the
+    symmetric table: appending on the landmark scene (now the default, also spelled --landmark) is refused,
+    appending with --no-landmark goes on."""
+    root = tmp_path / "old"
+    argv = _argv(root, "buttons3d", 1, "--aux-azimuths=45")
+    rec.record([*argv, "--no-landmark"])
+    log_path = root / rec.RECORD_LOG_FILE
+    log = json.loads(log_path.read_text())
+    assert log["settings"]["landmark"] is False and log["env_config"]["landmark"] is False
+    del log["settings"]["landmark"], log["env_config"]["landmark"]  # as an older lpaf-record wrote it
+    log_path.write_text(json.dumps(log, indent=2) + "\n")
+    before = _tree(root)
+    for scene in ([], ["--landmark"]):
+        with pytest.raises(SystemExit) as exc:
+            rec.main([*argv, *scene, "--append"])
+        assert exc.value.code == 2
+        err = capsys.readouterr().err
+        lines = [line.strip() for line in err.splitlines() if line.startswith("  - ")]
+        assert lines == [
+            "- landmark (--landmark / --no-landmark): expected False (as recorded), found True (this command)"
+        ], err
+        assert _tree(root) == before
+    summary = rec.record([*argv, "--no-landmark", "--append"])
+    assert _load(root).num_episodes == 2 and summary.appended
 
 
 def test_append_checks_env_settings_that_are_no_flags(buttons_root, tmp_path):
@@ -500,10 +532,17 @@ def test_landmark_option_reaches_the_env():
     from lerobot_lpaf.tools.record_settings import env_config_kwargs, make_env
 
     args = ["--task=buttons3d", "--repo-id=local/x"]
-    assert env_config_kwargs(settings_from_args(build_parser().parse_args(args)))["landmark"] is False
-    settings = settings_from_args(build_parser().parse_args([*args, "--landmark"]))
-    env, cfg = make_env(settings)
-    try:
-        assert cfg.landmark is True and env.unwrapped.landmark is True
-    finally:
-        env.close()
+
+    def landmark(*extra: str) -> bool:
+        return env_config_kwargs(settings_from_args(build_parser().parse_args([*args, *extra])))["landmark"]
+
+    # The landmark is the default; --landmark (older commands) says the same, --no-landmark opts out.
+    assert landmark() is True and landmark("--landmark") is True and landmark("--no-landmark") is False
+    with pytest.raises(SystemExit):
+        build_parser().parse_args([*args, "--landmark", "--no-landmark"])
+    for flag, expected in (("--landmark", True), ("--no-landmark", False)):
+        env, cfg = make_env(settings_from_args(build_parser().parse_args([*args, flag])))
+        try:
+            assert cfg.landmark is expected and env.unwrapped.landmark is expected
+        finally:
+            env.close()

@@ -99,6 +99,7 @@ def test_smoke_budget_end_to_end_and_idempotent(tmp_path):
 
     summary = json.loads((out / "summary.json").read_text())
     assert list(summary["policies"]) == labels
+    assert summary["landmark"] is True and " --landmark" in summary["command"]  # the default scene, named
     timings = summary["timings_s"]
     assert {"record", "offline", "sweep"} <= set(timings) and all(
         f"train/{r}" in timings for r in ("reference", "mixing", "lpaf_mlp_s3")
@@ -166,6 +167,7 @@ def test_smoke_budget_end_to_end_and_idempotent(tmp_path):
         shipped = ship_dir / label
         card = (shipped / "README.md").read_text()
         assert "Trained by `lpaf-reproduce --task buttons3d --budget smoke" in card and "--ship=" in card
+        assert "--env.type=buttons3d --env.landmark=true" in card  # evaluated on the scene it was trained on
         assert f"| {final} | {runs[f'train/{final}']['commit']} |" in card
         sample, expected = load_sample(shipped / SAMPLE_FILE)
         torch.testing.assert_close(predict_sample(shipped, sample), expected)
@@ -241,25 +243,69 @@ def test_ablation_table_pools_each_variant_over_azimuths():
 
 
 def test_landmark_reaches_the_recorder_and_the_sweep_and_guards_the_data(tmp_path, monkeypatch):
+    """The landmark scene is the default and the symmetric table the opt-out; either way the scene is passed to
+    lpaf-record and lpaf-sweep explicitly, and data recorded on one scene is not reused for the other."""
     from lerobot_lpaf.tools import experiment_parts as parts
 
     calls: list[list[str]] = []
     monkeypatch.setattr(parts, "run_cmd", lambda cmd, log: calls.append(cmd))
     b = BUDGETS["smoke"]
     timer = parts.Timer(tmp_path / "timings.json")
-    parts.record("buttons3d", b, tmp_path, 0, timer, landmark=True)
+    parts.record("buttons3d", b, tmp_path, 0, timer)  # the default: the landmark
     assert len(calls) == 2 and all("--landmark" in c for c in calls)  # training and probe datasets
-    parts.sweep("buttons3d", b, {"p": tmp_path / "ckpt"}, tmp_path, 0, timer, landmark=True)
+    parts.sweep("buttons3d", b, {"p": tmp_path / "ckpt"}, tmp_path, 0, timer)
     assert "--env.landmark=true" in calls[-1]
     # The finished datasets were recorded with the landmark: a run without it must not reuse them.
     with pytest.raises(SystemExit, match="setting .landmark. was True, now False"):
         parts.record("buttons3d", b, tmp_path, 0, timer, landmark=False)
+    parts.record("buttons3d", b, tmp_path, 0, timer, landmark=True)  # the same as the default: nothing to do
+    assert len(calls) == 3
+    # Nor may the parts after record train or evaluate on them with the other scene.
+    parts.check_recorded_scene(tmp_path, True)
+    with pytest.raises(
+        SystemExit, match=r"data/train was recorded on the scene with the landmark.*pass --landmark"
+    ):
+        parts.check_recorded_scene(tmp_path, False)
     calls.clear()
-    parts.record("buttons3d", b, tmp_path / "plain", 0, timer)
-    parts.sweep("buttons3d", b, {"p": tmp_path / "ckpt"}, tmp_path / "plain", 0, timer)
-    assert calls and not any(
-        arg == "--landmark" or arg.startswith("--env.landmark") for c in calls for arg in c
-    )
+    plain = tmp_path / "plain"
+    parts.record("buttons3d", b, plain, 0, timer, landmark=False)
+    parts.sweep("buttons3d", b, {"p": tmp_path / "ckpt"}, plain, 0, timer, landmark=False)
+    assert len(calls) == 3 and all("--no-landmark" in c and "--landmark" not in c for c in calls[:2])
+    assert "--env.landmark=false" in calls[2]
+    # A marker from before the landmark existed (no such setting) is the symmetric table.
+    for root in (plain / "data" / "train", plain / "data" / "probe"):
+        marker = json.loads((root / parts.DONE).read_text())
+        del marker["settings"]["landmark"]
+        (root / parts.DONE).write_text(json.dumps(marker))
+    parts.check_recorded_scene(plain, False)
+    with pytest.raises(
+        SystemExit,
+        match=r"recorded on the symmetric table without the landmark \(--no-landmark\).*pass --no-landmark",
+    ):
+        parts.check_recorded_scene(plain, True)
+
+
+def test_reproduce_cli_scene_flags_folder_and_guard(tmp_path, monkeypatch):
+    from lerobot_lpaf.tools import experiment_parts as parts
+    from lerobot_lpaf.tools import reproduce
+
+    assert reproduce.parse_args([]).landmark is True
+    assert reproduce.parse_args(["--landmark"]).landmark is True  # older commands
+    assert reproduce.parse_args(["--no-landmark"]).landmark is False
+    with pytest.raises(SystemExit):
+        reproduce.parse_args(["--landmark", "--no-landmark"])
+    # The default output folder names the scene, as it did before the landmark became the default.
+    assert reproduce.default_output_dir("buttons3d", "full", True) == "runs/buttons3d_landmark_full"
+    assert reproduce.default_output_dir("pusht3d", "small", False) == "runs/pusht3d_small"
+    # A run of the later parts only, on a folder recorded on the other scene, stops before any work.
+    calls: list[list[str]] = []
+    monkeypatch.setattr(parts, "run_cmd", lambda cmd, log: calls.append(cmd))
+    out = tmp_path / "run"
+    parts.record("buttons3d", BUDGETS["smoke"], out, 0, parts.Timer(tmp_path / "t.json"))
+    calls.clear()
+    with pytest.raises(SystemExit, match="recorded on the scene with the landmark"):
+        reproduce.main(["--budget=smoke", f"--output-dir={out}", "--parts=sweep", "--no-landmark"])
+    assert calls == []
 
 
 def test_policy_subset_keeps_the_runs_it_starts_from():
@@ -345,11 +391,18 @@ def test_report_covers_the_parts_that_ran_and_the_camera_moves(tmp_path):
     (tmp_path / "timings.json").write_text("{}")
     md = report("buttons3d", "full", tmp_path, {"reference": "reference", "mixing": "mixing"}, 0).read_text()
     summary = json.loads((tmp_path / "summary.json").read_text())
+    # The scene is named whatever the default: the landmark (the default) ...
+    assert summary["landmark"] is True and " --landmark" in summary["command"]
+    assert f"`{summary['command']}`" in md
     assert summary["missing_parts"] == ["offline", "small_moves"] and summary["offline"] is None
     assert summary["remount"]["reference"]["n"] == 20 and summary["remount"]["reference"]["success"] == 0.25
     assert summary["remount"]["mixing"]["success"] == 0.6
     assert "Not in this report (their outputs are missing): offline, small_moves." in md
     assert "| reference | 25.0% [" in md and "(5/20) |" in md and "Paired-view offline error" not in md
+    # ... or the symmetric table.
+    report("buttons3d", "full", tmp_path, {"reference": "reference"}, 0, landmark=False)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["landmark"] is False and summary["command"].endswith("--seed 0 --no-landmark")
 
 
 def test_the_cli_module_re_exports_the_experiment_modules():

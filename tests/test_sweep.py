@@ -479,13 +479,81 @@ def test_resume_key_of_the_plain_scene_is_unchanged_by_the_landmark_field():
     from lerobot_lpaf.envs.configs import Buttons3DEnvConfig
 
     vp = sw.Viewpoint(90.0, None)
-    plain = sw.env_settings(sw.with_viewpoint(Buttons3DEnvConfig(), vp))
+    plain = sw.env_settings(sw.with_viewpoint(Buttons3DEnvConfig(landmark=False), vp))
     # Sweeps stored before the field existed have no "landmark" entry: the plain scene must keep their keys.
     assert "landmark" not in plain and plain["camera_azimuth"] == 90.0
     marked = sw.env_settings(sw.with_viewpoint(Buttons3DEnvConfig(landmark=True), vp))
     assert marked == {**plain, "landmark": True}
+    # The landmark is the default now: a cell of the default env is the landmark cell of the sweeps that passed
+    # --env.landmark=true, so their results are reused with or without the flag.
+    assert sw.env_settings(sw.with_viewpoint(Buttons3DEnvConfig(), vp)) == marked
     ident = {"path": "/x", "weights_sha256": None}
     assert sw.cell_key(ident, plain, vp, 50, 0) != sw.cell_key(ident, marked, vp, 50, 0)
+
+
+def _with_training_scene(ckpt: Path, out: Path, landmark: bool | None, log: dict | None = None) -> Path:
+    """A copy of ``ckpt`` at ``out`` whose config.json says ``training_landmark`` (None: not at all, as checkpoints from
+    before the field), with a train_config.json naming a dataset whose recording log is ``log`` (if given)."""
+    import shutil
+
+    shutil.copytree(ckpt, out)
+    config = json.loads((out / "config.json").read_text())
+    config.pop("training_landmark", None)
+    if landmark is not None:
+        config["training_landmark"] = landmark
+    (out / "config.json").write_text(json.dumps(config))
+    if log is not None:
+        root = out.parent / "datasets" / out.name
+        (root / "meta").mkdir(parents=True)
+        (root / "meta" / "lpaf_record.json").write_text(json.dumps(log))
+        (out / "train_config.json").write_text(
+            json.dumps({"dataset": {"repo_id": "local/x", "root": str(root)}})
+        )
+    return out
+
+
+def test_a_policy_trained_on_the_other_scene_is_warned_about(checkpoint: Path, tmp_path: Path):
+    """What the checkpoint says of its training scene (config.json, else its training dataset's recording log)
+    against the env's --env.landmark: a warning with both scenes and the flag, only when they differ."""
+    from lerobot_lpaf.envs.configs import Buttons3DEnvConfig
+
+    symmetric = _with_training_scene(checkpoint, tmp_path / "sym", False)
+    # An older checkpoint: no field, but its training dataset was recorded before the landmark flag existed.
+    old = _with_training_scene(
+        checkpoint, tmp_path / "old", None, {"format": "lpaf-record/1", "settings": {}}
+    )
+    marked = _with_training_scene(checkpoint, tmp_path / "marked", None, {"settings": {"landmark": True}})
+    unknown = _with_training_scene(checkpoint, tmp_path / "unknown", None)
+    act = make_tiny_act_checkpoint(tmp_path / "act")  # any policy type: through its train_config.json
+    (act / "train_config.json").write_text((old / "train_config.json").read_text())
+    paths = [symmetric, old, marked, unknown, act]
+    labels = ["sym", "old", "marked", "unknown", "act"]
+    cfgs = [sw.load_policy_config(str(p), "cpu") for p in paths]
+
+    messages = sw.scene_warnings(labels, cfgs, Buttons3DEnvConfig())  # the default: the landmark
+    assert [m.split(" ", 1)[0] for m in messages] == ["sym", "old", "act"]
+    for m in messages:
+        assert "was trained on the 4-fold-symmetric table without the landmark (--env.landmark=false)" in m
+        assert "but the env shows the scene with the landmark (--env.landmark=true, the default)" in m
+        assert "pass --env.landmark=false to evaluate it on the scene it was trained on" in m
+    assert f"training_landmark in {symmetric / 'config.json'}" in messages[0]
+    assert "meta/lpaf_record.json, the training dataset of" in messages[1]
+    messages = sw.scene_warnings(labels, cfgs, Buttons3DEnvConfig(landmark=False))
+    assert [m.split(" ", 1)[0] for m in messages] == ["marked"]
+    assert "pass --env.landmark=true" in messages[0]
+
+
+def test_sweep_logs_the_scene_warning(checkpoint: Path, tmp_path: Path, caplog):
+    import logging
+
+    symmetric = _with_training_scene(checkpoint, tmp_path / "sym", False)
+    with caplog.at_level(logging.WARNING, logger="lpaf-sweep"):
+        sw.run_sweep(_argv(symmetric, tmp_path / "sweep", "0", 1))
+    assert any("pass --env.landmark=false" in r.getMessage() for r in caplog.records)
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="lpaf-sweep"):
+        sw.run_sweep(_argv(symmetric, tmp_path / "sweep_plain", "0", 1, "--env.landmark=false"))
+    assert not any("--env.landmark" in r.getMessage() for r in caplog.records)
 
 
 # ----------------------------------------------------------------------------------------------------------

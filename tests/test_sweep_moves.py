@@ -36,11 +36,13 @@ def test_grid_is_every_combination_azimuth_fastest():
 
 
 def test_resume_keys_of_earlier_sweeps_are_unchanged():
-    """Old sweeps stored keys of (policy, env settings, {azimuth, elevation}, n, seed): the default env's settings
-    carry none of the new camera fields and an azimuth/elevation viewpoint hashes as before."""
+    """Old sweeps stored keys of (policy, env settings, {azimuth, elevation}, n, seed): the settings of the env they
+    ran (the symmetric table, their default) carry none of the new fields and an azimuth/elevation viewpoint hashes
+    as before."""
     policy = {"path": "/p", "weights_sha256": "abc"}
     for vp in (sw.Viewpoint(30.0), sw.Viewpoint(-90.0, 40.0)):
-        env = sw.env_settings(sw.with_viewpoint(Buttons3DEnvConfig(), vp))
+        env = sw.env_settings(sw.with_viewpoint(Buttons3DEnvConfig(landmark=False), vp))
+        assert "landmark" not in env
         old_payload = {
             "policy": policy,
             "env": env,
@@ -50,7 +52,7 @@ def test_resume_keys_of_earlier_sweeps_are_unchanged():
         }
         expected = hashlib.sha256(json.dumps(old_payload, sort_keys=True).encode()).hexdigest()[:20]
         assert sw.cell_key(policy, env, vp, 50, 1000) == expected
-    settings = sw.env_settings(PushT3DEnvConfig())
+    settings = sw.env_settings(PushT3DEnvConfig(landmark=False))
     new_fields = ("camera_target_offset", "camera_roll", "camera_target_offset_range", "camera_roll_range")
     assert not set(new_fields + ("camera_drift",)) & set(settings)
     moved = sw.env_settings(

@@ -42,6 +42,7 @@ from lerobot_lpaf.envs.scene import (
     CONTROL_HZ,
     DEFAULT_WRIST_FOVY_DEG,
     GLOBAL_CAMERA,
+    LANDMARK_RGBA,
     PUSHER_RGBA,
     WORKSPACE_PX,
     WRIST_CAMERA,
@@ -66,8 +67,8 @@ class TableTopEnv(gym.Env):
         wrist_fovy: vertical field of view of the wrist camera, degrees.
         wrist_enabled: include the wrist camera (``pixels["wrist"]``).
         landmark: give the far wall another colour and put a block behind it (where a robot's base would
-            stand), so that the global camera's azimuth can be told from its image; without it the square
-            table looks the same from azimuths 90 degrees apart.
+            stand), so that the global camera's azimuth can be told from its image (the default); False: the
+            4-fold-symmetric table, which looks the same from azimuths 90 degrees apart.
         camera_azimuth_range, camera_elevation_range, camera_distance_range, camera_fovy_range,
             camera_roll_range: optional ``(lo, hi)``; when given, that parameter is drawn uniformly per episode
             from the episode seed (augmentation baselines, random remounts) instead of the fixed value.
@@ -88,6 +89,8 @@ class TableTopEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
     default_episode_length: int = 300
     pusher_rgba: tuple[float, float, float, float] = PUSHER_RGBA
+    # Colour of the landmark (far wall and the block behind it): one no object of the task has.
+    landmark_rgba: tuple[float, float, float, float] = LANDMARK_RGBA
 
     def __init__(
         self,
@@ -98,7 +101,7 @@ class TableTopEnv(gym.Env):
         camera_fovy: float = DEFAULT_FOVY_DEG,
         wrist_fovy: float = DEFAULT_WRIST_FOVY_DEG,
         wrist_enabled: bool = True,
-        landmark: bool = False,
+        landmark: bool = True,
         camera_azimuth_range: tuple[float, float] | None = None,
         camera_elevation_range: tuple[float, float] | None = None,
         camera_distance_range: tuple[float, float] | None = None,
@@ -179,6 +182,7 @@ class TableTopEnv(gym.Env):
             max_render_size=max(self.image_size, self.render_size),
             pusher_rgba=self.pusher_rgba,
             landmark=bool(landmark),
+            landmark_rgba=self.landmark_rgba,
         )
         self.landmark = bool(landmark)
         image_space = spaces.Box(0, 255, (self.image_size, self.image_size, 3), dtype=np.uint8)

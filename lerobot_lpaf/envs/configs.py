@@ -3,8 +3,10 @@
 Both build ``gym.make("lerobot_lpaf/<task>", **gym_kwargs)`` through lerobot's ``make_env`` (sync or async
 vector env). lerobot maps the observation ``pixels/global`` -> ``observation.images.global``,
 ``pixels/wrist`` -> ``observation.images.wrist``, ``agent_pos`` -> ``observation.state``.
-Camera parameters are validated when the config is built, so a bad ``--env.camera_elevation=95`` fails at
-parse time with a message naming the field, the expected range and the value found.
+The scene has the landmark behind the far wall by default (``--env.landmark=false``: the 4-fold-symmetric
+table without it). Camera parameters are validated when the config is built, so a bad
+``--env.camera_elevation=95`` fails at parse time with a message naming the field, the expected range and the
+value found.
 
 The global camera (see :mod:`lerobot_lpaf.envs.camera`): a fixed pose (``camera_azimuth``, ``_elevation``,
 ``_distance``, ``_fovy``, ``_target_offset``, ``_roll``), optional per-episode randomisation of each of them
@@ -80,9 +82,10 @@ class TableTopEnvConfig(EnvConfig):
     # Render the wrist camera (``observation.images.wrist``).
     wrist_enabled: bool = True
     # Give the far wall another colour and put a block behind it (where a robot's base would stand) so that the
-    # global camera's azimuth can be told from its image. Without it the square table with four equal walls
-    # looks the same from azimuths 90 degrees apart (measured by examples/probe_view_symmetry.py).
-    landmark: bool = False
+    # global camera's azimuth can be told from its image: the default, the scene of the headline results.
+    # false: the 4-fold-symmetric table (four equal walls), which looks the same from azimuths 90 degrees apart
+    # (measured by examples/probe_view_symmetry.py; the default before the landmark became it).
+    landmark: bool = True
     # Per-episode azimuth randomisation [lo, hi] in degrees, drawn uniformly from the episode seed; None = fixed.
     camera_azimuth_range: tuple[float, float] | None = None
     # Per-episode elevation randomisation [lo, hi] in degrees; None = fixed.

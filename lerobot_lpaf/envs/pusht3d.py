@@ -150,6 +150,9 @@ class PushT3DEnv(TableTopEnv):
     given gym-pusht state instead of the seeded draw.
     """
 
+    # Magenta: the scene's landmark colour (buttons3d's blue-grey) is nearly the T block's LightSlateGray.
+    landmark_rgba = (0.75, 0.25, 0.65, 1.0)
+
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.task_description = TASK_DESCRIPTION

@@ -52,7 +52,9 @@ WRIST_PITCH_DEG = 30.0  # tilt of the line of sight from straight down towards +
 # (examples/probe_view_symmetry.py), so the camera's azimuth cannot be told from the global image alone.
 LANDMARK_HALF_SIZE_M = (0.09, 0.03, 0.025)
 LANDMARK_GAP_M = 0.0  # between the wall's outer face and the block
-LANDMARK_RGBA = (0.55, 0.58, 0.66, 1.0)  # blue-grey: unlike the buttons, the dark pusher and the brown walls
+# buttons3d's: blue-grey, unlike the buttons, the dark pusher and the brown walls (pusht3d has its own, since its
+# T block is slate grey: PushT3DEnv.landmark_rgba).
+LANDMARK_RGBA = (0.55, 0.58, 0.66, 1.0)
 
 GLOBAL_CAMERA = "global"
 WRIST_CAMERA = "wrist"
@@ -105,10 +107,12 @@ def build_scene_xml(
     offscreen_size: int,
     model_name: str = "lpaf_table",
     pusher_rgba: tuple[float, float, float, float] = PUSHER_RGBA,
-    landmark: bool = False,
+    landmark: bool = True,
+    landmark_rgba: tuple[float, float, float, float] = LANDMARK_RGBA,
 ) -> str:
     """MJCF of the table scene with the task's bodies/geoms (``objects_xml``, world-body children) added, and
-    with ``landmark`` the block behind the far wall (no collisions)."""
+    with ``landmark`` (the default) the far wall coloured and the block behind it (no collisions); without it the
+    four walls are equal."""
     w = WALL_INNER_M + WALL_HALF_THICKNESS_M  # wall box centre
     half_len = WALL_INNER_M + 2 * WALL_HALF_THICKNESS_M
     walls = [
@@ -120,7 +124,7 @@ def build_scene_xml(
     wall_xml = "\n".join(
         f'    <geom name="{name}" type="box" pos="{_fmt((*pos, WALL_HALF_HEIGHT_M))}" '
         f'size="{_fmt((*size, WALL_HALF_HEIGHT_M))}" '
-        + (f'rgba="{_fmt(LANDMARK_RGBA)}"' if landmark and name == "wall_py" else 'material="wall"')
+        + (f'rgba="{_fmt(landmark_rgba)}"' if landmark and name == "wall_py" else 'material="wall"')
         + ' contype="1" conaffinity="1"/>'
         for name, pos, size in walls
     )
@@ -128,7 +132,7 @@ def build_scene_xml(
         ly = WALL_INNER_M + 2 * WALL_HALF_THICKNESS_M + LANDMARK_GAP_M + LANDMARK_HALF_SIZE_M[1]
         wall_xml += (
             f'\n    <geom name="landmark" type="box" pos="{_fmt((0.0, ly, LANDMARK_HALF_SIZE_M[2]))}" '
-            f'size="{_fmt(LANDMARK_HALF_SIZE_M)}" rgba="{_fmt(LANDMARK_RGBA)}" contype="0" conaffinity="0"/>'
+            f'size="{_fmt(LANDMARK_HALF_SIZE_M)}" rgba="{_fmt(landmark_rgba)}" contype="0" conaffinity="0"/>'
         )
     pitch = math.radians(WRIST_PITCH_DEG)
     pusher_z = FLOAT_GAP_M + PUSHER_HALF_HEIGHT_M
@@ -196,7 +200,9 @@ class TableScene:
         wrist: the wrist camera spec.
         max_render_size: largest image side that will be rendered (sizes the offscreen buffer).
         pusher_rgba: colour of the pusher.
-        landmark: add the block behind the far wall (see ``LANDMARK_HALF_SIZE_M``).
+        landmark: colour the far wall and add the block behind it (see ``LANDMARK_HALF_SIZE_M``; the default);
+            False: four equal walls.
+        landmark_rgba: colour of the far wall and the block.
     """
 
     def __init__(
@@ -206,7 +212,8 @@ class TableScene:
         wrist: WristCameraSpec,
         max_render_size: int,
         pusher_rgba: tuple[float, float, float, float] = PUSHER_RGBA,
-        landmark: bool = False,
+        landmark: bool = True,
+        landmark_rgba: tuple[float, float, float, float] = LANDMARK_RGBA,
     ) -> None:
         self.xml = build_scene_xml(
             objects_xml,
@@ -215,6 +222,7 @@ class TableScene:
             offscreen_size=max_render_size,
             pusher_rgba=pusher_rgba,
             landmark=landmark,
+            landmark_rgba=landmark_rgba,
         )
         self.model = mujoco.MjModel.from_xml_string(self.xml)
         self.data = mujoco.MjData(self.model)

@@ -13,6 +13,9 @@ its role and camera pose::
 
 A dataset without the file (lerobot/pusht, aloha...) simply has no camera metadata: the policy then falls
 back to its config (first image feature = reference, no auxiliary streams).
+
+Which scene the dataset shows (the lerobot_lpaf envs' landmark, ``lpaf-record --landmark`` / ``--no-landmark``)
+is in ``lpaf-record``'s recording log ``meta/lpaf_record.json`` (:func:`read_scene_landmark`).
 """
 
 from __future__ import annotations
@@ -20,8 +23,11 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 CAMERA_META_FILE = "meta/lpaf_cameras.json"
+# lpaf-record's recording log (written and read by lerobot_lpaf.tools.record_dataset).
+RECORD_LOG_FILE = "meta/lpaf_record.json"
 ROLES = ("reference", "auxiliary", "wrist")
 
 
@@ -62,3 +68,29 @@ def read_camera_meta(root: str | Path | None) -> dict[str, CameraStreamMeta]:
         return {key: CameraStreamMeta(**value) for key, value in raw.items()}
     except (json.JSONDecodeError, TypeError, ValueError) as err:
         raise ValueError(f"{path} is not valid lpaf camera metadata: {err}") from err
+
+
+def recorded_landmark(log: dict[str, Any]) -> bool | None:
+    """Whether a recording log (``meta/lpaf_record.json``) shows the scene with the landmark: its
+    ``settings.landmark``; False for a log written before the flag existed (the scene had no landmark then);
+    None for a log without settings."""
+    settings = log.get("settings")
+    if not isinstance(settings, dict):
+        return None
+    return bool(settings.get("landmark", False))
+
+
+def read_scene_landmark(root: str | Path | None) -> bool | None:
+    """Whether the dataset at ``root`` was recorded on the scene with the landmark (:func:`recorded_landmark` of its
+    ``meta/lpaf_record.json``); None when not known: no root, a dataset not recorded by ``lpaf-record``, or a log
+    that is not valid JSON (``lpaf-record --append`` reports that one)."""
+    if root is None:
+        return None
+    path = Path(root) / RECORD_LOG_FILE
+    if not path.is_file():
+        return None
+    try:
+        log = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        return None
+    return recorded_landmark(log) if isinstance(log, dict) else None

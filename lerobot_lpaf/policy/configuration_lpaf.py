@@ -177,6 +177,10 @@ class LpafConfig(PreTrainedConfig):
     # Task strings of the training dataset(s), filled in by training (up to 256; None: not known). At
     # inference a task that is none of them logs a warning: is the policy run in another env?
     training_tasks: list[str] | None = None
+    # Whether the training dataset showed the lerobot_lpaf envs' scene with the landmark (``landmark`` in its
+    # meta/lpaf_record.json), filled in by training; None: not known (not recorded by lpaf-record, or stages
+    # trained on datasets of both scenes). lpaf-sweep warns when its --env.landmark differs.
+    training_landmark: bool | None = None
 
     # AdamW learning rate.
     optimizer_lr: float = 3e-4

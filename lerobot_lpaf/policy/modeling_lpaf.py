@@ -27,6 +27,7 @@ Which parameters train (:meth:`LpafPolicy.get_optim_params`, also applied to ``r
 ``joint``: fusion + the rest (encoder unless frozen), or the fusion only with ``freeze_policy``.
 """
 
+import json
 import logging
 import math
 from collections import deque
@@ -43,7 +44,13 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file
 from torch import Tensor, nn
 
-from lerobot_lpaf.multiview.camera_meta import CAMERA_META_FILE, CameraStreamMeta, read_camera_meta
+from lerobot_lpaf.multiview.camera_meta import (
+    CAMERA_META_FILE,
+    RECORD_LOG_FILE,
+    CameraStreamMeta,
+    read_camera_meta,
+    read_scene_landmark,
+)
 from lerobot_lpaf.multiview.curriculum import ViewCurriculum
 from lerobot_lpaf.multiview.transform import (
     ROLES_ARE_FIXED,
@@ -88,6 +95,73 @@ def camera_meta_source(camera_meta: dict[str, CameraStreamMeta], dataset_root: s
     if camera_meta:
         return f"{Path(dataset_root) / CAMERA_META_FILE}"
     return f"no {CAMERA_META_FILE} under {dataset_root}"
+
+
+def scene_name(landmark: bool) -> str:
+    """The lerobot_lpaf envs' scene, in words, with the flag that selects it."""
+    if landmark:
+        return "the scene with the landmark (--env.landmark=true, the default)"
+    return "the 4-fold-symmetric table without the landmark (--env.landmark=false)"
+
+
+def _checkpoint_dataset_root(checkpoint: Path) -> Path | None:
+    """The training dataset's root named by a checkpoint's ``train_config.json`` (``dataset.root``, else
+    ``$HF_LEROBOT_HOME/<dataset.repo_id>`` as lerobot-train resolves it); None when the file names none."""
+    train_cfg = checkpoint / "train_config.json"
+    if not train_cfg.is_file():
+        return None
+    try:
+        train = json.loads(train_cfg.read_text())
+    except json.JSONDecodeError:
+        return None
+    dataset = train.get("dataset") if isinstance(train, dict) else None
+    if not isinstance(dataset, dict):
+        return None
+    if dataset.get("root"):
+        return Path(dataset["root"])
+    if isinstance(dataset.get("repo_id"), str):
+        from lerobot.utils.constants import HF_LEROBOT_HOME
+
+        return Path(HF_LEROBOT_HOME) / dataset["repo_id"]
+    return None
+
+
+def training_scene(config: PreTrainedConfig) -> tuple[bool | None, str]:
+    """Whether the policy of ``config`` was trained on the lerobot_lpaf envs' scene with the landmark, and where
+    that is known from: ``training_landmark`` of an lpaf config (recorded by training), else the training
+    dataset's ``meta/lpaf_record.json`` named by the checkpoint's ``train_config.json`` (any policy type, and
+    lpaf checkpoints from before the field), when that dataset is on this machine. (None, why) when not known."""
+    checkpoint = Path(config.pretrained_path) if getattr(config, "pretrained_path", None) else None
+    recorded = getattr(config, "training_landmark", None)
+    if recorded is not None:
+        where = f"{checkpoint / 'config.json'}" if checkpoint is not None else "the policy config"
+        return bool(recorded), f"training_landmark in {where}"
+    if checkpoint is None or not checkpoint.is_dir():
+        return None, "no local checkpoint"
+    root = _checkpoint_dataset_root(checkpoint)
+    landmark = read_scene_landmark(root)
+    if landmark is None:
+        return None, f"no {RECORD_LOG_FILE} of the training dataset ({root}) on this machine"
+    return landmark, f"{root / RECORD_LOG_FILE}, the training dataset of {checkpoint / 'train_config.json'}"
+
+
+def scene_mismatch_message(config: PreTrainedConfig, landmark: bool, label: str) -> str | None:
+    """The warning for a policy (``label``, config ``config``) evaluated in a lerobot_lpaf env whose scene
+    (``--env.landmark``) is not the one it was trained on: expected and found scene, and the flag that gives the
+    expected one. None when the scenes agree or the training scene is not known (:func:`training_scene`)."""
+    trained, source = training_scene(config)
+    if trained is None or trained == bool(landmark):
+        return None
+    why = (
+        " (the landmark is the default scene now; a policy trained before that without --landmark saw the "
+        "symmetric table)"
+        if not trained
+        else ""
+    )
+    return (
+        f"{label} was trained on {scene_name(trained)} ({source}), but the env shows {scene_name(landmark)}: "
+        f"pass --env.landmark={str(trained).lower()} to evaluate it on the scene it was trained on{why}."
+    )
 
 
 def log_camera_roles(roles: CameraRoles, source: str, stage_one: bool, guessed: list[str]) -> None:
@@ -149,6 +223,11 @@ class LpafPolicy(PreTrainedPolicy):
         config.merge_auxiliary_features()
         config.validate_features()
         self._record_training_tasks(config, meta)
+        self._record_training_scene(config, getattr(meta, "root", None))
+        if meta is None and config.pretrained_path:  # a checkpoint loaded to run it (lerobot-eval, the tools)
+            trained, source = training_scene(config)
+            if trained is not None:
+                logging.info(f"lpaf: trained on {scene_name(trained)} ({source})")
         self._warned_task: str | None = None  # the first unseen task warned about at inference
         self._warned_extra_images = False
 
@@ -259,6 +338,23 @@ class LpafPolicy(PreTrainedPolicy):
         known = list(config.training_tasks or [])
         merged = known + [t for t in tasks if t not in known]
         config.training_tasks = merged if len(merged) <= MAX_TRAINING_TASKS else None
+
+    @staticmethod
+    def _record_training_scene(config: LpafConfig, dataset_root: str | Path | None) -> None:
+        """Set ``config.training_landmark`` (saved in config.json) from the training dataset's recording log, so
+        that evaluation can tell a policy run on another scene than it was trained on. A stage on a dataset of
+        the other scene than the checkpoint it starts from makes it None; a dataset without the log leaves it."""
+        landmark = read_scene_landmark(dataset_root)
+        if landmark is None or config.training_landmark == landmark:
+            return
+        if config.training_landmark is None:
+            config.training_landmark = landmark
+            return
+        logging.warning(
+            f"lpaf: the checkpoint this stage starts from was trained on {scene_name(config.training_landmark)}, "
+            f"this dataset ({dataset_root}) shows {scene_name(landmark)}; training_landmark is set to None (both)."
+        )
+        config.training_landmark = None
 
     def _module_group(self, param_name: str) -> str:
         if param_name.startswith("fusion."):

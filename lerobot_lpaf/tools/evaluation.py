@@ -132,6 +132,27 @@ def load_policy_config(path: str, device: str | None) -> Any:
     return cfg
 
 
+def scene_warnings(labels: Sequence[str], policy_cfgs: Sequence[Any], env_cfg: Any) -> list[str]:
+    """Log (as warnings of ``lpaf-sweep``) and return one message per policy trained on another scene of the
+    lerobot_lpaf envs than ``env_cfg`` shows (its ``landmark``), as far as the checkpoint tells (see
+    :func:`lerobot_lpaf.policy.modeling_lpaf.training_scene`); none for an env without the field."""
+    import logging
+
+    from lerobot_lpaf.policy.modeling_lpaf import scene_mismatch_message
+
+    landmark = getattr(env_cfg, "landmark", None)
+    if not isinstance(landmark, bool):
+        return []
+    messages = [
+        m
+        for label, cfg in zip(labels, policy_cfgs, strict=True)
+        if (m := scene_mismatch_message(cfg, landmark, label)) is not None
+    ]
+    for m in messages:
+        logging.getLogger("lpaf-sweep").warning(m)
+    return messages
+
+
 def load_policy_for_env(path: str, label: str, cfg: Any, env_cfg: Any, rename_map: dict) -> LoadedPolicy:
     """Load a policy for rollouts in an env like lerobot-eval does: ``make_policy`` with the env config, then
     the saved processors with the device / rename overrides lerobot-eval passes.

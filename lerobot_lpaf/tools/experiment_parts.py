@@ -108,8 +108,10 @@ def finished(marker: Path, part: str, settings: dict, stale: str) -> bool:
 
 
 def record(
-    task: str, b: Budget, out: Path, seed: int, timer: Timer, landmark: bool = False, stale: str = "refuse"
+    task: str, b: Budget, out: Path, seed: int, timer: Timer, landmark: bool = True, stale: str = "refuse"
 ) -> tuple[Path, Path]:
+    """The training and probe datasets (``lpaf-record``), on the scene with the landmark or (``landmark=False``)
+    the symmetric table; the scene is passed to the recorder explicitly either way."""
     data, probe = out / "data" / "train", out / "data" / "probe"
     t0 = time.perf_counter()
     for root, n, s, aux in (
@@ -130,13 +132,36 @@ def record(
                 f"--num-episodes={n}",
                 f"--seed={s}",
                 f"--aux-azimuths={aux}",
-                *(["--landmark"] if landmark else []),
+                "--landmark" if landmark else "--no-landmark",
             ],
             out / "logs" / f"record_{root.name}.log",
         )
         atomic_write_json(root / DONE, provenance.record_for("record", settings))
     timer("record", time.perf_counter() - t0)
     return data, probe
+
+
+def check_recorded_scene(out: Path, landmark: bool) -> None:
+    """Stop when the datasets already recorded under ``out`` show another scene than ``landmark`` asks for: the
+    parts after ``record`` train and evaluate on them (``record`` itself checks this through its markers).
+
+    A marker from before the landmark existed has no ``landmark`` setting: its scene is the symmetric table."""
+    for root in (out / "data" / "train", out / "data" / "probe"):
+        marker = root / DONE
+        if not marker.exists():
+            continue
+        settings = json.loads(marker.read_text()).get("settings") or {}
+        recorded = bool(settings.get("landmark", False))
+        if recorded != landmark:
+            scene = {
+                True: "the scene with the landmark (--landmark, the default)",
+                False: "the symmetric table without the landmark (--no-landmark)",
+            }
+            raise SystemExit(
+                f"{root} was recorded on {scene[recorded]}, and this command asks for {scene[landmark]}: pass "
+                f"{'--landmark' if recorded else '--no-landmark'} to go on with this output folder, or use another "
+                "--output-dir."
+            )
 
 
 def checkpoint_dir(out: Path, run: str, step: int | None = None) -> Path:
@@ -252,10 +277,11 @@ def run_sweep(
     paths: dict[str, Path],
     out: Path,
     timer: Timer,
-    landmark: bool = False,
+    landmark: bool = True,
     stale: str = "refuse",
 ) -> None:
-    """One ``lpaf-sweep`` of ``paths`` into ``out / name`` over the cameras of ``grid_args``, skipped when it
+    """One ``lpaf-sweep`` of ``paths`` into ``out / name`` over the cameras of ``grid_args`` on the scene with the
+    landmark or (``landmark=False``) the symmetric table (``--env.landmark`` passed either way), skipped when it
     finished with ``plan`` (its ``seed`` the first episode's); an interrupted one skips the cells it evaluated."""
     done = out / name / DONE
     old = (json.loads(done.read_text()).get("settings") or {}) if done.exists() else None
@@ -275,7 +301,7 @@ def run_sweep(
         f"--seed={plan['seed']}",
         f"--labels={','.join(paths)}",
         f"--eval.batch_size={EVAL_BATCH}",
-        *([f"--env.landmark={str(landmark).lower()}"] if landmark else []),
+        f"--env.landmark={str(landmark).lower()}",
         *(["--force"] if force else []),
     ]
     cmd += [f"--policy.path={p}" for p in paths.values()]
@@ -291,7 +317,7 @@ def sweep(
     out: Path,
     seed: int,
     timer: Timer,
-    landmark: bool = False,
+    landmark: bool = True,
     stale: str = "refuse",
 ) -> None:
     """``b.sweep_episodes`` episodes per policy at every azimuth of the budget's sweep."""
@@ -316,7 +342,7 @@ def moves(
     out: Path,
     seed: int,
     timer: Timer,
-    landmark: bool = False,
+    landmark: bool = True,
     stale: str = "refuse",
 ) -> None:
     """``n`` episodes per policy at random camera poses of ``MOVE_SETS[kind]`` (lpaf-sweep --remount.*)."""

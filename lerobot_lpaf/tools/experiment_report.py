@@ -182,13 +182,14 @@ def report(
     evaluate: dict[str, str],
     seed: int,
     ablations: str = "",
-    landmark: bool = False,
+    landmark: bool = True,
     policies: str = "",
     budget_used: Budget | None = None,
     command_extra: str = "",
 ) -> Path:
     """summary.json + results.md from the outputs of the parts that ran (no number that they did not produce);
-    the parts whose outputs are missing are named in both."""
+    the parts whose outputs are missing are named in both. The scene is named either way: ``landmark`` in
+    summary.json, and ``--landmark`` / ``--no-landmark`` in the command (whatever the default is)."""
     sources = {"sweep": out / "sweep" / "results.json", "offline": out / "offline" / "offline_error.json"}
     missing = [part for part, path in sources.items() if not path.exists()]
     sweep_res = json.loads(sources["sweep"].read_text()) if "sweep" not in missing else {"entries": []}
@@ -206,7 +207,7 @@ def report(
         "seed": seed,
         "commit": commit,
         "command": f"lpaf-reproduce --task {task} --budget {budget} --seed {seed}"
-        + (" --landmark" if landmark else "")
+        + (" --landmark" if landmark else " --no-landmark")
         + (f" --ablations {ablations}" if ablations else "")
         + (f" --policies {policies}" if policies else "")
         + command_extra,

@@ -7,7 +7,9 @@ Each frame holds, rendered at the same simulation instant:
     observation.state                the pusher position (2,), gym-pusht pixels
     action                           the expert's absolute target (2,), gym-pusht pixels
     task                             the env's language instruction
-and ``meta/lpaf_cameras.json`` records each stream's role and camera pose.
+and ``meta/lpaf_cameras.json`` records each stream's role and camera pose. The scene is the one with the landmark
+behind the far wall (``--landmark``, the default) or the 4-fold-symmetric table (``--no-landmark``), recorded in
+``meta/lpaf_record.json``; a log from before the flag existed is the symmetric table.
 
 Safety: an episode is buffered in memory and only written once it is complete, then committed to the dataset
 atomically (:mod:`lerobot_lpaf.tools.dataset_store`), with Ctrl-C / SIGTERM deferred while it is written. Killed

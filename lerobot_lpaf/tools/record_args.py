@@ -100,12 +100,22 @@ def build_parser() -> argparse.ArgumentParser:
         help="field of view (deg) of the wrist camera (default: the env's).",
     )
     p.add_argument("--no-wrist", action="store_true", help="record without the wrist camera stream.")
-    p.add_argument(
+    scene = p.add_mutually_exclusive_group()
+    scene.add_argument(
         "--landmark",
+        dest="landmark",
         action="store_true",
-        help="add the scene's landmark behind the far wall (--env.landmark=true), which makes the global "
-        "camera's azimuth visible in its image; evaluate with the same --env.landmark.",
+        help="record the scene with its landmark behind the far wall (--env.landmark=true), which makes the "
+        "global camera's azimuth visible in its image: the default (the flag is kept for older commands).",
     )
+    scene.add_argument(
+        "--no-landmark",
+        dest="landmark",
+        action="store_false",
+        help="record the 4-fold-symmetric table without the landmark (--env.landmark=false; the default before "
+        "the landmark became it), e.g. for the symmetry study; evaluate with --env.landmark=false.",
+    )
+    p.set_defaults(landmark=True)
     storage = p.add_mutually_exclusive_group()
     storage.add_argument(
         "--images",

@@ -10,7 +10,13 @@ import logging
 from pathlib import Path
 from typing import Any
 
-from lerobot_lpaf.multiview.camera_meta import CameraStreamMeta, read_camera_meta, write_camera_meta
+from lerobot_lpaf.multiview.camera_meta import (
+    RECORD_LOG_FILE,
+    CameraStreamMeta,
+    read_camera_meta,
+    recorded_landmark,
+    write_camera_meta,
+)
 from lerobot_lpaf.tools.dataset_store import (
     AppendMismatchError,
     EpisodeStore,
@@ -24,7 +30,6 @@ from lerobot_lpaf.tools.dataset_store import (
 from lerobot_lpaf.tools.io import atomic_write_json
 from lerobot_lpaf.tools.record_settings import FPS, RecordSettings
 
-RECORD_LOG_FILE = "meta/lpaf_record.json"
 RECORD_LOG_FORMAT = "lpaf-record/2"
 
 logger = logging.getLogger("lpaf-record")
@@ -49,7 +54,7 @@ SETTING_LABELS = {
     "fovy_deg": "camera field of view (--fovy)",
     "wrist": "wrist camera (--no-wrist)",
     "wrist_fovy_deg": "wrist camera field of view (--wrist-fovy)",
-    "landmark": "landmark (--landmark)",
+    "landmark": "landmark (--landmark / --no-landmark)",
 }
 EPISODE_LENGTH_LABEL = "episode length in steps (--max-steps)"
 STORAGE_LABEL = "storage (--images / --video)"
@@ -81,9 +86,15 @@ ENV_ADVICE = (
 def comparable_settings(log: dict[str, Any]) -> dict[str, Any]:
     """The settings ``--append`` compares, label -> value, from a recording log (the dataset's
     ``meta/lpaf_record.json`` or :func:`new_log` of this command): the recorder's settings, the effective
-    episode length, every other env config field (e.g. ``n_buttons``), storage and the kept episodes."""
+    episode length, every other env config field (e.g. ``n_buttons``), storage and the kept episodes.
+
+    A log written before ``landmark`` existed recorded the scene without it: its landmark is False
+    (:func:`~lerobot_lpaf.multiview.camera_meta.recorded_landmark`), so appending with the landmark (now the
+    default) to such a dataset is refused."""
     settings, env = log.get("settings", {}), log.get("env_config", {})
     out = {label: settings[key] for key, label in SETTING_LABELS.items() if key in settings}
+    if "settings" in log:
+        out[SETTING_LABELS["landmark"]] = recorded_landmark(log)
     if "episode_length" in env:
         out[EPISODE_LENGTH_LABEL] = env["episode_length"]
     for key, value in env.items():

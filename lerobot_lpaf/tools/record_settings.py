@@ -35,7 +35,8 @@ class RecordSettings:
     wrist: bool
     wrist_fovy_deg: float | None
     max_steps: int | None
-    landmark: bool = False
+    # The scene with the landmark behind the far wall (the default); False: the 4-fold-symmetric table.
+    landmark: bool = True
 
 
 def make_env(settings: RecordSettings):

@@ -1,6 +1,11 @@
 """``lpaf-reproduce``: the whole moved-camera experiment in one idempotent, resumable command.
 
-    lpaf-reproduce --task buttons3d --budget small --output-dir runs/buttons3d_small
+    lpaf-reproduce --task buttons3d --budget small --output-dir runs/buttons3d_landmark_small
+    lpaf-reproduce --task buttons3d --budget small --no-landmark   # the 4-fold-symmetric table instead
+
+The scene is the one with the landmark behind the far wall (``--landmark``, the default: the headline results);
+``--no-landmark`` records and evaluates the 4-fold-symmetric table. The default output folder names the scene
+(``runs/<task>_landmark_<budget>`` or ``runs/<task>_<budget>``), and ``summary.json`` records it (``landmark``).
 
 Parts, each skipped when its outputs already exist (re-running after an interruption continues where it
 stopped; a training run that was cut off resumes from its last checkpoint with ``lerobot-train --resume``):
@@ -57,6 +62,7 @@ from lerobot_lpaf.tools.experiment_parts import (
     STALE_CHOICES,
     Timer,
     bin_script,
+    check_recorded_scene,
     checkpoint_dir,
     finished,
     heatmaps,
@@ -114,6 +120,7 @@ __all__ = [
     "Timer",
     "ablation_tables",
     "bin_script",
+    "check_recorded_scene",
     "checkpoint_dir",
     "finished",
     "heatmaps",
@@ -157,7 +164,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument(
         "--output-dir",
         default=None,
-        help="everything goes here (default runs/<task>_<budget>, runs/<task>_landmark_<budget> with --landmark)",
+        help="everything goes here (default runs/<task>_landmark_<budget>, or runs/<task>_<budget> with "
+        "--no-landmark: the folder name says the scene)",
     )
     p.add_argument(
         "--seed", type=int, default=0, help="seed for recording, training and the sweep's episodes"
@@ -173,13 +181,24 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "stage 1's learning rate; warp_mse, warp_onepass, warp_frozen: the same as mse, onepass, frozen for "
         "lpaf_warp; warp_noaug: lpaf_warp without the synthetic turned views for its turn predictor)",
     )
-    p.add_argument(
+    scene = p.add_mutually_exclusive_group()
+    scene.add_argument(
         "--landmark",
+        dest="landmark",
         action="store_true",
         help="record and evaluate with the scene's landmark behind the far wall (--env.landmark=true), which "
-        "makes the global camera's azimuth visible in its image (without it the square table looks the same "
-        "from azimuths 90 degrees apart)",
+        "makes the global camera's azimuth visible in its image: the default, the headline results' scene "
+        "(the flag is kept for older commands)",
     )
+    scene.add_argument(
+        "--no-landmark",
+        dest="landmark",
+        action="store_false",
+        help="record and evaluate on the 4-fold-symmetric table without the landmark (--env.landmark=false), "
+        "which looks the same from azimuths 90 degrees apart: the symmetry study, and the default before the "
+        "landmark became it",
+    )
+    p.set_defaults(landmark=True)
     p.add_argument(
         "--policies",
         default="",
@@ -243,6 +262,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     return p.parse_args(argv)
 
 
+def default_output_dir(task: str, budget: str, landmark: bool) -> str:
+    """``runs/<task>_landmark_<budget>`` on the scene with the landmark, ``runs/<task>_<budget>`` on the symmetric
+    table: the names these runs had before the landmark became the default, so earlier runs resume."""
+    return f"runs/{task}{'_landmark' if landmark else ''}_{budget}"
+
+
 def budget_of(args: argparse.Namespace) -> Budget:
     """The ``--budget``, with the sweep's step and episodes from ``--sweep-step`` / ``--sweep-episodes``."""
     b = BUDGETS[args.budget]
@@ -281,6 +306,8 @@ def run_parts(
     data, probe = out / "data" / "train", out / "data" / "probe"
     if "record" in parts:
         data, probe = record(args.task, b, out, args.seed, timer, args.landmark, args.stale)
+    else:
+        check_recorded_scene(out, args.landmark)
     if "train" in parts:
         train(args.task, b, runs, data, out, args.seed, timer, args.device, args.stale)
     paths = policy_paths(out, evaluate)
@@ -352,7 +379,7 @@ def main(argv: list[str] | None = None) -> None:
     if unknown:
         raise SystemExit(f"--parts: unknown {sorted(unknown)}, expected a subset of {list(PARTS)}")
     b = budget_of(args)
-    out = Path(args.output_dir or f"runs/{args.task}{'_landmark' if args.landmark else ''}_{args.budget}")
+    out = Path(args.output_dir or default_output_dir(args.task, args.budget, args.landmark))
     out.mkdir(parents=True, exist_ok=True)
     timer = Timer(out / "timings.json")
     runs, evaluate = planned_runs(args, b)

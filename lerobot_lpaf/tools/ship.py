@@ -28,6 +28,12 @@ SAMPLE_FILE = "regression_sample.safetensors"
 CHECKPOINT_GLOBS = ("config.json", "model.safetensors", "train_config.json", "policy_*processor*")
 
 
+def trained_landmark(summary: dict) -> bool:
+    """Whether the run of ``summary`` (its summary.json) recorded and evaluated the scene with the landmark; a summary
+    without the key is from before the landmark existed: the symmetric table."""
+    return bool(summary.get("landmark", False))
+
+
 def render_sample(task: str, landmark: bool, image_size: int, seed: int = 0) -> dict[str, Any]:
     """One observation of ``task`` at the reference view: uint8 images (H, W, 3), state (2,), instruction."""
     import gymnasium as gym
@@ -138,7 +144,7 @@ def model_card(label: str, summary: dict, chain: dict[str, dict], sweep: dict, s
         "",
         "```bash",
         f"lerobot-eval --policy.path=<this folder> --env.type={summary['task']}"
-        + (" --env.landmark=true" if summary.get("landmark") else "")
+        + f" --env.landmark={'true' if trained_landmark(summary) else 'false'}"
         + " --env.camera_azimuth=45 --eval.n_episodes=10",
         "```",
         "",
@@ -161,7 +167,7 @@ def ship(
     """Copy each labelled policy's checkpoint to ``dest/<label>`` with its card and regression sample."""
     summary = json.loads((out / "summary.json").read_text())
     sweep = summary.get("sweep", {})
-    sample = render_sample(summary["task"], bool(summary.get("landmark")), image_size)
+    sample = render_sample(summary["task"], trained_landmark(summary), image_size)
     shipped = []
     for label in labels:
         src, target = checkpoints[label], dest / label

@@ -9,6 +9,8 @@ device / rename overrides lerobot-eval passes, env processors by ``make_env_pre_
 rollouts by ``lerobot.scripts.lerobot_eval.eval_policy`` with ``start_seed=seed``, so episode ``i`` of every
 viewpoint and every policy starts from the same initial state (seed ``seed + i``). A remount episode's camera
 pose is drawn from its seed too (:mod:`lerobot_lpaf.tools.sweep_remount`): the same poses for every policy.
+The scene is the env's default (the landmark; ``--env.landmark=false``: the symmetric table); a policy whose
+checkpoint says it was trained on the other scene gets a warning naming the flag that matches it.
 
 Outputs in ``--output-dir``:
     results.json            every evaluated grid cell (also cells of earlier runs with other settings),
@@ -61,6 +63,7 @@ from lerobot_lpaf.tools.evaluation import (
     make_base_env_config,
     make_labels,
     policy_identity,
+    scene_warnings,
     split_paths,
 )
 from lerobot_lpaf.tools.sweep_grid import (
@@ -150,6 +153,7 @@ __all__ = [
     "remount_poses",
     "remount_table",
     "run_sweep",
+    "scene_warnings",
     "split_paths",
     "viewpoint_of",
     "with_viewpoint",
@@ -409,6 +413,7 @@ def run_sweep(
         policy_cfgs = [load_policy_config(p, args.device) for p in paths]
     except (ValueError, json.JSONDecodeError) as err:
         parser.error(str(err))
+    scene_warnings(labels, policy_cfgs, base_env)
 
     from tqdm import tqdm
 

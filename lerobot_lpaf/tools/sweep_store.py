@@ -28,7 +28,9 @@ _DERIVED_ENV_FIELDS = ("features", "features_map")
 
 # Env-config fields added after results were stored, and the value at which the env is exactly the env from
 # before the field existed (same scene XML, same camera): left out of the settings at that value, so that the
-# resume keys and the results of earlier sweeps stay valid.
+# resume keys and the results of earlier sweeps stay valid. That value is not always the default: ``landmark`` is
+# True by default, and its neutral value is False (the symmetric table of the sweeps from before the field), so a
+# cell on the landmark scene names ``"landmark": true`` whether or not the flag was passed.
 _NEUTRAL_ENV_VALUES: dict[str, Any] = {
     "landmark": False,
     "camera_target_offset": (0.0, 0.0),
