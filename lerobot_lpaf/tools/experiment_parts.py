@@ -134,8 +134,10 @@ def record_plan(task: str, b: Budget, seed: int, landmark: bool = False) -> dict
 
 
 def record(
-    task: str, b: Budget, out: Path, seed: int, timer: Timer, landmark: bool = False, stale: str = "refuse"
+    task: str, b: Budget, out: Path, seed: int, timer: Timer, landmark: bool = True, stale: str = "refuse"
 ) -> tuple[Path, Path]:
+    """The training and probe datasets (``lpaf-record``), on the scene with the landmark or (``landmark=False``)
+    the symmetric table; the scene is passed to the recorder explicitly either way."""
     data, probe = out / "data" / "train", out / "data" / "probe"
     t0 = time.perf_counter()
     for name, settings in record_plan(task, b, seed, landmark).items():
@@ -158,7 +160,7 @@ def record(
                 f"--num-episodes={n}",
                 f"--seed={s}",
                 f"--aux-azimuths={aux}",
-                *(["--landmark"] if landmark else []),
+                "--landmark" if landmark else "--no-landmark",
             ],
             out / "logs" / f"record_{root.name}.log",
         )
@@ -264,6 +266,29 @@ def shared_data(
         out / "data" / SHARED_DATA, {"from": str(src), "path": str(src.resolve()), "markers": markers}
     )
     return src / "data" / "train", src / "data" / "probe"
+
+
+def check_recorded_scene(out: Path, landmark: bool) -> None:
+    """Stop when the datasets already recorded under ``out`` show another scene than ``landmark`` asks for: the
+    parts after ``record`` train and evaluate on them (``record`` itself checks this through its markers).
+
+    A marker from before the landmark existed has no ``landmark`` setting: its scene is the symmetric table."""
+    for root in (out / "data" / "train", out / "data" / "probe"):
+        marker = root / DONE
+        if not marker.exists():
+            continue
+        settings = json.loads(marker.read_text()).get("settings") or {}
+        recorded = bool(settings.get("landmark", False))
+        if recorded != landmark:
+            scene = {
+                True: "the scene with the landmark (--landmark, the default)",
+                False: "the symmetric table without the landmark (--no-landmark)",
+            }
+            raise SystemExit(
+                f"{root} was recorded on {scene[recorded]}, and this command asks for {scene[landmark]}: pass "
+                f"{'--landmark' if recorded else '--no-landmark'} to go on with this output folder, or use another "
+                "--output-dir."
+            )
 
 
 def checkpoint_dir(out: Path, run: str, step: int | None = None) -> Path:
@@ -380,10 +405,11 @@ def run_sweep(
     paths: dict[str, Path],
     out: Path,
     timer: Timer,
-    landmark: bool = False,
+    landmark: bool = True,
     stale: str = "refuse",
 ) -> None:
-    """One ``lpaf-sweep`` of ``paths`` into ``out / name`` over the cameras of ``grid_args``, skipped when it
+    """One ``lpaf-sweep`` of ``paths`` into ``out / name`` over the cameras of ``grid_args`` on the scene with the
+    landmark or (``landmark=False``) the symmetric table (``--env.landmark`` passed either way), skipped when it
     finished with ``plan`` (its ``seed`` the first episode's); an interrupted one skips the cells it evaluated."""
     done = out / name / DONE
     old = (json.loads(done.read_text()).get("settings") or {}) if done.exists() else None
@@ -404,7 +430,7 @@ def run_sweep(
         f"--labels={','.join(paths)}",
         f"--oracle-labels={','.join(label for label in paths if label in ORACLES)}",
         f"--eval.batch_size={EVAL_BATCH}",
-        *([f"--env.landmark={str(landmark).lower()}"] if landmark else []),
+        f"--env.landmark={str(landmark).lower()}",
         *(["--force"] if force else []),
     ]
     cmd += [f"--policy.path={p}" for p in paths.values()]
@@ -420,7 +446,7 @@ def sweep(
     out: Path,
     seed: int,
     timer: Timer,
-    landmark: bool = False,
+    landmark: bool = True,
     stale: str = "refuse",
     eval_seed: int | None = None,
 ) -> None:
@@ -447,7 +473,7 @@ def moves(
     out: Path,
     seed: int,
     timer: Timer,
-    landmark: bool = False,
+    landmark: bool = True,
     stale: str = "refuse",
     eval_seed: int | None = None,
 ) -> None:
