@@ -34,6 +34,22 @@ def test_quarter_turn_corners_rotate_the_picture():
     assert out[0, 0].argmax().item() == 0
 
 
+def test_photometric_optimisation_runs_in_inference_mode():
+    """lerobot-eval's rollout calls select_action inside torch.inference_mode(), where torch.enable_grad() alone
+    records nothing: refine and align_shared give the same corners there as outside it."""
+    gen = torch.Generator().manual_seed(0)
+    images, template = torch.rand(2, 3, 24, 24, generator=gen), torch.rand(1, 3, 24, 24, generator=gen)
+    starts = hg.canonical().expand(2, 4, 2)
+    refined = hg.refine(images, template, starts, (3,), (24,))
+    aligned, _ = hg.align_shared(images, images.flip(-1), starts, (3,), (24,))
+    with torch.inference_mode():
+        inference_images = images.clone()  # an inference tensor, like every input there
+        torch.testing.assert_close(hg.refine(inference_images, template, starts, (3,), (24,)), refined)
+        again, _ = hg.align_shared(inference_images, inference_images.flip(-1), starts, (3,), (24,))
+        torch.testing.assert_close(again, aligned)
+    assert not torch.equal(refined, starts)
+
+
 @pytest.fixture(scope="module")
 def rendered_pairs():
     import gymnasium as gym

@@ -208,6 +208,8 @@ def test_rectify_fusion_losses_per_stage_and_save_load(mv_meta, mv_root, tmp_pat
     fusion.eval()
     loaded.eval()
     torch.testing.assert_close(loaded.predict_action_chunk(batch), fusion.predict_action_chunk(batch))
+    with torch.inference_mode():  # how lerobot-eval's rollout calls select_action: the refinement still runs
+        torch.testing.assert_close(loaded.predict_action_chunk(batch), fusion.predict_action_chunk(batch))
 
     cfg = loaded.config
     cfg.training_stage, cfg.fusion_pose_weight = "joint", 0.5

@@ -15,6 +15,8 @@ offset or roll); what stands off the plane is only approximately rectified.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 import torch
 import torch.nn.functional as F  # noqa: N812
@@ -117,6 +119,22 @@ def invert_corners(corners: Tensor) -> Tensor:
     return apply_homography(torch.linalg.inv(h), canonical(corners.device, corners.dtype).expand(b, 4, 2))
 
 
+@contextmanager
+def gradients_enabled() -> Iterator[None]:
+    """Autograd on, also inside ``torch.inference_mode()`` (lerobot-eval's rollout calls ``select_action`` in it,
+    where ``torch.enable_grad()`` alone records nothing): the photometric optimisation of corners needs it."""
+    with torch.inference_mode(False), torch.enable_grad():
+        yield
+
+
+def autograd_usable(tensor: Tensor) -> Tensor:
+    """``tensor``, or a normal copy of it when it was made in inference mode (autograd cannot save those)."""
+    if not tensor.is_inference():
+        return tensor
+    with torch.inference_mode(False):
+        return tensor.clone()
+
+
 def photometric_error(images: Tensor, targets: Tensor, corners: Tensor) -> Tensor:
     """Mean squared difference of the rectified ``images`` and ``targets``, per sample:
     (B, C, H, W), (B, C, H, W), (B, 4, 2) -> (B,)."""
@@ -143,7 +161,9 @@ def align_shared(
         corners (4, 2) of the best start after refinement, and its mean error (scalar).
     """
     m, k = images.shape[0], starts.shape[0]
-    corners = starts.detach().clone().requires_grad_(True)  # (K, 4, 2)
+    images, targets = autograd_usable(images), autograd_usable(targets)
+    with gradients_enabled():
+        corners = starts.detach().clone().requires_grad_(True)  # (K, 4, 2)
 
     def per_start_error(side_images: Tensor, side_targets: Tensor) -> Tensor:  # -> (K,)
         flat = corners.repeat_interleave(m, 0)  # (K * M, 4, 2), start-major
@@ -151,7 +171,7 @@ def align_shared(
         return err.view(k, m).mean(1)
 
     opt = torch.optim.Adam([corners], lr=lr)
-    with torch.enable_grad():
+    with gradients_enabled():
         for steps, side in zip(iters, sizes, strict=True):
             src = F.interpolate(images, size=(side, side), mode="area")
             dst = F.interpolate(targets, size=(side, side), mode="area")
@@ -184,11 +204,13 @@ def refine(
         (B, 4, 2) refined corners (no gradient).
     """
     b = images.shape[0]
-    corners = corners.detach().clone().requires_grad_(True)
+    images, template = autograd_usable(images.detach()), autograd_usable(template)
+    with gradients_enabled():
+        corners = corners.detach().clone().requires_grad_(True)
     opt = torch.optim.Adam([corners], lr=lr)
-    with torch.enable_grad():
+    with gradients_enabled():
         for steps, side in zip(iters, sizes, strict=True):
-            src = F.interpolate(images.detach(), size=(side, side), mode="area")
+            src = F.interpolate(images, size=(side, side), mode="area")
             dst = F.interpolate(template, size=(side, side), mode="area").expand(b, -1, -1, -1)
             for _ in range(steps):
                 opt.zero_grad(set_to_none=True)
