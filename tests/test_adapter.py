@@ -1,8 +1,9 @@
 """The ``lpaf_adapter`` policy on tiny bases built and trained here, offline, on the CPU: ACT (ResNet-18 from
-scratch) and Diffusion Policy end to end (wrap, identity at init, stage 2, save, reload without the base path,
-stage 3, select_action); the hook's row bookkeeping for the VLM towers' layouts; the clear errors for the bases
-that cannot be built offline (SmolVLA, pi0, pi0.5) and for unsupported ones; a base whose camera is named
-otherwise than the dataset's, through LeRobot's ``rename_map`` and the real lerobot-train / lerobot-eval."""
+scratch; the warp and the default rectify fusions) and Diffusion Policy (rectify) end to end (wrap, identity at
+init, stage 2, save, reload without the base path, stage 3, select_action, reset); the hooks' row bookkeeping
+(features and, for rectify, input images) for the VLM towers' layouts; the clear errors for the bases that cannot
+be built offline (SmolVLA, pi0, pi0.5) and for unsupported ones; a base whose camera is named otherwise than the
+dataset's, through LeRobot's ``rename_map`` and the real lerobot-train / lerobot-eval."""
 
 from __future__ import annotations
 
@@ -22,6 +23,7 @@ from test_hub import fake_hub  # noqa: F401, F811  (fixture: intercepted Hub upl
 
 from lerobot_lpaf.adapter import SUPPORTED_BASE_TYPES, LpafAdapterConfig, LpafAdapterPolicy
 from lerobot_lpaf.adapter.vision_sites import FusionHook, VisionSite
+from lerobot_lpaf.policy import homography as hg
 
 ROOT = Path(__file__).resolve().parents[1]
 REF, WRIST, STATE = "observation.images.global", "observation.images.wrist", "observation.state"
@@ -54,6 +56,8 @@ TINY_DIFFUSION = {
     "spatial_softmax_num_keypoints": 8,
     "use_separate_rgb_encoder_per_camera": False,  # one encoder for all cameras: (b s n) interleaved rows
 }
+# Small rectify settings (2 alignment starts, 3 refinement and 2 tracking steps): fast on the CPU.
+FAST_RECTIFY = {"fusion_align_starts": 2, "fusion_refine_iters": 3, "fusion_track_iters": 2}
 _DATASETS: dict = {}  # (root, delta timestamps) -> LeRobotDataset, opened once per test session
 
 
@@ -182,6 +186,18 @@ def _state(policy) -> dict:
     return {k: v.detach().clone() for k, v in policy.state_dict().items()}
 
 
+def _spy_rectify(policy) -> list:
+    """Record the corners argument of every rectification the pre-hook asks for (None: the prediction)."""
+    calls, rectify = [], policy.hook.rectify
+
+    def spy(images, corners):
+        calls.append(corners)
+        return rectify(images, corners)
+
+    policy.hook.rectify = spy
+    return calls
+
+
 # ---------------------------------------------------------------------------------------------------------
 # ACT and Diffusion Policy end to end
 # ---------------------------------------------------------------------------------------------------------
@@ -189,8 +205,8 @@ def test_act_base_end_to_end(mv_root, mv_meta, tmp_path):
     from lerobot.policies.act.modeling_act import ACTPolicy
 
     base_dir = train_tiny_base(act_config(mv_meta), mv_meta, mv_root, tmp_path / "base", steps=1)
-    policy = wrap(base_dir, mv_meta, curriculum_steps_per_view=1)
-    assert policy.config.fusion_type == "warp"  # the default: the ResNet feature map is a token grid
+    policy = wrap(base_dir, mv_meta, curriculum_steps_per_view=1, fusion_type="warp")
+    assert policy.hook.pre_handle is None  # only rectify rewrites the encoder's input
     assert (
         policy.roles.reference == REF
         and policy.roles.wrist == (WRIST,)
@@ -248,20 +264,96 @@ def test_act_base_end_to_end(mv_root, mv_meta, tmp_path):
     assert stage3.select_action(inference).shape == (4, 2)
 
 
+def test_act_rectify_end_to_end(mv_root, mv_meta, tmp_path):
+    """rectify (the default): the reference image ACT's backbone receives is rectified by a pre-hook, at the
+    aligned corners in stage 2 (+ corner loss), at the refined prediction in stage 3 and at inference (tracked
+    until reset)."""
+    from lerobot.policies.act.modeling_act import ACTPolicy
+
+    base_dir = train_tiny_base(act_config(mv_meta), mv_meta, mv_root, tmp_path / "base", steps=1)
+    policy = wrap(base_dir, mv_meta, curriculum_steps_per_view=1, **FAST_RECTIFY)
+    assert policy.config.fusion_type == "rectify" and policy.hook.pre_handle is not None
+    pre, post = processors(policy, mv_meta)
+    batch = pre(training_batch(policy.config, mv_meta, mv_root))
+    # The pre-hook sees what the backbone receives: the reference image in ACT's normalisation.
+    torch.testing.assert_close(policy.encoder_images(batch), batch[REF])
+
+    # Given corners, the backbone reads the image rectified at them.
+    turned = hg.turned_canonical(torch.full((4,), 0.5))
+    fmap = policy.base.model.backbone(hg.warp_images(batch[REF], turned))["feature_map"]
+    torch.testing.assert_close(policy.encoder_tokens(batch, corners=turned), fmap.flatten(2).transpose(1, 2))
+
+    # The identity at init: the same actions as the base, also on another view under REF.
+    base = ACTPolicy.from_pretrained(base_dir)
+    moved = dict(_inference_only(batch), **{REF: batch[AUX[2]]})
+    torch.testing.assert_close(policy.predict_action_chunk(moved), base.predict_action_chunk(moved))
+
+    # Stage 2: the fusion only (regressor and template included), alignment + corner loss, teacher forcing.
+    before, calls = _state(policy), _spy_rectify(policy)
+    infos = run_steps(policy, pre, mv_meta, mv_root, steps=2, batch_size=8)
+    assert {"alignment_loss", "pose_loss", "aligned_shift"} <= set(infos[0]) and "base_loss" not in infos[0]
+    assert max(i["aligned_shift"] for i in infos) > 0  # auxiliary views were aligned away from the identity
+    assert calls and all(c is not None and c.shape == (8, 4, 2) for c in calls)
+    changed = _changed(before, _state(policy))
+    assert {k.split(".")[0] for k in changed} == {"fusion", "curriculum_position"}
+    assert {"fusion.template", "fusion.template_count"} <= changed
+    assert any(k.startswith("fusion.regressor.") for k in changed)
+    assert float(policy.fusion.template_count) == 16  # the reference rows of 2 steps x 8
+
+    # Inference: the refined prediction, tracked between calls (also in lerobot-eval's inference mode).
+    policy.eval()
+    policy.reset()
+    first = policy.predict_action_chunk(moved)
+    assert calls[-1] is None and policy.fusion._tracked.shape == (4, 4, 2)
+    assert not torch.allclose(first, base.predict_action_chunk(moved))
+    policy.reset()
+    assert policy.fusion._tracked is None
+    with torch.inference_mode():
+        torch.testing.assert_close(policy.predict_action_chunk(moved), first)
+
+    # Save / reload (the template is in the checkpoint): the same predictions.
+    ckpt = tmp_path / "s2"
+    for obj in (policy, pre, post):
+        obj.save_pretrained(ckpt)
+    loaded = LpafAdapterPolicy.from_pretrained(ckpt)
+    assert loaded.config.fusion_type == "rectify" and loaded.config.fusion_refine_iters == 3
+    policy.reset()
+    torch.testing.assert_close(loaded.predict_action_chunk(moved), policy.predict_action_chunk(moved))
+
+    # Stage 3: the base's loss through the predicted rectification, + the corner loss.
+    cfg3 = PreTrainedConfig.from_pretrained(ckpt, cli_overrides=["--training_stage=joint"])
+    stage3 = LpafAdapterPolicy.from_pretrained(ckpt, config=cfg3)
+    before, calls = _state(stage3), _spy_rectify(stage3)
+    infos = run_steps(stage3, pre, mv_meta, mv_root, steps=1, lr=1e-3)
+    assert {"l1_loss", "base_loss", "pose_loss"} <= set(infos[0])
+    assert calls == [None]  # one rectification, at the prediction
+    changed = _changed(before, _state(stage3))
+    assert {"fusion", "base"} <= {k.split(".")[0] for k in changed}
+    assert any(k.startswith("fusion.regressor.") for k in changed)
+    stage3.eval()
+    stage3.reset()
+    assert stage3.select_action(_inference_only(batch)).shape == (4, 2)
+
+
 def test_diffusion_base_end_to_end(mv_root, mv_meta, tmp_path):
+    """Diffusion Policy, one encoder for all cameras ((b s n) rows) and a crop: the default rectify fusion
+    rectifies the reference rows of the encoder's input, before its crop."""
     pytest.importorskip("diffusers")
     from lerobot.policies.diffusion.configuration_diffusion import DiffusionConfig
     from lerobot.policies.diffusion.modeling_diffusion import DiffusionPolicy
 
-    cfg = DiffusionConfig(device="cpu", push_to_hub=False, **TINY_DIFFUSION)
+    cfg = DiffusionConfig(device="cpu", push_to_hub=False, **{**TINY_DIFFUSION, "crop_shape": (40, 40)})
     feats = _features(mv_meta)
     cfg.input_features = {k: feats[k] for k in (REF, WRIST, STATE)}
     cfg.output_features = {"action": feats["action"]}
     base_dir = train_tiny_base(cfg, mv_meta, mv_root, tmp_path / "base", steps=1)
-    policy = wrap(base_dir, mv_meta, fusion_type="mlp")
+    policy = wrap(base_dir, mv_meta, **FAST_RECTIFY)
     assert policy.site.layout == "interleaved" and policy.site.token_shape[2] == (2, 2)
+    assert policy.site.input_module is policy.base.diffusion.rgb_encoder
     pre, _ = processors(policy, mv_meta)
     batch = pre(training_batch(policy.config, mv_meta, mv_root))  # images (B, 2 obs steps, C, H, W)
+    # The encoder's input rows of the reference camera: (b s), the full 48x48 image before the crop.
+    torch.testing.assert_close(policy.encoder_images(batch), batch[REF].flatten(0, 1))
     base = DiffusionPolicy.from_pretrained(base_dir)
     noise = torch.randn(4, cfg.horizon, 2)
     inference = _inference_only(batch)
@@ -270,8 +362,9 @@ def test_diffusion_base_end_to_end(mv_root, mv_meta, tmp_path):
     )
     before = _state(policy)
     infos = run_steps(policy, pre, mv_meta, mv_root, steps=2)
-    assert "alignment_loss" in infos[0]
+    assert {"alignment_loss", "pose_loss"} <= set(infos[0])
     assert {k.split(".")[0] for k in _changed(before, _state(policy))} == {"fusion", "curriculum_position"}
+    assert float(policy.fusion.template_count) == 16  # 2 steps x 4 samples x 2 observation steps
 
     policy.save_pretrained(tmp_path / "s2")
     cfg3 = PreTrainedConfig.from_pretrained(tmp_path / "s2", cli_overrides=["--training_stage=joint"])
@@ -283,6 +376,9 @@ def test_diffusion_base_end_to_end(mv_root, mv_meta, tmp_path):
     stage3.reset()
     single = {k: v[:, -1] if k.startswith("observation.") else v for k, v in inference.items()}
     assert stage3.select_action(single).shape == (4, 2)
+    assert stage3.fusion._tracked.shape == (8, 4, 2)  # the (b s) reference rows of the observation queue
+    stage3.reset()
+    assert stage3.fusion._tracked is None
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -321,6 +417,83 @@ def test_hook_fuses_only_the_reference_rows(layout, calls, expected):
     assert torch.cat(hook.captured)[:, 0, 0].tolist() == [float(i) for i in expected]
     hook.stop()
     assert torch.equal(tower(rows).last_hidden_state, rows)  # off: the base runs as it is
+
+
+class _ImageTower(torch.nn.Module):
+    """Stands in for a SigLIP tower on images: (R, 3, H, W) ``pixel_values`` -> (R, H*W, 3) tokens."""
+
+    def __init__(self):
+        super().__init__()
+        self.calls = 0
+
+    def forward(self, pixel_values, patch_attention_mask=None):
+        self.calls += 1
+        return SimpleNamespace(last_hidden_state=pixel_values.flatten(2).transpose(1, 2))
+
+
+@pytest.mark.parametrize(
+    "by_keyword", [True, False]
+)  # SmolVLA passes pixel_values=, transformers' PaliGemma may not
+@pytest.mark.parametrize(
+    ("layout", "calls", "expected"),
+    [
+        ("camera_major", [3, 3, 3], [3, 4, 5]),  # one call per camera (ACT, SmolVLA, pi0 training)
+        ("camera_major", [9], [3, 4, 5]),  # cameras concatenated (pi0 / pi0.5 inference)
+        ("interleaved", [9], [1, 4, 7]),  # (b s n) rows of Diffusion Policy's shared encoder
+    ],
+)
+def test_pre_hook_rectifies_only_the_reference_rows_of_the_images(layout, calls, expected, by_keyword):
+    tower = _ImageTower()
+    site = VisionSite(
+        tower, ("cam0", "ref", "cam2"), layout, "tokens", (4, 3, (2, 2)), images_kwarg="pixel_values"
+    )
+    # A stand-in rectification that adds each row's "corner" value: which rows, in which order.
+    hook = FusionHook(
+        site, "ref", lambda t: t, rectify=lambda images, corners: images + 100.0 * corners[:, :1, :1, None]
+    )
+    rows = torch.arange(sum(calls), dtype=torch.float32)[:, None, None, None].expand(-1, 3, 2, 2)
+
+    def run(chunk):
+        return tower(pixel_values=chunk) if by_keyword else tower(chunk)
+
+    corners = torch.tensor([1.0, 2.0, 3.0])[:, None, None].expand(3, 4, 2)
+    hook.start("fuse", batch_size=3, corners=corners, keep_images=True)
+    out = torch.cat([run(chunk).last_hidden_state for chunk in rows.split(calls)])[:, 0, 0]
+    assert [int(v) // 100 for v in out.tolist()] == [
+        1 + expected.index(i) if i in expected else 0 for i in range(sum(calls))
+    ]
+    assert torch.cat(hook.images)[:, 0, 0, 0].tolist() == [float(i) for i in expected]  # un-rectified
+
+    hook.start("images", batch_size=3)  # stops before the encoder runs on the reference rows
+    tower.calls = 0
+    from lerobot_lpaf.adapter.vision_sites import EncoderReached
+
+    with pytest.raises(EncoderReached):
+        for chunk in rows.split(calls):
+            run(chunk)
+    assert tower.calls == (1 if len(calls) == 3 else 0)  # camera 0's call only
+    assert torch.cat(hook.images)[:, 0, 0, 0].tolist() == [float(i) for i in expected]
+    hook.stop()
+    assert torch.equal(run(rows).last_hidden_state, rows.flatten(2).transpose(1, 2))  # off: as it is
+
+
+def test_rectify_says_where_it_cannot_be_applied():
+    """A pre-hooked module called without (R, 3, H, W) images, and pi0.5's MEM video path (the tower's forward
+    is never called, so no fusion type could work there)."""
+    from lerobot_lpaf.adapter.vision_sites import paligemma_site
+
+    tower = _ImageTower()
+    site = VisionSite(tower, ("ref",), "camera_major", "tokens", (4, 3, (2, 2)), images_kwarg="pixel_values")
+    hook = FusionHook(site, "ref", lambda t: t, rectify=lambda images, corners: images)
+    hook.start("fuse", batch_size=2)
+    with pytest.raises(RuntimeError, match=r"rectification cannot be applied here.*\['mlp', .*'warp'\]"):
+        tower(pixel_values=torch.zeros(2, 1, 4, 4))  # one channel
+    hook.stop()
+    mem = SimpleNamespace(
+        config=SimpleNamespace(type="pi05", image_features={REF: None}, use_visual_memory=True)
+    )
+    with pytest.raises(ValueError, match="use_visual_memory=True: its MEM video path .* no fusion type"):
+        paligemma_site(mem, REF, (3, 224, 224))
 
 
 # ---------------------------------------------------------------------------------------------------------

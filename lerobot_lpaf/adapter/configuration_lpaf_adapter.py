@@ -2,7 +2,9 @@
 
 ``lpaf_adapter`` wraps an existing checkpoint of an in-tree LeRobot policy (ACT, Diffusion Policy, SmolVLA, pi0,
 pi0.5) trained on the reference camera. A fusion module (:mod:`lerobot_lpaf.policy.fusion`) goes between the
-base's vision encoder and the rest of it, and trains in the two LPAF stages that follow the base's own training:
+base's vision encoder and the rest of it (the default, ``rectify``, also resamples the reference camera's image
+onto the reference view before the encoder), and trains in the two LPAF stages that follow the base's own
+training:
 
 2. ``training_stage="fusion"``: the base is frozen; the fusion learns to map the encoder features of an auxiliary
    view onto the reference-view features of the same frames (alignment loss, auxiliary views added by the
@@ -64,24 +66,46 @@ class LpafAdapterConfig(PreTrainedConfig):
     # set it by hand).
     base_config: dict[str, Any] | None = None
 
-    # Fusion module between the base's vision encoder and the rest of it: warp, mlp, mixer, attention, affine or
-    # none (see lerobot_lpaf.policy.fusion). None: warp when the encoder gives a token grid (the ResNet feature
-    # maps of ACT / Diffusion, the SigLIP patch grids of SmolVLA / pi0 / pi0.5), else mlp.
-    fusion_type: str | None = None
-    # Hidden size of the mlp fusion (also inside warp), of the mixer's channel-mixing MLP and of the attention
-    # fusion's q/k/v.
+    # Fusion module of the reference camera: rectify (ours, the default: a small CNN predicts the homography that
+    # maps the reference camera's image, as the base's vision encoder receives it, onto the reference view, refined
+    # photometrically against the mean reference image; the image is resampled before the encoder, then a
+    # per-token MLP on its features), warp, mlp, mixer, attention, affine or none (on the encoder's features only;
+    # see lerobot_lpaf.policy.fusion).
+    fusion_type: str = "rectify"
+    # Hidden size of the mlp fusion (also inside warp and rectify), of the mixer's channel-mixing MLP and of the
+    # attention fusion's q/k/v.
     fusion_hidden_dim: int = 64
     # Hidden size of the mixer's token-mixing MLP.
     fusion_token_hidden_dim: int = 64
-    # warp fusion: hidden size of the turn predictor.
+    # warp and rectify fusions: hidden size of the pose predictor's head (warp: the turn predictor; rectify: the
+    # corner regressor).
     fusion_pose_hidden_dim: int = 32
     # warp fusion: candidate turns over the full circle that the stage-2 search tries (36: every 10 deg).
     fusion_search_angles: int = 36
-    # warp fusion: weight of the turn predictor's loss in stage fusion (and joint when alignment_weight > 0).
+    # warp and rectify fusions: weight of the pose loss (the turn predictor's, the corner regressor's) in stage
+    # fusion and in stage joint (warp: only when alignment_weight > 0, times alignment_weight; rectify: always).
     fusion_pose_weight: float = 1.0
     # warp fusion: the turn predictor also learns from the inputs resampled by a random extra turn of up to this
     # many degrees (0: off).
     fusion_pose_augment_deg: float = 45.0
+    # rectify fusion: side (pixels) of the image its corner regressor and photometric refinement read (the
+    # reference camera's image as the base's encoder receives it, in the base's normalisation, area-resized).
+    fusion_rectify_size: int = 48
+    # rectify fusion: channels of the regressor's convolutions.
+    fusion_rectify_width: int = 32
+    # rectify fusion: starting turns (evenly spaced over the full circle) of the training-time photometric
+    # alignment that finds where each auxiliary camera's view lands in the reference view.
+    fusion_align_starts: int = 8
+    # rectify fusion: the regressor also learns from synthetic views (training images warped by a random
+    # homography turned by up to this many degrees, scaled, shifted and skewed; 0: off).
+    fusion_rectify_turn_deg: float = 180.0
+    # rectify fusion: Adam steps of the photometric refinement of the regressor's corners against the mean
+    # reference image (a running mean over stages fusion and joint, saved with the checkpoint), at every
+    # prediction (0: the regressor alone).
+    fusion_refine_iters: int = 30
+    # rectify fusion, inference: Adam steps that update each batch row's corners from its previous prediction
+    # (the camera stays put within an episode; reset() forgets them). 0: refine every prediction anew.
+    fusion_track_iters: int = 5
     # Alignment loss between the base's reference-view features and the fused auxiliary-view features: cos or mse.
     alignment_loss: str = "cos"
     # Stage joint: loss = base loss + alignment_weight x alignment (0: the base's own loss only).
@@ -138,8 +162,23 @@ class LpafAdapterConfig(PreTrainedConfig):
             raise
 
     def _check_fields(self) -> None:
-        if self.fusion_type is not None:
-            _check_choice("fusion_type", self.fusion_type, FUSION_TYPES)
+        _check_choice("fusion_type", self.fusion_type, FUSION_TYPES)
+        if (
+            self.fusion_rectify_size < 16
+            or self.fusion_rectify_width < 1
+            or self.fusion_align_starts < 1
+            or not 0 <= self.fusion_rectify_turn_deg <= 180
+            or self.fusion_refine_iters < 0
+            or self.fusion_track_iters < 0
+            or self.fusion_pose_weight < 0
+        ):
+            raise ValueError(
+                "rectify fusion settings: fusion_rectify_size must be >= 16, fusion_rectify_width >= 1, "
+                "fusion_align_starts >= 1, fusion_rectify_turn_deg in [0, 180], fusion_refine_iters >= 0, "
+                f"fusion_track_iters >= 0 and fusion_pose_weight >= 0, found {self.fusion_rectify_size}, "
+                f"{self.fusion_rectify_width}, {self.fusion_align_starts}, {self.fusion_rectify_turn_deg}, "
+                f"{self.fusion_refine_iters}, {self.fusion_track_iters} and {self.fusion_pose_weight}."
+            )
         _check_choice("alignment_loss", self.alignment_loss, ALIGNMENT_LOSSES)
         _check_choice("training_stage", self.training_stage, ADAPTER_STAGES)
         _check_choice("curriculum", self.curriculum, CURRICULA)

@@ -6,17 +6,28 @@ Per observation (ACT shown; the other bases are alike, see :mod:`lerobot_lpaf.ad
      (from any view)   (B, C, h, w) = (B, N, D) tokens   (B, N, D)
 
 The fusion runs on the reference camera's features only (wrist and other cameras of the base are untouched),
-at inference on whatever image arrives under the reference key, as ``lpaf``'s fusion does. It starts as the
-identity, so the adapter acts exactly as the base until it is trained:
+at inference on whatever image arrives under the reference key, as ``lpaf``'s fusion does. The ``rectify``
+fusion (the default) also resamples the reference camera's rows of the images the encoder receives, with the
+homography its corner regressor predicts (refined photometrically against the mean reference image, and tracked
+between inference calls until :meth:`LpafAdapterPolicy.reset`), through a forward pre-hook on the encoder::
+
+    reference image ─ (base's own preprocessing) ─ rectify ─ base vision encoder ─ fusion MLP ─ rest of the base
+
+It starts as the identity, so the adapter acts exactly as the base until it is trained:
 
 - stage ``fusion`` (2): the base is frozen and in eval mode. Per step, the base's forward runs up to its
   encoder on the reference view (the target) and on the selected view (reference or auxiliary, drawn by lpaf's
   :class:`~lerobot_lpaf.multiview.transform.MultiviewTransform` and curriculum); the hook keeps the encoder
   features and stops the forward there. The loss is lpaf's alignment loss between the fused selected-view
-  features and the reference features (+ the turn predictor's loss for ``warp``).
+  features and the reference features (+ the turn predictor's loss for ``warp``). ``rectify``, as in ``lpaf``:
+  the encoder-input images of both views give each auxiliary stream's aligned corners
+  (:meth:`~lerobot_lpaf.policy.fusion.RectifyFusion.alignment_targets`) and the reference images the template;
+  the selected view is rectified at the aligned corners (teacher forcing) and the regressor's corner loss is
+  added.
 - stage ``joint`` (3): the selected view replaces the reference image and the base's own ``forward`` gives the
   loss through the fusion (+ ``alignment_weight`` x alignment). The base's parameters train as the base's own
-  recipe trains them (its ``get_optim_params`` and ``requires_grad``), unless ``freeze_base``.
+  recipe trains them (its ``get_optim_params`` and ``requires_grad``), unless ``freeze_base``. ``rectify``: the
+  selected view is rectified at the (refined) prediction, as at inference, and the corner loss is added.
 
 Checkpoints hold the base's config (``config.base_config``) and weights (``base.*``) next to the fusion's
 (``fusion.*``) and lpaf's persistent state (``fusion_type_id``, ``curriculum_position``).
@@ -47,7 +58,8 @@ from lerobot_lpaf.multiview.transform import (
 )
 from lerobot_lpaf.paths import require_checkpoint_dir
 from lerobot_lpaf.policy.configuration_lpaf import FUSION_TYPES, TRAINING_STAGES
-from lerobot_lpaf.policy.fusion import WarpFusion, make_fusion
+from lerobot_lpaf.policy.fusion import RectifyFusion, WarpFusion, make_fusion
+from lerobot_lpaf.policy.homography import canonical
 from lerobot_lpaf.policy.modeling_lpaf import alignment_loss, read_weights
 
 from .configuration_lpaf_adapter import (
@@ -55,7 +67,7 @@ from .configuration_lpaf_adapter import (
     LpafAdapterConfig,
     encode_policy_config,
 )
-from .vision_sites import EncoderReached, FusionHook, no_image_message, vision_site
+from .vision_sites import EncoderReached, FusionHook, no_image_message, other_fusions_message, vision_site
 
 # What building each VLM base needs that an offline machine may not have (the message of the error raised when
 # the base cannot be built).
@@ -151,10 +163,14 @@ class LpafAdapterPolicy(PreTrainedPolicy):
         # --- fusion on the base's reference-camera features ---------------------------------------------
         self.site = vision_site(self.base, self.roles.reference, ref_shape)
         num_tokens, dim, grid = self.site.token_shape
-        if config.fusion_type is None:
-            config.fusion_type = "warp" if grid is not None else "mlp"
+        if config.fusion_type == "rectify" and ref_shape[0] != 3:
+            raise ValueError(
+                f"fusion_type=rectify rectifies RGB images, but the reference camera {self.roles.reference} has "
+                f"{ref_shape[0]} channels {ref_shape}. {other_fusions_message()}"
+            )
         self.fusion = make_fusion(config, num_tokens, dim, grid)
-        self.hook = FusionHook(self.site, self.roles.reference, self._fuse)
+        rectify = self._rectify_images if isinstance(self.fusion, RectifyFusion) else None
+        self.hook = FusionHook(self.site, self.roles.reference, self._fuse, rectify)
         logging.info(
             f"lpaf_adapter: {config.fusion_type} fusion on the {base_cfg.type} base's {self.roles.reference} "
             f"features ({num_tokens} tokens of {dim}, grid {grid}); {self.roles.describe()}"
@@ -297,11 +313,27 @@ class LpafAdapterPolicy(PreTrainedPolicy):
     def _fuse(self, tokens: Tensor) -> Tensor:  # (R, N, D) -> (R, N, D)
         return self.fusion(tokens)
 
+    @property
+    def rectifies(self) -> bool:
+        """Whether the fusion also rectifies the reference images before the encoder (``rectify``)."""
+        return isinstance(self.fusion, RectifyFusion)
+
+    def _rectify_images(self, images: Tensor, corners: Tensor | None) -> Tensor:
+        """The pre-hook's rectification of the reference rows of the encoder's input, (R, 3, H, W) -> (R, 3, H,
+        W) float32: at ``corners`` (R, 4, 2) when given (stage-2 teacher forcing), else at the fusion's refined
+        prediction (tracked between calls at inference). No gradient: the regressor learns from its corner
+        loss, as in ``lpaf``."""
+        with torch.no_grad():
+            return self.fusion.rectify(images.float(), corners)
+
     def _batch_size(self, batch: dict[str, Any]) -> int:
         return int(batch[self.roles.reference].shape[0])
 
     def reset(self) -> None:
+        """The base's reset, and (rectify) forget the corners tracked between inference calls."""
         self.base.reset()
+        if self.rectifies:
+            self.fusion.reset_tracking()
 
     def drop_queued_actions(self) -> None:
         self.base.drop_queued_actions()
@@ -344,23 +376,57 @@ class LpafAdapterPolicy(PreTrainedPolicy):
         if callable(getattr(self.base, "update", None)) and not self.base_frozen:
             self.base.update()
 
-    def encoder_tokens(self, batch: dict[str, Any]) -> Tensor:
-        """Un-fused features of the image under the reference key, as the base computes them: the base's
-        forward, stopped by the hook once its encoder has run. (B, ...) batch -> (R, N, D), R = B x the
-        observation steps the base encodes per sample."""
-        self.hook.start("capture", self._batch_size(batch))
+    def _run_to_encoder(self, batch: dict[str, Any], mode: str, **start: Any) -> None:
+        """The base's forward on ``batch`` with the hook in ``mode``, stopped where the hook has what it needs."""
+        self.hook.start(mode, self._batch_size(batch), **start)
         try:
             self.base.forward(dict(batch))
         except EncoderReached:
             pass
         finally:
             self.hook.stop()
-        if not self.hook.captured:
+        if not (self.hook.images if mode == "images" else self.hook.captured):
             raise RuntimeError(
                 f"the {self.base.config.type} base's forward never ran its vision encoder on "
                 f"{self.roles.reference}: its features cannot be aligned."
             )
-        return torch.cat(self.hook.captured)
+
+    def encoder_tokens(
+        self, batch: dict[str, Any], corners: Tensor | None = None, keep_images: bool = False
+    ) -> Tensor | tuple[Tensor, Tensor]:
+        """Un-fused features of the image under the reference key, as the base computes them: the base's
+        forward, stopped by the hook once its encoder has run. (B, ...) batch -> (R, N, D), R = B x the
+        observation steps the base encodes per sample. ``corners`` (R, 4, 2): the encoder reads the image
+        rectified at them (rectify); ``keep_images``: also return the (un-rectified) encoder-input images
+        (R, 3, H, W)."""
+        self._run_to_encoder(batch, "capture", corners=corners, keep_images=keep_images)
+        tokens = torch.cat(self.hook.captured)
+        return (tokens, torch.cat(self.hook.images)) if keep_images else tokens
+
+    def encoder_images(self, batch: dict[str, Any]) -> Tensor:
+        """The images (R, 3, H, W), float32, that the base's vision encoder receives for the reference key (in
+        the base's normalisation, after its own preprocessing): the base's forward, stopped by the pre-hook
+        before the encoder runs (rectify)."""
+        self._run_to_encoder(batch, "images")
+        return torch.cat(self.hook.images)
+
+    def _alignment_targets(
+        self, batch: dict[str, Any], substituted: dict[str, Any], sel: Any
+    ) -> tuple[Tensor, Tensor, Tensor | None]:
+        """rectify: the encoder-input images of the selected views (R, 3, H, W), each row's aligned corners
+        (R, 4, 2) (``RectifyFusion.alignment_targets`` against the reference rows; the template is updated with
+        them) and, in stage fusion, the reference rows' un-fused features (R, N, D) (else None)."""
+        target = None
+        if self.config.training_stage == "fusion":
+            target, reference = self.encoder_tokens(batch, keep_images=True)
+        else:
+            reference = self.encoder_images(batch)
+        same = bool((sel.view_index == 0).all())
+        images = reference if same else self.encoder_images(substituted)
+        view_index = self._row_views(sel.view_index, reference)
+        corners = self.fusion.alignment_targets(images, reference, view_index, sel.keys)
+        self.fusion.update_template(reference)
+        return images, corners, target
 
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, float]]:
         """Training loss of the current stage on a normalised batch (see module docstring)."""
@@ -373,6 +439,15 @@ class LpafAdapterPolicy(PreTrainedPolicy):
             "reference_share": float((sel.view_index == 0).float().mean()),
         }
         substituted = dict(batch, **{self.roles.reference: sel.inputs})
+        if self.rectifies:  # as lpaf's stages 2 and 3, on the images the base's encoder receives
+            with torch.no_grad():
+                images, corners, target = self._alignment_targets(batch, substituted, sel)
+        if cfg.training_stage == "fusion" and self.rectifies:
+            with torch.no_grad():  # teacher forcing: the selected view rectified at its aligned corners
+                inputs = self.encoder_tokens(substituted, corners=corners)
+            loss = alignment_loss(self.fusion(inputs), target, cfg.alignment_loss)
+            info["alignment_loss"] = loss.item()
+            return loss + self._corner_loss(images, corners, info), info
         if cfg.training_stage == "fusion":
             with torch.no_grad():
                 target = self.encoder_tokens(batch)  # (R, N, D)
@@ -389,6 +464,7 @@ class LpafAdapterPolicy(PreTrainedPolicy):
             return loss, info
 
         record = cfg.alignment_weight > 0
+        # rectify: the pre-hook rectifies the selected view at the fusion's (refined) prediction, as at inference.
         self.hook.start("fuse", self._batch_size(batch), record=record)
         try:
             loss, base_info = self.base.forward(substituted)
@@ -408,6 +484,8 @@ class LpafAdapterPolicy(PreTrainedPolicy):
                     inputs.detach(), target, self._row_views(sel.view_index, target)
                 )
                 loss = loss + cfg.alignment_weight * self._pose_loss(inputs.detach(), angle, info)
+        if self.rectifies:
+            loss = loss + self._corner_loss(images, corners, info)
         return loss, info
 
     @staticmethod
@@ -415,6 +493,15 @@ class LpafAdapterPolicy(PreTrainedPolicy):
         """The stream of each feature row: (B,) -> (R,), R = B x rows per sample (the base's obs steps)."""
         per_sample = rows.shape[0] // view_index.shape[0]
         return view_index.to(rows.device).repeat_interleave(per_sample)
+
+    def _corner_loss(self, images: Tensor, corners: Tensor, info: dict[str, float]) -> Tensor:
+        """Weighted corner-regressor loss of the rectify fusion (``RectifyFusion.pose_loss``) on the encoder-input
+        images (R, 3, H, W) towards their aligned ``corners`` (R, 4, 2); logs it and the mean distance of the
+        aligned corners from the identity (normalised image units)."""
+        pose = self.fusion.pose_loss(images, corners)
+        info["pose_loss"] = pose.item()
+        info["aligned_shift"] = float((corners - canonical(corners.device)).norm(dim=-1).mean())
+        return self.config.fusion_pose_weight * pose
 
     def _pose_loss(self, inputs: Tensor, angle: Tensor, info: dict[str, float]) -> Tensor:
         """Weighted turn-predictor loss of the warp fusion towards the searched ``angle``; logs it."""

@@ -19,6 +19,13 @@ base type             hooked module (its output)                                
 
 Features are handled as tokens (R, N, D): a feature map (R, C, h, w) is its h*w positions (row-major) of C
 channels, with token grid (h, w); SigLIP patch tokens have a (sqrt N, sqrt N) grid.
+
+The ``rectify`` fusion also rewrites the reference camera's rows of the *images* the encoder receives, with a
+forward pre-hook on the site's ``input_module``, whose calls hold the same rows in the same layout: ACT's backbone
+(its normalised image, one call per camera), Diffusion Policy's ``rgb_encoder`` (before its resize and crop, so
+that the rectified view is cropped like the reference view), the SigLIP towers' ``pixel_values`` (after the
+base's resize-with-padding to [-1, 1]; one call per camera or all cameras concatenated). The rectify fusion's
+alignment, template and regressor all work on these images, in the base's own normalisation.
 """
 
 from __future__ import annotations
@@ -52,6 +59,10 @@ class VisionSite:
             output whose ``last_hidden_state`` is (R, N, D)).
         token_shape: (N, D, grid) of one reference image's features; grid is (gh, gw) or None.
         dict_key: See ``output``.
+        input_module: The module whose image input the ``rectify`` fusion rewrites (a forward pre-hook); its
+            calls hold the same rows, in the same ``layout``, as ``module``'s. None: ``module`` itself.
+        images_kwarg: The keyword argument that carries the images when the base passes them by keyword
+            (``pixel_values`` of the SigLIP towers); else they are the first positional argument.
     """
 
     module: nn.Module
@@ -60,6 +71,34 @@ class VisionSite:
     output: str
     token_shape: tuple[int, int, tuple[int, int] | None]
     dict_key: str | None = None
+    input_module: nn.Module | None = None
+    images_kwarg: str | None = None
+
+    def get_images(self, args: tuple, kwargs: dict) -> tuple[Tensor, Callable[[Tensor], tuple[tuple, dict]]]:
+        """The images of one call of ``input_module`` and a function giving the call's (args, kwargs) with
+        them replaced. RuntimeError when the call carries no RGB image tensor (R, 3, H, W)."""
+        name = self.images_kwarg
+        if name is not None and name in kwargs:
+            images = kwargs[name]
+
+            def put(new: Tensor) -> tuple[tuple, dict]:
+                return args, {**kwargs, name: new}
+        elif args:
+            images = args[0]
+
+            def put(new: Tensor) -> tuple[tuple, dict]:
+                return (new, *args[1:]), kwargs
+        else:
+            images = None
+        if not isinstance(images, Tensor) or images.ndim != 4 or images.shape[1] != 3:
+            found = tuple(images.shape) if isinstance(images, Tensor) else type(images).__name__
+            module = type(self.input_module or self.module).__name__
+            raise RuntimeError(
+                f"fusion_type=rectify rectifies the (R, 3, H, W) RGB images this base's {module} receives, but "
+                f"it was called with {found}: the rectification cannot be applied here. "
+                f"{other_fusions_message()}"
+            )
+        return images, put
 
     def get_tokens(self, output: Any) -> Tensor:
         """The hooked module's output as tokens: (R, N, D)."""
@@ -83,66 +122,132 @@ class VisionSite:
 
 
 class FusionHook:
-    """Forward hook on a :class:`VisionSite` that applies ``fusion`` to the reference camera's rows.
+    """Forward hook on a :class:`VisionSite` that applies ``fusion`` to the reference camera's rows, and (given
+    ``rectify``) a forward pre-hook on its ``input_module`` that rectifies the reference rows of the images.
 
     Modes (set by :meth:`start` for one call of the base, back to ``off`` by :meth:`stop`):
 
     - ``fuse``: replace the reference rows' tokens by ``fusion(tokens)``; with ``record``, keep the un-fused and
-      fused tokens of the last call (``inputs`` / ``fused``) for an alignment loss;
+      fused tokens of the last call (``inputs`` / ``fused``) for an alignment loss. With ``rectify``, the
+      reference rows of the images are first replaced by ``rectify(images, corners)`` (``corners``: the rows'
+      share of the corners given to :meth:`start`, or None: the fusion's prediction);
     - ``capture``: keep the un-fused reference tokens (``captured``) and raise :class:`EncoderReached` once all
-      of them are seen;
+      of them are seen; the images are rectified only at corners given to :meth:`start`;
+    - ``images``: keep the reference rows of the encoder's input images (``images``) and raise
+      :class:`EncoderReached` once all of them are seen, before the encoder runs;
     - ``off``: do nothing (the base runs as it is).
+
+    With ``keep_images`` (modes ``fuse`` / ``capture``) the un-rectified input images are kept too.
 
     Args:
         site: Where the hook goes.
         reference_key: The base image feature whose rows are fused.
         fusion: (R, N, D) -> (R, N, D).
+        rectify: (R, 3, H, W) images, (R, 4, 2) corners or None -> (R, 3, H, W) images; None: no pre-hook.
     """
 
-    def __init__(self, site: VisionSite, reference_key: str, fusion: Callable[[Tensor], Tensor]):
+    def __init__(
+        self,
+        site: VisionSite,
+        reference_key: str,
+        fusion: Callable[[Tensor], Tensor],
+        rectify: Callable[[Tensor, Tensor | None], Tensor] | None = None,
+    ):
         if site.layout not in LAYOUTS:
             raise ValueError(f"layout must be one of {LAYOUTS}, found {site.layout!r}")
         self.site = site
         self.reference_index = site.camera_keys.index(reference_key)
         self.fusion = fusion
+        self.rectify = rectify
         self.mode = "off"
         self.record = False
+        self.keep_images = False
+        self.corners: Tensor | None = None
         self.batch_size = 0
         self.rows_seen = 0
+        self.input_rows_seen = 0
+        self.rectified_rows = 0
         self.captured: list[Tensor] = []
         self.inputs: list[Tensor] = []
         self.fused: list[Tensor] = []
+        self.images: list[Tensor] = []
         self.handle = site.module.register_forward_hook(self._hook)
+        self.pre_handle = None
+        if rectify is not None:
+            self.pre_handle = (site.input_module or site.module).register_forward_pre_hook(
+                self._pre_hook, with_kwargs=True
+            )
 
-    def start(self, mode: str, batch_size: int, record: bool = False) -> None:
-        """Arm the hook for one call of the base on a batch of ``batch_size`` samples."""
+    def start(
+        self,
+        mode: str,
+        batch_size: int,
+        record: bool = False,
+        corners: Tensor | None = None,
+        keep_images: bool = False,
+    ) -> None:
+        """Arm the hook for one call of the base on a batch of ``batch_size`` samples; ``corners`` (R, 4, 2):
+        where to rectify the R reference rows (in their order in the base's calls)."""
+        if (mode == "images" or keep_images or corners is not None) and self.rectify is None:
+            raise ValueError(
+                "the input images are seen by the pre-hook only: build the FusionHook with `rectify`."
+            )
         self.mode, self.batch_size, self.record = mode, batch_size, record
-        self.rows_seen = 0
-        self.captured, self.inputs, self.fused = [], [], []
+        self.corners, self.keep_images = corners, keep_images
+        self.rows_seen = self.input_rows_seen = self.rectified_rows = 0
+        self.captured, self.inputs, self.fused, self.images = [], [], [], []
 
     def stop(self) -> None:
         self.mode = "off"
+        self.corners = None
+
+    def _rows(self, rows: int, seen: int, device: torch.device) -> Tensor:
+        """Indices (into a call of ``rows`` rows, after ``seen`` rows of earlier calls) of the reference rows."""
+        n_cams = len(self.site.camera_keys)
+        if self.site.layout == "reference_only":
+            return torch.arange(rows, device=device)
+        if self.site.layout == "interleaved":  # (b s n) rows: every n_cams-th from the reference's slot
+            return torch.arange(self.reference_index, rows, n_cams, device=device)
+        # camera-major: global row j holds camera j // B
+        first = self.reference_index * self.batch_size - seen
+        return torch.arange(max(first, 0), min(first + self.batch_size, rows), device=device)
 
     def reference_rows(self, rows: int, device: torch.device) -> Tensor:
         """Indices (into a call of ``rows`` rows) of the reference camera's rows; advances the row count."""
-        n_cams = len(self.site.camera_keys)
-        if self.site.layout == "reference_only":
-            index = torch.arange(rows, device=device)
-        elif self.site.layout == "interleaved":  # (b s n) rows: every n_cams-th from the reference's slot
-            index = torch.arange(self.reference_index, rows, n_cams, device=device)
-        else:  # camera-major: global row j holds camera j // B
-            first = self.reference_index * self.batch_size - self.rows_seen
-            index = torch.arange(max(first, 0), min(first + self.batch_size, rows), device=device)
+        index = self._rows(rows, self.rows_seen, device)
         self.rows_seen += rows
         return index
 
-    def all_reference_rows_seen(self) -> bool:
+    def all_reference_rows_seen(self, seen: int | None = None) -> bool:
+        """Whether ``seen`` rows (default: the output rows seen) hold all the reference rows of the call."""
         if self.site.layout != "camera_major":
             return True
-        return self.rows_seen >= (self.reference_index + 1) * self.batch_size
+        return (self.rows_seen if seen is None else seen) >= (self.reference_index + 1) * self.batch_size
+
+    def _pre_hook(self, module: nn.Module, args: tuple, kwargs: dict) -> tuple[tuple, dict] | None:
+        if self.mode == "off":
+            return None
+        images, put = self.site.get_images(args, kwargs)
+        index = self._rows(images.shape[0], self.input_rows_seen, images.device)
+        self.input_rows_seen += images.shape[0]
+        if not len(index):
+            return None
+        reference = images.index_select(0, index)  # (R_ref, 3, H, W)
+        if self.keep_images or self.mode == "images":
+            self.images.append(reference.detach().float())
+        if self.mode == "images":
+            if self.all_reference_rows_seen(self.input_rows_seen):
+                raise EncoderReached
+            return None
+        if self.mode == "capture" and self.corners is None:
+            return None  # the un-rectified features (the alignment target)
+        start, self.rectified_rows = self.rectified_rows, self.rectified_rows + len(index)
+        corners = None if self.corners is None else self.corners[start : self.rectified_rows]
+        rectified = self.rectify(reference, corners)
+        return put(images.index_copy(0, index, rectified.to(images.dtype)))
 
     def _hook(self, module: nn.Module, args: Any, output: Any) -> Any:
-        if self.mode == "off":
+        if self.mode in ("off", "images"):
             return None
         tokens = self.site.get_tokens(output)  # (R, N, D)
         index = self.reference_rows(tokens.shape[0], tokens.device)
@@ -160,6 +265,17 @@ class FusionHook:
             self.inputs.append(inputs)
             self.fused.append(fused)
         return self.site.put_tokens(output, tokens.index_copy(0, index, fused.to(tokens.dtype)))
+
+
+def other_fusions_message() -> str:
+    """Which fusion types work where the rectification cannot be applied."""
+    from lerobot_lpaf.policy.configuration_lpaf import FUSION_TYPES
+
+    others = [t for t in FUSION_TYPES if t != "rectify"]
+    return (
+        f"Use another --policy.fusion_type there: {others} (they work on the encoder's output features only; "
+        "warp needs a token grid, which every supported base gives)."
+    )
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -216,7 +332,8 @@ def diffusion_site(policy: nn.Module, reference_key: str, image_shape: tuple[int
     # The backbone sees the image after the encoder's resize and crop.
     hw = cfg.crop_shape or cfg.resize_shape or image_shape[1:]
     shape = _feature_map_shape(encoder.backbone, (image_shape[0], *hw), None)
-    return VisionSite(encoder.backbone, keys, layout, "feature_map", shape)
+    # rectify: the images enter the encoder before its resize and crop (the same rows as the backbone's).
+    return VisionSite(encoder.backbone, keys, layout, "feature_map", shape, input_module=encoder)
 
 
 def smolvla_site(policy: nn.Module, reference_key: str, image_shape: tuple[int, ...]) -> VisionSite:
@@ -225,7 +342,7 @@ def smolvla_site(policy: nn.Module, reference_key: str, image_shape: tuple[int, 
     if not keys:
         raise ValueError(no_image_message("smolvla"))
     tower = policy.model.vlm_with_expert.get_vlm_model().vision_model
-    return VisionSite(tower, keys, "camera_major", "tokens", _tower_shape(tower))
+    return VisionSite(tower, keys, "camera_major", "tokens", _tower_shape(tower), images_kwarg="pixel_values")
 
 
 def paligemma_site(policy: nn.Module, reference_key: str, image_shape: tuple[int, ...]) -> VisionSite:
@@ -233,8 +350,15 @@ def paligemma_site(policy: nn.Module, reference_key: str, image_shape: tuple[int
     keys = tuple(policy.config.image_features)
     if not keys:
         raise ValueError(no_image_message(policy.config.type))
+    if getattr(policy.config, "use_visual_memory", False):
+        raise ValueError(
+            f"lpaf_adapter cannot adapt a {policy.config.type} policy with use_visual_memory=True: its MEM video "
+            "path encodes the (B, T, C, H, W) frames through the SigLIP tower's layers one by one, never through "
+            "the tower's forward that the adapter hooks, so no fusion type would be applied. Adapt a policy "
+            "trained with use_visual_memory=False."
+        )
     tower = policy.model.paligemma_with_expert.paligemma.model.vision_tower
-    return VisionSite(tower, keys, "camera_major", "tokens", _tower_shape(tower))
+    return VisionSite(tower, keys, "camera_major", "tokens", _tower_shape(tower), images_kwarg="pixel_values")
 
 
 SITE_BUILDERS: dict[str, Callable[[nn.Module, str, tuple[int, ...]], VisionSite]] = {
