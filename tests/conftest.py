@@ -131,6 +131,41 @@ def mv_meta(mv_root):
     return LeRobotDatasetMetadata(REPO_ID, root=mv_root)
 
 
+# lpaf-record options of the tiny recording `poses_root`: one auxiliary camera at a fixed pose (every pose
+# parameter off the reference's), one drawn per episode from ranges.
+FIXED_CAMERA = "high:az=30,el=70,dist=1.0,fovy=40,offset=0.03/-0.02,roll=5"
+DRAWN_CAMERA = "orbit:az=-90..90,el=35..75,offset=-0.05..0.05/0"
+POSES_ARGV = ("--aux-azimuths=", f"--aux-camera={FIXED_CAMERA}", f"--aux-camera={DRAWN_CAMERA}")
+
+
+def record_poses_dataset(root: Path, n_episodes: int = 3, *extra: str) -> Path:
+    """Record a tiny buttons3d dataset with ``lpaf-record`` at ``root``: ``n_episodes`` of 6 steps (failed
+    episodes kept), 48 px, the wrist camera, the cameras of :data:`POSES_ARGV`."""
+    from lerobot_lpaf.tools.record import record
+
+    record(
+        [
+            "--task=buttons3d",
+            f"--repo-id={REPO_ID}",
+            f"--root={root}",
+            f"--num-episodes={n_episodes}",
+            f"--image-size={IMAGE_SIZE}",
+            "--max-steps=6",
+            "--keep-failed",
+            *POSES_ARGV,
+            *extra,
+        ]
+    )
+    return root
+
+
+@pytest.fixture(scope="session")
+def poses_root(tmp_path_factory) -> Path:
+    """Root of a session-wide tiny lpaf-record recording with a fixed-pose (``global_high``) and a per-episode
+    (``global_orbit``) auxiliary camera (:func:`record_poses_dataset`, 3 episodes)."""
+    return record_poses_dataset(tmp_path_factory.mktemp("datasets") / "poses")
+
+
 def make_config(meta, **overrides):
     """An LpafConfig with tiny sizes and features from dataset metadata ``meta``."""
     from lerobot.configs import FeatureType

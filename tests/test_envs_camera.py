@@ -312,3 +312,57 @@ def test_roll_rotates_the_picture_about_its_centre(env):
     views = env.render_global_views({"base": base, "rolled": rolled, "r10": base.replace(roll_deg=10.0)})
     np.testing.assert_array_equal(views["rolled"], np.rot90(views["base"], k=-1))
     assert np.abs(views["r10"].astype(int) - views["base"].astype(int)).max(axis=-1).mean() > 5
+
+
+def test_pose_space_fixed_ranges_and_deterministic_draws():
+    """PoseSpace (lpaf-record --aux-camera): a fixed space is one CameraPose; a ranged one draws each episode's
+    pose inside its ranges, the same for the same (seed, stream), another for another seed or stream."""
+    from lerobot_lpaf.envs.camera import PoseSpace
+
+    fixed = PoseSpace(45.0, 65.0, 1.0, 40.0, (0.03, -0.02), 5.0)
+    assert fixed.fixed and fixed.ranged == () and fixed.ranges() == {}
+    assert fixed.pose() == CameraPose(45.0, 65.0, 1.0, 40.0, (0.03, -0.02), 5.0)
+    assert fixed.draw(7, "a") == fixed.pose()
+
+    space = PoseSpace((-90.0, 90.0), (35.0, 75.0), target_offset_m=((-0.05, 0.05), 0.0))
+    assert space.ranged == ("azimuth_deg", "elevation_deg", "target_offset_m")
+    assert space.ranges() == {
+        "azimuth_deg": [-90.0, 90.0],
+        "elevation_deg": [35.0, 75.0],
+        "target_offset_m": [[-0.05, 0.05], [0.0, 0.0]],
+    }
+    with pytest.raises(ValueError, match="draw it per episode"):
+        space.pose()
+    draws = [space.draw(seed, "orbit") for seed in range(20)]
+    assert draws[3] == space.draw(3, "orbit")  # a pure function of (seed, stream)
+    assert space.draw(3, "other") != draws[3]  # streams with the same ranges do not move together
+    assert len({d.azimuth_deg for d in draws}) == 20
+    for d in draws:
+        assert -90 <= d.azimuth_deg <= 90 and 35 <= d.elevation_deg <= 75
+        assert -0.05 <= d.target_offset_m[0] <= 0.05 and d.target_offset_m[1] == 0.0
+        assert (d.distance_m, d.fovy_deg, d.roll_deg) == (0.9, 45.0, 0.0)
+    # A range on one parameter leaves the draws of the others as they were.
+    wider = PoseSpace(
+        (-90.0, 90.0), (35.0, 75.0), fovy_deg=(30.0, 60.0), target_offset_m=((-0.05, 0.05), 0.0)
+    )
+    assert wider.draw(3, "orbit").azimuth_deg == draws[3].azimuth_deg
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "fragment"),
+    [
+        (
+            {"elevation_deg": (35.0, 95.0)},
+            "PoseSpace.elevation_deg (upper bound) must be in the open interval",
+        ),
+        ({"azimuth_deg": (50.0, 40.0)}, "must be a range with lower bound < upper bound, found (50, 40)"),
+        ({"target_offset_m": ((-0.3, 0.0), 0.0)}, "PoseSpace.target_offset_m[0] (lower bound) must be in"),
+        ({"distance_m": (0.2, 1.0)}, "PoseSpace.distance_m (lower bound) must be in (0.4, 5] metres"),
+    ],
+)
+def test_pose_space_validation(kwargs, fragment):
+    from lerobot_lpaf.envs.camera import PoseSpace
+
+    with pytest.raises(ValueError) as err:
+        PoseSpace(**{"azimuth_deg": 0.0, **kwargs})
+    assert fragment in str(err.value)

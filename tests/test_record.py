@@ -15,12 +15,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from conftest import DRAWN_CAMERA, POSES_ARGV, REPO_ID, record_poses_dataset
 
-from lerobot_lpaf.multiview.camera_meta import read_camera_meta
+from lerobot_lpaf.multiview.camera_meta import CameraStreamMeta, read_camera_meta, read_episode_camera_poses
 from lerobot_lpaf.tools import record as rec
 
 IMAGE = 32
 REPO = "lpaf_tests/record"
+# The reference camera's pose by default, the base of every --aux-camera.
+REFERENCE_POSE = {"azimuth_deg": 0.0, "elevation_deg": 55.0, "distance_m": 0.9, "fovy_deg": 45.0}
 
 
 def _load(root: Path, **kwargs):
@@ -216,6 +219,97 @@ def test_append_keeps_old_episodes(tmp_path, capsys):
     assert _load(root).num_episodes == 4
 
 
+REF, HIGH, ORBIT = (f"observation.images.global{s}" for s in ("", "_high", "_orbit"))
+
+
+def test_aux_cameras_at_any_pose(poses_root):
+    """--aux-camera: a fixed pose (every parameter set) and one drawn per episode from ranges. The camera
+    metadata records the fixed pose and the ranges, the recording log each episode's drawn pose, and every
+    recorded frame is the env's picture from that pose."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from lerobot_lpaf.envs.camera import CameraPose
+    from lerobot_lpaf.tools.record_args import build_parser, settings_from_args
+    from lerobot_lpaf.tools.record_settings import make_env
+
+    meta = read_camera_meta(poses_root)
+    assert sorted(meta) == sorted([REF, HIGH, ORBIT, "observation.images.wrist"])  # no --aux-azimuths stream
+    assert meta[HIGH] == CameraStreamMeta("auxiliary", 30.0, 70.0, 1.0, 40.0, (0.03, -0.02), 5.0)
+    assert not meta[HIGH].per_episode_pose
+    assert meta[ORBIT] == CameraStreamMeta(
+        "auxiliary",
+        None,
+        None,
+        0.9,
+        45.0,
+        None,
+        0.0,
+        per_episode_pose=True,
+        ranges={
+            "azimuth_deg": [-90.0, 90.0],
+            "elevation_deg": [35.0, 75.0],
+            "target_offset_m": [[-0.05, 0.05], [0.0, 0.0]],
+        },
+    )
+    # The reference keeps the first format's fields only (older readers read it).
+    assert set(json.loads((poses_root / "meta/lpaf_cameras.json").read_text())[REF]) == {
+        "role", "azimuth_deg", "elevation_deg", "distance_m", "fovy_deg"
+    }  # fmt: skip
+
+    log = json.loads((poses_root / rec.RECORD_LOG_FILE).read_text())
+    _assert_drawn_poses(log)
+    poses = read_episode_camera_poses(poses_root)
+    assert sorted(poses) == [0, 1, 2] and len({p[ORBIT]["azimuth_deg"] for p in poses.values()}) == 3
+    # The offline error's probe streams are those that differ from the reference by their azimuth alone.
+    from lerobot_lpaf.tools.offline_error import global_streams_by_azimuth
+
+    assert global_streams_by_azimuth(poses_root) == (REF, {0.0: REF})
+
+    ds = LeRobotDataset(REPO_ID, root=poses_root)
+    settings = settings_from_args(
+        build_parser().parse_args(["--task=buttons3d", "--repo-id=x", "--image-size=48", *POSES_ARGV])
+    )
+    env, _ = make_env(settings)
+    try:
+        for episode in (0, 2):
+            env.reset(seed=log["episodes"][episode]["seed"])
+            pose = poses[episode][ORBIT]
+            views = env.unwrapped.render_global_views(
+                {
+                    HIGH: CameraPose(30.0, 70.0, 1.0, 40.0, (0.03, -0.02), 5.0),
+                    ORBIT: CameraPose(**{**pose, "target_offset_m": tuple(pose["target_offset_m"])}),
+                }
+            )
+            item = ds[int(ds.meta.episodes[episode]["dataset_from_index"])]
+            for key in (HIGH, ORBIT):
+                stored = (item[key].permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
+                assert np.array_equal(stored, views[key]), (episode, key)
+    finally:
+        env.close()
+
+
+def test_append_compares_the_aux_cameras(tmp_path, capsys):
+    """--append with the same --aux-camera goes on (the new episode draws its own pose); with another pose or
+    range it is refused, naming the option."""
+    root = record_poses_dataset(tmp_path / "ds", 1)
+    argv = [
+        "--task=buttons3d", f"--repo-id={REPO_ID}", f"--root={root}", "--num-episodes=1", "--image-size=48",
+        "--max-steps=6", "--keep-failed",
+    ]  # fmt: skip
+    for other in (
+        [POSES_ARGV[0], POSES_ARGV[1], "--aux-camera=orbit:az=-90..90,el=35..70,offset=-0.05..0.05/0"],
+        [POSES_ARGV[0], POSES_ARGV[2]],
+    ):
+        with pytest.raises(SystemExit):
+            rec.main([*argv, *other, "--append"])
+        err = capsys.readouterr().err
+        assert "auxiliary cameras at poses (--aux-camera): expected {" in err, err
+    assert rec.record([*argv, *POSES_ARGV, "--append"]).total_episodes == 2
+    log = json.loads((root / rec.RECORD_LOG_FILE).read_text())
+    _assert_drawn_poses(log)
+    assert [e["seed"] for e in log["episodes"]] == [0, 1]
+
+
 def test_failed_expert_episodes_are_dropped_or_kept(tmp_path):
     # 2 steps are too few for the expert to press a button: every episode fails.
     root = tmp_path / "drop"
@@ -291,7 +385,7 @@ def test_sigkill_keeps_finished_episodes_and_append_goes_on(tmp_path, capsys):
     """SIGKILL (no handler can run) after 2 of 4 episodes were committed: the root loads with every committed
     episode, and the same command with --append repairs what the kill left and records its 4 episodes."""
     root = tmp_path / "ds"
-    argv = _argv(root, "pusht3d", 4, "--aux-azimuths=45")
+    argv = _argv(root, "pusht3d", 4, "--aux-azimuths=45", f"--aux-camera={DRAWN_CAMERA}")
     proc = subprocess.Popen(_recorder_cmd(*argv), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     info = root / "meta" / "info.json"
     deadline = time.monotonic() + 240
@@ -321,6 +415,7 @@ def test_sigkill_keeps_finished_episodes_and_append_goes_on(tmp_path, capsys):
     assert [e["length"] for e in log["episodes"][:kept]] == [
         ds.meta.episodes[i]["length"] for i in range(kept)
     ]
+    _assert_drawn_poses(log)  # every kept episode has its camera's pose
 
     with pytest.raises(SystemExit):  # the same command without --append still refuses, and says why
         rec.record(argv)
@@ -339,7 +434,19 @@ def test_sigkill_keeps_finished_episodes_and_append_goes_on(tmp_path, capsys):
     assert [e["length"] for e in log["episodes"]] == [
         ds.meta.episodes[i]["length"] for i in range(len(seeds))
     ]
+    _assert_drawn_poses(log)
     assert not (root / ".lpaf_staging").exists()
+
+
+def _assert_drawn_poses(log: dict) -> None:
+    """Every episode of a recording log holds the pose its seed draws for the per-episode camera ``orbit``."""
+    from lerobot_lpaf.tools.record_cameras import aux_camera_key, parse_aux_camera
+
+    key, space = parse_aux_camera(DRAWN_CAMERA, REFERENCE_POSE)
+    assert log["episodes"]
+    for e in log["episodes"]:
+        assert e["camera_poses"] == {key: space.draw(e["seed"], key).as_dict()}, e
+    assert key == aux_camera_key("orbit")
 
 
 @pytest.fixture(scope="module")
@@ -464,6 +571,33 @@ def test_append_checks_env_settings_that_are_no_flags(buttons_root, tmp_path):
         (["--aux-azimuths=0,45"], "is the reference azimuth already"),
         (["--elevation=95"], "elevation_deg must be in the open interval (0, 90)"),
         (["--num-episodes=0"], "--num-episodes: expected an integer >= 1"),
+        (
+            ["--aux-camera=orbit:az=-90..90,el=35..95"],
+            "--aux-camera orbit: el (upper bound) must be in the open interval (0, 90) degrees (above the table "
+            "plane), found 95",
+        ),
+        (
+            ["--aux-camera=side:offset=0.3/0"],
+            "--aux-camera side: offset x must be in [-0.25, 0.25] metres (the look-at point stays on the table "
+            "top), found 0.3",
+        ),
+        (["--aux-camera=side:dist=0.2"], "--aux-camera side: dist must be in (0.4, 5] metres"),
+        (
+            ["--aux-camera=side:az=50..40"],
+            "--aux-camera side: az must be a range with lower bound < upper bound",
+        ),
+        (
+            ["--aux-camera=side:elev=40"],
+            "--aux-camera side: unknown or malformed 'elev=40'; expected KEY=VALUE",
+        ),
+        (
+            ["--aux-camera=side:az=4x"],
+            "--aux-camera side: az: expected a number or a range lo..hi, found '4x'",
+        ),
+        (["--aux-camera=az=45"], "--aux-camera: expected NAME:KEY=VALUE,..."),
+        (["--aux-camera=a:az=10", "--aux-camera=a:az=20"], "--aux-camera: the name 'a' is given twice"),
+        (["--aux-camera=same:el=55"], "this is the reference camera's pose already"),
+        (["--aux-azimuths=45", "--aux-camera=p45:az=10"], "is already the name of another stream"),
     ],
 )
 def test_bad_arguments(tmp_path, capsys, extra, message):
@@ -490,7 +624,7 @@ def test_cli_help():
         [sys.executable, "-m", "lerobot_lpaf.tools.record", "--help"], capture_output=True, text=True
     )
     assert r.returncode == 0
-    for opt in ("--task", "--aux-azimuths", "--reference-azimuth", "--video", "--images", "--only-successful",
+    for opt in ("--task", "--aux-azimuths", "--aux-camera", "--reference-azimuth", "--video", "--images", "--only-successful",
                 "--append", "--max-steps", "--num-episodes", "--seed", "--image-size"):  # fmt: skip
         assert opt in r.stdout
 

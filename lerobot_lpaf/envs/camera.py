@@ -24,13 +24,14 @@ recomputing camera frames (``mj_kinematics`` + ``mj_camlight``): no recompilatio
 offset, zero roll) gives exactly the numbers, hence the images, of the poses from before offset and roll
 existed.
 
-Per-episode randomisation (:class:`PoseRanges`) and drift during an episode (:class:`CameraDrift`) derive only
-from the episode seed. No mujoco import at module level: the env configs import this module at plugin import.
+Per-episode randomisation (:class:`PoseRanges`, the env's own camera; :class:`PoseSpace`, lpaf-record's auxiliary
+cameras) and drift during an episode (:class:`CameraDrift`) derive only from the episode seed. No mujoco import at module level: the env configs import this module at plugin import.
 """
 
 from __future__ import annotations
 
 import math
+import zlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields, replace
 from typing import Any
@@ -63,6 +64,8 @@ TABLE_CENTRE = np.zeros(3)
 # configs that only randomise azimuth / elevation / distance / fovy draw the same poses as before.)
 CAMERA_RNG_SALT = 0x0CA3E7A
 DRIFT_RNG_SALT = 0x0D81F7
+# Salt of the per-episode draws of :class:`PoseSpace` (lpaf-record's auxiliary cameras with ranges).
+POSE_SPACE_RNG_SALT = 0x05EACE
 
 # Where a drifting pose stops: inside the valid ranges, clear of their open bounds.
 DRIFT_LIMITS = {
@@ -299,6 +302,108 @@ class PoseRanges:
                 ox + radius * math.cos(angle), oy + radius * math.sin(angle)
             )
         return base.replace(**changes)
+
+
+# A fixed value, or a closed range (lo, hi) drawn uniformly per episode.
+PoseValue = float | tuple[float, float]
+# The scalar fields of a pose, in the order :meth:`PoseSpace.draw` draws them (then offset x, offset y).
+_SCALAR_POSE_FIELDS = ("azimuth_deg", "elevation_deg", "distance_m", "fovy_deg", "roll_deg")
+
+
+def check_pose_value(label: str, kind: str, value: object) -> PoseValue:
+    """Validate a pose parameter that is a fixed value or a range ``(lo, hi)`` with ``lo < hi``, each bound a
+    valid value of ``kind`` (see :func:`check_camera_value`); returns it as float or a pair of floats."""
+    if _is_pair(value):
+        lo = check_camera_value(f"{label} (lower bound)", kind, value[0])
+        hi = check_camera_value(f"{label} (upper bound)", kind, value[1])
+        if not lo < hi:
+            raise ValueError(
+                f"{label} must be a range with lower bound < upper bound, found ({lo:g}, {hi:g}) (a fixed "
+                "value is a single number)"
+            )
+        return (lo, hi)
+    return check_camera_value(label, kind, value)
+
+
+def _as_range(value: PoseValue) -> tuple[float, float]:
+    return value if isinstance(value, tuple) else (value, value)
+
+
+@dataclass(frozen=True)
+class PoseSpace:
+    """A global camera pose whose parameters are each a fixed value or a closed range ``(lo, hi)`` drawn anew
+    for every episode (``lpaf-record --aux-camera``). Same fields, units and valid values as
+    :class:`CameraPose`; ``target_offset_m`` is a pair whose two coordinates are each a value or a range.
+
+    :meth:`draw` is a pure function of (episode seed, stream name): ``numpy.random.default_rng([episode_seed,
+    POSE_SPACE_RNG_SALT, crc32(stream)])`` gives 7 uniform numbers, always all of them, in the order azimuth,
+    elevation, distance, fovy, roll, offset x, offset y, and each ranged parameter is ``lo + u (hi - lo)``. So
+    the draw does not depend on the task's initial state (the env's own generator), two streams with the same
+    ranges draw different poses, and changing one range leaves the other parameters' draws as they were."""
+
+    azimuth_deg: PoseValue
+    elevation_deg: PoseValue = DEFAULT_ELEVATION_DEG
+    distance_m: PoseValue = DEFAULT_DISTANCE_M
+    fovy_deg: PoseValue = DEFAULT_FOVY_DEG
+    target_offset_m: tuple[PoseValue, PoseValue] = (0.0, 0.0)
+    roll_deg: PoseValue = 0.0
+
+    def __post_init__(self) -> None:
+        for name in _SCALAR_POSE_FIELDS:
+            object.__setattr__(self, name, check_pose_value(f"PoseSpace.{name}", name, getattr(self, name)))
+        offset = self.target_offset_m
+        if not _is_pair(offset):
+            raise ValueError(f"PoseSpace.target_offset_m must be a pair (x, y), found {offset!r}")
+        checked = tuple(
+            check_pose_value(f"PoseSpace.target_offset_m[{i}]", "target_offset_m", c)
+            for i, c in enumerate(offset)
+        )
+        object.__setattr__(self, "target_offset_m", checked)
+
+    @property
+    def ranged(self) -> tuple[str, ...]:
+        """The parameters drawn per episode (``target_offset_m`` when either coordinate is)."""
+        out = [name for name in _SCALAR_POSE_FIELDS if isinstance(getattr(self, name), tuple)]
+        if any(isinstance(c, tuple) for c in self.target_offset_m):
+            out.append("target_offset_m")
+        return tuple(out)
+
+    @property
+    def fixed(self) -> bool:
+        """True when no parameter has a range: every episode sees the stream from :meth:`pose`."""
+        return not self.ranged
+
+    def pose(self) -> CameraPose:
+        """The one pose of a fixed space. Raises ValueError when a parameter has a range."""
+        if not self.fixed:
+            raise ValueError(f"the pose has ranges ({', '.join(self.ranged)}): draw it per episode")
+        return self._pose([0.0] * 7)
+
+    def draw(self, episode_seed: int, stream: str) -> CameraPose:
+        """The pose of stream ``stream`` in episode ``episode_seed`` (class docstring); :meth:`pose` when fixed."""
+        rng = np.random.default_rng([int(episode_seed), POSE_SPACE_RNG_SALT, zlib.crc32(stream.encode())])
+        return self._pose([float(u) for u in rng.uniform(size=7)])
+
+    def _pose(self, unit: Sequence[float]) -> CameraPose:
+        values = [getattr(self, name) for name in _SCALAR_POSE_FIELDS] + list(self.target_offset_m)
+        drawn = []
+        for value, u in zip(values, unit, strict=True):
+            lo, hi = _as_range(value)
+            drawn.append(lo + u * (hi - lo) if hi > lo else lo)
+        az, el, dist, fovy, roll, ox, oy = drawn
+        return CameraPose(az, el, dist, fovy, (ox, oy), roll)
+
+    def ranges(self) -> dict[str, Any]:
+        """The ranged parameters, JSON-able: name -> [lo, hi]; the offset as [[x lo, x hi], [y lo, y hi]] (a
+        fixed coordinate as [v, v])."""
+        out: dict[str, Any] = {
+            name: list(getattr(self, name))
+            for name in _SCALAR_POSE_FIELDS
+            if isinstance(getattr(self, name), tuple)
+        }
+        if "target_offset_m" in self.ranged:
+            out["target_offset_m"] = [list(_as_range(c)) for c in self.target_offset_m]
+        return out
 
 
 DRIFT_KINDS = ("random_walk", "linear")

@@ -3,7 +3,13 @@ auxiliary-view curriculum. These are plain classes used by the ``lpaf`` policy's
 :mod:`lerobot_lpaf.multiview.transform` for why this is not a processor step), so nothing here needs
 registering with lerobot."""
 
-from .camera_meta import CAMERA_META_FILE, CameraStreamMeta, read_camera_meta, write_camera_meta
+from .camera_meta import (
+    CAMERA_META_FILE,
+    CameraStreamMeta,
+    read_camera_meta,
+    read_episode_camera_poses,
+    write_camera_meta,
+)
 from .curriculum import ViewCurriculum, angular_distance
 from .transform import CameraRoles, MultiviewTransform, ViewSelection, resolve_camera_roles, view_generator
 
@@ -16,6 +22,7 @@ __all__ = [
     "ViewSelection",
     "angular_distance",
     "read_camera_meta",
+    "read_episode_camera_poses",
     "resolve_camera_roles",
     "view_generator",
     "write_camera_meta",

@@ -27,7 +27,7 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot.utils.constants import ACTION, OBS_STATE
 from tqdm import tqdm
 
-from lerobot_lpaf.multiview.camera_meta import read_camera_meta
+from lerobot_lpaf.multiview.camera_meta import CameraStreamMeta, read_camera_meta
 from lerobot_lpaf.paths import require_dataset_root
 from lerobot_lpaf.tools.batches import ITEM_BOOKKEEPING, as_float_image
 from lerobot_lpaf.tools.io import atomic_save_figure, atomic_write_json, policy_label
@@ -37,7 +37,9 @@ ACTION_PAD = f"{ACTION}_is_pad"
 
 
 def global_streams_by_azimuth(root: Path) -> tuple[str, dict[float, str]]:
-    """(reference key, {azimuth: stream key}) for every global stream of a probe dataset."""
+    """(reference key, {azimuth: stream key}) for every global stream of a probe dataset that differs from the
+    reference camera by its azimuth alone (``--aux-azimuths``): streams at another elevation, distance, field of
+    view, look-at offset or roll, or drawn per episode (``--aux-camera``), are left out."""
     meta = read_camera_meta(root)
     if not meta:
         raise ValueError(
@@ -47,7 +49,19 @@ def global_streams_by_azimuth(root: Path) -> tuple[str, dict[float, str]]:
     refs = [k for k, m in meta.items() if m.role == "reference"]
     if len(refs) != 1:
         raise ValueError(f"expected exactly one reference stream in {root}, found {refs}")
-    streams = {float(m.azimuth_deg): k for k, m in meta.items() if m.role in ("reference", "auxiliary")}
+    ref = meta[refs[0]]
+
+    def rest(m: CameraStreamMeta) -> tuple:  # the pose but its azimuth (None offset / roll: the default)
+        return (m.elevation_deg, m.distance_m, m.fovy_deg, m.target_offset_m or (0.0, 0.0), m.roll_deg or 0.0)
+
+    streams = {
+        float(m.azimuth_deg): k
+        for k, m in meta.items()
+        if m.role in ("reference", "auxiliary")
+        and not m.per_episode_pose
+        and m.azimuth_deg is not None
+        and rest(m) == rest(ref)
+    }
     return refs[0], dict(sorted(streams.items()))
 
 

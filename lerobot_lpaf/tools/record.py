@@ -3,11 +3,14 @@
 Each frame holds, rendered at the same simulation instant:
     observation.images.global        the reference global camera (``--reference-azimuth``, default 0 deg)
     observation.images.global_p45..  auxiliary global cameras (``--aux-azimuths``; name ``global_{p|m}{|a|}``)
+    observation.images.global_NAME   auxiliary global cameras at any pose, fixed or drawn per episode from ranges
+                                     (``--aux-camera NAME:az=..,el=..``, :mod:`lerobot_lpaf.tools.record_cameras`)
     observation.images.wrist         the wrist camera (unless ``--no-wrist``)
     observation.state                the pusher position (2,), gym-pusht pixels
     action                           the expert's absolute target (2,), gym-pusht pixels
     task                             the env's language instruction
-and ``meta/lpaf_cameras.json`` records each stream's role and camera pose. The scene is the one with the landmark
+and ``meta/lpaf_cameras.json`` records each stream's role and camera pose (or its ranges), the recording log
+``meta/lpaf_record.json`` each episode's drawn poses (committed with the episode). The scene is the one with the landmark
 behind the far wall (``--landmark``, the default) or the 4-fold-symmetric table (``--no-landmark``), recorded in
 ``meta/lpaf_record.json``; a log from before the flag existed is the symmetric table.
 
@@ -16,8 +19,9 @@ atomically (:mod:`lerobot_lpaf.tools.dataset_store`), with Ctrl-C / SIGTERM defe
 at any moment, SIGKILL included, the recorder keeps every finished episode: the root loads with
 ``LeRobotDataset(repo_id, root=...)``, and the same command with ``--append`` first finishes or drops (and says
 which) the episode that was being committed, then goes on. An existing dataset is never overwritten: the
-recorder refuses, or appends with ``--append`` after checking that every recorded setting (task, cameras, image
-size, wrist, landmark, storage, fps, the env's own settings such as the number of buttons) is this command's.
+recorder refuses, or appends with ``--append`` after checking that every recorded setting (task, cameras and their
+poses or ranges, image size, wrist, landmark, storage, fps, the env's own settings such as the number of buttons)
+is this command's.
 
 Example::
 

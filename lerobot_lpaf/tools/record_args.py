@@ -7,8 +7,12 @@ import math
 from pathlib import Path
 
 from lerobot_lpaf.tools.cli import HelpFormatter
+from lerobot_lpaf.tools.record_cameras import parse_aux_cameras
 from lerobot_lpaf.tools.record_loop import RecordJob
-from lerobot_lpaf.tools.record_settings import TASKS, RecordSettings, aux_stream_key
+from lerobot_lpaf.tools.record_settings import REFERENCE_KEY, TASKS, WRIST_KEY, RecordSettings, aux_stream_key
+
+# --aux-azimuths when neither it nor --aux-camera is given.
+DEFAULT_AUX_AZIMUTHS = "-90,-45,45,90"
 
 
 def parse_azimuths(text: str, option: str = "--aux-azimuths") -> list[float]:
@@ -71,9 +75,22 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--aux-azimuths",
-        default="-90,-45,45,90",
-        help="comma list of azimuths (deg) of the auxiliary global cameras, each stored as "
-        "observation.images.global_{p|m}<|angle|> (empty string: none).",
+        default=None,
+        help="comma list of azimuths (deg) of the auxiliary global cameras, at the reference camera's "
+        "elevation, distance and fovy, each stored as observation.images.global_{p|m}<|angle|> (empty string: "
+        f"none; default: {DEFAULT_AUX_AZIMUTHS}, or none when --aux-camera is given).",
+    )
+    p.add_argument(
+        "--aux-camera",
+        action="append",
+        default=None,
+        metavar="NAME:KEY=VALUE,...",
+        help="an auxiliary global camera at any pose, stored as observation.images.global_<NAME>; repeat for "
+        "more. Keys: az (deg), el (deg), dist (m), fovy (deg), offset (look-at x/y, m), roll (deg); one left "
+        "out is the reference camera's. A fixed pose: high:az=45,el=65,dist=1.0,fovy=40,offset=0.03/-0.02,roll=5; "
+        "a value lo..hi is drawn anew for every episode (from its seed and the stream), e.g. "
+        "orbit:az=-90..90,el=35..75. meta/lpaf_cameras.json records each pose or its ranges, "
+        "meta/lpaf_record.json the pose of every episode.",
     )
     p.add_argument(
         "--elevation",
@@ -167,7 +184,11 @@ def build_parser() -> argparse.ArgumentParser:
 def settings_from_args(args: argparse.Namespace) -> RecordSettings:
     if args.task not in TASKS:
         raise ValueError(f"--task: expected one of {', '.join(TASKS)}, found {args.task!r}")
-    aux = parse_azimuths(args.aux_azimuths)
+    if args.aux_azimuths is not None:
+        aux_text = args.aux_azimuths
+    else:
+        aux_text = "" if args.aux_camera else DEFAULT_AUX_AZIMUTHS
+    aux = parse_azimuths(aux_text)
     if args.reference_azimuth in aux:
         raise ValueError(f"--aux-azimuths: {args.reference_azimuth:g} is the reference azimuth already")
     keys = [aux_stream_key(a) for a in aux]
@@ -188,6 +209,16 @@ def settings_from_args(args: argparse.Namespace) -> RecordSettings:
     fovy = args.fovy if args.fovy is not None else defaults.camera_fovy
     for a in [args.reference_azimuth, *aux]:  # validates every pose with the env's own checks
         CameraPose(a, elevation_deg=elevation, distance_m=distance, fovy_deg=fovy)
+    reference = {
+        "azimuth_deg": float(args.reference_azimuth),
+        "elevation_deg": float(elevation),
+        "distance_m": float(distance),
+        "fovy_deg": float(fovy),
+    }
+    aux_cameras = parse_aux_cameras(args.aux_camera or [], reference)
+    clash = sorted(set(aux_cameras) & {*keys, REFERENCE_KEY, WRIST_KEY})
+    if clash:
+        raise ValueError(f"--aux-camera: {clash} is already the name of another stream; choose another NAME")
     return RecordSettings(
         task=args.task,
         image_size=(args.image_size, args.image_size),
@@ -200,6 +231,7 @@ def settings_from_args(args: argparse.Namespace) -> RecordSettings:
         landmark=args.landmark,
         wrist_fovy_deg=args.wrist_fovy,
         max_steps=args.max_steps,
+        aux_cameras=aux_cameras,
     )
 
 

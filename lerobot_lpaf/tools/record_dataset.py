@@ -55,6 +55,7 @@ SETTING_LABELS = {
     "wrist": "wrist camera (--no-wrist)",
     "wrist_fovy_deg": "wrist camera field of view (--wrist-fovy)",
     "landmark": "landmark (--landmark / --no-landmark)",
+    "aux_cameras": "auxiliary cameras at poses (--aux-camera)",
 }
 EPISODE_LENGTH_LABEL = "episode length in steps (--max-steps)"
 STORAGE_LABEL = "storage (--images / --video)"
@@ -90,11 +91,12 @@ def comparable_settings(log: dict[str, Any]) -> dict[str, Any]:
 
     A log written before ``landmark`` existed recorded the scene without it: its landmark is False
     (:func:`~lerobot_lpaf.multiview.camera_meta.recorded_landmark`), so appending with the landmark (now the
-    default) to such a dataset is refused."""
+    default) to such a dataset is refused. One written before ``--aux-camera`` existed has no such camera."""
     settings, env = log.get("settings", {}), log.get("env_config", {})
     out = {label: settings[key] for key, label in SETTING_LABELS.items() if key in settings}
     if "settings" in log:
         out[SETTING_LABELS["landmark"]] = recorded_landmark(log)
+        out[SETTING_LABELS["aux_cameras"]] = settings.get("aux_cameras", {})
     if "episode_length" in env:
         out[EPISODE_LENGTH_LABEL] = env["episode_length"]
     for key, value in env.items():

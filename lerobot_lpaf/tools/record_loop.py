@@ -22,7 +22,6 @@ from lerobot_lpaf.tools.record_settings import (
     REFERENCE_KEY,
     WRIST_KEY,
     RecordSettings,
-    aux_stream_key,
     build_features,
     camera_streams,
     make_env,
@@ -83,6 +82,8 @@ class Episode:
     frames: list[dict]
     success: bool
     task: str
+    # The pose of every auxiliary camera drawn for this episode (--aux-camera with ranges): stream -> pose dict.
+    camera_poses: dict[str, dict[str, Any]] = field(default_factory=dict)
 
 
 def run_episode(env, expert, seed: int, aux_poses: dict[str, Any], wrist: bool) -> Episode:
@@ -180,12 +181,14 @@ def keep_episode(
     successful episodes are kept; returns the recording log as written."""
     seed = episode.seed
     if episode.success or not job.only_successful:
-        entry = {
+        entry: dict[str, Any] = {
             "episode_index": store.total_episodes,
             "seed": seed,
             "success": episode.success,
             "length": len(episode.frames),
         }
+        if episode.camera_poses:  # committed with the episode: a kill never leaves one without its poses
+            entry["camera_poses"] = episode.camera_poses
         committed = {**log, "episodes": [*log["episodes"], entry], "next_seed": seed + 1}
         with guard.deferred():  # the log is published with the episode, in the same commit
             store.save_episode(episode.frames, side_files={RECORD_LOG_FILE: committed})
@@ -211,7 +214,10 @@ def record_episodes(
     job: RecordJob,
     summary: RecordSummary,
 ) -> None:
-    """Attempt episodes at consecutive seeds until ``job.num_episodes`` are saved or the attempts run out."""
+    """Attempt episodes at consecutive seeds until ``job.num_episodes`` are saved or the attempts run out.
+
+    ``aux_poses``: the auxiliary cameras of fixed pose; those drawn per episode are added from each episode's
+    seed (:meth:`RecordSettings.episode_aux_poses`) and logged with the episode."""
     from tqdm import tqdm
 
     first_seed, max_attempts = seed_range(job, log)
@@ -221,7 +227,9 @@ def record_episodes(
     seed = first_seed
     while summary.saved < job.num_episodes and summary.attempted < max_attempts:
         t_ep = time.perf_counter()
-        episode = run_episode(env, expert, seed, aux_poses, settings.wrist)
+        drawn = settings.episode_aux_poses(seed)
+        episode = run_episode(env, expert, seed, {**aux_poses, **drawn}, settings.wrist)
+        episode.camera_poses = {key: pose.as_dict() for key, pose in drawn.items()}
         summary.rollout_s += time.perf_counter() - t_ep
         summary.attempted += 1
         saved_before = summary.saved
@@ -248,7 +256,6 @@ def _settle(store: EpisodeStore | None, created: bool, root: Path, summary: Reco
 def run_recording(settings: RecordSettings, job: RecordJob) -> RecordSummary:
     """Record into a new dataset at ``job.root``, or append to the one there; a Ctrl-C / SIGTERM (or a kill)
     keeps every finished episode. Returns what was recorded."""
-    from lerobot_lpaf.envs.camera import CameraPose
     from lerobot_lpaf.envs.experts import make_expert
 
     guard = StopGuard().install()
@@ -261,10 +268,7 @@ def run_recording(settings: RecordSettings, job: RecordJob) -> RecordSummary:
         env, env_cfg = make_env(settings)
         expert = make_expert(env)
         features = build_features(settings, job.use_videos)
-        aux_poses = {
-            aux_stream_key(a): CameraPose(a, settings.elevation_deg, settings.distance_m, settings.fovy_deg)
-            for a in settings.aux_azimuths_deg
-        }
+        aux_poses = settings.fixed_aux_poses()
         settings.wrist_fovy_deg = float(env_cfg.wrist_fovy) if settings.wrist else None
         streams = camera_streams(settings, settings.wrist_fovy_deg)
         requested_log = new_log(settings, env_cfg, job.use_videos, job.only_successful)

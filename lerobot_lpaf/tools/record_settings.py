@@ -3,10 +3,13 @@ the LeRobot features and the camera metadata of every stream."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 from lerobot_lpaf.multiview.camera_meta import CameraStreamMeta
+
+if TYPE_CHECKING:
+    from lerobot_lpaf.envs.camera import CameraPose, PoseSpace
 
 TASKS = ("pusht3d", "buttons3d")
 FPS = 10
@@ -37,6 +40,25 @@ class RecordSettings:
     max_steps: int | None
     # The scene with the landmark behind the far wall (the default); False: the 4-fold-symmetric table.
     landmark: bool = True
+    # Auxiliary cameras at any pose (--aux-camera): stream key -> its pose, fixed or with ranges drawn per episode.
+    aux_cameras: dict[str, PoseSpace] = field(default_factory=dict)
+
+    def fixed_aux_poses(self) -> dict[str, CameraPose]:
+        """The auxiliary cameras whose pose is the same in every episode (``--aux-azimuths`` at the reference
+        camera's elevation, distance and fovy; ``--aux-camera`` without ranges): stream key -> pose."""
+        from lerobot_lpaf.envs.camera import CameraPose
+
+        poses = {
+            aux_stream_key(a): CameraPose(a, self.elevation_deg, self.distance_m, self.fovy_deg)
+            for a in self.aux_azimuths_deg
+        }
+        poses.update({k: space.pose() for k, space in self.aux_cameras.items() if space.fixed})
+        return poses
+
+    def episode_aux_poses(self, episode_seed: int) -> dict[str, CameraPose]:
+        """The auxiliary cameras whose pose is drawn per episode: stream key -> its pose in episode
+        ``episode_seed`` (:meth:`~lerobot_lpaf.envs.camera.PoseSpace.draw`)."""
+        return {k: space.draw(episode_seed, k) for k, space in self.aux_cameras.items() if not space.fixed}
 
 
 def make_env(settings: RecordSettings):
@@ -81,8 +103,8 @@ def build_features(
         "names": ["height", "width", "channels"],
     }
     features: dict[str, dict] = {REFERENCE_KEY: dict(image)}
-    for a in settings.aux_azimuths_deg:
-        features[aux_stream_key(a)] = dict(image)
+    for key in [*(aux_stream_key(a) for a in settings.aux_azimuths_deg), *settings.aux_cameras]:
+        features[key] = dict(image)
     if settings.wrist:
         features[WRIST_KEY] = dict(image)
     features["observation.state"] = {"dtype": "float32", "shape": (state_dim,), "names": ["x", "y"]}
@@ -90,7 +112,40 @@ def build_features(
     return features
 
 
+def aux_camera_meta(space: PoseSpace) -> CameraStreamMeta:
+    """The ``lpaf_cameras.json`` entry of an ``--aux-camera`` stream: its whole pose when fixed; else its fixed
+    parameters, None for the ranged ones, whose ranges are in ``ranges`` (``per_episode_pose``)."""
+    if space.fixed:
+        p = space.pose()
+        return CameraStreamMeta(
+            role="auxiliary",
+            azimuth_deg=p.azimuth_deg,
+            elevation_deg=p.elevation_deg,
+            distance_m=p.distance_m,
+            fovy_deg=p.fovy_deg,
+            target_offset_m=p.target_offset_m,
+            roll_deg=p.roll_deg,
+        )
+    ranged = space.ranged
+
+    def fixed(name: str) -> Any:
+        return None if name in ranged else getattr(space, name)
+
+    return CameraStreamMeta(
+        role="auxiliary",
+        azimuth_deg=fixed("azimuth_deg"),
+        elevation_deg=fixed("elevation_deg"),
+        distance_m=fixed("distance_m"),
+        fovy_deg=fixed("fovy_deg"),
+        target_offset_m=fixed("target_offset_m"),
+        roll_deg=fixed("roll_deg"),
+        per_episode_pose=True,
+        ranges=space.ranges(),
+    )
+
+
 def camera_streams(settings: RecordSettings, wrist_fovy: float | None) -> dict[str, CameraStreamMeta]:
+    """The ``lpaf_cameras.json`` entry of every recorded stream: role and pose."""
     pose = {
         "elevation_deg": settings.elevation_deg,
         "distance_m": settings.distance_m,
@@ -101,6 +156,8 @@ def camera_streams(settings: RecordSettings, wrist_fovy: float | None) -> dict[s
     }
     for a in settings.aux_azimuths_deg:
         out[aux_stream_key(a)] = CameraStreamMeta(role="auxiliary", azimuth_deg=a, **pose)
+    for key, space in settings.aux_cameras.items():
+        out[key] = aux_camera_meta(space)
     if settings.wrist:
         out[WRIST_KEY] = CameraStreamMeta(role="wrist", fovy_deg=wrist_fovy)
     return out
