@@ -108,3 +108,43 @@ def test_refinement_against_a_template_recovers_a_perturbed_homography(rendered_
     refined = hg.refine(aux[:1], ref[:1], start)
     after = (refined - truth).norm(dim=-1).mean().item() * 48
     assert before > 3.0 and after < 1.5, (before, after)
+
+
+def test_rectify_targets_of_a_per_episode_stream_are_aligned_per_episode():
+    """A stream whose pose is drawn per episode: alignment_targets aligns (and caches) it per (stream, episode),
+    finding each episode's own table-plane homography; without episode_index it aligns each sample alone and
+    caches nothing."""
+    import gymnasium as gym
+
+    import lerobot_lpaf.envs  # noqa: F401
+    from lerobot_lpaf.envs.camera import CameraPose, table_plane_corners
+    from lerobot_lpaf.policy.fusion import RectifyFusion
+
+    env = gym.make("lerobot_lpaf/Buttons3D-v0", disable_env_checker=True, landmark=True, image_size=96)
+    reference = CameraPose(0.0)
+    poses = [CameraPose(60.0, 65.0, 1.0, 40.0, (0.03, -0.02), 5.0), CameraPose(-40.0, 50.0)]  # episodes 0, 1
+    refs, auxs = [], []
+    for seed in range(6):
+        env.reset(seed=seed)
+        views = env.unwrapped.render_global_views({"r": reference, "a": poses[seed // 3]})
+        refs.append(views["r"])
+        auxs.append(views["a"])
+    env.close()
+
+    def tensor(images):
+        return torch.tensor(np.stack(images)).permute(0, 3, 1, 2).float() / 255
+
+    aux, ref = tensor(auxs), tensor(refs)
+    view_index, keys = torch.ones(6, dtype=torch.long), ("ref", "orbit")
+    episode_index = torch.tensor([0, 0, 0, 1, 1, 1])
+    fusion = RectifyFusion(8, 8, 32, 8, 8, align_starts=8, synthetic_turn=0.0)
+    targets = fusion.alignment_targets(aux, ref, view_index, keys, episode_index, {"orbit"})
+    assert set(fusion._targets) == {("orbit", 0), ("orbit", 1)}
+    for episode, pose in enumerate(poses):
+        truth = torch.tensor(table_plane_corners(reference, pose, 96), dtype=torch.float32)
+        rows = targets[3 * episode : 3 * episode + 3]
+        assert torch.equal(rows, rows[:1].expand_as(rows))  # one target per episode
+        assert (rows[0] - truth).norm(dim=-1).mean().item() * 48 < 3.0, (episode, rows[0], truth)
+    alone = RectifyFusion(8, 8, 32, 8, 8, align_starts=8, synthetic_turn=0.0)
+    alone.alignment_targets(aux[:2], ref[:2], view_index[:2], keys, None, {"orbit"})
+    assert alone._targets == {}

@@ -85,6 +85,35 @@ def test_read_camera_meta_rejects_bad_role(tmp_path):
     assert CameraStreamMeta(role="reference").azimuth_deg is None
 
 
+def test_per_episode_streams_in_roles_and_curriculum():
+    """A stream drawn per episode (lpaf-record --aux-camera NAME:az=lo..hi) is in CameraRoles.per_episode and
+    counts in the curriculum at the azimuth of its range farthest from the reference."""
+
+    def drawn(lo: float, hi: float) -> CameraStreamMeta:
+        return CameraStreamMeta("auxiliary", per_episode_pose=True, ranges={"azimuth_deg": [lo, hi]})
+
+    assert drawn(-30.0, 60.0).curriculum_azimuth(0.0) == 60.0
+    assert drawn(-90.0, 90.0).curriculum_azimuth(10.0) == -90.0  # 100 deg from the reference
+    assert drawn(100.0, 300.0).curriculum_azimuth(0.0) == 180.0  # the range holds the opposite side
+    assert drawn(-200.0, -170.0).curriculum_azimuth(0.0) == -180.0
+    assert CameraStreamMeta("auxiliary", 45.0).curriculum_azimuth(0.0) == 45.0
+    only_el = CameraStreamMeta("auxiliary", 20.0, per_episode_pose=True, ranges={"elevation_deg": [35, 75]})
+    assert only_el.curriculum_azimuth(0.0) == 20.0
+    with pytest.raises(ValueError, match="needs ranges exactly when"):
+        CameraStreamMeta("auxiliary", per_episode_pose=True)
+
+    orbit = "observation.images.global_orbit"
+    meta = {REF: CameraStreamMeta("reference", 0.0), P45: CameraStreamMeta("auxiliary", 45.0)}
+    meta[orbit] = drawn(-30.0, 60.0)
+    roles = resolve_camera_roles([REF, P45, orbit], meta)
+    assert roles.auxiliary == (P45, orbit) and roles.per_episode == (orbit,)
+    assert roles.auxiliary_angles == (45.0, 60.0)
+    assert ViewCurriculum(roles.auxiliary, roles.auxiliary_angles, 0.0, "progressive", 10).groups == [
+        (P45,),
+        (orbit,),
+    ]
+
+
 def _batch(bsize=64, size=8):
     # Each stream is a constant image holding its own id, so the chosen view can be read back.
     keys = (REF, *AUX, WRIST)

@@ -216,3 +216,43 @@ def test_rectify_fusion_losses_per_stage_and_save_load(mv_meta, mv_root, tmp_pat
     loss, info = joint.forward(batch)
     expected = info["action_loss"] + info["alignment_loss"] + 0.5 * info["pose_loss"]
     assert loss.item() == pytest.approx(expected, rel=1e-5)
+
+
+def test_rectify_stage2_on_a_recording_with_fixed_and_per_episode_cameras(poses_root):
+    """A dataset recorded with a fixed-pose and a per-episode --aux-camera trains: the roles know which stream
+    changes pose per episode, the curriculum places it at its range's farthest azimuth, the preprocessed batch
+    carries episode_index to forward, and the rectify fusion caches that stream's alignment per episode."""
+    from conftest import REPO_ID
+    from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
+
+    high, orbit = "observation.images.global_high", "observation.images.global_orbit"
+    meta = LeRobotDatasetMetadata(REPO_ID, root=poses_root)
+    policy = make_policy(  # one_pass: both auxiliary streams from step 0
+        meta,
+        "fusion",
+        pretrained_path="unused",
+        fusion_type="rectify",
+        reference_pair_prob=0.0,
+        curriculum="one_pass",
+    )
+    roles = policy.roles
+    assert roles.auxiliary == (high, orbit) and roles.per_episode == (orbit,)
+    assert roles.auxiliary_angles == (30.0, -90.0)  # the orbit's range -90..90: 90 deg from the reference
+    assert policy.curriculum.groups == [(high,), (orbit,)]
+    assert "pose per episode" in roles.describe()
+
+    batch = processed_batch(policy.config, meta, poses_root, batch_size=12)
+    assert batch["episode_index"].shape == (12,)  # lerobot's preprocessor passes it on
+    policy.train()
+    loss, info = policy.forward(batch)
+    assert torch.isfinite(loss) and info["alignment_loss"] >= 0 and info["pose_loss"] >= 0
+    before = _snapshot(policy)
+    loss.backward()
+    AdamWConfig(lr=1e-2, weight_decay=0.0).build(policy.get_optim_params()).step()
+    assert _changed_groups(policy, before) == {"fusion"}
+
+    cached = set(policy.fusion._targets)
+    episodes = set(batch["episode_index"].tolist())
+    per_episode = {k for k in cached if isinstance(k, tuple)}
+    assert per_episode and all(k[0] == orbit and k[1] in episodes for k in per_episode), cached
+    assert cached - per_episode == {high}

@@ -4,7 +4,10 @@ The paper (Ablations, "Multiview Data Involvement Strategy") adds auxiliary view
 than all at once. :class:`ViewCurriculum` groups the auxiliary streams by their angular distance to the
 reference camera (|azimuth - reference azimuth|, so +-45 deg form one group and +-90 deg the next) and
 enables one more group every ``steps_per_view`` steps (``progressive``), or every group from step 0
-(``one_pass``). Streams without a known azimuth form the last group.
+(``one_pass``). Streams without a known azimuth form the last group. A stream whose azimuth is drawn per episode
+from a range (``lpaf-record --aux-camera NAME:az=lo..hi``) counts at the azimuth of its range farthest from the
+reference, the hardest view it shows (not the range's midpoint, which for a range around the reference would put
+its widest views into the first group); see ``CameraStreamMeta.curriculum_azimuth``.
 
 The step it is queried with is the position stored in the policy's ``curriculum_position`` buffer, which is
 saved in every checkpoint; see :mod:`lerobot_lpaf.policy.modeling_lpaf`.

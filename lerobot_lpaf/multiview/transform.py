@@ -38,8 +38,12 @@ STAGES = ("action", "fusion", "joint")
 
 @dataclass(frozen=True)
 class CameraRoles:
-    """Which image feature is which camera. ``auxiliary_angles`` is aligned with ``auxiliary``; ``unused``
-    holds the image features given no role (possible when the roles are set explicitly)."""
+    """Which image feature is which camera. ``auxiliary_angles`` is aligned with ``auxiliary`` (for a stream
+    whose azimuth is drawn per episode, the azimuth of its range farthest from the reference:
+    :meth:`~lerobot_lpaf.multiview.camera_meta.CameraStreamMeta.curriculum_azimuth`); ``unused`` holds the image
+    features given no role (possible when the roles are set explicitly); ``per_episode`` the auxiliary streams
+    whose camera pose changes from one episode to the next (``per_episode_pose`` in ``lpaf_cameras.json``):
+    their frames share a pose only within an episode."""
 
     reference: str
     auxiliary: tuple[str, ...]
@@ -47,6 +51,7 @@ class CameraRoles:
     auxiliary_angles: tuple[float | None, ...]
     reference_angle: float
     unused: tuple[str, ...] = ()
+    per_episode: tuple[str, ...] = ()
 
     @property
     def global_keys(self) -> tuple[str, ...]:
@@ -55,7 +60,10 @@ class CameraRoles:
     def describe(self) -> str:
         """One line naming every camera's role, e.g. for the training log."""
         angles = ("?" if a is None else f"{a:g}" for a in self.auxiliary_angles)
-        aux = [f"{k} ({a} deg)" for k, a in zip(self.auxiliary, angles, strict=True)]
+        aux = [
+            f"{k} ({a} deg{', pose per episode' if k in self.per_episode else ''})"
+            for k, a in zip(self.auxiliary, angles, strict=True)
+        ]
         parts = [
             f"reference {self.reference} ({self.reference_angle:g} deg)",
             f"auxiliary (training views of stages 2-3) {aux or 'none'}",
@@ -180,20 +188,23 @@ def resolve_camera_roles(
             "from its checkpoint."
         )
 
+    if reference_angle is None:
+        ref_meta = meta.get(reference)
+        reference_angle = ref_meta.azimuth_deg if ref_meta and ref_meta.azimuth_deg is not None else 0.0
     if auxiliary_angles is None:
-        angles = tuple(meta[k].azimuth_deg if k in meta else None for k in auxiliary)
+        angles = tuple(meta[k].curriculum_azimuth(reference_angle) if k in meta else None for k in auxiliary)
     else:
         if len(auxiliary_angles) != len(auxiliary):
             raise ValueError(
                 f"one angle per auxiliary key expected: keys {auxiliary}, angles {list(auxiliary_angles)}."
             )
         angles = tuple(float(a) for a in auxiliary_angles)
-    if reference_angle is None:
-        ref_meta = meta.get(reference)
-        reference_angle = ref_meta.azimuth_deg if ref_meta and ref_meta.azimuth_deg is not None else 0.0
     used = {reference, *auxiliary, *wrist}
     unused = tuple(k for k in image_keys if k not in used)
-    return CameraRoles(reference, tuple(auxiliary), tuple(wrist), angles, float(reference_angle), unused)
+    per_episode = tuple(k for k in auxiliary if k in meta and meta[k].per_episode_pose)
+    return CameraRoles(
+        reference, tuple(auxiliary), tuple(wrist), angles, float(reference_angle), unused, per_episode
+    )
 
 
 def view_generator(seed: int, stage: str, step: int) -> torch.Generator:

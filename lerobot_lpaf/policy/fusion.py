@@ -25,6 +25,7 @@ stage-1 policy behaves the same with or without it.
 from __future__ import annotations
 
 import math
+from collections.abc import Collection
 
 import torch
 import torch.nn.functional as F  # noqa: N812
@@ -355,7 +356,8 @@ class RectifyFusion(nn.Module):
 
     Training (the policy's ``forward``): :meth:`alignment_targets` finds, for every auxiliary stream, the corners
     that photometrically align its images with the reference images of the same frames (multi-start
-    alignment, cached per stream and refined at every step); the reference stream's target is the identity.
+    alignment, cached per stream, or per stream and episode for a stream whose pose is drawn per episode, and
+    refined at every step); the reference stream's target is the identity.
     The regressor regresses onto those targets and onto synthetic views (:meth:`pose_loss`). Stage 2 rectifies
     with the targets (teacher forcing); stage 3 and inference with the prediction. At init the prediction is
     the identity and the MLP's output layer is zero, so the module is the identity.
@@ -395,7 +397,9 @@ class RectifyFusion(nn.Module):
         self._tracked: Tensor | None = None  # inference: each batch row's last corners (see reset_tracking)
         self.mlp = MLPFusion(dim, hidden_dim)
         self.align_starts, self.synthetic_turn = align_starts, synthetic_turn
-        self._targets: dict[str, Tensor] = {}  # stream key -> its aligned corners (4, 2), this process only
+        # Stream key, or (stream key, episode index) for a per-episode stream -> its aligned corners (4, 2), this
+        # process only.
+        self._targets: dict[str | tuple[str, int], Tensor] = {}
         # Corners (4, 2) used instead of the prediction when set: the oracle evaluation gives the exact
         # homography of a known camera pose here (``lerobot_lpaf.tools.evaluation.set_oracle``). Not saved.
         self.fixed_corners: Tensor | None = None
@@ -456,29 +460,53 @@ class RectifyFusion(nn.Module):
 
     @torch.no_grad()
     def alignment_targets(
-        self, images: Tensor, reference: Tensor, view_index: Tensor, keys: tuple[str, ...]
+        self,
+        images: Tensor,
+        reference: Tensor,
+        view_index: Tensor,
+        keys: tuple[str, ...],
+        episode_index: Tensor | None = None,
+        per_episode: Collection[str] = (),
     ) -> Tensor:
         """The corners that align each sample's image with its reference image: (B, 3, H, W) x 2, (B,) ->
         (B, 4, 2); ``view_index`` indexes ``keys``, the streams' names (0: the reference stream). Samples of
         one stream share one camera pose, hence one target: aligned from ``align_starts`` turns the first time
-        the stream is seen, then refined from the cached target."""
+        the stream is seen, then refined from the cached target. A stream in ``per_episode`` has one pose per
+        episode: its samples share a target, cached under (stream, episode), per ``episode_index`` (B,); without
+        ``episode_index`` each of its samples is aligned alone and nothing is cached."""
         targets = hg.canonical(images.device).expand(images.shape[0], 4, 2).clone()
         for view in view_index.unique().tolist():
             if view == 0:
                 continue  # the reference stream: identity
-            members = (view_index == view).nonzero().flatten()[: self.align_samples]
-            cached = self._targets.get(keys[view])
-            if cached is None:
-                turns = torch.arange(self.align_starts, device=images.device) * (
-                    2 * math.pi / self.align_starts
-                )
-                starts, iters, sizes = hg.turned_canonical(turns), (25, 25), (24, 48)
+            rows = (view_index == view).nonzero().flatten()
+            key = keys[view]
+            if key not in per_episode:
+                groups: list[tuple[str | tuple[str, int] | None, Tensor]] = [(key, rows)]
+            elif episode_index is None:
+                groups = [(None, rows[i : i + 1]) for i in range(len(rows))]
             else:
-                starts, iters, sizes = cached[None], (10,), (48,)
-            corners, _ = hg.align_shared(images[members], reference[members], starts, iters, sizes)
-            self._targets[keys[view]] = corners
-            targets[view_index == view] = corners
+                episodes = torch.as_tensor(episode_index).reshape(-1).cpu()[rows]
+                groups = [((key, int(e)), rows[episodes == e]) for e in episodes.unique().tolist()]
+            for cache_key, members in groups:
+                targets[members] = self._align(images, reference, members, cache_key)
         return targets
+
+    def _align(
+        self, images: Tensor, reference: Tensor, members: Tensor, cache_key: str | tuple[str, int] | None
+    ) -> Tensor:
+        """The corners (4, 2) shared by the samples ``members`` (one camera pose), refined from the target cached
+        under ``cache_key`` or aligned from ``align_starts`` turns; cached again unless ``cache_key`` is None."""
+        members = members[: self.align_samples]
+        cached = None if cache_key is None else self._targets.get(cache_key)
+        if cached is None:
+            turns = torch.arange(self.align_starts, device=images.device) * (2 * math.pi / self.align_starts)
+            starts, iters, sizes = hg.turned_canonical(turns), (25, 25), (24, 48)
+        else:
+            starts, iters, sizes = cached[None], (10,), (48,)
+        corners, _ = hg.align_shared(images[members], reference[members], starts, iters, sizes)
+        if cache_key is not None:
+            self._targets[cache_key] = corners
+        return corners
 
     def pose_loss(self, images: Tensor, targets: Tensor) -> Tensor:
         """Corner regression loss (smooth L1, normalised image units) of the regressor on the images and, in

@@ -548,7 +548,14 @@ class LpafPolicy(PreTrainedPolicy):
         }
         rectify = isinstance(self.fusion, RectifyFusion) and cfg.training_stage != "action"
         if rectify:  # where each stream's view lands in the reference view (the regressor's targets)
-            corners = self.fusion.alignment_targets(sel.inputs, sel.reference, sel.view_index, sel.keys)
+            corners = self.fusion.alignment_targets(
+                sel.inputs,
+                sel.reference,
+                sel.view_index,
+                sel.keys,
+                batch.get("episode_index"),  # lerobot's preprocessor passes it on (complementary data)
+                self.roles.per_episode,
+            )
             self.fusion.update_template(sel.reference)
         if cfg.training_stage == "fusion":
             with torch.no_grad():
