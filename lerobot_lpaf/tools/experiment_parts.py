@@ -277,7 +277,7 @@ def check_recorded_scene(out: Path, landmark: bool) -> None:
         marker = root / DONE
         if not marker.exists():
             continue
-        settings = json.loads(marker.read_text()).get("settings") or {}
+        settings = legacy_record_marker(json.loads(marker.read_text()), root).get("settings") or {}
         recorded = bool(settings.get("landmark", False))
         if recorded != landmark:
             scene = {
