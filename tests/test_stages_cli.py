@@ -144,12 +144,12 @@ def test_three_stage_configs_chain_resume_and_eval(mv_root, tmp_path):
     state = json.loads((s2 / "checkpoints" / "last" / "training_state" / "training_step.json").read_text())
     assert state["step"] == 4
 
-    # Stage 1 weights outside the fusion are untouched by stage 2.
+    # Stage 1 weights outside the fusion are untouched by stage 2, which trains the stage-2 config's fusion
+    # (rectify: the corner regressor and the per-token MLP) in place of stage 1's untrained one.
     w1, w2 = load_file(str(s1_ckpt / "model.safetensors")), load_file(str(s2_ckpt / "model.safetensors"))
-    changed = {
-        k.split(".")[0] for k in w1 if k not in ("curriculum_position",) and not (w1[k] == w2[k]).all()
-    }
-    assert changed == {"fusion"}
+    outside = [k for k in w1 if not k.startswith("fusion") and k != "curriculum_position"]
+    assert outside and all((w1[k] == w2[k]).all() for k in outside)
+    assert s2_cfg["fusion_type"] == "rectify" and any(k.startswith("fusion.regressor.") for k in w2)
 
     s3 = tmp_path / "stage3"
     log = _run(
