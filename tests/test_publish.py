@@ -1,6 +1,7 @@
 """``--publish`` of lpaf-reproduce through the block mechanism it shares with lpaf-combine
-(:func:`experiment_publish.fill_readme_block`): the committed README block is what it writes, heatmaps go
-under their caption, and a README without the block is refused by name."""
+(:func:`experiment_publish.fill_readme_block`): the block it writes for a committed results folder is that
+folder's results.md and plot, heatmaps go under their caption, and a README without the block is refused by
+name."""
 
 from __future__ import annotations
 
@@ -38,8 +39,14 @@ def _block(text: str, name: str) -> str:
     return text[text.index(start) : text.index(end) + len(end)]
 
 
-def test_publish_rewrites_the_committed_readme_block_unchanged(tmp_path):
-    committed = (ROOT / "README.md").read_text()
+def test_publish_rewrites_the_committed_results_block_unchanged(tmp_path):
+    # The block that the README held for this run (it now lives in examples/docs/results.md's list of earlier
+    # results): results.md, its first heading demoted, then the plot linked from the README's folder.
+    results = (ROOT / "examples" / "results" / NAME / "results.md").read_text()
+    committed = (
+        f"<!-- RESULTS:{NAME}:START -->\n{results.replace('## ', '### ', 1)}\n"
+        f"![success vs azimuth](examples/results/{NAME}/success_vs_azimuth.png)\n<!-- RESULTS:{NAME}:END -->"
+    )
     out = _reproduce_folder(ROOT / "examples" / "results" / NAME, tmp_path / "run")
     readme = tmp_path / "README.md"
     readme.write_text(f"head\n<!-- RESULTS:{NAME}:START -->\nold\n<!-- RESULTS:{NAME}:END -->\ntail\n")
