@@ -1,9 +1,11 @@
 """Cost of each LPAF fusion type: parameters and CPU latency of ``select_action`` (96x96, global + wrist).
 
-Every call resets the action queue first, so each ``select_action`` runs the whole model (encoder, fusion,
+Every call empties the action queue first, so each ``select_action`` runs the whole model (encoder, fusion,
 decoder). To isolate the fusion's cost, one policy instance is timed with its ``fusion`` module swapped for
 each type's (interleaved over several rounds, same weights everywhere else) and compared with ``none``.
-Parameter counts come from a policy built with each fusion type. Usage::
+``rectify`` is timed twice: ``rectify`` as within an episode (its corners tracked from the previous call,
+``fusion_track_iters`` refinement steps) and ``rectify@reset`` as the first call of an episode (the regressor,
+then ``fusion_refine_iters`` steps). Parameter counts come from a policy built with each fusion type. Usage::
 
     python examples/bench_fusion_cost.py [--size 96] [--iters 20] [--rounds 40] [--threads N] [--fusion-hidden-dim 64]
 """
@@ -33,7 +35,10 @@ def build(fusion: str, size: int, hidden_dim: int = 64) -> LpafPolicy:
     }
     cfg.output_features = {ACTION: PolicyFeature(FeatureType.ACTION, (2,))}
     torch.manual_seed(0)
-    return LpafPolicy(cfg).eval()
+    policy = LpafPolicy(cfg).eval()
+    if fusion == "rectify":  # a trained rectify fusion refines against its template: give it one
+        policy.fusion.update_template(torch.rand(1, 3, size, size))
+    return policy
 
 
 def main() -> None:
@@ -66,34 +71,45 @@ def main() -> None:
         for f, pol in policies.items()
     }
     timed = build("none", args.size)
-    modules = {f: p.fusion for f, p in policies.items()}
-    times: dict[str, list[float]] = {f: [] for f in FUSIONS}
+    # (module, whether every call is the first of an episode: reset() also forgets rectify's tracked corners)
+    variants = {f: (p.fusion, False) for f, p in policies.items()}
+    variants["rectify@reset"] = (policies["rectify"].fusion, True)
+    times: dict[str, list[float]] = {v: [] for v in variants}
+
+    def call(first: bool) -> None:
+        if first:
+            timed.reset()
+        else:
+            timed._action_queue.clear()
+        timed.select_action(obs)
+
     with torch.inference_mode():
-        for module in modules.values():  # warm-up
+        for module, first in variants.values():  # warm-up
             timed.fusion = module
+            timed.reset()
             for _ in range(20):
-                timed.reset()
-                timed.select_action(obs)
+                call(first)
         for _ in range(args.rounds):
-            for fusion, module in modules.items():
+            for variant, (module, first) in variants.items():
                 timed.fusion = module
+                timed.reset()
+                timed.select_action(obs)  # an episode's first call, untimed
                 start = time.perf_counter()
                 for _ in range(args.iters):
-                    timed.reset()
-                    timed.select_action(obs)
-                times[fusion].append((time.perf_counter() - start) / args.iters * 1e3)
+                    call(first)
+                times[variant].append((time.perf_counter() - start) / args.iters * 1e3)
 
     base_params = params["none"][0]
     base_ms = statistics.median(times["none"])
     print(
-        f"\n{'fusion':9s} {'params':>10s} {'fusion params':>14s} {'% of none':>10s} {'ms/call':>8s} "
+        f"\n{'fusion':13s} {'params':>10s} {'fusion params':>14s} {'% of none':>10s} {'ms/call':>8s} "
         f"{'extra latency':>14s}"
     )
-    for fusion in FUSIONS:
-        total, fparams = params[fusion]
-        ms = statistics.median(times[fusion])
+    for variant in variants:
+        total, fparams = params[variant.split("@")[0]]
+        ms = statistics.median(times[variant])
         print(
-            f"{fusion:9s} {total:10d} {fparams:14d} {100 * fparams / base_params:9.2f}% {ms:8.3f} "
+            f"{variant:13s} {total:10d} {fparams:14d} {100 * fparams / base_params:9.2f}% {ms:8.3f} "
             f"{100 * (ms / base_ms - 1):+13.1f}%"
         )
     print(
