@@ -222,6 +222,14 @@ def test_combined_numbers_match_the_hand_computed_ones(tmp_path):
     assert ref["bands"]["(60,90]"]["mean_success"] == pytest.approx((1 / 8 + 2 / 8) / 2)
     assert ref["remount"]["mean_success"] == pytest.approx(5 / 8) and ref["remount"]["seeds"] == [0, 1]
     assert ref["small_moves"]["mean_success"] == 1.0 and ref["small_moves"]["seeds"] == [0]
+    # The camera moves at the top level: {policy: {success, n, per_seed, ...}}, policies without them left out.
+    assert (
+        c["remount"]["reference"]["success"] == pytest.approx(5 / 8) and c["remount"]["reference"]["n"] == 8
+    )
+    assert c["remount"]["reference"]["per_seed"] == {"0": 3 / 4, "1": 1 / 2}
+    assert c["small_moves"]["reference"]["n"] == 4 and c["small_moves"]["lpaf_warp"]["per_seed"] == {
+        "0": 3 / 4
+    }
     assert c["across_seeds"]["mixing"]["mean_success"] == pytest.approx((9 / 16 + 8 / 16) / 2)
 
     # Layouts matched by episode seed, not by position: seed 1's mixing is 0.5 on every layout.

@@ -434,6 +434,30 @@ def _data_of(summary: dict) -> dict[str, Any]:
     return {"from": summary.get("data_from"), "seed": (train.get("settings") or {}).get("seed")}
 
 
+def _moves_summary(per_seed: dict[str, dict], across: dict[str, dict], kind: str) -> dict[str, Any]:
+    """``{policy: {"success", "n", "ci95", "spread", "per_seed"}}`` of one camera-move part (``remount`` or
+    ``small_moves``): the mean over seeds of each seed's success rate, the episodes of all seeds, the across-seed
+    interval and spread, and each seed's rate (policies without the part are left out)."""
+    out: dict[str, Any] = {}
+    for policy, block in across.items():
+        moves = block.get(kind)
+        if not moves:
+            continue
+        rates = {
+            seed: policies[policy][kind]
+            for seed, policies in per_seed.items()
+            if (policies.get(policy) or {}).get(kind)
+        }
+        out[policy] = {
+            "success": moves["mean_success"],
+            "n": sum(r["n_episodes"] for r in rates.values()),
+            "ci95": moves["ci95"],
+            "spread": moves["spread"],
+            "per_seed": {seed: r["mean_success"] for seed, r in rates.items()},
+        }
+    return out
+
+
 def combine(
     seeds: Sequence[SeedOutcomes], n_resamples: int = DEFAULT_RESAMPLES, rng_seed: int = 0
 ) -> dict[str, Any]:
@@ -443,7 +467,8 @@ def combine(
     ``seeds``, ``per_seed[seed][policy]`` (mean success over the sweep's cells and layouts with its interval,
     ``n_episodes``, ``n_layouts``; ``bands``, ``remount``, ``small_moves`` the same, None where missing),
     ``across_seeds[policy]`` (mean of the per-seed means, ``ci95``, ``spread`` [min, max], ``std``, ``seeds``,
-    ``complete``; bands and camera moves the same), ``differences[baseline][policy]`` (``mean_difference``,
+    ``complete``; bands and camera moves the same), ``remount`` / ``small_moves`` (``{policy: {success, n,
+    ci95, spread, per_seed}}``, from the blocks before), ``differences[baseline][policy]`` (``mean_difference``,
     paired, with ``per_seed``; a baseline is compared with the baselines after it in ``BASELINES`` only, so
     that no pair appears twice), ``per_azimuth[policy]`` (one row per sweep cell), ``layouts`` (per part, each
     seed's layout count, how many every seed shares and ``shared_draw``), ``incomplete`` (policies absent
@@ -464,6 +489,8 @@ def combine(
         if len(have) < len(seeds)
     }
     baselines = [b for b in BASELINES if b in policies]
+    per_seed = {str(s.seed): {p: _per_seed(boot, s, p) for p in s.policies} for s in seeds}
+    across = {p: {**_pair(boot, seeds, p, None), "complete": p not in incomplete} for p in policies}
     return {
         "format": COMBINED_FORMAT,
         "task": first.get("task"),
@@ -481,10 +508,9 @@ def combine(
             "scheme": BOOTSTRAP_SCHEME,
         },
         "bands": {"[0,30]": "0 <= |azimuth| <= 30 deg", "(60,90]": "60 < |azimuth| <= 90 deg"},
-        "per_seed": {str(s.seed): {p: _per_seed(boot, s, p) for p in s.policies} for s in seeds},
-        "across_seeds": {
-            p: {**_pair(boot, seeds, p, None), "complete": p not in incomplete} for p in policies
-        },
+        "per_seed": per_seed,
+        "across_seeds": across,
+        **{kind: _moves_summary(per_seed, across, kind) for kind in MOVE_KINDS},
         "baselines": baselines,
         "differences": {
             b: {p: _pair(boot, seeds, p, b) for p in policies if p not in baselines[: i + 1]}
