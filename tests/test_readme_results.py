@@ -53,11 +53,13 @@ def _broken_links(doc: Path) -> list[str]:
     return broken
 
 
-def test_every_results_block_equals_its_folders_results_md():
+def test_every_results_block_equals_its_folders_headline_or_results_md():
     blocks = {m["name"]: m["body"] for m in BLOCK.finditer(README.read_text())}
     assert HEADLINE in blocks, f"README.md has no <!-- RESULTS:{HEADLINE}:START/END --> block"
     for name, body in blocks.items():
-        results = ROOT / "examples" / "results" / name / "results.md"
+        folder = ROOT / "examples" / "results" / name
+        # a combined run's block is its one-table headline.md, a single run's its results.md
+        results = folder / "headline.md" if (folder / "headline.md").exists() else folder / "results.md"
         if name == HEADLINE and not results.exists():
             assert body.startswith(PLACEHOLDER + "\n"), f"README block {name}: expected the placeholder"
             continue
@@ -94,6 +96,9 @@ def test_lpaf_combine_fills_the_headline_block_with_its_plot_once(tmp_path):
     (out / "results.md").write_text(
         "## buttons3d, 3 seeds\n\n| policy | mean |\n|---|---|\n| lpaf_rect | 1% |\n"
     )
+    (out / "headline.md").write_text(
+        "## buttons3d, headline\n\n| policy | orbit |\n|---|---|\n| lpaf_rect | 2% |\n"
+    )
     (out / "success_vs_azimuth.png").write_bytes(b"png")
     (out / "summary.json").write_text("{}")
     readme = tmp_path / "README.md"
@@ -101,7 +106,8 @@ def test_lpaf_combine_fills_the_headline_block_with_its_plot_once(tmp_path):
     publish_combined(out, tmp_path / "examples" / "results" / HEADLINE, readme)
     text, before = readme.read_text(), README.read_text()
     plot = f"examples/results/{HEADLINE}/success_vs_azimuth.png"
-    assert PLACEHOLDER not in text and "| lpaf_rect | 1% |" in text
+    # the README gets the one-table headline.md, the folder keeps the full results.md
+    assert PLACEHOLDER not in text and "| lpaf_rect | 2% |" in text and "| lpaf_rect | 1% |" not in text
     assert text.count(plot) == 1, f"the headline plot is linked {text.count(plot)} times"
     start, end = f"<!-- RESULTS:{HEADLINE}:START -->", f"<!-- RESULTS:{HEADLINE}:END -->"
     assert text[: text.index(start)] == before[: before.index(start)]

@@ -106,12 +106,13 @@ def publish(out: Path, dest: Path, readme: Path | None) -> None:
 
 
 def publish_combined(out: Path, dest: Path, readme: Path | None) -> None:
-    """Copy the ``lpaf-combine`` outputs under ``out`` (summary.json, results.md, success_vs_azimuth.png) to
-    ``dest`` and, with ``readme``, fill its README block (:func:`fill_readme_block`) with results.md and the
-    plot."""
-    names = ("summary.json", "results.md", "success_vs_azimuth.png")
+    """Copy the ``lpaf-combine`` outputs under ``out`` (summary.json, results.md, headline.md, the plot) to
+    ``dest`` and, with ``readme``, fill its README block (:func:`fill_readme_block`) with headline.md (the
+    one-table summary; results.md where there is none) and the plot."""
+    names = ("summary.json", "results.md", "headline.md", "success_vs_azimuth.png")
     copied = copy_results({name: out / name for name in names}, dest)
     if readme is None:
         return
     figures = [("success vs azimuth, mean over the training seeds", "success_vs_azimuth.png")]
-    fill_readme_block(readme, dest, out / "results.md", [f for f in figures if f[1] in copied])
+    table = out / "headline.md" if (out / "headline.md").exists() else out / "results.md"
+    fill_readme_block(readme, dest, table, [f for f in figures if f[1] in copied])

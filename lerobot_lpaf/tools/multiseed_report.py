@@ -27,6 +27,9 @@ METRIC_TITLES = {
 }
 
 
+HEADLINE_MD = "headline.md"  # the README's table (publish_combined)
+
+
 def _block(entry: dict[str, Any] | None, metric: str) -> dict[str, Any] | None:
     """The block of ``metric`` in a per-seed, across-seed or difference entry (the sweep's is the entry)."""
     if entry is None:
@@ -221,6 +224,48 @@ def results_markdown(combined: dict[str, Any]) -> str:
     return "\n".join(md) + "\n"
 
 
+def headline_markdown(combined: dict[str, Any]) -> str:
+    """One table of the combined results for the README: per policy, the across-seed mean [95% CI] of every
+    metric (the sweep's mean over azimuths, its two bands, the camera moves), then a link-free note on what the
+    numbers are. The per-seed numbers, differences and per-azimuth table are in results.md."""
+    seeds = combined["seeds"]
+    b = combined["budget_settings"] or {}
+    metrics = [m for m in METRIC_TITLES if any(_block(e, m) for e in combined["across_seeds"].values())]
+    heads = {
+        "sweep": "orbit, mean over azimuths",
+        "[0,30]": "orbit, abs(azimuth) <= 30",
+        "(60,90]": "orbit, abs(azimuth) > 60",
+        "remount": "random remounts",
+        "small_moves": "small moves",
+    }
+    rows = [
+        f"| {policy} | " + " | ".join(_pct(_block(entry, m)) for m in metrics) + " |"
+        for policy, entry in combined["across_seeds"].items()
+    ]
+    md = [
+        f"## {combined['task']}: success, mean of {len(seeds)} training seeds ({', '.join(map(str, seeds))}) "
+        "[95% CI]",
+        "",
+        "| policy | " + " | ".join(heads.get(m, m) for m in metrics) + " |",
+        "|---" * (len(metrics) + 1) + "|",
+        *rows,
+        "",
+        f"{b.get('steps')} gradient steps per policy; {b.get('sweep_episodes')} episodes per azimuth and seed on the "
+        "orbit, the camera-move episodes as in results.md; intervals: a bootstrap over the evaluation layouts. "
+        + (
+            "Not in every seed: "
+            + "; ".join(
+                f"{p} (seeds {', '.join(map(str, v['seeds']))})" for p, v in combined["incomplete"].items()
+            )
+            + ". "
+            if combined["incomplete"]
+            else ""
+        )
+        + "Per seed, paired differences and per azimuth: results.md in the same folder.",
+    ]
+    return "\n".join(md) + "\n"
+
+
 def plot_entries(combined: dict[str, Any]) -> list[dict[str, Any]]:
     """The per-azimuth means shaped like lpaf-sweep entries (``success_rate``, ``ci95_low`` / ``ci95_high`` the
     layout-bootstrap interval) for :func:`.sweep_plots.plot_success`."""
@@ -238,11 +283,13 @@ def plot_entries(combined: dict[str, Any]) -> list[dict[str, Any]]:
 
 
 def write_outputs(combined: dict[str, Any], out: Path) -> list[Path]:
-    """summary.json, results.md and success_vs_azimuth.png of ``combined`` under ``out``; returns their paths."""
+    """summary.json, results.md, headline.md and success_vs_azimuth.png of ``combined`` under ``out``; returns
+    their paths."""
     out.mkdir(parents=True, exist_ok=True)
     paths = [
         atomic_write_json(out / SUMMARY_JSON, combined),
         atomic_write_text(out / RESULTS_MD, results_markdown(combined)),
+        atomic_write_text(out / HEADLINE_MD, headline_markdown(combined)),
     ]
     seeds = ", ".join(map(str, combined["seeds"]))
     title = (
