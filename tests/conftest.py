@@ -50,6 +50,19 @@ TINY = {
 }
 
 
+@pytest.fixture(autouse=True)
+def _fresh_lerobot_cli_state():
+    """LeRobot 0.7.1's CLI parser keeps the ``policy.path`` of a ``--config_path`` file in module globals for the
+    rest of the process; a later in-process ``lerobot-train --policy.type=...`` then fails with "Cannot specify
+    both --policy.path and --policy.type". Every test starts from a clean parser (a test-only reset: the real
+    CLIs run one command per process)."""
+    from lerobot.configs import parser
+
+    parser._config_path_args.clear()
+    parser._config_yaml_overrides.clear()
+    yield
+
+
 def render_views(pos: np.ndarray, background: np.ndarray) -> dict[str, np.ndarray]:
     """All camera images (H, W, 3) uint8 of the scene with the square at ``pos`` in [0, 1]^2."""
     img = background.copy()
