@@ -320,11 +320,20 @@ def test_cli_writes_the_outputs_and_publishes_a_readme_block(tmp_path, capsys):
     assert "| lpaf_warp (seeds 0) | 87.5% [" in md and "| reference - mixing | -25.0 [" in md
     assert "| reference | 12% | 50% | 25% | 25% |" in md  # per azimuth, mean over the seeds
     assert (out / "success_vs_azimuth.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert {p.name for p in dest.iterdir()} == {"summary.json", "results.md", "success_vs_azimuth.png"}
+    # lpaf_warp is not a headline policy: the headline plot leaves it out, the plot of every policy has it
+    assert {p.name for p in dest.iterdir()} == {
+        "summary.json",
+        "results.md",
+        "headline.md",
+        "success_vs_azimuth.png",
+        "success_vs_azimuth_all.png",
+    }
     text = readme.read_text()
     block = text[text.index("<!-- RESULTS:seeds:START -->") : text.index("<!-- RESULTS:seeds:END -->")]
-    assert "\nold\n" not in block and block.count("### buttons3d, budget `smoke`") == 1
-    assert md.replace("## ", "### ", 1) in block
+    # the block holds the one-table headline.md; results.md stays in the folder
+    headline = (out / "headline.md").read_text()
+    assert "\nold\n" not in block and block.count("### buttons3d: success, mean of") == 1
+    assert headline.replace("## ", "### ", 1) in block and md.replace("## ", "### ", 1) not in block
     assert (
         "![success vs azimuth, mean over the training seeds](examples/results/seeds/success_vs_azimuth.png)"
         in block

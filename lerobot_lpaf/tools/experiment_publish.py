@@ -109,10 +109,19 @@ def publish_combined(out: Path, dest: Path, readme: Path | None) -> None:
     """Copy the ``lpaf-combine`` outputs under ``out`` (summary.json, results.md, headline.md, the plot) to
     ``dest`` and, with ``readme``, fill its README block (:func:`fill_readme_block`) with headline.md (the
     one-table summary; results.md where there is none) and the plot."""
-    names = ("summary.json", "results.md", "headline.md", "success_vs_azimuth.png")
+    names = (
+        "summary.json",
+        "results.md",
+        "headline.md",
+        "success_vs_azimuth.png",
+        "success_vs_azimuth_all.png",
+    )
     copied = copy_results({name: out / name for name in names}, dest)
     if readme is None:
         return
-    figures = [("success vs azimuth, mean over the training seeds", "success_vs_azimuth.png")]
+    figures = [
+        ("success vs azimuth, mean over the training seeds", "success_vs_azimuth.png"),
+        ("every policy, the controls and the oracle included", "success_vs_azimuth_all.png"),
+    ]
     table = out / "headline.md" if (out / "headline.md").exists() else out / "results.md"
     fill_readme_block(readme, dest, table, [f for f in figures if f[1] in copied])

@@ -28,6 +28,10 @@ METRIC_TITLES = {
 
 
 HEADLINE_MD = "headline.md"  # the README's table (publish_combined)
+PLOT_ALL_PNG = (
+    "success_vs_azimuth_all.png"  # every policy; PLOT_PNG has only HEADLINE_POLICIES when it differs
+)
+HEADLINE_POLICIES = ("reference", "mixing", "mixing_cont", "lpaf_mlp", "lpaf_rect")
 
 
 def _block(entry: dict[str, Any] | None, metric: str) -> dict[str, Any] | None:
@@ -283,8 +287,9 @@ def plot_entries(combined: dict[str, Any]) -> list[dict[str, Any]]:
 
 
 def write_outputs(combined: dict[str, Any], out: Path) -> list[Path]:
-    """summary.json, results.md, headline.md and success_vs_azimuth.png of ``combined`` under ``out``; returns
-    their paths."""
+    """summary.json, results.md, headline.md and success_vs_azimuth.png (the policies of ``HEADLINE_POLICIES``;
+    with more policies, also success_vs_azimuth_all.png with all of them) of ``combined`` under ``out``;
+    returns their paths."""
     out.mkdir(parents=True, exist_ok=True)
     paths = [
         atomic_write_json(out / SUMMARY_JSON, combined),
@@ -296,6 +301,14 @@ def write_outputs(combined: dict[str, Any], out: Path) -> list[Path]:
         f"{combined['task']}, budget {combined['budget']}: success vs azimuth, mean over training seeds {seeds} "
         "(shaded: 95% layout bootstrap)"
     )
-    plot_success(plot_entries(combined), out / PLOT_PNG, title)
-    paths.append(out / PLOT_PNG)
+    entries = plot_entries(combined)
+    main = [e for e in entries if e["label"] in HEADLINE_POLICIES]
+    if main and len({e["label"] for e in main}) < len({e["label"] for e in entries}):
+        # the headline plot keeps a handful of lines; every policy (controls, oracle) is in its own plot
+        plot_success(main, out / PLOT_PNG, title)
+        plot_success(entries, out / PLOT_ALL_PNG, title.replace("success vs azimuth", "every policy"))
+        paths += [out / PLOT_PNG, out / PLOT_ALL_PNG]
+    else:
+        plot_success(entries, out / PLOT_PNG, title)
+        paths.append(out / PLOT_PNG)
     return paths

@@ -46,7 +46,7 @@ class StopGuard:
         if self._defer_depth == 0:
             raise KeyboardInterrupt(f"signal {signal.Signals(signum).name}")
         print(
-            f"\nlpaf-record: {signal.Signals(signum).name} received, finishing the write in progress...",
+            f"\nlpaf-record: {signal.Signals(signum).name} received, stopping after the episode or write in progress (finished episodes are kept)...",
             file=sys.stderr,
         )
 
@@ -228,7 +228,10 @@ def record_episodes(
     while summary.saved < job.num_episodes and summary.attempted < max_attempts:
         t_ep = time.perf_counter()
         drawn = settings.episode_aux_poses(seed)
-        episode = run_episode(env, expert, seed, {**aux_poses, **drawn}, settings.wrist)
+        # A signal during the rollout is raised when it ends (the episode is then dropped, not saved): raised
+        # inside MuJoCo's rendering it would surface as a ctypes error instead of a KeyboardInterrupt.
+        with guard.deferred():
+            episode = run_episode(env, expert, seed, {**aux_poses, **drawn}, settings.wrist)
         episode.camera_poses = {key: pose.as_dict() for key, pose in drawn.items()}
         summary.rollout_s += time.perf_counter() - t_ep
         summary.attempted += 1
