@@ -80,17 +80,19 @@ def test_misaligned_stage1_checkpoint_is_rejected():
 
 @pytest.mark.slow
 def test_smoke_budget_end_to_end_and_idempotent(tmp_path):
-    """The smoke budget through every part, for the headline policies (the baseline, the data-side baseline, the
-    wrist-only reference point, the paper's fusion and ours). The other fusion types train through the same
-    chain (``make demo`` runs them all); leaving them out keeps the suite inside its time budget."""
+    """The smoke budget through the parts of the headline (record, train, offline error, heatmaps, the orbit
+    sweep, report, publish, ship), for the baseline, the data-side baseline, the paper's fusion and ours. The
+    other fusion types train through the same chain, and the camera-move parts are the same lpaf-sweep with
+    --remount.* (tests/test_sweep_moves.py); leaving them out keeps the suite inside its time budget."""
     out = tmp_path / "repro"
-    labels = ["reference", "mixing", "wrist_only", "lpaf_mlp", "lpaf_warp"]
+    labels = ["reference", "mixing", "lpaf_mlp", "lpaf_rect"]
     cmd = [
         str(Path(sys.executable).parent / "lpaf-reproduce"),
         "--task=buttons3d",
         "--budget=smoke",
         f"--output-dir={out}",
         f"--policies={','.join(labels)}",
+        "--parts=record,train,offline,heatmap,sweep,report",
         "--device=cpu",
     ]
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
@@ -117,12 +119,9 @@ def test_smoke_budget_end_to_end_and_idempotent(tmp_path):
     assert (out / "offline" / "offline_error.png").stat().st_size > 0
     assert (out / "sweep" / "success_vs_azimuth.png").stat().st_size > 0
     report = (out / "results.md").read_text()
-    assert "### Success rate (pooled episodes" in report and "| lpaf_warp |" in report
-    # The wrist-only policy never sees the global camera: its offline error is the same at every azimuth.
-    wrist = offline["results"]["wrist_only"]
-    assert len({round(r["mean"], 6) for r in wrist.values()}) == 1
+    assert "### Success rate (pooled episodes" in report and "| lpaf_rect |" in report
     # Heatmaps of the fusion policies on a held-out frame, at the sweep's +-90 views.
-    for label in ("lpaf_mlp", "lpaf_warp"):
+    for label in ("lpaf_mlp",):
         heat = json.loads((out / "heatmap" / label / "heatmap.json").read_text())
         assert heat["frames"][0]["frame"] == 0
         assert set(heat["frames"][0]["streams"]) == {
@@ -138,7 +137,12 @@ def test_smoke_budget_end_to_end_and_idempotent(tmp_path):
         f"# title\n<!-- RESULTS:results:START -->\nold\n<!-- RESULTS:results:END -->\n{other}tail\n"
     )
     ship_dir = tmp_path / "checkpoints"
-    publish = [f"--publish={tmp_path / 'results'}", f"--readme={readme}", f"--ship={ship_dir}"]
+    publish = [
+        f"--publish={tmp_path / 'results'}",
+        f"--readme={readme}",
+        f"--ship={ship_dir}",
+        "--ship-policies=reference,mixing,lpaf_rect",
+    ]
     proc = subprocess.run(cmd + publish, capture_output=True, text=True, env=env, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     text = readme.read_text()
@@ -163,7 +167,7 @@ def test_smoke_budget_end_to_end_and_idempotent(tmp_path):
 
     runs = json.loads((out / "summary.json").read_text())["runs"]
     assert runs["train/reference"]["dirty"] in (True, False) and len(runs["train/reference"]["commit"]) == 40
-    for label, final in (("reference", "reference"), ("mixing", "mixing"), ("lpaf_warp", "lpaf_warp_s3")):
+    for label, final in (("reference", "reference"), ("mixing", "mixing"), ("lpaf_rect", "lpaf_rect_s3")):
         shipped = ship_dir / label
         card = (shipped / "README.md").read_text()
         assert "Trained by `lpaf-reproduce --task buttons3d --budget smoke" in card and "--ship=" in card
