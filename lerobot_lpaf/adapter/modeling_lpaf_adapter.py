@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import copy
 import logging
-import math
 from pathlib import Path
 from typing import Any
 
@@ -58,8 +57,7 @@ from lerobot_lpaf.multiview.transform import (
 )
 from lerobot_lpaf.paths import require_checkpoint_dir
 from lerobot_lpaf.policy.configuration_lpaf import FUSION_TYPES, TRAINING_STAGES
-from lerobot_lpaf.policy.fusion import RectifyFusion, WarpFusion, make_fusion
-from lerobot_lpaf.policy.homography import canonical
+from lerobot_lpaf.policy.fusion import RectifyFusion, WarpFusion, make_fusion, weighted_pose_loss
 from lerobot_lpaf.policy.modeling_lpaf import alignment_loss, read_weights
 
 from .configuration_lpaf_adapter import (
@@ -447,7 +445,9 @@ class LpafAdapterPolicy(PreTrainedPolicy):
                 inputs = self.encoder_tokens(substituted, corners=corners)
             loss = alignment_loss(self.fusion(inputs), target, cfg.alignment_loss)
             info["alignment_loss"] = loss.item()
-            return loss + self._corner_loss(images, corners, info), info
+            return loss + weighted_pose_loss(
+                self.fusion, images, corners, self.config.fusion_pose_weight, info
+            ), info
         if cfg.training_stage == "fusion":
             with torch.no_grad():
                 target = self.encoder_tokens(batch)  # (R, N, D)
@@ -460,7 +460,9 @@ class LpafAdapterPolicy(PreTrainedPolicy):
             loss = alignment_loss(fused, target, cfg.alignment_loss)
             info["alignment_loss"] = loss.item()
             if warp:
-                loss = loss + self._pose_loss(inputs, angle, info)
+                loss = loss + weighted_pose_loss(
+                    self.fusion, inputs, angle, self.config.fusion_pose_weight, info
+                )
             return loss, info
 
         record = cfg.alignment_weight > 0
@@ -483,9 +485,13 @@ class LpafAdapterPolicy(PreTrainedPolicy):
                 angle = self.fusion.search_angle(
                     inputs.detach(), target, self._row_views(sel.view_index, target)
                 )
-                loss = loss + cfg.alignment_weight * self._pose_loss(inputs.detach(), angle, info)
+                loss = loss + cfg.alignment_weight * weighted_pose_loss(
+                    self.fusion, inputs.detach(), angle, self.config.fusion_pose_weight, info
+                )
         if self.rectifies:
-            loss = loss + self._corner_loss(images, corners, info)
+            loss = loss + weighted_pose_loss(
+                self.fusion, images, corners, self.config.fusion_pose_weight, info
+            )
         return loss, info
 
     @staticmethod
@@ -493,22 +499,6 @@ class LpafAdapterPolicy(PreTrainedPolicy):
         """The stream of each feature row: (B,) -> (R,), R = B x rows per sample (the base's obs steps)."""
         per_sample = rows.shape[0] // view_index.shape[0]
         return view_index.to(rows.device).repeat_interleave(per_sample)
-
-    def _corner_loss(self, images: Tensor, corners: Tensor, info: dict[str, float]) -> Tensor:
-        """Weighted corner-regressor loss of the rectify fusion (``RectifyFusion.pose_loss``) on the encoder-input
-        images (R, 3, H, W) towards their aligned ``corners`` (R, 4, 2); logs it and the mean distance of the
-        aligned corners from the identity (normalised image units)."""
-        pose = self.fusion.pose_loss(images, corners)
-        info["pose_loss"] = pose.item()
-        info["aligned_shift"] = float((corners - canonical(corners.device)).norm(dim=-1).mean())
-        return self.config.fusion_pose_weight * pose
-
-    def _pose_loss(self, inputs: Tensor, angle: Tensor, info: dict[str, float]) -> Tensor:
-        """Weighted turn-predictor loss of the warp fusion towards the searched ``angle``; logs it."""
-        pose = self.fusion.pose_loss(inputs, angle)
-        info["pose_loss"] = pose.item()
-        info["searched_turn_deg"] = float(angle.abs().mean()) * 180.0 / math.pi
-        return self.config.fusion_pose_weight * pose
 
     # ------------------------------------------------------------------------------------------------------
     # Checkpoints

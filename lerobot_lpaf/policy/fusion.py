@@ -526,6 +526,22 @@ class RectifyFusion(nn.Module):
         return F.smooth_l1_loss(self.regressor(images), targets, beta=0.05)
 
 
+def weighted_pose_loss(
+    fusion: WarpFusion | RectifyFusion, inputs: Tensor, target: Tensor, weight: float, info: dict[str, float]
+) -> Tensor:
+    """``weight`` x the pose loss of a warp or rectify fusion (its ``pose_loss(inputs, target)``: the turn
+    predictor towards the searched turn (B,), or the corner regressor towards the aligned corners (B, 4, 2));
+    logs it as ``pose_loss`` and the mean size of the target pose (``searched_turn_deg``, or ``aligned_shift``:
+    the aligned corners' mean distance from the identity, normalised image units) into ``info``."""
+    pose = fusion.pose_loss(inputs, target)
+    info["pose_loss"] = pose.item()
+    if isinstance(fusion, RectifyFusion):
+        info["aligned_shift"] = float((target - hg.canonical(target.device)).norm(dim=-1).mean())
+    else:
+        info["searched_turn_deg"] = float(target.abs().mean()) * 180.0 / math.pi
+    return weight * pose
+
+
 def wrap_angle(angle: Tensor) -> Tensor:
     """Angles (radians) wrapped into [-pi, pi)."""
     return torch.remainder(angle + math.pi, 2 * math.pi) - math.pi

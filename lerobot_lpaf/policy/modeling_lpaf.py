@@ -29,7 +29,6 @@ Which parameters train (:meth:`LpafPolicy.get_optim_params`, also applied to ``r
 
 import json
 import logging
-import math
 from collections import deque
 from pathlib import Path
 from typing import Any
@@ -64,9 +63,8 @@ from lerobot_lpaf.paths import require_checkpoint_dir
 
 from .configuration_lpaf import FUSION_TYPES, TRAINING_STAGES, LpafConfig
 from .encoders import LanguageEncoder, TimmEncoder, ViTEncoder
-from .fusion import RectifyFusion, WarpFusion, make_fusion, per_sample_alignment
+from .fusion import RectifyFusion, WarpFusion, make_fusion, per_sample_alignment, weighted_pose_loss
 from .head import ActionChunkHead, l1_chunk_loss
-from .homography import canonical
 from .processor_lpaf import task_words
 
 STAGE_CHECKPOINT_HINT = {
@@ -572,9 +570,13 @@ class LpafPolicy(PreTrainedPolicy):
             loss = alignment_loss(fused, target, cfg.alignment_loss)
             info["alignment_loss"] = loss.item()
             if warp:
-                loss = loss + self._pose_loss(inputs, angle, info)
+                loss = loss + weighted_pose_loss(
+                    self.fusion, inputs, angle, self.config.fusion_pose_weight, info
+                )
             if rectify:
-                loss = loss + self._corner_loss(sel.inputs, corners, info)
+                loss = loss + weighted_pose_loss(
+                    self.fusion, sel.inputs, corners, self.config.fusion_pose_weight, info
+                )
             return loss, info
 
         if rectify:  # the predicted rectification, as at inference (the regressor learns from its own loss)
@@ -596,26 +598,14 @@ class LpafPolicy(PreTrainedPolicy):
             loss = action_loss + cfg.alignment_weight * align
             if isinstance(self.fusion, WarpFusion):
                 angle = self.fusion.search_angle(inputs, target, sel.view_index)
-                loss = loss + self._pose_loss(inputs, angle, info)
+                loss = loss + weighted_pose_loss(
+                    self.fusion, inputs, angle, self.config.fusion_pose_weight, info
+                )
             if rectify:
-                loss = loss + self._corner_loss(sel.inputs, corners, info)
+                loss = loss + weighted_pose_loss(
+                    self.fusion, sel.inputs, corners, self.config.fusion_pose_weight, info
+                )
         return loss, info
-
-    def _corner_loss(self, images: Tensor, corners: Tensor, info: dict[str, float]) -> Tensor:
-        """Weighted corner-regressor loss of the rectify fusion towards the aligned ``corners`` (B, 4, 2); logs
-        it and the mean distance of the aligned corners from the identity (normalised image units)."""
-        pose = self.fusion.pose_loss(images, corners)
-        info["pose_loss"] = pose.item()
-        info["aligned_shift"] = float((corners - canonical(corners.device)).norm(dim=-1).mean())
-        return self.config.fusion_pose_weight * pose
-
-    def _pose_loss(self, inputs: Tensor, angle: Tensor, info: dict[str, float]) -> Tensor:
-        """Weighted turn-predictor loss of the warp fusion towards the searched ``angle`` (B,); logs it and the
-        mean searched |turn| in degrees."""
-        pose = self.fusion.pose_loss(inputs, angle)
-        info["pose_loss"] = pose.item()
-        info["searched_turn_deg"] = float(angle.abs().mean()) * 180.0 / math.pi
-        return self.config.fusion_pose_weight * pose
 
     # ------------------------------------------------------------------------------------------------------
     # Checkpoints and Hub
