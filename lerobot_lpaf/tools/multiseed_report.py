@@ -220,6 +220,7 @@ def results_markdown(combined: dict[str, Any]) -> str:
             + ".",
         ]
     md += _layout_note(combined)
+    md += ["", "### Across-seed means (the README's table)", *_summary_table(combined)]
     for metric in METRIC_TITLES:
         md += _metric_table(combined, metric)
     md += _difference_table(combined)
@@ -228,12 +229,9 @@ def results_markdown(combined: dict[str, Any]) -> str:
     return "\n".join(md) + "\n"
 
 
-def headline_markdown(combined: dict[str, Any]) -> str:
-    """One table of the combined results for the README: per policy, the across-seed mean [95% CI] of every
-    metric (the sweep's mean over azimuths, its two bands, the camera moves), then a link-free note on what the
-    numbers are. The per-seed numbers, differences and per-azimuth table are in results.md."""
-    seeds = combined["seeds"]
-    b = combined["budget_settings"] or {}
+def _summary_table(combined: dict[str, Any]) -> list[str]:
+    """Per policy, the across-seed mean [95% CI] of every metric the seeds have (the sweep's mean over azimuths,
+    its two bands, the camera moves): a blank line, then the markdown table."""
     metrics = [m for m in METRIC_TITLES if any(_block(e, m) for e in combined["across_seeds"].values())]
     heads = {
         "sweep": "orbit, mean over azimuths",
@@ -242,17 +240,27 @@ def headline_markdown(combined: dict[str, Any]) -> str:
         "remount": "random remounts",
         "small_moves": "small moves",
     }
-    rows = [
-        f"| {policy} | " + " | ".join(_pct(_block(entry, m)) for m in metrics) + " |"
-        for policy, entry in combined["across_seeds"].items()
-    ]
-    md = [
-        f"## {combined['task']}: success, mean of {len(seeds)} training seeds ({', '.join(map(str, seeds))}) "
-        "[95% CI]",
+    return [
         "",
         "| policy | " + " | ".join(heads.get(m, m) for m in metrics) + " |",
         "|---" * (len(metrics) + 1) + "|",
-        *rows,
+        *(
+            f"| {policy} | " + " | ".join(_pct(_block(entry, m)) for m in metrics) + " |"
+            for policy, entry in combined["across_seeds"].items()
+        ),
+    ]
+
+
+def headline_markdown(combined: dict[str, Any]) -> str:
+    """One table of the combined results for the README: per policy, the across-seed mean [95% CI] of every
+    metric (the sweep's mean over azimuths, its two bands, the camera moves), then a link-free note on what the
+    numbers are. The per-seed numbers, differences and per-azimuth table are in results.md."""
+    seeds = combined["seeds"]
+    b = combined["budget_settings"] or {}
+    md = [
+        f"## {combined['task']}: success, mean of {len(seeds)} training seeds ({', '.join(map(str, seeds))}) "
+        "[95% CI]",
+        *_summary_table(combined),
         "",
         f"{b.get('steps')} gradient steps per policy; {b.get('sweep_episodes')} episodes per azimuth and seed on the "
         "orbit, the camera-move episodes as in results.md; intervals: a bootstrap over the evaluation layouts. "
