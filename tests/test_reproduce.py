@@ -609,3 +609,76 @@ def test_help_documents_data_from_and_eval_seed(capsys):
     assert "--data-from DIR" in text and "read-only, recorded with DIR's seed" in text
     assert "--eval-seed E" in text and "E+i" in text and "remount E+100000+i" in text
     assert "small_moves E+200000+i" in text and "Default: --seed + 200000" in text
+
+
+def test_base_act_compares_act_with_and_without_the_adapter_at_equal_steps(tmp_path, monkeypatch):
+    """--base act: ACT on the reference view, lpaf_adapter (rectify) and mixing continued, both wrapping the
+    reference run's stage-1 checkpoint; every policy the budget's steps; --batch-size reaches every run."""
+    from lerobot_lpaf.tools import experiment_parts as parts
+    from lerobot_lpaf.tools import reproduce
+    from lerobot_lpaf.tools.experiment_plan import plan_adapter_runs
+
+    b = BUDGETS["small"]
+    runs, evaluate = plan_adapter_runs(b, "act", base_lr=3e-4)
+    assert set(evaluate) == {"act_reference", "act_mixing_cont", "act_lpaf_rect"}
+    by_name = {r.name: r for r in runs}
+    s1 = round(b.steps * b.stage_split[0])
+    for label, final in evaluate.items():
+        chain = reproduce.run_chain(runs, final)
+        first = by_name[chain[0]]
+        starts = [by_name[n].init_step for n in chain[1:2]]
+        assert sum(by_name[n].steps for n in chain[1:]) + (starts[0] if starts else first.steps) == b.steps, (
+            label
+        )
+    for name in ("act_mixing_cont", "act_lpaf_rect_s2"):
+        run = by_name[name]
+        assert (run.init, run.init_step, run.init_flag) == ("act_reference", s1, "policy.base_policy_path")
+    assert by_name["act_mixing_cont"].overrides["policy.fusion_type"] == "none"
+    assert by_name["act_mixing_cont"].overrides["policy.optimizer_lr"] == "0.0003"
+    assert by_name["act_lpaf_rect_s2"].overrides["policy.fusion_type"] == "rectify"
+    assert by_name["act_lpaf_rect_s3"].init_flag == "policy.path"
+    with pytest.raises(ValueError, match="expected one of"):
+        plan_adapter_runs(b, "vqbet", base_lr=1e-4)
+
+    calls = _fake_tools(monkeypatch)
+    monkeypatch.chdir(tmp_path)
+    reproduce.main(["--budget=smoke", "--base=act", "--batch-size=4", "--parts=record,train,heatmap"])
+    out = (
+        Path("runs") / "buttons3d_act_landmark_smoke"
+    )  # the default folder, relative to the working directory
+    train_cmds = {
+        next(a for a in c if a.startswith("--job_name=")): c for c in calls if "lerobot-train" in c[0]
+    }
+    assert set(train_cmds) == {f"--job_name={r.name}" for r in runs}
+    assert all("--batch_size=4" in c for c in train_cmds.values())
+    ref_ckpt = parts.checkpoint_dir(out, "act_reference", 10)
+    assert f"--policy.base_policy_path={ref_ckpt}" in train_cmds["--job_name=act_lpaf_rect_s2"]
+    assert any(
+        a.endswith("configs/buttons3d/act_reference.json") for a in train_cmds["--job_name=act_reference"]
+    )
+    assert not any("lpaf-heatmap" in c[0] for c in calls)
+    with pytest.raises(SystemExit, match="--ablations are those of the lpaf policies"):
+        reproduce.main(["--budget=smoke", "--base=act", "--ablations=mse", "--parts=train"])
+
+
+def test_pusht3d_report_gives_mean_max_coverage_per_azimuth():
+    """Coverage = max reward x 0.95 per episode (the reward is coverage / 0.95 capped at 1), averaged per azimuth
+    and over all azimuths weighted by episodes."""
+    from lerobot_lpaf.tools.experiment_report import summary_tables
+
+    def entry(label, az, reward, n):
+        return {
+            "label": label,
+            "azimuth_deg": az,
+            "n_success": 0,
+            "n_episodes": n,
+            "success_rate": 0.0,
+            "mean_max_reward": reward,
+        }
+
+    sweep = {"entries": [entry("a", 0, 0.8, 10), entry("a", 30, 0.4, 30), entry("b", 0, 0.2, 10)]}
+    md = "\n".join(summary_tables(sweep, None, ["a", "b"], coverage=True))
+    assert "### Mean max goal coverage per azimuth" in md
+    assert "| a | 0.475 | 0.760 | 0.380 |" in md  # (0.76 x 10 + 0.38 x 30) / 40
+    assert "| b | 0.190 | 0.190 | - |" in md
+    assert "coverage" not in "\n".join(summary_tables(sweep, None, ["a"]))

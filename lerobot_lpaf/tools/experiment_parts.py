@@ -311,8 +311,13 @@ def train(
     for run in runs:
         run_dir = out / "train" / run.name
         parent = out / "train" / run.init / DONE if run.init else None
+        run_settings = asdict(run)
+        if (
+            run.init_flag == "policy.path"
+        ):  # the default: folders trained before the field existed stay current
+            del run_settings["init_flag"]
         settings = {
-            "run": asdict(run),
+            "run": run_settings,
             "task": task,
             "dataset": dataset,
             "batch_size": b.batch_size,
@@ -355,7 +360,7 @@ def train(
                 "--trackio.enable=false",
             ]
             if run.init is not None:
-                cmd.append(f"--policy.path={checkpoint_dir(out, run.init, run.init_step)}")
+                cmd.append(f"--{run.init_flag}={checkpoint_dir(out, run.init, run.init_step)}")
             cmd += [f"--{k}={v}" for k, v in run.overrides.items()]
         if device:
             cmd.append(f"--policy.device={device}")

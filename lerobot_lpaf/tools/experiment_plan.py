@@ -73,6 +73,9 @@ class Run:
     init: str | None = None  # name of the run whose checkpoint this one starts from
     init_step: int | None = None  # that run's checkpoint step (None = its last)
     overrides: dict[str, str] = field(default_factory=dict)
+    # The train option that names the init checkpoint: policy.path (go on training that policy) or
+    # policy.base_policy_path (wrap it, a policy of another type, in lpaf_adapter).
+    init_flag: str = "policy.path"
 
 
 # The paper's ablations of lpaf_mlp, then the same ones of lpaf_warp plus its synthetic turned views (``warp_``).
@@ -304,6 +307,54 @@ def plan_runs(
     _warp_policies(plan, chosen)
     for oracle, policy in ORACLES.items():
         plan.evaluate[oracle] = plan.evaluate[policy]
+    return plan.runs, plan.evaluate
+
+
+# Policies of LeRobot's own types that lpaf-reproduce --base compares with and without lpaf_adapter; each has a
+# stage-1 config configs/<task>/<base>_reference.json (trained on the reference and wrist cameras only).
+ADAPTER_BASES = ("act",)
+
+
+def plan_adapter_runs(b: Budget, base: str, base_lr: float) -> tuple[list[Run], dict[str, str]]:
+    """The comparison of a LeRobot policy type ``base`` (e.g. ACT) with and without ``lpaf_adapter``.
+
+    ``<base>_reference`` trains on the reference view for the whole budget; ``<base>_lpaf_rect`` wraps its
+    checkpoint at the end of stage 1 in ``lpaf_adapter`` (rectify fusion) for stages 2 and 3;
+    ``<base>_mixing_cont`` goes on from the same checkpoint for the same remaining steps with multi-view data
+    mixing (the adapter's joint stage with fusion ``none``: a random global stream per sample, at the base's
+    stage-1 learning rate ``base_lr``). Every policy gets the budget's total steps.
+
+    Returns:
+        The training runs in dependency order, and {policy label: final run name}.
+    """
+    if base not in ADAPTER_BASES:
+        raise ValueError(f"unknown base policy type {base!r}, expected one of {list(ADAPTER_BASES)}")
+    plan = _Plan(b, stage_steps(b))
+    s = plan.steps
+    ref = f"{base}_reference"
+    wrap = {"init": ref, "init_step": s.s1, "init_flag": "policy.base_policy_path"}
+    plan.add(ref, Run(ref, ref, b.steps))
+    mixing = {
+        "policy.training_stage": "joint",
+        "policy.fusion_type": "none",
+        "policy.curriculum": "one_pass",
+        "policy.optimizer_lr": f"{base_lr:g}",
+    }
+    plan.add(
+        f"{base}_mixing_cont",
+        Run(f"{base}_mixing_cont", "adapter_stage2_fusion", s.s2 + s.s3, overrides=mixing, **wrap),
+    )
+    s2 = Run(
+        f"{base}_lpaf_rect_s2",
+        "adapter_stage2_fusion",
+        s.s2,
+        overrides={
+            "policy.fusion_type": "rectify",
+            "policy.curriculum_steps_per_view": str(max(1, s.s2 // 2)),
+        },
+        **wrap,
+    )
+    plan.add(f"{base}_lpaf_rect", s2, Run(f"{base}_lpaf_rect_s3", "adapter_stage3_joint", s.s3, init=s2.name))
     return plan.runs, plan.evaluate
 
 

@@ -12,6 +12,7 @@ import json
 from dataclasses import asdict
 from pathlib import Path
 
+from lerobot_lpaf.envs.pusht3d import SUCCESS_COVERAGE
 from lerobot_lpaf.tools import provenance
 from lerobot_lpaf.tools.experiment_parts import DONE, SHARED_DATA
 from lerobot_lpaf.tools.experiment_plan import (
@@ -38,8 +39,37 @@ def _rate(entries: list[dict]) -> str:
     return f"{100 * k / n:.1f}% [{100 * lo:.1f}, {100 * hi:.1f}] ({k}/{n})"
 
 
-def summary_tables(sweep_res: dict, offline_res: dict | None, labels: list[str]) -> list[str]:
-    """Markdown tables: success by group of azimuths, success per azimuth, offline error per azimuth."""
+def coverage_table(entries: list[dict], labels: list[str], azimuths: list[float]) -> list[str]:
+    """pusht3d: the mean over episodes of each episode's highest goal coverage, per azimuth and over all.
+
+    The env's reward is coverage / 0.95 capped at 1, so an episode's max reward x 0.95 is its max coverage (a
+    success, above 0.95, counts as 0.95). It separates policies where success is rare."""
+    md = [
+        "",
+        f"### Mean max goal coverage per azimuth (max reward x {SUCCESS_COVERAGE}; a success counts as "
+        f"{SUCCESS_COVERAGE})",
+        "",
+        "| policy | mean over all | " + " | ".join(f"{a:+.0f}" for a in azimuths) + " |",
+        "|---" * (len(azimuths) + 2) + "|",
+    ]
+    for lab in labels:
+        by_az = {e["azimuth_deg"]: e for e in entries if e["label"] == lab}
+        cov = {a: SUCCESS_COVERAGE * by_az[a]["mean_max_reward"] for a in azimuths if a in by_az}
+        n = {a: by_az[a]["n_episodes"] for a in cov}
+        mean = sum(cov[a] * n[a] for a in cov) / sum(n.values()) if cov else float("nan")
+        md.append(
+            f"| {lab} | {mean:.3f} | "
+            + " | ".join(f"{cov[a]:.3f}" if a in cov else "-" for a in azimuths)
+            + " |"
+        )
+    return md
+
+
+def summary_tables(
+    sweep_res: dict, offline_res: dict | None, labels: list[str], coverage: bool = False
+) -> list[str]:
+    """Markdown tables: success by group of azimuths, success per azimuth, (``coverage``: pusht3d's mean max
+    goal coverage per azimuth), offline error per azimuth."""
     entries = [e for e in sweep_res["entries"] if e["label"] in labels]
     azimuths = sorted({e["azimuth_deg"] for e in entries})
     groups = {
@@ -77,6 +107,8 @@ def summary_tables(sweep_res: dict, offline_res: dict | None, labels: list[str])
             + " | ".join(f"{100 * by_az[a]['success_rate']:.0f}%" if a in by_az else "-" for a in azimuths)
             + " |"
         )
+    if coverage:
+        md += coverage_table(entries, labels, azimuths)
     if offline_res is None:
         return md
     off = offline_res["results"]
@@ -307,7 +339,7 @@ def report(
     if missing:
         md += [f"Not in this report (their outputs are missing): {', '.join(missing)}.", ""]
     if sweep_res["entries"]:
-        md += summary_tables(sweep_res, offline_res, list(evaluate))
+        md += summary_tables(sweep_res, offline_res, list(evaluate), coverage=task == "pusht3d")
         md += ablation_tables(sweep_res, list(evaluate))
     for kind, res in move_res.items():
         if res is None:

@@ -88,12 +88,14 @@ from lerobot_lpaf.tools.experiment_parts import (
 )
 from lerobot_lpaf.tools.experiment_plan import (
     ABLATIONS,
+    ADAPTER_BASES,
     BUDGETS,
     CONFIGS_DIR,
     MOVE_SEED_OFFSET,
     MOVE_SETS,
     Budget,
     Run,
+    plan_adapter_runs,
     plan_runs,
     run_chain,
     select_policies,
@@ -237,6 +239,22 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     )
     p.set_defaults(landmark=True)
     p.add_argument(
+        "--base",
+        default=None,
+        choices=ADAPTER_BASES,
+        help="instead of the lpaf policies, compare a policy of LeRobot's own type (configs/<task>/<base>_"
+        "reference.json, trained on the reference and wrist cameras) on the reference view "
+        "(<base>_reference), wrapped in lpaf_adapter with the rectify fusion on its stage-1 checkpoint "
+        "(<base>_lpaf_rect), and with multi-view mixing continued from that checkpoint for the same remaining "
+        "steps (<base>_mixing_cont); no --ablations, no heatmap part. Default folder runs/<task>_<base>_...",
+    )
+    p.add_argument(
+        "--batch-size",
+        type=int,
+        default=None,
+        help="training batch size of every policy (default: the budget's; e.g. 32 for --base act on a CPU)",
+    )
+    p.add_argument(
         "--policies",
         default="",
         help="comma list: train and evaluate only these policies (and the runs they start from), e.g. "
@@ -299,35 +317,42 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     return p.parse_args(argv)
 
 
-def default_output_dir(task: str, budget: str, landmark: bool) -> str:
+def default_output_dir(task: str, budget: str, landmark: bool, base: str | None = None) -> str:
     """``runs/<task>_landmark_<budget>`` on the scene with the landmark, ``runs/<task>_<budget>`` on the symmetric
-    table: the names these runs had before the landmark became the default, so earlier runs resume."""
-    return f"runs/{task}{'_landmark' if landmark else ''}_{budget}"
+    table (the names these runs had before the landmark became the default, so earlier runs resume);
+    ``runs/<task>_<base>_...`` for the ``--base`` comparison."""
+    return f"runs/{task}{f'_{base}' if base else ''}{'_landmark' if landmark else ''}_{budget}"
 
 
 def budget_of(args: argparse.Namespace) -> Budget:
     """The ``--budget``, with the sweep's step and episodes from ``--sweep-step`` / ``--sweep-episodes``."""
     b = BUDGETS[args.budget]
-    if args.sweep_step or args.sweep_episodes:
+    if args.sweep_step or args.sweep_episodes or args.batch_size:
         b = replace(
             b,
             sweep_step_deg=args.sweep_step or b.sweep_step_deg,
             sweep_episodes=args.sweep_episodes or b.sweep_episodes,
+            batch_size=args.batch_size or b.batch_size,
         )
     return b
 
 
 def planned_runs(args: argparse.Namespace, b: Budget) -> tuple[list[Run], dict[str, str]]:
-    """The training runs and evaluated policies of ``--ablations`` and ``--policies``."""
+    """The training runs and evaluated policies of ``--base`` (or ``--ablations``) and ``--policies``."""
     try:
-        runs, evaluate = plan_runs(
-            b, {x for x in args.ablations.split(",") if x}, stage_lr(args.task, "stage1_action")
-        )
+        if args.base:
+            if args.ablations:
+                raise ValueError("--ablations are those of the lpaf policies, not of a --base comparison")
+            runs, evaluate = plan_adapter_runs(b, args.base, stage_lr(args.task, f"{args.base}_reference"))
+        else:
+            runs, evaluate = plan_runs(
+                b, {x for x in args.ablations.split(",") if x}, stage_lr(args.task, "stage1_action")
+            )
         return select_policies(
             runs, evaluate, {x for x in args.policies.split(",") if x} if args.policies else None
         )
     except ValueError as err:
-        raise SystemExit(f"--ablations/--policies: {err}") from err
+        raise SystemExit(f"--base/--ablations/--policies: {err}") from err
 
 
 def data_roots(
@@ -373,7 +398,9 @@ def run_parts(
     paths = policy_paths(out, evaluate)
     if "offline" in parts:
         offline(paths, probe, out, timer)
-    if "heatmap" in parts:
+    if "heatmap" in parts and args.base:
+        print("heatmap: skipped (--base: the heatmaps read lpaf's own encoder tokens)", flush=True)
+    elif "heatmap" in parts:
         heatmaps(b, paths, probe, out, timer)
     if "sweep" in parts:
         sweep(args.task, b, paths, out, args.seed, timer, args.landmark, args.stale, args.eval_seed)
@@ -388,6 +415,8 @@ def run_parts(
                 ("sweep-step", args.sweep_step),
                 ("sweep-episodes", args.sweep_episodes),
                 ("move-episodes", args.move_episodes),
+                ("base", args.base),
+                ("batch-size", args.batch_size),
             )
             if value
         ) + "".join(
@@ -444,7 +473,7 @@ def main(argv: list[str] | None = None) -> None:
     if unknown:
         raise SystemExit(f"--parts: unknown {sorted(unknown)}, expected a subset of {list(PARTS)}")
     b = budget_of(args)
-    out = Path(args.output_dir or default_output_dir(args.task, args.budget, args.landmark))
+    out = Path(args.output_dir or default_output_dir(args.task, args.budget, args.landmark, args.base))
     out.mkdir(parents=True, exist_ok=True)
     timer = Timer(out / "timings.json")
     runs, evaluate = planned_runs(args, b)
