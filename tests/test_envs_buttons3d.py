@@ -110,6 +110,37 @@ def test_expert_presses_the_named_button(env):
         assert info["is_success"], f"seed {seed}"
 
 
+def test_target_color_names_the_same_button_every_episode_and_the_expert_presses_it():
+    """--env.target_color: the named colour is on the table in every episode, at a random slot, with the other
+    buttons drawn from the rest of the palette; the expert still presses it; a colour off the palette is refused."""
+    from lerobot_lpaf.envs.configs import Buttons3DEnvConfig
+
+    env = Buttons3DEnv(image_size=SIZE, target_color="blue")
+    try:
+        expert = make_expert(env)
+        slots = set()
+        for seed in range(12):
+            env.reset(seed=seed)
+            assert env.target_color == "blue" and env.button_colors.count("blue") == 1
+            assert env.task_description == "Press the blue button."
+            slots.add(env.target_index)
+        assert slots == {0, 1, 2}
+        expert.reset(env)
+        for _ in range(60):
+            _, _, terminated, _, info = env.step(expert.act(env))
+            if terminated:
+                break
+        assert info["is_success"]
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="target_color must be None or one of the palette"):
+        Buttons3DEnv(image_size=SIZE, target_color="pink")
+    assert Buttons3DEnvConfig(target_color="red").gym_kwargs["target_color"] == "red"
+    assert "target_color" not in Buttons3DEnvConfig().gym_kwargs
+    with pytest.raises(ValueError, match=r"target_color must be one of \['red', 'green', 'blue', 'yellow'\]"):
+        Buttons3DEnvConfig(target_color="pink")
+
+
 def _rotated_layout_view(landmark: bool, azimuth: float) -> tuple[np.ndarray, np.ndarray]:
     """(global image of episode 0 seen from ``azimuth``, reference-view image of the same state rotated by
     ``-azimuth`` about the table centre, i.e. as that camera sees it), both (SIZE, SIZE, 3) float."""

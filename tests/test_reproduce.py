@@ -642,7 +642,10 @@ def test_base_act_compares_act_with_and_without_the_adapter_at_equal_steps(tmp_p
 
     calls = _fake_tools(monkeypatch)
     monkeypatch.chdir(tmp_path)
-    reproduce.main(["--budget=smoke", "--base=act", "--batch-size=4", "--parts=record,train,heatmap"])
+    with pytest.raises(SystemExit, match="act has no instruction input.*--target-color red"):
+        reproduce.main(["--budget=smoke", "--base=act", "--parts=train"])
+    argv = ["--budget=smoke", "--base=act", "--target-color=red", "--batch-size=4"]
+    reproduce.main([*argv, "--parts=record,train,heatmap"])
     out = (
         Path("runs") / "buttons3d_act_landmark_smoke"
     )  # the default folder, relative to the working directory
@@ -657,8 +660,18 @@ def test_base_act_compares_act_with_and_without_the_adapter_at_equal_steps(tmp_p
         a.endswith("configs/buttons3d/act_reference.json") for a in train_cmds["--job_name=act_reference"]
     )
     assert not any("lpaf-heatmap" in c[0] for c in calls)
+    records = [c for c in calls if "lpaf-record" in c[0]]
+    assert len(records) == 2 and all("--target-color=red" in c for c in records)
+    # The sweep evaluates the same task: the named button is passed to the env.
+    calls.clear()
+    reproduce.main([*argv, "--parts=sweep"])
+    (sweep_cmd,) = calls
+    assert (
+        "--env.target_color=red" in sweep_cmd
+        and "--labels=act_reference,act_mixing_cont,act_lpaf_rect" in sweep_cmd
+    )
     with pytest.raises(SystemExit, match="--ablations are those of the lpaf policies"):
-        reproduce.main(["--budget=smoke", "--base=act", "--ablations=mse", "--parts=train"])
+        reproduce.main([*argv, "--ablations=mse", "--parts=train"])
 
 
 def test_pusht3d_report_gives_mean_max_coverage_per_azimuth():

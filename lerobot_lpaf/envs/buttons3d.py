@@ -51,6 +51,8 @@ class Buttons3DEnv(TableTopEnv):
     Args:
         n_buttons: buttons on the table per episode (2..6, at most ``len(colors)``).
         colors: palette the episode's button colours are drawn from (names of ``BUTTON_COLORS``).
+        target_color: None (a random button of the episode is named), or a palette colour that is on the table
+            and named in every episode: the task without language, for policies with no instruction input.
         **kwargs: camera / image arguments of ``TableTopEnv``.
     """
 
@@ -58,7 +60,13 @@ class Buttons3DEnv(TableTopEnv):
 
     default_episode_length = 60
 
-    def __init__(self, n_buttons: int = 3, colors: Sequence[str] = DEFAULT_COLORS, **kwargs: Any) -> None:
+    def __init__(
+        self,
+        n_buttons: int = 3,
+        colors: Sequence[str] = DEFAULT_COLORS,
+        target_color: str | None = None,
+        **kwargs: Any,
+    ) -> None:
         colors = tuple(colors)
         unknown = [c for c in colors if c not in BUTTON_COLORS]
         if unknown or len(set(colors)) != len(colors):
@@ -73,8 +81,14 @@ class Buttons3DEnv(TableTopEnv):
             raise ValueError(
                 f"Buttons3DEnv.n_buttons must be an int in [2, {len(colors)}] (the palette size), found {n_buttons!r}"
             )
+        if target_color is not None and target_color not in colors:
+            raise ValueError(
+                f"Buttons3DEnv.target_color must be None or one of the palette's colours {list(colors)}, "
+                f"found {target_color!r}"
+            )
         self.n_buttons = int(n_buttons)
         self.colors = colors
+        self.fixed_target_color = target_color
         super().__init__(**kwargs)
         model = self.sim.model
         self._geom_ids = np.array(
@@ -116,9 +130,16 @@ class Buttons3DEnv(TableTopEnv):
 
     def _reset_task(self, episode_seed: int, options: dict) -> None:
         rng = np.random.default_rng(episode_seed)
-        picked = rng.choice(len(self.colors), size=self.n_buttons, replace=False)
+        if self.fixed_target_color is None:
+            picked = list(rng.choice(len(self.colors), size=self.n_buttons, replace=False))
+            self.target_index = int(rng.integers(self.n_buttons))
+        else:  # the named colour is always on the table; the others are drawn from the rest of the palette
+            target = self.colors.index(self.fixed_target_color)
+            rest = [i for i in range(len(self.colors)) if i != target]
+            picked = list(rng.choice(rest, size=self.n_buttons - 1, replace=False))
+            self.target_index = int(rng.integers(self.n_buttons))
+            picked.insert(self.target_index, target)
         self.button_colors = [self.colors[i] for i in picked]
-        self.target_index = int(rng.integers(self.n_buttons))
         buttons, pusher = self._sample_layout(rng)
         model = self.sim.model
         for gid, color in zip(self._geom_ids, self.button_colors, strict=True):

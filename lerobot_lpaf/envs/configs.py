@@ -233,6 +233,10 @@ class Buttons3DEnvConfig(TableTopEnvConfig):
     episode_length: int = 60
     # Number of coloured buttons on the table each episode (2..6).
     n_buttons: int = 3
+    # None: each episode names a random one of its buttons. A colour (red, green, blue or yellow): that button is
+    # on the table and named in every episode, the task for policies without an instruction input (ACT,
+    # Diffusion Policy); record their data with lpaf-record --target-color.
+    target_color: str | None = None
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -244,7 +248,17 @@ class Buttons3DEnvConfig(TableTopEnvConfig):
             raise ValueError(
                 f"--env (buttons3d) n_buttons must be an int in [2, 6], found {self.n_buttons!r}"
             )
+        from lerobot_lpaf.envs.buttons3d import DEFAULT_COLORS  # the sim (and MuJoCo) only when one is built
+
+        if self.target_color is not None and self.target_color not in DEFAULT_COLORS:
+            raise ValueError(
+                f"--env (buttons3d) target_color must be one of {list(DEFAULT_COLORS)} (or unset: a random "
+                f"button each episode), found {self.target_color!r}"
+            )
 
     @property
     def gym_kwargs(self) -> dict:
-        return {**super().gym_kwargs, "n_buttons": self.n_buttons}
+        kwargs = {**super().gym_kwargs, "n_buttons": self.n_buttons}
+        if self.target_color is not None:
+            kwargs["target_color"] = self.target_color
+        return kwargs

@@ -112,10 +112,13 @@ def finished(marker: Path, part: str, settings: dict, stale: str) -> bool:
     )
 
 
-def record_plan(task: str, b: Budget, seed: int, landmark: bool = False) -> dict[str, dict]:
+def record_plan(
+    task: str, b: Budget, seed: int, landmark: bool = False, target_color: str | None = None
+) -> dict[str, dict]:
     """The recorded settings of the training dataset (``train``, seed ``seed``) and of the held-out probe
-    dataset (``probe``, seed ``seed`` + 100000, seen from every sweep azimuth), as their markers hold them."""
-    return {
+    dataset (``probe``, seed ``seed`` + 100000, seen from every sweep azimuth), as their markers hold them
+    (``target_color`` only when set, so that the folders recorded before it existed stay current)."""
+    plan = {
         "train": {
             "task": task,
             "episodes": b.episodes,
@@ -131,16 +134,28 @@ def record_plan(task: str, b: Budget, seed: int, landmark: bool = False) -> dict
             "landmark": landmark,
         },
     }
+    if target_color is not None:
+        for settings in plan.values():
+            settings["target_color"] = target_color
+    return plan
 
 
 def record(
-    task: str, b: Budget, out: Path, seed: int, timer: Timer, landmark: bool = True, stale: str = "refuse"
+    task: str,
+    b: Budget,
+    out: Path,
+    seed: int,
+    timer: Timer,
+    landmark: bool = True,
+    stale: str = "refuse",
+    target_color: str | None = None,
 ) -> tuple[Path, Path]:
     """The training and probe datasets (``lpaf-record``), on the scene with the landmark or (``landmark=False``)
-    the symmetric table; the scene is passed to the recorder explicitly either way."""
+    the symmetric table; the scene is passed to the recorder explicitly either way. ``target_color``: buttons3d
+    names that button in every episode (``lpaf-record --target-color``)."""
     data, probe = out / "data" / "train", out / "data" / "probe"
     t0 = time.perf_counter()
-    for name, settings in record_plan(task, b, seed, landmark).items():
+    for name, settings in record_plan(task, b, seed, landmark, target_color).items():
         root, n, s, aux = (
             out / "data" / name,
             settings["episodes"],
@@ -161,6 +176,7 @@ def record(
                 f"--seed={s}",
                 f"--aux-azimuths={aux}",
                 "--landmark" if landmark else "--no-landmark",
+                *([f"--target-color={target_color}"] if target_color else []),
             ],
             out / "logs" / f"record_{root.name}.log",
         )
@@ -185,7 +201,13 @@ def _refuse_shared(src: Path, what: str, fix: str) -> SystemExit:
 
 
 def shared_data(
-    src: Path, task: str, b: Budget, out: Path, landmark: bool = False, stale: str = "refuse"
+    src: Path,
+    task: str,
+    b: Budget,
+    out: Path,
+    landmark: bool = False,
+    stale: str = "refuse",
+    target_color: str | None = None,
 ) -> tuple[Path, Path]:
     """``--data-from``: the finished training and probe datasets of another lpaf-reproduce output folder
     ``src``, used read-only instead of recording them (any seed; the rest of their recorded settings must be
@@ -206,7 +228,7 @@ def shared_data(
         raise _refuse_shared(
             src, "that is this run's own output folder", "Name another lpaf-reproduce folder"
         )
-    expected = record_plan(task, b, 0, landmark)
+    expected = record_plan(task, b, 0, landmark, target_color)
     markers: dict[str, dict] = {}
     differences = []
     for name, settings in expected.items():
@@ -412,6 +434,7 @@ def run_sweep(
     timer: Timer,
     landmark: bool = True,
     stale: str = "refuse",
+    target_color: str | None = None,
 ) -> None:
     """One ``lpaf-sweep`` of ``paths`` into ``out / name`` over the cameras of ``grid_args`` on the scene with the
     landmark or (``landmark=False``) the symmetric table (``--env.landmark`` passed either way), skipped when it
@@ -436,6 +459,7 @@ def run_sweep(
         f"--oracle-labels={','.join(label for label in paths if label in ORACLES)}",
         f"--eval.batch_size={EVAL_BATCH}",
         f"--env.landmark={str(landmark).lower()}",
+        *([f"--env.target_color={target_color}"] if target_color else []),
         *(["--force"] if force else []),
     ]
     cmd += [f"--policy.path={p}" for p in paths.values()]
@@ -454,6 +478,7 @@ def sweep(
     landmark: bool = True,
     stale: str = "refuse",
     eval_seed: int | None = None,
+    target_color: str | None = None,
 ) -> None:
     """``b.sweep_episodes`` episodes per policy at every azimuth of the budget's sweep, episode ``i`` at every
     azimuth with episode seed ``E + i`` (``E`` = ``eval_seed``, by default training ``seed`` + 200000)."""
@@ -462,12 +487,13 @@ def sweep(
         "azimuths": sweep_azimuths(b),
         "episodes": b.sweep_episodes,
         "seed": first_episode_seed("sweep", seed, eval_seed),
+        **({"target_color": target_color} if target_color else {}),
     }
     grid = [
         f"--azimuths={','.join(str(a) for a in sweep_azimuths(b))}",
         f"--n-episodes={b.sweep_episodes}",
     ]
-    run_sweep(task, "sweep", plan, grid, paths, out, timer, landmark, stale)
+    run_sweep(task, "sweep", plan, grid, paths, out, timer, landmark, stale, target_color)
 
 
 def moves(
@@ -481,6 +507,7 @@ def moves(
     landmark: bool = True,
     stale: str = "refuse",
     eval_seed: int | None = None,
+    target_color: str | None = None,
 ) -> None:
     """``n`` episodes per policy at random camera poses of ``MOVE_SETS[kind]`` (lpaf-sweep --remount.*),
     episode ``i`` with episode seed ``E + 100000 + i`` (remount) or ``E + 200000 + i`` (small_moves), ``E`` =
@@ -491,9 +518,10 @@ def moves(
         "ranges": MOVE_SETS[kind],
         "episodes": n,
         "seed": first_episode_seed(kind, seed, eval_seed),
+        **({"target_color": target_color} if target_color else {}),
     }
     grid = [f"--remount.n={n}", *[f"--remount.{k}={v}" for k, v in MOVE_SETS[kind].items()]]
-    run_sweep(task, kind, plan, grid, paths, out, timer, landmark, stale)
+    run_sweep(task, kind, plan, grid, paths, out, timer, landmark, stale, target_color)
 
 
 HEATMAP_POLICIES = ("lpaf_mlp", "lpaf_mixer", "lpaf_warp")

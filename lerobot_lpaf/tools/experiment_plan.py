@@ -313,6 +313,8 @@ def plan_runs(
 # Policies of LeRobot's own types that lpaf-reproduce --base compares with and without lpaf_adapter; each has a
 # stage-1 config configs/<task>/<base>_reference.json (trained on the reference and wrist cameras only).
 ADAPTER_BASES = ("act",)
+# Those among them that read no instruction (buttons3d then needs a button named in every episode).
+NO_INSTRUCTION_BASES = ("act",)
 
 
 def plan_adapter_runs(b: Budget, base: str, base_lr: float) -> tuple[list[Run], dict[str, str]]:

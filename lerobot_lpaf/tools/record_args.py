@@ -133,6 +133,13 @@ def build_parser() -> argparse.ArgumentParser:
         "the landmark became it), e.g. for the symmetry study; evaluate with --env.landmark=false.",
     )
     p.set_defaults(landmark=True)
+    p.add_argument(
+        "--target-color",
+        default=None,
+        help="buttons3d: name this colour's button (always on the table) in every episode, the task for a policy "
+        "without an instruction input such as ACT; evaluate with --env.target_color=<colour>. Default: a random "
+        "button of each episode.",
+    )
     storage = p.add_mutually_exclusive_group()
     storage.add_argument(
         "--images",
@@ -198,6 +205,8 @@ def settings_from_args(args: argparse.Namespace) -> RecordSettings:
         raise ValueError(f"--num-episodes: expected an integer >= 1, found {args.num_episodes}")
     if args.max_steps is not None and args.max_steps < 1:
         raise ValueError(f"--max-steps: expected an integer >= 1, found {args.max_steps}")
+    if args.target_color is not None and args.task != "buttons3d":
+        raise ValueError(f"--target-color: only buttons3d has buttons, found --task {args.task}")
     from lerobot.envs.configs import EnvConfig
 
     import lerobot_lpaf.envs  # noqa: F401  (registers the env configs)
@@ -232,6 +241,7 @@ def settings_from_args(args: argparse.Namespace) -> RecordSettings:
         wrist_fovy_deg=args.wrist_fovy,
         max_steps=args.max_steps,
         aux_cameras=aux_cameras,
+        target_color=args.target_color,
     )
 
 

@@ -56,6 +56,7 @@ SETTING_LABELS = {
     "wrist_fovy_deg": "wrist camera field of view (--wrist-fovy)",
     "landmark": "landmark (--landmark / --no-landmark)",
     "aux_cameras": "auxiliary cameras at poses (--aux-camera)",
+    "target_color": "button named in every episode (--target-color)",
 }
 EPISODE_LENGTH_LABEL = "episode length in steps (--max-steps)"
 STORAGE_LABEL = "storage (--images / --video)"
@@ -74,6 +75,7 @@ _ENV_FIELDS_OF_FLAGS = {
     "wrist_enabled",
     "landmark",
     "episode_length",
+    "target_color",
 }
 APPEND_ADVICE = (
     "Run the command with the flags the dataset was recorded with (its meta/lpaf_record.json lists them), or "
@@ -97,6 +99,7 @@ def comparable_settings(log: dict[str, Any]) -> dict[str, Any]:
     if "settings" in log:
         out[SETTING_LABELS["landmark"]] = recorded_landmark(log)
         out[SETTING_LABELS["aux_cameras"]] = settings.get("aux_cameras", {})
+        out[SETTING_LABELS["target_color"]] = settings.get("target_color")
     if "episode_length" in env:
         out[EPISODE_LENGTH_LABEL] = env["episode_length"]
     for key, value in env.items():

@@ -42,6 +42,9 @@ class RecordSettings:
     landmark: bool = True
     # Auxiliary cameras at any pose (--aux-camera): stream key -> its pose, fixed or with ranges drawn per episode.
     aux_cameras: dict[str, PoseSpace] = field(default_factory=dict)
+    # buttons3d: the colour named in every episode (--target-color), for policies without an instruction input;
+    # None: a random button of each episode.
+    target_color: str | None = None
 
     def fixed_aux_poses(self) -> dict[str, CameraPose]:
         """The auxiliary cameras whose pose is the same in every episode (``--aux-azimuths`` at the reference
@@ -89,6 +92,8 @@ def env_config_kwargs(settings: RecordSettings) -> dict[str, Any]:
         kwargs["wrist_fovy"] = settings.wrist_fovy_deg
     if settings.max_steps is not None:
         kwargs["episode_length"] = settings.max_steps
+    if settings.target_color is not None:
+        kwargs["target_color"] = settings.target_color
     return kwargs
 
 

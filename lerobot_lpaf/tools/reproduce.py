@@ -93,6 +93,7 @@ from lerobot_lpaf.tools.experiment_plan import (
     CONFIGS_DIR,
     MOVE_SEED_OFFSET,
     MOVE_SETS,
+    NO_INSTRUCTION_BASES,
     Budget,
     Run,
     plan_adapter_runs,
@@ -249,6 +250,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "steps (<base>_mixing_cont); no --ablations, no heatmap part. Default folder runs/<task>_<base>_...",
     )
     p.add_argument(
+        "--target-color",
+        default=None,
+        help="buttons3d: the button named in every episode, recorded and evaluated (lpaf-record --target-color, "
+        "--env.target_color): the task for a policy without an instruction input, which --base act needs",
+    )
+    p.add_argument(
         "--batch-size",
         type=int,
         default=None,
@@ -341,6 +348,11 @@ def planned_runs(args: argparse.Namespace, b: Budget) -> tuple[list[Run], dict[s
     """The training runs and evaluated policies of ``--base`` (or ``--ablations``) and ``--policies``."""
     try:
         if args.base:
+            if args.task == "buttons3d" and args.base in NO_INSTRUCTION_BASES and not args.target_color:
+                raise ValueError(
+                    f"{args.base} has no instruction input, and buttons3d names a random button each episode: "
+                    "pass --target-color red (or green, blue, yellow) to name the same button in every episode"
+                )
             if args.ablations:
                 raise ValueError("--ablations are those of the lpaf policies, not of a --base comparison")
             runs, evaluate = plan_adapter_runs(b, args.base, stage_lr(args.task, f"{args.base}_reference"))
@@ -368,7 +380,9 @@ def data_roots(
     if args.data_from is not None:
         if "record" in parts:
             print(f"record: using the recorded data of {args.data_from} (--data-from)", flush=True)
-        return shared_data(Path(args.data_from), args.task, b, out, args.landmark, args.stale)
+        return shared_data(
+            Path(args.data_from), args.task, b, out, args.landmark, args.stale, args.target_color
+        )
     pointer = out / "data" / SHARED_DATA
     if pointer.exists() and {"record", "train", "offline", "heatmap"} & set(parts):
         raise SystemExit(
@@ -377,7 +391,7 @@ def data_roots(
             "data"
         )
     if "record" in parts:
-        return record(args.task, b, out, args.seed, timer, args.landmark, args.stale)
+        return record(args.task, b, out, args.seed, timer, args.landmark, args.stale, args.target_color)
     check_recorded_scene(out, args.landmark)
     return out / "data" / "train", out / "data" / "probe"
 
@@ -403,11 +417,34 @@ def run_parts(
     elif "heatmap" in parts:
         heatmaps(b, paths, probe, out, timer)
     if "sweep" in parts:
-        sweep(args.task, b, paths, out, args.seed, timer, args.landmark, args.stale, args.eval_seed)
+        sweep(
+            args.task,
+            b,
+            paths,
+            out,
+            args.seed,
+            timer,
+            args.landmark,
+            args.stale,
+            args.eval_seed,
+            args.target_color,
+        )
     for kind in MOVE_SETS:
         if kind in parts:
             n = args.move_episodes or 4 * b.sweep_episodes
-            moves(args.task, kind, n, paths, out, args.seed, timer, args.landmark, args.stale, args.eval_seed)
+            moves(
+                args.task,
+                kind,
+                n,
+                paths,
+                out,
+                args.seed,
+                timer,
+                args.landmark,
+                args.stale,
+                args.eval_seed,
+                args.target_color,
+            )
     if "report" in parts:
         extra = "".join(
             f" --{flag} {value}"
@@ -416,6 +453,7 @@ def run_parts(
                 ("sweep-episodes", args.sweep_episodes),
                 ("move-episodes", args.move_episodes),
                 ("base", args.base),
+                ("target-color", args.target_color),
                 ("batch-size", args.batch_size),
             )
             if value
