@@ -272,6 +272,8 @@ def report(
     budget_used: Budget | None = None,
     command_extra: str = "",
     eval_seed: int | None = None,
+    base: str | None = None,
+    target_color: str | None = None,
 ) -> Path:
     """summary.json + results.md from the outputs of the parts that ran (no number that they did not produce);
     the parts whose outputs are missing are named in both. ``eval_seed`` is ``--eval-seed`` (None: its default,
@@ -306,6 +308,8 @@ def report(
         + (f" --policies {policies}" if policies else "")
         + command_extra,
         "landmark": landmark,
+        "base": base,
+        "target_color": target_color,
         "policies": evaluate,
         "code": code,
         "runs": run_provenance(out),

@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from lerobot_lpaf.tools.experiment_plan import MOVE_SETS
+from lerobot_lpaf.tools.experiment_plan import ADAPTER_BASES, MOVE_SETS
 from lerobot_lpaf.tools.stats import DEFAULT_RESAMPLES, Interval, seeds_layout_bootstrap
 from lerobot_lpaf.tools.sweep_grid import ENTRY_DIMS, entry_value
 from lerobot_lpaf.tools.sweep_report import REMOUNT_EPISODES_CSV, wrap_azimuth
@@ -38,7 +38,14 @@ SUMMARY_JSON = "summary.json"
 COMBINED_FORMAT = "lpaf-combine/1"
 LEVEL = 0.95
 # The policies every other one is compared with (paired differences), those of them that were evaluated.
-BASELINES = ("mixing", "reference", "mixing_cont", "none_ft")
+BASELINES = (
+    "mixing",
+    "reference",
+    "mixing_cont",
+    "none_ft",
+    # lpaf-reproduce --base: the base policy type's controls
+    *(f"{base}_{control}" for base in ADAPTER_BASES for control in ("mixing_cont", "reference")),
+)
 # |azimuth| bands of the sweep (azimuth brought into [-180, 180) first), as in lpaf-reproduce's report.
 BANDS: dict[str, Callable[[float], bool]] = {
     "[0,30]": lambda a: a <= 30,
@@ -206,6 +213,8 @@ def _settings(s: SeedOutcomes) -> dict[str, Any]:
         "task": summary.get("task"),
         "budget": summary.get("budget"),
         "landmark": summary.get("landmark"),
+        "base": summary.get("base"),
+        "target_color": summary.get("target_color"),
         **{f"budget_settings.{k}": v for k, v in (summary.get("budget_settings") or {}).items()},
         "sweep azimuths": [p.get("azimuth_deg") for p in s.cell_poses],
         "sweep poses": sorted(
@@ -497,6 +506,8 @@ def combine(
         "budget": first.get("budget"),
         "budget_settings": first.get("budget_settings"),
         "landmark": first.get("landmark"),
+        "base": first.get("base"),
+        "target_color": first.get("target_color"),
         "seeds": seed_ids,
         "policies": {
             p: next((s.summary.get("policies") or {}).get(p) for s in seeds if p in s.sweep) for p in policies

@@ -251,6 +251,16 @@ def _summary_table(combined: dict[str, Any]) -> list[str]:
     ]
 
 
+def experiment_name(combined: dict[str, Any]) -> str:
+    """The task, and for an ``lpaf-reproduce --base`` comparison the base policy type and the named button."""
+    base, color = combined.get("base"), combined.get("target_color")
+    return (
+        combined["task"]
+        + (f" with {base.upper()}" if base else "")
+        + (f" (the {color} button every episode)" if color else "")
+    )
+
+
 def headline_markdown(combined: dict[str, Any]) -> str:
     """One table of the combined results for the README: per policy, the across-seed mean [95% CI] of every
     metric (the sweep's mean over azimuths, its two bands, the camera moves), then a link-free note on what the
@@ -258,7 +268,8 @@ def headline_markdown(combined: dict[str, Any]) -> str:
     seeds = combined["seeds"]
     b = combined["budget_settings"] or {}
     md = [
-        f"## {combined['task']}: success, mean of {len(seeds)} training seeds ({', '.join(map(str, seeds))}) "
+        f"## {experiment_name(combined)}: success, mean of {len(seeds)} training seed{'s' * (len(seeds) > 1)} "
+        f"({', '.join(map(str, seeds))}) "
         "[95% CI]",
         *_summary_table(combined),
         "",

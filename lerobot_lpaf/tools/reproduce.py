@@ -474,6 +474,8 @@ def run_parts(
             budget_used=b,
             command_extra=extra,
             eval_seed=args.eval_seed,
+            base=args.base,
+            target_color=args.target_color,
         )
         print(f"wrote {md}")
 
