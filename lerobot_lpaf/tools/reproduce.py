@@ -256,6 +256,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "--env.target_color): the task for a policy without an instruction input, which --base act needs",
     )
     p.add_argument(
+        "--steps",
+        type=int,
+        default=None,
+        help="total gradient steps of every policy (default: the budget's); half of them, stage 1, must be a "
+        "multiple of the budget's checkpoint period (full: 300, small: 200), e.g. --steps 12000 on a GPU",
+    )
+    p.add_argument(
         "--batch-size",
         type=int,
         default=None,
@@ -334,9 +341,10 @@ def default_output_dir(task: str, budget: str, landmark: bool, base: str | None 
 def budget_of(args: argparse.Namespace) -> Budget:
     """The ``--budget``, with the sweep's step and episodes from ``--sweep-step`` / ``--sweep-episodes``."""
     b = BUDGETS[args.budget]
-    if args.sweep_step or args.sweep_episodes or args.batch_size:
+    if args.sweep_step or args.sweep_episodes or args.batch_size or args.steps:
         b = replace(
             b,
+            steps=args.steps or b.steps,
             sweep_step_deg=args.sweep_step or b.sweep_step_deg,
             sweep_episodes=args.sweep_episodes or b.sweep_episodes,
             batch_size=args.batch_size or b.batch_size,
@@ -364,7 +372,7 @@ def planned_runs(args: argparse.Namespace, b: Budget) -> tuple[list[Run], dict[s
             runs, evaluate, {x for x in args.policies.split(",") if x} if args.policies else None
         )
     except ValueError as err:
-        raise SystemExit(f"--base/--ablations/--policies: {err}") from err
+        raise SystemExit(f"lpaf-reproduce (--steps, --base, --ablations, --policies): {err}") from err
 
 
 def data_roots(
@@ -455,6 +463,7 @@ def run_parts(
                 ("base", args.base),
                 ("target-color", args.target_color),
                 ("batch-size", args.batch_size),
+                ("steps", args.steps),
             )
             if value
         ) + "".join(
