@@ -81,11 +81,12 @@ def test_misaligned_stage1_checkpoint_is_rejected():
 @pytest.mark.slow
 def test_smoke_budget_end_to_end_and_idempotent(tmp_path):
     """The smoke budget through the parts of the headline (record, train, offline error, heatmaps, the orbit
-    sweep, report, publish, ship), for the baseline, the data-side baseline, the paper's fusion and ours. The
-    other fusion types train through the same chain, and the camera-move parts are the same lpaf-sweep with
-    --remount.* (tests/test_sweep_moves.py); leaving them out keeps the suite inside its time budget."""
+    sweep, report, publish, ship), for the baseline, the paper's fusion and ours. The other fusion types train
+    through the same chain, multi-view mixing is a stage-1 run with one more flag (its training:
+    tests/test_policy_training.py), and the camera-move parts are the same lpaf-sweep with --remount.*
+    (tests/test_sweep_moves.py); leaving them out keeps the suite inside its time budget."""
     out = tmp_path / "repro"
-    labels = ["reference", "mixing", "lpaf_mlp", "lpaf_rect"]
+    labels = ["reference", "lpaf_mlp", "lpaf_rect"]
     cmd = [
         str(Path(sys.executable).parent / "lpaf-reproduce"),
         "--task=buttons3d",
@@ -104,7 +105,7 @@ def test_smoke_budget_end_to_end_and_idempotent(tmp_path):
     assert summary["landmark"] is True and " --landmark" in summary["command"]  # the default scene, named
     timings = summary["timings_s"]
     assert {"record", "offline", "sweep"} <= set(timings) and all(
-        f"train/{r}" in timings for r in ("reference", "mixing", "lpaf_mlp_s3")
+        f"train/{r}" in timings for r in ("reference", "lpaf_mlp_s3", "lpaf_rect_s3")
     )
     # The paired-view offline error: every policy at every probe azimuth, finite, on the same frames.
     offline = json.loads((out / "offline" / "offline_error.json").read_text())
@@ -141,7 +142,7 @@ def test_smoke_budget_end_to_end_and_idempotent(tmp_path):
         f"--publish={tmp_path / 'results'}",
         f"--readme={readme}",
         f"--ship={ship_dir}",
-        "--ship-policies=reference,mixing,lpaf_rect",
+        "--ship-policies=reference,lpaf_rect",
     ]
     proc = subprocess.run(cmd + publish, capture_output=True, text=True, env=env, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -167,7 +168,7 @@ def test_smoke_budget_end_to_end_and_idempotent(tmp_path):
 
     runs = json.loads((out / "summary.json").read_text())["runs"]
     assert runs["train/reference"]["dirty"] in (True, False) and len(runs["train/reference"]["commit"]) == 40
-    for label, final in (("reference", "reference"), ("mixing", "mixing"), ("lpaf_rect", "lpaf_rect_s3")):
+    for label, final in (("reference", "reference"), ("lpaf_rect", "lpaf_rect_s3")):
         shipped = ship_dir / label
         card = (shipped / "README.md").read_text()
         assert "Trained by `lpaf-reproduce --task buttons3d --budget smoke" in card and "--ship=" in card
@@ -634,7 +635,7 @@ def test_base_act_compares_act_with_and_without_the_adapter_at_equal_steps(tmp_p
         run = by_name[name]
         assert (run.init, run.init_step, run.init_flag) == ("act_reference", s1, "policy.base_policy_path")
     assert by_name["act_mixing_cont"].overrides["policy.fusion_type"] == "none"
-    assert by_name["act_mixing_cont"].overrides["policy.optimizer_lr"] == "0.0003"
+    assert by_name["act_mixing_cont"].overrides["policy.optimizer_lr"] == "0.0003"  # the base_lr given
     assert by_name["act_lpaf_rect_s2"].overrides["policy.fusion_type"] == "rectify"
     assert by_name["act_lpaf_rect_s3"].init_flag == "policy.path"
     with pytest.raises(ValueError, match="expected one of"):
