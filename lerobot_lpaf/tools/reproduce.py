@@ -424,35 +424,19 @@ def run_parts(
         print("heatmap: skipped (--base: the heatmaps read lpaf's own encoder tokens)", flush=True)
     elif "heatmap" in parts:
         heatmaps(b, paths, probe, out, timer)
+    # the scene and the evaluation layouts, the same for the orbit and the camera moves
+    scene = {
+        "landmark": args.landmark,
+        "stale": args.stale,
+        "eval_seed": args.eval_seed,
+        "target_color": args.target_color,
+    }
     if "sweep" in parts:
-        sweep(
-            args.task,
-            b,
-            paths,
-            out,
-            args.seed,
-            timer,
-            args.landmark,
-            args.stale,
-            args.eval_seed,
-            args.target_color,
-        )
+        sweep(args.task, b, paths, out, args.seed, timer, **scene)
     for kind in MOVE_SETS:
         if kind in parts:
             n = args.move_episodes or 4 * b.sweep_episodes
-            moves(
-                args.task,
-                kind,
-                n,
-                paths,
-                out,
-                args.seed,
-                timer,
-                args.landmark,
-                args.stale,
-                args.eval_seed,
-                args.target_color,
-            )
+            moves(args.task, kind, n, paths, out, args.seed, timer, **scene)
     if "report" in parts:
         extra = "".join(
             f" --{flag} {value}"
