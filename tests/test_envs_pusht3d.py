@@ -222,3 +222,17 @@ def test_expert_solves_fixed_seeds(seed):
         _, _, terminated, truncated, info = env.step(expert.act(env))
     assert info["is_success"] and terminated
     env.close()
+
+
+def test_initial_coverage_is_the_coverage_of_the_block_where_the_episode_starts():
+    """The report's 'block untouched' row: computed without a simulation, equal to the env's coverage after a
+    reset with the same seed."""
+    from lerobot_lpaf.envs.pusht3d import PushT3DEnv, initial_coverage
+
+    env = PushT3DEnv(image_size=32)
+    try:
+        for seed in (0, 900003):
+            env.reset(seed=seed)
+            assert initial_coverage(seed) == pytest.approx(env.coverage())
+    finally:
+        env.close()

@@ -696,8 +696,9 @@ def test_pusht3d_report_gives_mean_max_coverage_per_azimuth():
         }
 
     sweep = {"entries": [entry("a", 0, 0.8, 10), entry("a", 30, 0.4, 30), entry("b", 0, 0.2, 10)]}
-    md = "\n".join(summary_tables(sweep, None, ["a", "b"], coverage=True))
+    md = "\n".join(summary_tables(sweep, None, ["a", "b"], coverage=True, untouched=0.0257))
     assert "### Mean max goal coverage per azimuth" in md
     assert "| a | 0.475 | 0.760 | 0.380 |" in md  # (0.76 x 10 + 0.38 x 30) / 40
     assert "| b | 0.190 | 0.190 | - |" in md
+    assert "| block untouched (where it starts) | 0.026 | - | - |" in md
     assert "coverage" not in "\n".join(summary_tables(sweep, None, ["a"]))

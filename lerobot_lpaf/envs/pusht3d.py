@@ -143,6 +143,28 @@ def pusht_objects_xml() -> str:
     </body>"""
 
 
+def initial_state(episode_seed: int) -> np.ndarray:
+    """The seeded start of an episode, gym-pusht's draw: [agent_x, agent_y, block_x, block_y, angle] (5,)."""
+    rs = np.random.RandomState(seed=episode_seed)  # gym-pusht's legacy generator and ranges
+    return np.array(
+        [
+            rs.randint(50, 450),
+            rs.randint(50, 450),
+            rs.randint(100, 400),
+            rs.randint(100, 400),
+            rs.randn() * 2 * np.pi - np.pi,
+        ],
+        dtype=np.float64,
+    )
+
+
+def initial_coverage(episode_seed: int) -> float:
+    """Goal coverage of the block where episode ``episode_seed`` starts it: what a policy that never touches the
+    block keeps as its highest coverage (no simulation needed)."""
+    state = initial_state(episode_seed)
+    return goal_coverage(separate_block(state[:2], state[2:]), t_geometry(GOAL_POSE))
+
+
 class PushT3DEnv(TableTopEnv):
     """gym-pusht in 3D. See :class:`~lerobot_lpaf.envs.base.TableTopEnv` for the camera/image arguments.
 
@@ -191,19 +213,7 @@ class PushT3DEnv(TableTopEnv):
     # --- task hooks ---------------------------------------------------------------------------------------
     def _reset_task(self, episode_seed: int, options: dict) -> None:
         state = options.get("reset_to_state")
-        if state is None:
-            rs = np.random.RandomState(seed=episode_seed)  # gym-pusht's legacy generator and ranges
-            state = np.array(
-                [
-                    rs.randint(50, 450),
-                    rs.randint(50, 450),
-                    rs.randint(100, 400),
-                    rs.randint(100, 400),
-                    rs.randn() * 2 * np.pi - np.pi,
-                ],
-                dtype=np.float64,
-            )
-        state = np.asarray(state, dtype=np.float64)
+        state = initial_state(episode_seed) if state is None else np.asarray(state, dtype=np.float64)
         if state.shape != (5,):
             raise ValueError(
                 f"reset_to_state must be [agent_x, agent_y, block_x, block_y, angle], found {state!r}"

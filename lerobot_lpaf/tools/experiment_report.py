@@ -12,7 +12,9 @@ import json
 from dataclasses import asdict
 from pathlib import Path
 
-from lerobot_lpaf.envs.pusht3d import SUCCESS_COVERAGE
+import numpy as np
+
+from lerobot_lpaf.envs.pusht3d import SUCCESS_COVERAGE, initial_coverage
 from lerobot_lpaf.tools import provenance
 from lerobot_lpaf.tools.experiment_parts import DONE, SHARED_DATA
 from lerobot_lpaf.tools.experiment_plan import (
@@ -39,11 +41,14 @@ def _rate(entries: list[dict]) -> str:
     return f"{100 * k / n:.1f}% [{100 * lo:.1f}, {100 * hi:.1f}] ({k}/{n})"
 
 
-def coverage_table(entries: list[dict], labels: list[str], azimuths: list[float]) -> list[str]:
+def coverage_table(
+    entries: list[dict], labels: list[str], azimuths: list[float], untouched: float | None = None
+) -> list[str]:
     """pusht3d: the mean over episodes of each episode's highest goal coverage, per azimuth and over all.
 
     The env's reward is coverage / 0.95 capped at 1, so an episode's max reward x 0.95 is its max coverage (a
-    success, above 0.95, counts as 0.95). It separates policies where success is rare."""
+    success, above 0.95, counts as 0.95). It separates policies where success is rare. ``untouched``: the mean
+    coverage of the same episodes' blocks where they start (a policy that never moves the block), a last row."""
     md = [
         "",
         f"### Mean max goal coverage per azimuth (max reward x {SUCCESS_COVERAGE}; a success counts as "
@@ -62,14 +67,22 @@ def coverage_table(entries: list[dict], labels: list[str], azimuths: list[float]
             + " | ".join(f"{cov[a]:.3f}" if a in cov else "-" for a in azimuths)
             + " |"
         )
+    if untouched is not None:
+        dashes = " | ".join(["-"] * len(azimuths))
+        md.append(f"| block untouched (where it starts) | {untouched:.3f} | {dashes} |")
     return md
 
 
 def summary_tables(
-    sweep_res: dict, offline_res: dict | None, labels: list[str], coverage: bool = False
+    sweep_res: dict,
+    offline_res: dict | None,
+    labels: list[str],
+    coverage: bool = False,
+    untouched: float | None = None,
 ) -> list[str]:
     """Markdown tables: success by group of azimuths, success per azimuth, (``coverage``: pusht3d's mean max
-    goal coverage per azimuth), offline error per azimuth."""
+    goal coverage per azimuth, with the ``untouched`` row of :func:`coverage_table`), offline error per
+    azimuth."""
     entries = [e for e in sweep_res["entries"] if e["label"] in labels]
     azimuths = sorted({e["azimuth_deg"] for e in entries})
     groups = {
@@ -108,7 +121,7 @@ def summary_tables(
             + " |"
         )
     if coverage:
-        md += coverage_table(entries, labels, azimuths)
+        md += coverage_table(entries, labels, azimuths, untouched)
     if offline_res is None:
         return md
     off = offline_res["results"]
@@ -343,7 +356,11 @@ def report(
     if missing:
         md += [f"Not in this report (their outputs are missing): {', '.join(missing)}.", ""]
     if sweep_res["entries"]:
-        md += summary_tables(sweep_res, offline_res, list(evaluate), coverage=task == "pusht3d")
+        untouched = None
+        if task == "pusht3d":  # the sweep's episode i starts from seed E + i at every azimuth
+            first = evaluated.get("sweep", first_eval)
+            untouched = float(np.mean([initial_coverage(first + i) for i in range(b.sweep_episodes)]))
+        md += summary_tables(sweep_res, offline_res, list(evaluate), task == "pusht3d", untouched)
         md += ablation_tables(sweep_res, list(evaluate))
     for kind, res in move_res.items():
         if res is None:
