@@ -680,3 +680,30 @@ def test_landmark_option_reaches_the_env():
             assert cfg.landmark is expected and env.unwrapped.landmark is expected
         finally:
             env.close()
+
+
+def test_target_color_option_reaches_the_env_and_is_compared_on_append():
+    """--target-color: buttons3d only; the env built from the settings names that button, and --append to a
+    dataset recorded without it lists the difference."""
+    from lerobot_lpaf.tools.record_args import build_parser, settings_from_args
+    from lerobot_lpaf.tools.record_dataset import comparable_settings
+    from lerobot_lpaf.tools.record_settings import env_config_kwargs, make_env
+
+    def settings(*extra: str):
+        return settings_from_args(build_parser().parse_args(["--repo-id=local/x", *extra]))
+
+    red = settings("--task=buttons3d", "--target-color=red")
+    assert env_config_kwargs(red)["target_color"] == "red"
+    assert "target_color" not in env_config_kwargs(settings("--task=buttons3d"))
+    with pytest.raises(ValueError, match="--target-color: only buttons3d has buttons"):
+        settings("--task=pusht3d", "--target-color=red")
+    env, cfg = make_env(red)
+    try:
+        env.reset(seed=3)
+        assert cfg.target_color == "red" and env.unwrapped.task_description == "Press the red button."
+    finally:
+        env.close()
+    old = {"settings": {"task": "buttons3d", "landmark": True}, "env_config": {}}
+    new = {"settings": {"task": "buttons3d", "landmark": True, "target_color": "red"}, "env_config": {}}
+    label = "button named in every episode (--target-color)"
+    assert comparable_settings(old)[label] is None and comparable_settings(new)[label] == "red"
