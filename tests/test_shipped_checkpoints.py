@@ -2,6 +2,7 @@
 chunk it predicted when shipped (its regression sample). When the policy code changes in a way that breaks them,
 regenerate them with the command in their model card; never edit them by hand."""
 
+import json
 from pathlib import Path
 
 import pytest
@@ -10,6 +11,11 @@ import torch
 from lerobot_lpaf.tools.ship import SAMPLE_FILE, load_sample, predict_sample
 
 ROOT = Path(__file__).resolve().parents[1]
+# rectify refines its homography at test time by an iterative photometric optimisation, which carries the last
+# bits of the arithmetic (they differ between torch builds and CPUs) into the corners: its chunk moved by 5.6e-4
+# (normalised units, entries about 0.76) between the environment it was shipped from and a fresh install with torch 2.14.1, while a
+# broken checkpoint or changed model code moves it by orders of magnitude more.
+TOLERANCE = {"rectify": 2e-3}
 SHIPPED = sorted(p.parent for p in (ROOT / "examples" / "checkpoints").glob(f"*/*/{SAMPLE_FILE}"))
 
 
@@ -23,4 +29,5 @@ def test_shipped_checkpoint_matches_the_model_code(ckpt):
     card = (ckpt / "README.md").read_text()
     assert "Trained by `lpaf-reproduce" in card and "shipped by `lpaf-reproduce" in card
     sample, expected = load_sample(ckpt / SAMPLE_FILE)
-    torch.testing.assert_close(predict_sample(ckpt, sample), expected, rtol=1e-4, atol=1e-4)
+    tol = TOLERANCE.get(json.loads((ckpt / "config.json").read_text())["fusion_type"], 1e-4)
+    torch.testing.assert_close(predict_sample(ckpt, sample), expected, rtol=tol, atol=tol)
