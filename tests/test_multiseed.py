@@ -12,7 +12,7 @@ import pytest
 
 from lerobot_lpaf.tools import combine as combine_cli
 from lerobot_lpaf.tools.multiseed import SeedMismatchError, combine, read_seed
-from lerobot_lpaf.tools.multiseed_report import results_markdown
+from lerobot_lpaf.tools.multiseed_report import headline_markdown, results_markdown
 from lerobot_lpaf.tools.stats import layout_bootstrap, paired_layout_bootstrap, seeds_layout_bootstrap
 
 AZIMUTHS = (-90.0, 0.0, 45.0, 90.0)
@@ -333,6 +333,7 @@ def test_cli_writes_the_outputs_and_publishes_a_readme_block(tmp_path, capsys):
     # the block holds the one-table headline.md; results.md stays in the folder
     headline = (out / "headline.md").read_text()
     assert "\nold\n" not in block and block.count("### buttons3d: success, mean of") == 1
+    assert "the camera-move episodes as in results.md" in headline  # these seeds have camera-move parts
     assert headline.replace("## ", "### ", 1) in block and md.replace("## ", "### ", 1) not in block
     assert (
         "![success vs azimuth, mean over the training seeds](examples/results/seeds/success_vs_azimuth.png)"
@@ -388,6 +389,10 @@ def test_seeds_on_the_same_layouts_share_the_bootstrap_draw(tmp_path):
         in md
     )
     assert "one resample of those layouts shared by every seed" in md and "resampled on their own" not in md
+    # Seeds without camera-move parts: the headline's note names only the orbit's episodes.
+    sweep_only = [write_seed(tmp_path / "sweep_only", s, ok, {}, eval_seed=900_000) for s in (0, 1)]
+    note = headline_markdown(combine([read_seed(p) for p in sweep_only], n_resamples=50))
+    assert "episodes per azimuth and seed on the orbit;" in note and "camera-move" not in note
 
     # The default episode seeds overlap in 3 of 4 layouts: independent draws, and the note says so.
     c = combine([read_seed(p) for p in two_seeds(tmp_path / "default")], n_resamples=100)

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from lerobot_lpaf.tools.io import atomic_write_json, atomic_write_text
-from lerobot_lpaf.tools.multiseed import BANDS, SUMMARY_JSON
+from lerobot_lpaf.tools.multiseed import BANDS, MOVE_KINDS, SUMMARY_JSON
 from lerobot_lpaf.tools.sweep_plots import PLOT_PNG, plot_success
 
 RESULTS_MD = "results.md"
@@ -274,7 +274,9 @@ def headline_markdown(combined: dict[str, Any]) -> str:
         *_summary_table(combined),
         "",
         f"{b.get('steps')} gradient steps per policy; {b.get('sweep_episodes')} episodes per azimuth and seed on the "
-        "orbit, the camera-move episodes as in results.md; intervals: a bootstrap over the evaluation layouts. "
+        "orbit"
+        + (", the camera-move episodes as in results.md" if any(combined.get(k) for k in MOVE_KINDS) else "")
+        + "; intervals: a bootstrap over the evaluation layouts. "
         + (
             "Not in every seed: "
             + "; ".join(
