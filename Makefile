@@ -6,6 +6,8 @@ STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 export HF_HUB_OFFLINE ?= 1
 export TOKENIZERS_PARALLELISM ?= false
+# pytest-xdist workers of `make test` (one test file per worker at a time; each may use up to ~2 GB).
+TEST_WORKERS ?= 2
 
 # Python 3.12: `python3.12` on PATH, else pyenv's 3.12.x, else a clear error.
 PYTHON312 := $(shell command -v python3.12 >/dev/null 2>&1 && PYENV_VERSION=$$(pyenv versions --bare 2>/dev/null | grep -E '^3\.12' | tail -n1) python3.12 -c 'import sys; assert sys.version_info[:2]==(3,12); print(sys.executable)' 2>/dev/null || (ls -d $$(pyenv root 2>/dev/null)/versions/3.12*/bin/python3.12 2>/dev/null | tail -n1))
@@ -32,7 +34,7 @@ system-packages:
 
 test: system-packages $(STAMP)
 	$(VENV)/bin/ruff check lerobot_lpaf tests examples lerobot_policy_lpaf.py
-	$(VENV)/bin/pytest -q tests
+	$(VENV)/bin/pytest -q -n $(TEST_WORKERS) --dist loadfile tests
 
 demo: system-packages $(STAMP)
 	bash examples/demo.sh

@@ -319,7 +319,7 @@ def write_outputs(combined: dict[str, Any], out: Path) -> list[Path]:
     ]
     seeds = ", ".join(map(str, combined["seeds"]))
     title = (
-        f"{combined['task']}, budget {combined['budget']}: success vs azimuth, mean over training seeds {seeds} "
+        f"{experiment_name(combined)}, budget {combined['budget']}: success vs azimuth, mean over training seeds {seeds} "
         "(shaded: 95% layout bootstrap)"
     )
     entries = plot_entries(combined)
