@@ -393,6 +393,9 @@ def test_report_covers_the_parts_that_ran_and_the_camera_moves(tmp_path):
         {"key": "c", "label": "mixing", "n_success": 12, "n_episodes": 20},
     ]
     (tmp_path / "remount" / "remounts.json").write_text(json.dumps({"format": "x", "entries": remounts}))
+    code = {"commit": "a" * 40, "dirty": False, "lerobot": "0.7.1", "fingerprint": "f"}
+    for part in ("sweep", "remount"):
+        (tmp_path / part / "LPAF_DONE.json").write_text(json.dumps({"settings": {"seed": 9}, "code": code}))
     (tmp_path / "timings.json").write_text("{}")
     md = report("buttons3d", "full", tmp_path, {"reference": "reference", "mixing": "mixing"}, 0).read_text()
     summary = json.loads((tmp_path / "summary.json").read_text())
@@ -402,6 +405,8 @@ def test_report_covers_the_parts_that_ran_and_the_camera_moves(tmp_path):
     assert summary["missing_parts"] == ["offline", "small_moves"] and summary["offline"] is None
     assert summary["remount"]["reference"]["n"] == 20 and summary["remount"]["reference"]["success"] == 0.25
     assert summary["remount"]["mixing"]["success"] == 0.6
+    # Every evaluation part that finished is listed with its commit, the camera moves as well as the sweep.
+    assert {k: v["commit"] for k, v in summary["runs"].items()} == {"sweep": "a" * 40, "remount": "a" * 40}
     assert "Not in this report (their outputs are missing): offline, small_moves." in md
     assert "| reference | 25.0% [" in md and "(5/20) |" in md and "Paired-view offline error" not in md
     # ... or the symmetric table.

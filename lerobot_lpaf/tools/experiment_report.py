@@ -227,14 +227,14 @@ def _entry(recorded: dict) -> dict:
 
 def run_provenance(out: Path) -> dict[str, dict]:
     """{part: commit, dirty flag, LeRobot version, fingerprint and settings} of every finished part under ``out``
-    (recordings ``data/<name>``, training runs ``train/<name>``, the sweep), read from their marker files.
+    (recordings ``data/<name>``, training runs ``train/<name>``, the sweep and the camera-move parts), read from
+    their marker files.
 
     With data shared from another folder (``--data-from``) the ``data/<name>`` entries are that folder's
     recordings, each with ``from`` (the folder as given) in place of this folder's own (unused) data."""
     markers = {f"data/{p.parent.name}": p for p in sorted((out / "data").glob(f"*/{DONE}"))}
     markers |= {f"train/{p.parent.name}": p for p in sorted((out / "train").glob(f"*/{DONE}"))}
-    if (out / "sweep" / DONE).exists():
-        markers["sweep"] = out / "sweep" / DONE
+    markers |= {part: out / part / DONE for part in EVAL_SEED_OFFSET if (out / part / DONE).exists()}
     runs = {name: _entry(json.loads(marker.read_text())) for name, marker in markers.items()}
     shared = shared_data_of(out)
     if shared is not None:
