@@ -18,6 +18,14 @@ import pytest
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+
+def pytest_collection_modifyitems(config, items):
+    """Test files with ``slow`` tests (the end-to-end CLI runs, minutes each) run first, so that `make test`'s
+    xdist workers (one file at a time each) start them early instead of one worker finishing them alone."""
+    slow_files = {item.path for item in items if item.get_closest_marker("slow")}
+    items.sort(key=lambda item: item.path not in slow_files)  # stable: the order within each group stays
+
+
 IMAGE_SIZE = 48
 FPS = 10
 REPO_ID = "lpaf_tests/multiview"
