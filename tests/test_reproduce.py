@@ -676,6 +676,7 @@ def test_base_act_compares_act_with_and_without_the_adapter_at_equal_steps(tmp_p
         "--env.target_color=red" in sweep_cmd
         and "--labels=act_reference,act_mixing_cont,act_lpaf_rect" in sweep_cmd
     )
+    assert json.loads((out / "sweep" / "LPAF_DONE.json").read_text())["settings"]["target_color"] == "red"
     # --steps sets every policy's total (stage 1 still ends at one of the reference run's checkpoints).
     b = reproduce.budget_of(reproduce.parse_args(["--budget=full", "--steps=12000", "--batch-size=16"]))
     assert (b.steps, b.batch_size, b.save_freq) == (12000, 16, BUDGETS["full"].save_freq)

@@ -438,7 +438,10 @@ def run_sweep(
 ) -> None:
     """One ``lpaf-sweep`` of ``paths`` into ``out / name`` over the cameras of ``grid_args`` on the scene with the
     landmark or (``landmark=False``) the symmetric table (``--env.landmark`` passed either way), skipped when it
-    finished with ``plan`` (its ``seed`` the first episode's); an interrupted one skips the cells it evaluated."""
+    finished with ``plan`` (its ``seed`` the first episode's; ``target_color`` is added to it only when set, so
+    that parts finished before it existed stay current); an interrupted one skips the cells it evaluated."""
+    if target_color:
+        plan = {**plan, "target_color": target_color}
     done = out / name / DONE
     old = (json.loads(done.read_text()).get("settings") or {}) if done.exists() else None
     if old is not None and only_policies_added(old, plan):
@@ -487,7 +490,6 @@ def sweep(
         "azimuths": sweep_azimuths(b),
         "episodes": b.sweep_episodes,
         "seed": first_episode_seed("sweep", seed, eval_seed),
-        **({"target_color": target_color} if target_color else {}),
     }
     grid = [
         f"--azimuths={','.join(str(a) for a in sweep_azimuths(b))}",
@@ -518,7 +520,6 @@ def moves(
         "ranges": MOVE_SETS[kind],
         "episodes": n,
         "seed": first_episode_seed(kind, seed, eval_seed),
-        **({"target_color": target_color} if target_color else {}),
     }
     grid = [f"--remount.n={n}", *[f"--remount.{k}={v}" for k, v in MOVE_SETS[kind].items()]]
     run_sweep(task, kind, plan, grid, paths, out, timer, landmark, stale, target_color)
