@@ -21,7 +21,7 @@ import time
 import torch
 from lerobot.configs import FeatureType
 
-from lerobot_lpaf.tools.loading import load_policy
+from lerobot_lpaf.tools.common.loading import load_policy
 
 
 def observation(policy: torch.nn.Module) -> dict[str, torch.Tensor]:

@@ -19,7 +19,7 @@ from lerobot.envs.factory import make_env_config
 
 import lerobot_lpaf  # noqa: F401  (registers the env types)
 from lerobot_lpaf.envs.experts import make_expert
-from lerobot_lpaf.tools.stats import wilson_interval
+from lerobot_lpaf.tools.common.stats import wilson_interval
 
 
 def run(env_type: str, episodes: int, seed_start: int) -> dict:

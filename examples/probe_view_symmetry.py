@@ -30,6 +30,7 @@ import numpy as np
 
 from lerobot_lpaf.envs.buttons3d import Buttons3DEnv
 from lerobot_lpaf.envs.scene import rotate_px
+from lerobot_lpaf.tools.common.cli import add_scene_flags
 
 
 def main() -> None:
@@ -37,20 +38,11 @@ def main() -> None:
     p.add_argument("--episodes", type=int, default=20, help="random states (episode seeds 0..N-1)")
     p.add_argument("--azimuths", default="0,45,90", help="comma list of global-camera azimuths, degrees")
     p.add_argument("--size", type=int, default=96, help="image side, pixels")
-    scene = p.add_mutually_exclusive_group()
-    scene.add_argument(
-        "--landmark",
-        dest="landmark",
-        action="store_true",
-        help="with the env's landmark behind the far wall (the default; kept for older commands)",
+    add_scene_flags(
+        p,
+        landmark_help="with the env's landmark behind the far wall (the default; kept for older commands)",
+        no_landmark_help="the 4-fold-symmetric table without the landmark (--env.landmark=false)",
     )
-    scene.add_argument(
-        "--no-landmark",
-        dest="landmark",
-        action="store_false",
-        help="the 4-fold-symmetric table without the landmark (--env.landmark=false)",
-    )
-    p.set_defaults(landmark=True)
     args = p.parse_args()
     azimuths = [float(a) for a in args.azimuths.split(",")]
     print("command:", " ".join(["python", *sys.argv]))

@@ -27,14 +27,14 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_lpaf.multiview.camera_meta import read_camera_meta
 from lerobot_lpaf.policy.fusion import WarpFusion
-from lerobot_lpaf.tools.batches import as_float_image
-from lerobot_lpaf.tools.heatmap import global_tokens
-from lerobot_lpaf.tools.loading import load_policy
+from lerobot_lpaf.tools.common.batches import as_float_image
+from lerobot_lpaf.tools.common.loading import load_policy
+from lerobot_lpaf.tools.evaluate.heatmap import global_tokens
 
 
 def stream_tokens(policy, pre, items: list[dict], key: str) -> torch.Tensor:
     """(F, Ng, D) un-fused global tokens of the frames with the stream ``key`` as the global image (the first
-    of :func:`lerobot_lpaf.tools.heatmap.global_tokens`; the warp fusion reads only the global tokens)."""
+    of :func:`lerobot_lpaf.tools.evaluate.heatmap.global_tokens`; the warp fusion reads only the global tokens)."""
     roles = policy.roles
     batch = {k: torch.stack([it[k] for it in items]) for k in roles.wrist}
     if policy.state_proj is not None:

@@ -18,6 +18,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+# The repository (or source tree) this package runs from: configs/ and the code fingerprints are found here.
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
 
 def looks_local(path: str | Path) -> bool:
     """Whether ``path`` can only be a local path, not a Hub repo id (``name`` or ``org/name``)."""

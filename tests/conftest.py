@@ -162,7 +162,7 @@ POSES_ARGV = ("--aux-azimuths=", f"--aux-camera={FIXED_CAMERA}", f"--aux-camera=
 def record_poses_dataset(root: Path, n_episodes: int = 3, *extra: str) -> Path:
     """Record a tiny buttons3d dataset with ``lpaf-record`` at ``root``: ``n_episodes`` of 6 steps (failed
     episodes kept), 48 px, the wrist camera, the cameras of :data:`POSES_ARGV`."""
-    from lerobot_lpaf.tools.record import record
+    from lerobot_lpaf.tools.record.cli import record
 
     record(
         [

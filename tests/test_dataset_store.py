@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lerobot_lpaf.tools import dataset_store as store_mod
-from lerobot_lpaf.tools.dataset_store import (
+from lerobot_lpaf.tools.record import store as store_mod
+from lerobot_lpaf.tools.record.store import (
     COMMIT_FILE,
     STAGING_DIR,
     DamagedDatasetError,

@@ -14,8 +14,8 @@ from conftest import REPO_ID, make_multiview_dataset, make_policy
 from lerobot.configs import FeatureType, PolicyFeature
 
 from lerobot_lpaf.policy import make_lpaf_pre_post_processors
-from lerobot_lpaf.tools import heatmap
-from lerobot_lpaf.tools.loading import load_policy
+from lerobot_lpaf.tools.common.loading import load_policy
+from lerobot_lpaf.tools.evaluate import heatmap
 
 REF = "observation.images.global"
 AUX = [f"observation.images.global_{s}" for s in ("p45", "m45", "p90", "m90")]

@@ -96,7 +96,7 @@ def test_oracle_rectifies_with_the_exact_homography_of_the_cell_pose(mv_meta):
 
     from lerobot_lpaf.envs.camera import CameraPose, table_plane_corners
     from lerobot_lpaf.envs.configs import Buttons3DEnvConfig
-    from lerobot_lpaf.tools.evaluation import LoadedPolicy, set_oracle
+    from lerobot_lpaf.tools.evaluate.rollout import LoadedPolicy, set_oracle
 
     policy = make_policy(mv_meta, "fusion", pretrained_path="unused", fusion_type="rectify")
     loaded = LoadedPolicy("rect", "unused", {}, policy, None, None)

@@ -265,7 +265,7 @@ def test_missing_local_paths_are_reported_as_missing(tmp_path):
 
 
 def test_tools_check_dataset_roots_before_loading(tmp_path):
-    from lerobot_lpaf.tools import heatmap, offline_error
+    from lerobot_lpaf.tools.evaluate import heatmap, offline_error
 
     missing = tmp_path / "data" / "probe"
     args = [f"--dataset.root={missing}", f"--output-dir={tmp_path / 'out'}"]

@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lerobot_lpaf.tools import combine as combine_cli
-from lerobot_lpaf.tools.multiseed import SeedMismatchError, combine, read_seed
-from lerobot_lpaf.tools.multiseed_report import headline_markdown, results_markdown
-from lerobot_lpaf.tools.stats import layout_bootstrap, paired_layout_bootstrap, seeds_layout_bootstrap
+from lerobot_lpaf.tools.common.stats import layout_bootstrap, paired_layout_bootstrap, seeds_layout_bootstrap
+from lerobot_lpaf.tools.experiments import combine as combine_cli
+from lerobot_lpaf.tools.experiments.combined_report import headline_markdown, results_markdown
+from lerobot_lpaf.tools.experiments.seeds import SeedMismatchError, combine, read_seed
 
 AZIMUTHS = (-90.0, 0.0, 45.0, 90.0)
 BUDGET = {"episodes": 4, "steps": 20, "batch_size": 8, "sweep_step_deg": 45, "sweep_episodes": 4}

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from lerobot_lpaf.tools.experiment_publish import HEATMAP_CAPTION, publish
+from lerobot_lpaf.tools.experiments.publish import HEATMAP_CAPTION, publish
 
 ROOT = Path(__file__).resolve().parents[1]
 NAME = "buttons3d_landmark_07"
@@ -74,3 +74,4 @@ def test_publish_puts_the_heatmaps_under_their_caption_and_names_a_missing_block
     readme.write_text("no block\n")
     with pytest.raises(ValueError, match=r"no <!-- RESULTS:pub:START --> \.\.\. <!-- RESULTS:pub:END -->"):
         publish(out, tmp_path / "pub", readme)
+

@@ -89,7 +89,7 @@ def test_the_link_check_sees_a_missing_file_and_a_missing_anchor(tmp_path):
 
 
 def test_lpaf_combine_fills_the_headline_block_with_its_plot_once(tmp_path):
-    from lerobot_lpaf.tools.experiment_publish import publish_combined
+    from lerobot_lpaf.tools.experiments.publish import publish_combined
 
     out = tmp_path / "combined"
     out.mkdir()

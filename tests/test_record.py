@@ -18,7 +18,7 @@ import torch
 from conftest import DRAWN_CAMERA, POSES_ARGV, REPO_ID, record_poses_dataset
 
 from lerobot_lpaf.multiview.camera_meta import CameraStreamMeta, read_camera_meta, read_episode_camera_poses
-from lerobot_lpaf.tools import record as rec
+from lerobot_lpaf.tools.record import cli as rec
 
 IMAGE = 32
 REPO = "lpaf_tests/record"
@@ -229,8 +229,8 @@ def test_aux_cameras_at_any_pose(poses_root):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     from lerobot_lpaf.envs.camera import CameraPose
-    from lerobot_lpaf.tools.record_args import build_parser, settings_from_args
-    from lerobot_lpaf.tools.record_settings import make_env
+    from lerobot_lpaf.tools.record.args import build_parser, settings_from_args
+    from lerobot_lpaf.tools.record.settings import make_env
 
     meta = read_camera_meta(poses_root)
     assert sorted(meta) == sorted([REF, HIGH, ORBIT, "observation.images.wrist"])  # no --aux-azimuths stream
@@ -261,7 +261,7 @@ def test_aux_cameras_at_any_pose(poses_root):
     poses = read_episode_camera_poses(poses_root)
     assert sorted(poses) == [0, 1, 2] and len({p[ORBIT]["azimuth_deg"] for p in poses.values()}) == 3
     # The offline error's probe streams are those that differ from the reference by their azimuth alone.
-    from lerobot_lpaf.tools.offline_error import global_streams_by_azimuth
+    from lerobot_lpaf.tools.evaluate.offline_error import global_streams_by_azimuth
 
     assert global_streams_by_azimuth(poses_root) == (REF, {0.0: REF})
 
@@ -335,7 +335,7 @@ def test_signal_mid_recording_keeps_finished_episodes(tmp_path, task, sig):
     cmd = [
         sys.executable,
         "-m",
-        "lerobot_lpaf.tools.record",
+        "lerobot_lpaf.tools.record.cli",
         *_argv(root, task, 500, "--aux-azimuths=-45,45"),
     ]
     proc = subprocess.Popen(
@@ -378,7 +378,9 @@ def test_signal_mid_recording_keeps_finished_episodes(tmp_path, task, sig):
 def _recorder_cmd(*argv: str) -> list[str]:
     """The installed ``lpaf-record`` console script (``python -m`` where it is not installed)."""
     exe = Path(sys.executable).parent / "lpaf-record"
-    return [str(exe), *argv] if exe.is_file() else [sys.executable, "-m", "lerobot_lpaf.tools.record", *argv]
+    return (
+        [str(exe), *argv] if exe.is_file() else [sys.executable, "-m", "lerobot_lpaf.tools.record.cli", *argv]
+    )
 
 
 def test_sigkill_keeps_finished_episodes_and_append_goes_on(tmp_path, capsys):
@@ -440,7 +442,7 @@ def test_sigkill_keeps_finished_episodes_and_append_goes_on(tmp_path, capsys):
 
 def _assert_drawn_poses(log: dict) -> None:
     """Every episode of a recording log holds the pose its seed draws for the per-episode camera ``orbit``."""
-    from lerobot_lpaf.tools.record_cameras import aux_camera_key, parse_aux_camera
+    from lerobot_lpaf.tools.record.cameras import aux_camera_key, parse_aux_camera
 
     key, space = parse_aux_camera(DRAWN_CAMERA, REFERENCE_POSE)
     assert log["episodes"]
@@ -621,7 +623,7 @@ def test_refuses_non_dataset_folder(tmp_path, capsys):
 
 def test_cli_help():
     r = subprocess.run(
-        [sys.executable, "-m", "lerobot_lpaf.tools.record", "--help"], capture_output=True, text=True
+        [sys.executable, "-m", "lerobot_lpaf.tools.record.cli", "--help"], capture_output=True, text=True
     )
     assert r.returncode == 0
     for opt in ("--task", "--aux-azimuths", "--aux-camera", "--reference-azimuth", "--video", "--images", "--only-successful",
@@ -662,8 +664,8 @@ def test_video_storage_matches_images(tmp_path):
 
 
 def test_landmark_option_reaches_the_env():
-    from lerobot_lpaf.tools.record_args import build_parser, settings_from_args
-    from lerobot_lpaf.tools.record_settings import env_config_kwargs, make_env
+    from lerobot_lpaf.tools.record.args import build_parser, settings_from_args
+    from lerobot_lpaf.tools.record.settings import env_config_kwargs, make_env
 
     args = ["--task=buttons3d", "--repo-id=local/x"]
 
@@ -685,9 +687,9 @@ def test_landmark_option_reaches_the_env():
 def test_target_color_option_reaches_the_env_and_is_compared_on_append():
     """--target-color: buttons3d only; the env built from the settings names that button, and --append to a
     dataset recorded without it lists the difference."""
-    from lerobot_lpaf.tools.record_args import build_parser, settings_from_args
-    from lerobot_lpaf.tools.record_dataset import comparable_settings
-    from lerobot_lpaf.tools.record_settings import env_config_kwargs, make_env
+    from lerobot_lpaf.tools.record.args import build_parser, settings_from_args
+    from lerobot_lpaf.tools.record.dataset import comparable_settings
+    from lerobot_lpaf.tools.record.settings import env_config_kwargs, make_env
 
     def settings(*extra: str):
         return settings_from_args(build_parser().parse_args(["--repo-id=local/x", *extra]))

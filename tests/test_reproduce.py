@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from lerobot_lpaf.tools.experiment_plan import BUDGETS, Budget, plan_runs
+from lerobot_lpaf.tools.experiments.plan import BUDGETS, Budget, plan_runs
 
 
 @pytest.mark.parametrize("budget", sorted(BUDGETS))
@@ -164,7 +164,7 @@ def test_smoke_budget_end_to_end_and_idempotent(tmp_path):
     assert train_logs and all((out / "logs" / n).stat().st_size == s for n, s in train_logs.items())
 
     # Shipped checkpoints: a card naming the command and commits, and a regression sample the current code meets.
-    from lerobot_lpaf.tools.ship import SAMPLE_FILE, load_sample, predict_sample
+    from lerobot_lpaf.tools.experiments.ship import SAMPLE_FILE, load_sample, predict_sample
 
     runs = json.loads((out / "summary.json").read_text())["runs"]
     assert runs["train/reference"]["dirty"] in (True, False) and len(runs["train/reference"]["commit"]) == 40
@@ -211,7 +211,7 @@ def test_ablation_subsets_plan_only_what_is_asked():
 
 
 def test_stage_lr_reads_the_task_config(tmp_path, monkeypatch):
-    from lerobot_lpaf.tools import experiment_plan as plan
+    from lerobot_lpaf.tools.experiments import plan as plan
 
     assert plan.stage_lr("buttons3d", "stage1_action") == 1e-3
     assert plan.stage_lr("buttons3d", "stage3_joint") == 1e-4
@@ -223,7 +223,7 @@ def test_stage_lr_reads_the_task_config(tmp_path, monkeypatch):
 
 
 def test_ablation_table_pools_each_variant_over_azimuths():
-    from lerobot_lpaf.tools.experiment_report import ablation_tables
+    from lerobot_lpaf.tools.experiments.report import ablation_tables
 
     def entry(label, az, k):
         return {"label": label, "azimuth_deg": az, "n_success": k, "n_episodes": 10}
@@ -250,7 +250,7 @@ def test_ablation_table_pools_each_variant_over_azimuths():
 def test_landmark_reaches_the_recorder_and_the_sweep_and_guards_the_data(tmp_path, monkeypatch):
     """The landmark scene is the default and the symmetric table the opt-out; either way the scene is passed to
     lpaf-record and lpaf-sweep explicitly, and data recorded on one scene is not reused for the other."""
-    from lerobot_lpaf.tools import experiment_parts as parts
+    from lerobot_lpaf.tools.experiments import parts as parts
 
     calls: list[list[str]] = []
     monkeypatch.setattr(parts, "run_cmd", lambda cmd, log: calls.append(cmd))
@@ -258,7 +258,7 @@ def test_landmark_reaches_the_recorder_and_the_sweep_and_guards_the_data(tmp_pat
     timer = parts.Timer(tmp_path / "timings.json")
     parts.record("buttons3d", b, tmp_path, 0, timer)  # the default: the landmark
     assert len(calls) == 2 and all("--landmark" in c for c in calls)  # training and probe datasets
-    parts.sweep("buttons3d", b, {"p": tmp_path / "ckpt"}, tmp_path, 0, timer)
+    parts.sweep(parts.EvalScene("buttons3d", 0), b, {"p": tmp_path / "ckpt"}, tmp_path, timer)
     assert "--env.landmark=true" in calls[-1]
     # The finished datasets were recorded with the landmark: a run without it must not reuse them.
     with pytest.raises(SystemExit, match="setting .landmark. was True, now False"):
@@ -274,7 +274,7 @@ def test_landmark_reaches_the_recorder_and_the_sweep_and_guards_the_data(tmp_pat
     calls.clear()
     plain = tmp_path / "plain"
     parts.record("buttons3d", b, plain, 0, timer, landmark=False)
-    parts.sweep("buttons3d", b, {"p": tmp_path / "ckpt"}, plain, 0, timer, landmark=False)
+    parts.sweep(parts.EvalScene("buttons3d", 0, landmark=False), b, {"p": tmp_path / "ckpt"}, plain, timer)
     assert len(calls) == 3 and all("--no-landmark" in c and "--landmark" not in c for c in calls[:2])
     assert "--env.landmark=false" in calls[2]
     # A marker from before the landmark existed (no such setting) is the symmetric table.
@@ -291,8 +291,8 @@ def test_landmark_reaches_the_recorder_and_the_sweep_and_guards_the_data(tmp_pat
 
 
 def test_reproduce_cli_scene_flags_folder_and_guard(tmp_path, monkeypatch):
-    from lerobot_lpaf.tools import experiment_parts as parts
-    from lerobot_lpaf.tools import reproduce
+    from lerobot_lpaf.tools.experiments import parts as parts
+    from lerobot_lpaf.tools.experiments import reproduce
 
     assert reproduce.parse_args([]).landmark is True
     assert reproduce.parse_args(["--landmark"]).landmark is True  # older commands
@@ -314,7 +314,7 @@ def test_reproduce_cli_scene_flags_folder_and_guard(tmp_path, monkeypatch):
 
 
 def test_policy_subset_keeps_the_runs_it_starts_from():
-    from lerobot_lpaf.tools.experiment_plan import select_policies
+    from lerobot_lpaf.tools.experiments.plan import select_policies
 
     runs, evaluate = plan_runs(BUDGETS["full"], ablations={"frozen"})
     some, ev = select_policies(runs, evaluate, {"lpaf_mlp_frozen", "mixing"})
@@ -329,8 +329,8 @@ def test_policy_subset_keeps_the_runs_it_starts_from():
 def test_finished_parts_record_their_code_and_stale_ones_are_refused_rerun_or_reused(tmp_path, monkeypatch):
     """A finished part's marker records commit, dirty flag and code fingerprint; a later run with other settings
     or other code refuses it (saying why), re-runs it or reuses it, as --stale asks."""
-    from lerobot_lpaf.tools import provenance
-    from lerobot_lpaf.tools.experiment_parts import finished
+    from lerobot_lpaf.tools.experiments import provenance
+    from lerobot_lpaf.tools.experiments.parts import finished
 
     marker = tmp_path / "run" / "LPAF_DONE.json"
     marker.parent.mkdir()
@@ -356,7 +356,7 @@ def test_finished_parts_record_their_code_and_stale_ones_are_refused_rerun_or_re
 
 
 def test_fingerprint_follows_the_part_sources_only():
-    from lerobot_lpaf.tools import provenance
+    from lerobot_lpaf.tools.experiments import provenance
 
     assert provenance.fingerprint("train") == provenance.fingerprint("train")
     assert provenance.fingerprint("train") != provenance.fingerprint("record")
@@ -374,7 +374,7 @@ def test_fingerprint_follows_the_part_sources_only():
 
 def test_report_covers_the_parts_that_ran_and_the_camera_moves(tmp_path):
     """No offline part: the report still comes out and names it; remount results land in summary.json."""
-    from lerobot_lpaf.tools.experiment_report import report
+    from lerobot_lpaf.tools.experiments.report import report
 
     published = json.loads(
         (
@@ -415,38 +415,48 @@ def test_report_covers_the_parts_that_ran_and_the_camera_moves(tmp_path):
     assert summary["landmark"] is False and summary["command"].endswith("--seed 0 --no-landmark")
 
 
-def test_the_cli_module_re_exports_the_experiment_modules():
-    """lpaf-reproduce's names stay importable from tools.reproduce, as the very objects of their homes."""
-    from lerobot_lpaf.tools import (
-        experiment_parts,
-        experiment_plan,
-        experiment_publish,
-        experiment_report,
-        reproduce,
-    )
+def test_every_console_script_resolves_to_a_main_in_its_job_package():
+    """Each [project.scripts] entry points at a ``main`` of a module under lerobot_lpaf.tools.<job>/."""
+    import importlib
+    import tomllib
 
-    homes = (experiment_plan, experiment_parts, experiment_report, experiment_publish)
-    for name in reproduce.__all__:
-        home = next((m for m in homes if hasattr(m, name)), reproduce)
-        assert getattr(reproduce, name) is getattr(home, name), name
-    assert reproduce.plan_runs is experiment_plan.plan_runs and reproduce.run_cmd is experiment_parts.run_cmd
+    scripts = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())["project"]["scripts"]
+    assert set(scripts) >= {"lpaf-record", "lpaf-sweep", "lpaf-reproduce", "lpaf-combine"}
+    for name, target in scripts.items():
+        module, func = target.split(":")
+        assert module.split(".")[2] in {"record", "evaluate", "experiments"}, (name, module)
+        assert callable(getattr(importlib.import_module(module), func)), name
 
 
 def test_a_sweep_with_more_policies_evaluates_only_the_new_cells(tmp_path, monkeypatch):
     """Adding a policy to a finished sweep runs lpaf-sweep again without --force (its finished cells stay)."""
-    from lerobot_lpaf.tools import experiment_parts
+    from lerobot_lpaf.tools.experiments import parts as experiment_parts
 
     calls: list[list[str]] = []
     monkeypatch.setattr(experiment_parts, "run_cmd", lambda cmd, log: calls.append(cmd))
     b, timer = BUDGETS["smoke"], experiment_parts.Timer(tmp_path / "timings.json")
-    experiment_parts.sweep("buttons3d", b, {"a": tmp_path / "a"}, tmp_path, 0, timer)
-    experiment_parts.sweep("buttons3d", b, {"a": tmp_path / "a"}, tmp_path, 0, timer)
+    experiment_parts.sweep(
+        experiment_parts.EvalScene("buttons3d", 0), b, {"a": tmp_path / "a"}, tmp_path, timer
+    )
+    experiment_parts.sweep(
+        experiment_parts.EvalScene("buttons3d", 0), b, {"a": tmp_path / "a"}, tmp_path, timer
+    )
     assert len(calls) == 1  # finished: nothing to do
-    experiment_parts.sweep("buttons3d", b, {"a": tmp_path / "a", "b": tmp_path / "b"}, tmp_path, 0, timer)
+    experiment_parts.sweep(
+        experiment_parts.EvalScene("buttons3d", 0),
+        b,
+        {"a": tmp_path / "a", "b": tmp_path / "b"},
+        tmp_path,
+        timer,
+    )
     assert len(calls) == 2 and "--force" not in calls[-1] and "--labels=a,b" in calls[-1]
     with pytest.raises(SystemExit, match="setting 'episodes'"):  # any other change is still stale
         experiment_parts.sweep(
-            "buttons3d", replace(b, sweep_episodes=3), {"a": tmp_path / "a"}, tmp_path, 0, timer
+            experiment_parts.EvalScene("buttons3d", 0),
+            replace(b, sweep_episodes=3),
+            {"a": tmp_path / "a"},
+            tmp_path,
+            timer,
         )
 
 
@@ -457,7 +467,7 @@ def test_a_sweep_with_more_policies_evaluates_only_the_new_cells(tmp_path, monke
 
 def _fake_tools(monkeypatch) -> list[list[str]]:
     """Every console tool the parts would run is recorded, not run (the parts still write their markers)."""
-    from lerobot_lpaf.tools import experiment_parts as parts
+    from lerobot_lpaf.tools.experiments import parts as parts
 
     calls: list[list[str]] = []
     monkeypatch.setattr(parts, "run_cmd", lambda cmd, log: calls.append(cmd))
@@ -465,8 +475,8 @@ def _fake_tools(monkeypatch) -> list[list[str]]:
 
 
 def test_data_from_trains_on_another_folders_data_without_recording(tmp_path, monkeypatch):
-    from lerobot_lpaf.tools import experiment_parts as parts
-    from lerobot_lpaf.tools import reproduce
+    from lerobot_lpaf.tools.experiments import parts as parts
+    from lerobot_lpaf.tools.experiments import reproduce
 
     calls = _fake_tools(monkeypatch)
     seed0 = tmp_path / "seed0"
@@ -503,8 +513,8 @@ def test_data_from_trains_on_another_folders_data_without_recording(tmp_path, mo
 
 
 def test_data_from_refuses_unfinished_or_differently_recorded_data(tmp_path, monkeypatch):
-    from lerobot_lpaf.tools import experiment_parts as parts
-    from lerobot_lpaf.tools import provenance
+    from lerobot_lpaf.tools.experiments import parts as parts
+    from lerobot_lpaf.tools.experiments import provenance
 
     _fake_tools(monkeypatch)
     b, timer = BUDGETS["smoke"], parts.Timer(tmp_path / "t.json")
@@ -555,7 +565,7 @@ def test_data_from_refuses_unfinished_or_differently_recorded_data(tmp_path, mon
 
 
 def test_eval_seed_sets_the_evaluation_episodes_and_makes_a_finished_sweep_stale(tmp_path, monkeypatch):
-    from lerobot_lpaf.tools import experiment_parts as parts
+    from lerobot_lpaf.tools.experiments import parts as parts
 
     calls = _fake_tools(monkeypatch)
     b, timer, paths = BUDGETS["smoke"], parts.Timer(tmp_path / "t.json"), {"p": tmp_path / "ckpt"}
@@ -564,30 +574,34 @@ def test_eval_seed_sets_the_evaluation_episodes_and_makes_a_finished_sweep_stale
         return [a for c in calls for a in c if a.startswith("--seed=")]
 
     # Default: from the training seed, as before --eval-seed (folders made then stay valid).
-    parts.sweep("buttons3d", b, paths, tmp_path / "default", 3, timer)
+    parts.sweep(parts.EvalScene("buttons3d", 3), b, paths, tmp_path / "default", timer)
     for kind in ("remount", "small_moves"):
-        parts.moves("buttons3d", kind, 4, paths, tmp_path / "default", 3, timer)
+        parts.moves(parts.EvalScene("buttons3d", 3), kind, 4, paths, tmp_path / "default", timer)
     assert seeds() == ["--seed=200003", "--seed=300003", "--seed=400003"]
     calls.clear()
-    parts.sweep("buttons3d", b, paths, tmp_path / "e", 3, timer, eval_seed=900_000)
+    parts.sweep(parts.EvalScene("buttons3d", 3, eval_seed=900_000), b, paths, tmp_path / "e", timer)
     for kind in ("remount", "small_moves"):
-        parts.moves("buttons3d", kind, 4, paths, tmp_path / "e", 3, timer, eval_seed=900_000)
+        parts.moves(parts.EvalScene("buttons3d", 3, eval_seed=900_000), kind, 4, paths, tmp_path / "e", timer)
     assert seeds() == ["--seed=900000", "--seed=1000000", "--seed=1100000"]
     # Another training seed with the same --eval-seed: the same episodes, the finished sweep reused.
     calls.clear()
-    parts.sweep("buttons3d", b, paths, tmp_path / "e", 4, timer, eval_seed=900_000)
+    parts.sweep(parts.EvalScene("buttons3d", 4, eval_seed=900_000), b, paths, tmp_path / "e", timer)
     assert calls == []
     # A finished sweep evaluated with other episode seeds is stale: refused, or re-run from scratch.
     with pytest.raises(SystemExit, match="setting 'seed' was 200003, now 7"):
-        parts.sweep("buttons3d", b, paths, tmp_path / "default", 3, timer, eval_seed=7)
+        parts.sweep(parts.EvalScene("buttons3d", 3, eval_seed=7), b, paths, tmp_path / "default", timer)
     with pytest.raises(SystemExit, match="setting 'seed' was 300003, now 100007"):
-        parts.moves("buttons3d", "remount", 4, paths, tmp_path / "default", 3, timer, eval_seed=7)
-    parts.sweep("buttons3d", b, paths, tmp_path / "default", 3, timer, stale="rerun", eval_seed=7)
+        parts.moves(
+            parts.EvalScene("buttons3d", 3, eval_seed=7), "remount", 4, paths, tmp_path / "default", timer
+        )
+    parts.sweep(
+        parts.EvalScene("buttons3d", 3, stale="rerun", eval_seed=7), b, paths, tmp_path / "default", timer
+    )
     assert "--seed=7" in calls[-1] and "--force" in calls[-1]
 
 
 def test_report_names_the_evaluation_seeds_of_eval_seed(tmp_path, monkeypatch):
-    from lerobot_lpaf.tools import reproduce
+    from lerobot_lpaf.tools.experiments import reproduce
 
     calls = _fake_tools(monkeypatch)
     out = tmp_path / "x"
@@ -606,7 +620,7 @@ def test_report_names_the_evaluation_seeds_of_eval_seed(tmp_path, monkeypatch):
 
 
 def test_help_documents_data_from_and_eval_seed(capsys):
-    from lerobot_lpaf.tools import reproduce
+    from lerobot_lpaf.tools.experiments import reproduce
 
     with pytest.raises(SystemExit) as done:
         reproduce.parse_args(["--help"])
@@ -620,9 +634,9 @@ def test_help_documents_data_from_and_eval_seed(capsys):
 def test_base_act_compares_act_with_and_without_the_adapter_at_equal_steps(tmp_path, monkeypatch):
     """--base act: ACT on the reference view, lpaf_adapter (rectify) and mixing continued, both wrapping the
     reference run's stage-1 checkpoint; every policy the budget's steps; --batch-size reaches every run."""
-    from lerobot_lpaf.tools import experiment_parts as parts
-    from lerobot_lpaf.tools import reproduce
-    from lerobot_lpaf.tools.experiment_plan import plan_adapter_runs
+    from lerobot_lpaf.tools.experiments import parts as parts
+    from lerobot_lpaf.tools.experiments import reproduce
+    from lerobot_lpaf.tools.experiments.plan import plan_adapter_runs, run_chain
 
     b = BUDGETS["small"]
     runs, evaluate = plan_adapter_runs(b, "act", base_lr=3e-4)
@@ -630,7 +644,7 @@ def test_base_act_compares_act_with_and_without_the_adapter_at_equal_steps(tmp_p
     by_name = {r.name: r for r in runs}
     s1 = round(b.steps * b.stage_split[0])
     for label, final in evaluate.items():
-        chain = reproduce.run_chain(runs, final)
+        chain = run_chain(runs, final)
         first = by_name[chain[0]]
         starts = [by_name[n].init_step for n in chain[1:2]]
         assert sum(by_name[n].steps for n in chain[1:]) + (starts[0] if starts else first.steps) == b.steps, (
@@ -689,7 +703,7 @@ def test_base_act_compares_act_with_and_without_the_adapter_at_equal_steps(tmp_p
 def test_pusht3d_report_gives_mean_max_coverage_per_azimuth():
     """Coverage = max reward x 0.95 per episode (the reward is coverage / 0.95 capped at 1), averaged per azimuth
     and over all azimuths weighted by episodes."""
-    from lerobot_lpaf.tools.experiment_report import summary_tables
+    from lerobot_lpaf.tools.experiments.report import summary_tables
 
     def entry(label, az, reward, n):
         return {

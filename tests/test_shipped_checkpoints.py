@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from lerobot_lpaf.tools.ship import SAMPLE_FILE, load_sample, predict_sample
+from lerobot_lpaf.tools.experiments.ship import SAMPLE_FILE, load_sample, predict_sample
 
 ROOT = Path(__file__).resolve().parents[1]
 # rectify refines its homography at test time by an iterative photometric optimisation, which carries the last

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from lerobot_lpaf.tools import sweep as sw
-from lerobot_lpaf.tools.stats import wilson_interval
+from lerobot_lpaf.tools.common.stats import wilson_interval
+from lerobot_lpaf.tools.evaluate import sweep as sw
 
 # ----------------------------------------------------------------------------------------------------------
 # Pure parts
@@ -428,7 +428,7 @@ def test_sweep_cli_help():
     import sys
 
     r = subprocess.run(
-        [sys.executable, "-m", "lerobot_lpaf.tools.sweep", "--help"], capture_output=True, text=True
+        [sys.executable, "-m", "lerobot_lpaf.tools.evaluate.sweep", "--help"], capture_output=True, text=True
     )
     assert r.returncode == 0
     for opt in (

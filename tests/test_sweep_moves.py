@@ -14,10 +14,10 @@ import pytest
 
 from lerobot_lpaf.envs.camera import CameraDrift, CameraPose
 from lerobot_lpaf.envs.configs import Buttons3DEnvConfig, PushT3DEnvConfig
-from lerobot_lpaf.tools import sweep as sw
-from lerobot_lpaf.tools import sweep_remount as rm
-from lerobot_lpaf.tools import sweep_report as rep
-from lerobot_lpaf.tools.stats import wilson_interval
+from lerobot_lpaf.tools.common.stats import wilson_interval
+from lerobot_lpaf.tools.evaluate import remount as rm
+from lerobot_lpaf.tools.evaluate import report as rep
+from lerobot_lpaf.tools.evaluate import sweep as sw
 
 
 # --- grid ------------------------------------------------------------------------------------------------------

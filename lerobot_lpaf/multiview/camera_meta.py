@@ -38,7 +38,7 @@ from pathlib import Path
 from typing import Any
 
 CAMERA_META_FILE = "meta/lpaf_cameras.json"
-# lpaf-record's recording log (written and read by lerobot_lpaf.tools.record_dataset).
+# lpaf-record's recording log (written and read by lerobot_lpaf.tools.record.dataset).
 RECORD_LOG_FILE = "meta/lpaf_record.json"
 ROLES = ("reference", "auxiliary", "wrist")
 

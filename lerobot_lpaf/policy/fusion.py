@@ -401,7 +401,7 @@ class RectifyFusion(nn.Module):
         # process only.
         self._targets: dict[str | tuple[str, int], Tensor] = {}
         # Corners (4, 2) used instead of the prediction when set: the oracle evaluation gives the exact
-        # homography of a known camera pose here (``lerobot_lpaf.tools.evaluation.set_oracle``). Not saved.
+        # homography of a known camera pose here (``lerobot_lpaf.tools.evaluate.rollout.set_oracle``). Not saved.
         self.fixed_corners: Tensor | None = None
 
     def predict_corners(self, images: Tensor) -> Tensor:  # (B, 3, H, W) -> (B, 4, 2)

@@ -1,23 +1,25 @@
-"""Console tools of lerobot-lpaf (declared in pyproject.toml ``[project.scripts]``).
+"""Console tools of lerobot-lpaf (declared in pyproject.toml ``[project.scripts]``), a subpackage per job; each
+console script is a thin CLI (its parser and ``main``) over the library functions of its package.
 
-- ``lpaf-record`` (:mod:`.record`, the CLI): scripted-expert episodes with a reference global camera, auxiliary
-  global cameras rendered at the same instant and a wrist camera, into a LeRobotDataset v3 +
-  ``meta/lpaf_cameras.json``; its options (:mod:`.record_args`), what shapes the data (:mod:`.record_settings`),
-  the recording log and append checks (:mod:`.record_dataset`) and the recording loop (:mod:`.record_loop`).
-- ``lpaf-sweep`` (:mod:`.sweep`): closed-loop success of one or several policies over a grid of global-camera
-  viewpoints (any pose dimension) and over random remounts, through lerobot-eval's rollout code
-  (:mod:`.evaluation`); resumable results (:mod:`.sweep_store`), Wilson intervals, tables (:mod:`.sweep_report`)
-  and plots (:mod:`.sweep_plots`).
-- ``lpaf-offline-error`` (:mod:`.offline_error`), ``lpaf-heatmap`` (:mod:`.heatmap`).
-- ``lpaf-reproduce`` (:mod:`.reproduce`, the CLI): the experiment's plan (:mod:`.experiment_plan`), the parts
-  that carry it out through the other tools (:mod:`.experiment_parts`), the report (:mod:`.experiment_report`),
-  ``--publish`` (:mod:`.experiment_publish`) and ``--ship`` (:mod:`.ship`).
-- ``lpaf-combine`` (:mod:`.combine`, the CLI): several training seeds of one lpaf-reproduce experiment read,
-  checked and combined with layout-bootstrap intervals (:mod:`.multiseed`), their tables and plot
-  (:mod:`.multiseed_report`), published with lpaf-reproduce's ``--publish`` helpers.
+- :mod:`.record`: ``lpaf-record`` (:mod:`.record.cli`): scripted-expert episodes with a reference global camera,
+  auxiliary global cameras rendered at the same instant and a wrist camera, into a LeRobotDataset v3 +
+  ``meta/lpaf_cameras.json``; its options (:mod:`.record.args`, :mod:`.record.cameras`), what shapes the data
+  (:mod:`.record.settings`), the recording log and append checks (:mod:`.record.dataset`), the recording loop
+  (:mod:`.record.loop`) and crash-safe episode commits (:mod:`.record.store`).
+- :mod:`.evaluate`: ``lpaf-sweep`` (:mod:`.evaluate.sweep`): closed-loop success over a grid of global-camera
+  viewpoints and over random remounts through lerobot-eval's rollout code (:mod:`.evaluate.rollout`), the grid
+  (:mod:`.evaluate.grid`), the remounts (:mod:`.evaluate.remount`), resumable results (:mod:`.evaluate.store`),
+  tables (:mod:`.evaluate.report`) and plots (:mod:`.evaluate.plots`); ``lpaf-offline-error``
+  (:mod:`.evaluate.offline_error`) and ``lpaf-heatmap`` (:mod:`.evaluate.heatmap`).
+- :mod:`.experiments`: ``lpaf-reproduce`` (:mod:`.experiments.reproduce`): the plan (:mod:`.experiments.plan`),
+  the parts that carry it out through the other tools (:mod:`.experiments.parts`), the report
+  (:mod:`.experiments.report`), ``--publish`` (:mod:`.experiments.publish`), ``--ship`` (:mod:`.experiments.ship`)
+  and provenance (:mod:`.experiments.provenance`); ``lpaf-combine`` (:mod:`.experiments.combine`): several
+  training seeds combined with layout-bootstrap intervals (:mod:`.experiments.seeds`) and their tables and plot
+  (:mod:`.experiments.combined_report`).
+- :mod:`.common`: what several jobs use: statistics (:mod:`.common.stats`: Wilson interval, bootstrap over
+  layouts), atomic writes (:mod:`.common.io`), argument helpers (:mod:`.common.cli`), a policy and its processors
+  from a checkpoint (:mod:`.common.loading`), dataset items as model inputs (:mod:`.common.batches`).
 
-Shared helpers: :mod:`.stats` (Wilson score interval, bootstrap over layouts), :mod:`.io` (atomic writes), :mod:`.dataset_store`
-(crash-safe episode commits into a LeRobotDataset, repair and append checks, used by lpaf-record),
-:mod:`.loading` (a policy and its processors from a checkpoint), :mod:`.batches` (dataset items as model inputs).
-Nothing is imported here, so ``import lerobot_lpaf.tools.<tool>`` stays light.
+Nothing is imported here, so ``import lerobot_lpaf.tools.<job>.<module>`` stays light.
 """

@@ -17,8 +17,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
-from lerobot_lpaf.tools.io import atomic_save_figure
-from lerobot_lpaf.tools.sweep_grid import ENTRY_DIMS, dim_label, entry_value
+from lerobot_lpaf.tools.common.io import atomic_save_figure
+from lerobot_lpaf.tools.evaluate.grid import ENTRY_DIMS, dim_label, entry_value
 
 PLOT_PNG = "success_vs_azimuth.png"
 HEATMAP_PNG = "heatmap_azimuth_elevation.png"

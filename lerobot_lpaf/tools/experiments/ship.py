@@ -57,7 +57,7 @@ def render_sample(task: str, landmark: bool, image_size: int, seed: int = 0) -> 
 
 def predict_sample(policy_dir: Path, sample: dict[str, Any]) -> torch.Tensor:
     """The normalised action chunk (1, T, A) the checkpoint in ``policy_dir`` predicts for ``sample``."""
-    from lerobot_lpaf.tools.loading import load_policy
+    from lerobot_lpaf.tools.common.loading import load_policy
 
     policy, pre, _ = load_policy(str(policy_dir), "cpu", required_type="lpaf", tool="the regression check")
     batch: dict[str, Any] = {"task": [sample["task"]]}

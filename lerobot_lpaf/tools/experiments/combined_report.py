@@ -12,9 +12,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from lerobot_lpaf.tools.io import atomic_write_json, atomic_write_text
-from lerobot_lpaf.tools.multiseed import BANDS, MOVE_KINDS, SUMMARY_JSON
-from lerobot_lpaf.tools.sweep_plots import PLOT_PNG, plot_success
+from lerobot_lpaf.tools.common.io import atomic_write_json, atomic_write_text
+from lerobot_lpaf.tools.evaluate.plots import PLOT_PNG, plot_success
+from lerobot_lpaf.tools.experiments.seeds import BANDS, MOVE_KINDS, SUMMARY_JSON
 
 RESULTS_MD = "results.md"
 # Metric -> what its table's title says it is.

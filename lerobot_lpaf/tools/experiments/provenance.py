@@ -12,25 +12,26 @@ from __future__ import annotations
 
 import hashlib
 import subprocess
-from pathlib import Path
 from typing import Any
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
+from lerobot_lpaf.paths import REPO_ROOT
 
 # Source files (globs under the repository root) whose content decides each part's output.
 PART_SOURCES: dict[str, tuple[str, ...]] = {
     "record": (
         "lerobot_lpaf/envs/*.py",
-        "lerobot_lpaf/tools/record*.py",
-        "lerobot_lpaf/tools/dataset_store.py",
+        "lerobot_lpaf/tools/record/*.py",
         "lerobot_lpaf/multiview/camera_meta.py",
     ),
     "train": ("lerobot_lpaf/policy/*.py", "lerobot_lpaf/multiview/*.py", "configs/*/*.json"),
     "sweep": (
         "lerobot_lpaf/envs/*.py",
         "lerobot_lpaf/policy/*.py",
-        "lerobot_lpaf/tools/sweep*.py",
-        "lerobot_lpaf/tools/evaluation.py",
+        *(
+            f"lerobot_lpaf/tools/evaluate/{m}.py"
+            for m in ("sweep", "grid", "plots", "remount", "report", "store")
+        ),
+        "lerobot_lpaf/tools/evaluate/rollout.py",
     ),
 }
 

@@ -15,11 +15,12 @@ import shutil
 import subprocess
 import sys
 import time
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from lerobot_lpaf.tools import provenance
-from lerobot_lpaf.tools.experiment_plan import (
+from lerobot_lpaf.tools.common.io import atomic_write_json
+from lerobot_lpaf.tools.experiments import provenance
+from lerobot_lpaf.tools.experiments.plan import (
     CONFIGS_DIR,
     MOVE_SETS,
     ORACLES,
@@ -28,8 +29,7 @@ from lerobot_lpaf.tools.experiment_plan import (
     first_episode_seed,
     sweep_azimuths,
 )
-from lerobot_lpaf.tools.io import atomic_write_json
-from lerobot_lpaf.tools.record_settings import aux_stream_key
+from lerobot_lpaf.tools.record.settings import aux_stream_key
 
 DONE = "LPAF_DONE.json"
 # ``<output>/data/SHARED_DATA``: the folder whose recordings this one uses (``--data-from``) and their markers.
@@ -424,45 +424,72 @@ def only_policies_added(old: dict, plan: dict) -> bool:
     )
 
 
+@dataclass(frozen=True)
+class EvalScene:
+    """What every evaluation part of one experiment shares: the task and its scene, the training seed, the
+    evaluation layouts (``eval_seed``) and what to do with a stale finished part. One bundle, so the orbit and
+    the camera moves always evaluate the same scene on the same layouts.
+
+    Args:
+        task: env type (buttons3d, pusht3d).
+        seed: the training seed (``--seed``).
+        landmark: the scene with the landmark (``--env.landmark``), else the symmetric table.
+        stale: ``--stale`` (refuse, rerun or keep).
+        eval_seed: ``--eval-seed`` (None: training ``seed`` + 200000).
+        target_color: the button every episode names (``--env.target_color``), for policies with no instruction.
+    """
+
+    task: str
+    seed: int
+    landmark: bool = True
+    stale: str = "refuse"
+    eval_seed: int | None = None
+    target_color: str | None = None
+
+    def first_seed(self, part: str) -> int:
+        """The episode seed of the first episode of evaluation ``part``."""
+        return first_episode_seed(part, self.seed, self.eval_seed)
+
+    def env_args(self) -> list[str]:
+        """The ``--env.*`` flags of the scene (the landmark passed either way)."""
+        flags = [f"--env.type={self.task}", f"--env.landmark={str(self.landmark).lower()}"]
+        return flags + ([f"--env.target_color={self.target_color}"] if self.target_color else [])
+
+
 def run_sweep(
-    task: str,
+    scene: EvalScene,
     name: str,
     plan: dict,
     grid_args: list[str],
     paths: dict[str, Path],
     out: Path,
     timer: Timer,
-    landmark: bool = True,
-    stale: str = "refuse",
-    target_color: str | None = None,
 ) -> None:
-    """One ``lpaf-sweep`` of ``paths`` into ``out / name`` over the cameras of ``grid_args`` on the scene with the
-    landmark or (``landmark=False``) the symmetric table (``--env.landmark`` passed either way), skipped when it
-    finished with ``plan`` (its ``seed`` the first episode's; ``target_color`` is added to it only when set, so
-    that parts finished before it existed stay current); an interrupted one skips the cells it evaluated."""
-    if target_color:
-        plan = {**plan, "target_color": target_color}
+    """One ``lpaf-sweep`` of ``paths`` into ``out / name`` over the cameras of ``grid_args`` in ``scene``,
+    skipped when it finished with ``plan`` (its ``seed`` the first episode's; ``target_color`` is added to it
+    only when set, so that parts finished before it existed stay current); an interrupted one skips the cells
+    it evaluated."""
+    if scene.target_color:
+        plan = {**plan, "target_color": scene.target_color}
     done = out / name / DONE
     old = (json.loads(done.read_text()).get("settings") or {}) if done.exists() else None
     if old is not None and only_policies_added(old, plan):
         # New policies only: evaluate their cells; the finished cells stay unless their code is stale.
-        force = not finished(done, "sweep", old, stale)
-    elif finished(done, "sweep", plan, stale):
+        force = not finished(done, "sweep", old, scene.stale)
+    elif finished(done, "sweep", plan, scene.stale):
         return
     else:
         force = done.exists()  # stale: evaluate every cell again
     t0 = time.perf_counter()
     cmd = [
         bin_script("lpaf-sweep"),
-        f"--env.type={task}",
         f"--output-dir={out / name}",
         *grid_args,
         f"--seed={plan['seed']}",
         f"--labels={','.join(paths)}",
         f"--oracle-labels={','.join(label for label in paths if label in ORACLES)}",
         f"--eval.batch_size={EVAL_BATCH}",
-        f"--env.landmark={str(landmark).lower()}",
-        *([f"--env.target_color={target_color}"] if target_color else []),
+        *scene.env_args(),
         *(["--force"] if force else []),
     ]
     cmd += [f"--policy.path={p}" for p in paths.values()]
@@ -471,46 +498,23 @@ def run_sweep(
     timer(name, time.perf_counter() - t0)
 
 
-def sweep(
-    task: str,
-    b: Budget,
-    paths: dict[str, Path],
-    out: Path,
-    seed: int,
-    timer: Timer,
-    landmark: bool = True,
-    stale: str = "refuse",
-    eval_seed: int | None = None,
-    target_color: str | None = None,
-) -> None:
+def sweep(scene: EvalScene, b: Budget, paths: dict[str, Path], out: Path, timer: Timer) -> None:
     """``b.sweep_episodes`` episodes per policy at every azimuth of the budget's sweep, episode ``i`` at every
     azimuth with episode seed ``E + i`` (``E`` = ``eval_seed``, by default training ``seed`` + 200000)."""
     plan = {
         "policies": {k: str(v) for k, v in paths.items()},
         "azimuths": sweep_azimuths(b),
         "episodes": b.sweep_episodes,
-        "seed": first_episode_seed("sweep", seed, eval_seed),
+        "seed": scene.first_seed("sweep"),
     }
     grid = [
         f"--azimuths={','.join(str(a) for a in sweep_azimuths(b))}",
         f"--n-episodes={b.sweep_episodes}",
     ]
-    run_sweep(task, "sweep", plan, grid, paths, out, timer, landmark, stale, target_color)
+    run_sweep(scene, "sweep", plan, grid, paths, out, timer)
 
 
-def moves(
-    task: str,
-    kind: str,
-    n: int,
-    paths: dict[str, Path],
-    out: Path,
-    seed: int,
-    timer: Timer,
-    landmark: bool = True,
-    stale: str = "refuse",
-    eval_seed: int | None = None,
-    target_color: str | None = None,
-) -> None:
+def moves(scene: EvalScene, kind: str, n: int, paths: dict[str, Path], out: Path, timer: Timer) -> None:
     """``n`` episodes per policy at random camera poses of ``MOVE_SETS[kind]`` (lpaf-sweep --remount.*),
     episode ``i`` with episode seed ``E + 100000 + i`` (remount) or ``E + 200000 + i`` (small_moves), ``E`` =
     ``eval_seed`` (by default training ``seed`` + 200000). The oracle labels are grid-only: not evaluated here."""
@@ -519,10 +523,10 @@ def moves(
         "policies": {k: str(v) for k, v in paths.items()},
         "ranges": MOVE_SETS[kind],
         "episodes": n,
-        "seed": first_episode_seed(kind, seed, eval_seed),
+        "seed": scene.first_seed(kind),
     }
     grid = [f"--remount.n={n}", *[f"--remount.{k}={v}" for k, v in MOVE_SETS[kind].items()]]
-    run_sweep(task, kind, plan, grid, paths, out, timer, landmark, stale, target_color)
+    run_sweep(scene, kind, plan, grid, paths, out, timer)
 
 
 HEATMAP_POLICIES = ("lpaf_mlp", "lpaf_mixer", "lpaf_warp")

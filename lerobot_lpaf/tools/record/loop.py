@@ -15,10 +15,9 @@ from typing import Any
 
 import numpy as np
 
-from lerobot_lpaf.tools.dataset_store import EpisodeStore
-from lerobot_lpaf.tools.io import atomic_write_json
-from lerobot_lpaf.tools.record_dataset import RECORD_LOG_FILE, new_log, open_store
-from lerobot_lpaf.tools.record_settings import (
+from lerobot_lpaf.tools.common.io import atomic_write_json
+from lerobot_lpaf.tools.record.dataset import RECORD_LOG_FILE, new_log, open_store
+from lerobot_lpaf.tools.record.settings import (
     REFERENCE_KEY,
     WRIST_KEY,
     RecordSettings,
@@ -26,6 +25,7 @@ from lerobot_lpaf.tools.record_settings import (
     camera_streams,
     make_env,
 )
+from lerobot_lpaf.tools.record.store import EpisodeStore
 
 # ----------------------------------------------------------------------------------------------------------
 # Interruption

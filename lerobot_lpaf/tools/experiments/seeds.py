@@ -29,10 +29,10 @@ from typing import Any
 
 import numpy as np
 
-from lerobot_lpaf.tools.experiment_plan import ADAPTER_BASES, MOVE_SETS
-from lerobot_lpaf.tools.stats import DEFAULT_RESAMPLES, Interval, seeds_layout_bootstrap
-from lerobot_lpaf.tools.sweep_grid import ENTRY_DIMS, entry_value
-from lerobot_lpaf.tools.sweep_report import REMOUNT_EPISODES_CSV, wrap_azimuth
+from lerobot_lpaf.tools.common.stats import DEFAULT_RESAMPLES, Interval, seeds_layout_bootstrap
+from lerobot_lpaf.tools.evaluate.grid import ENTRY_DIMS, entry_value
+from lerobot_lpaf.tools.evaluate.report import REMOUNT_EPISODES_CSV, wrap_azimuth
+from lerobot_lpaf.tools.experiments.plan import ADAPTER_BASES, MOVE_SETS
 
 SUMMARY_JSON = "summary.json"
 COMBINED_FORMAT = "lpaf-combine/1"

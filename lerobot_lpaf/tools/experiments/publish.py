@@ -11,8 +11,8 @@ import shutil
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-from lerobot_lpaf.tools.experiment_plan import MOVE_SETS
-from lerobot_lpaf.tools.io import atomic_write_text
+from lerobot_lpaf.tools.common.io import atomic_write_text
+from lerobot_lpaf.tools.experiments.plan import MOVE_SETS
 
 HEATMAP_CAPTION = (
     "Latent similarity between the reference view's tokens and each auxiliary view's tokens, without "

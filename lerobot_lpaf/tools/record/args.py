@@ -6,10 +6,10 @@ import argparse
 import math
 from pathlib import Path
 
-from lerobot_lpaf.tools.cli import HelpFormatter
-from lerobot_lpaf.tools.record_cameras import parse_aux_cameras
-from lerobot_lpaf.tools.record_loop import RecordJob
-from lerobot_lpaf.tools.record_settings import REFERENCE_KEY, TASKS, WRIST_KEY, RecordSettings, aux_stream_key
+from lerobot_lpaf.tools.common.cli import HelpFormatter, add_scene_flags
+from lerobot_lpaf.tools.record.cameras import parse_aux_cameras
+from lerobot_lpaf.tools.record.loop import RecordJob
+from lerobot_lpaf.tools.record.settings import REFERENCE_KEY, TASKS, WRIST_KEY, RecordSettings, aux_stream_key
 
 # --aux-azimuths when neither it nor --aux-camera is given.
 DEFAULT_AUX_AZIMUTHS = "-90,-45,45,90"
@@ -117,22 +117,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="field of view (deg) of the wrist camera (default: the env's).",
     )
     p.add_argument("--no-wrist", action="store_true", help="record without the wrist camera stream.")
-    scene = p.add_mutually_exclusive_group()
-    scene.add_argument(
-        "--landmark",
-        dest="landmark",
-        action="store_true",
-        help="record the scene with its landmark behind the far wall (--env.landmark=true), which makes the "
+    add_scene_flags(
+        p,
+        landmark_help="record the scene with its landmark behind the far wall (--env.landmark=true), which makes the "
         "global camera's azimuth visible in its image: the default (the flag is kept for older commands).",
-    )
-    scene.add_argument(
-        "--no-landmark",
-        dest="landmark",
-        action="store_false",
-        help="record the 4-fold-symmetric table without the landmark (--env.landmark=false; the default before "
+        no_landmark_help="record the 4-fold-symmetric table without the landmark (--env.landmark=false; the default before "
         "the landmark became it), e.g. for the symmetry study; evaluate with --env.landmark=false.",
     )
-    p.set_defaults(landmark=True)
     p.add_argument(
         "--target-color",
         default=None,

@@ -4,7 +4,7 @@ Each frame holds, rendered at the same simulation instant:
     observation.images.global        the reference global camera (``--reference-azimuth``, default 0 deg)
     observation.images.global_p45..  auxiliary global cameras (``--aux-azimuths``; name ``global_{p|m}{|a|}``)
     observation.images.global_NAME   auxiliary global cameras at any pose, fixed or drawn per episode from ranges
-                                     (``--aux-camera NAME:az=..,el=..``, :mod:`lerobot_lpaf.tools.record_cameras`)
+                                     (``--aux-camera NAME:az=..,el=..``, :mod:`lerobot_lpaf.tools.record.cameras`)
     observation.images.wrist         the wrist camera (unless ``--no-wrist``)
     observation.state                the pusher position (2,), gym-pusht pixels
     action                           the expert's absolute target (2,), gym-pusht pixels
@@ -15,7 +15,7 @@ behind the far wall (``--landmark``, the default) or the 4-fold-symmetric table 
 ``meta/lpaf_record.json``; a log from before the flag existed is the symmetric table.
 
 Safety: an episode is buffered in memory and only written once it is complete, then committed to the dataset
-atomically (:mod:`lerobot_lpaf.tools.dataset_store`), with Ctrl-C / SIGTERM deferred while it is written. Killed
+atomically (:mod:`lerobot_lpaf.tools.record.store`), with Ctrl-C / SIGTERM deferred while it is written. Killed
 at any moment, SIGKILL included, the recorder keeps every finished episode: the root loads with
 ``LeRobotDataset(repo_id, root=...)``, and the same command with ``--append`` first finishes or drops (and says
 which) the episode that was being committed, then goes on. An existing dataset is never overwritten: the
@@ -40,9 +40,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from lerobot_lpaf.tools.dataset_store import check_root
-from lerobot_lpaf.tools.record_args import build_parser, job_from_args, parse_azimuths, settings_from_args
-from lerobot_lpaf.tools.record_dataset import (
+from lerobot_lpaf.tools.record.args import build_parser, job_from_args, parse_azimuths, settings_from_args
+from lerobot_lpaf.tools.record.dataset import (
     APPEND_ADVICE,
     ENV_ADVICE,
     EPISODE_LENGTH_LABEL,
@@ -58,7 +57,7 @@ from lerobot_lpaf.tools.record_dataset import (
     open_store,
     read_log,
 )
-from lerobot_lpaf.tools.record_loop import (
+from lerobot_lpaf.tools.record.loop import (
     Episode,
     RecordJob,
     RecordSummary,
@@ -69,7 +68,7 @@ from lerobot_lpaf.tools.record_loop import (
     run_recording,
     seed_range,
 )
-from lerobot_lpaf.tools.record_settings import (
+from lerobot_lpaf.tools.record.settings import (
     FPS,
     REFERENCE_KEY,
     TASKS,
@@ -81,6 +80,7 @@ from lerobot_lpaf.tools.record_settings import (
     env_config_kwargs,
     make_env,
 )
+from lerobot_lpaf.tools.record.store import check_root
 
 __all__ = [
     "APPEND_ADVICE",

@@ -14,9 +14,9 @@ from pathlib import Path
 from typing import Any
 
 from lerobot_lpaf.envs.camera import CameraDrift
-from lerobot_lpaf.tools.io import atomic_write_text
-from lerobot_lpaf.tools.stats import wilson_interval
-from lerobot_lpaf.tools.sweep_grid import Viewpoint
+from lerobot_lpaf.tools.common.io import atomic_write_text
+from lerobot_lpaf.tools.common.stats import wilson_interval
+from lerobot_lpaf.tools.evaluate.grid import Viewpoint
 
 RESULTS_JSON = "results.json"
 RESULTS_FORMAT = "lpaf-sweep/1"

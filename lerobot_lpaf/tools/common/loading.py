@@ -17,7 +17,7 @@ def load_policy(
 
     The one loader of a checkpoint for the tools that run a policy on dataset frames (``lpaf-offline-error``,
     ``lpaf-heatmap``, the shipping regression check, the probes under ``examples/``); the sweep's rollouts
-    build the policy for an env config instead (:func:`lerobot_lpaf.tools.evaluation.load_policy_for_env`).
+    build the policy for an env config instead (:func:`lerobot_lpaf.tools.evaluate.rollout.load_policy_for_env`).
 
     Raises:
         ValueError: ``required_type`` is given and the checkpoint holds another policy type.

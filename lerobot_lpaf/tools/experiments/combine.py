@@ -20,7 +20,7 @@ The bootstrap resamples the layouts (episode seeds, the same at every azimuth an
 replacement, the same drawn layouts at every azimuth and for both sides of a difference, and averages the
 seeds: one draw shared by every seed where the seeds were evaluated on the same layouts (the same
 lpaf-reproduce --eval-seed), each seed's own draw otherwise; the training seeds are not resampled (see
-lerobot_lpaf.tools.stats.seeds_layout_bootstrap).
+lerobot_lpaf.tools.common.stats.seeds_layout_bootstrap).
 """
 
 from __future__ import annotations
@@ -28,11 +28,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from lerobot_lpaf.tools.cli import HelpFormatter
-from lerobot_lpaf.tools.experiment_publish import publish_combined
-from lerobot_lpaf.tools.multiseed import SeedMismatchError, combine, read_seed
-from lerobot_lpaf.tools.multiseed_report import write_outputs
-from lerobot_lpaf.tools.stats import DEFAULT_RESAMPLES
+from lerobot_lpaf.tools.common.cli import HelpFormatter
+from lerobot_lpaf.tools.common.stats import DEFAULT_RESAMPLES
+from lerobot_lpaf.tools.experiments.combined_report import write_outputs
+from lerobot_lpaf.tools.experiments.publish import publish_combined
+from lerobot_lpaf.tools.experiments.seeds import SeedMismatchError, combine, read_seed
 
 
 class _Formatter(HelpFormatter, argparse.RawDescriptionHelpFormatter):

@@ -52,9 +52,8 @@ evaluation layouts, so that only the training seed differs:
 that folder's seed) instead of recording; ``--eval-seed`` gives every seed the same evaluation episodes.
 """
 
-# This module is the CLI (parse_args + main). The plan lives in experiment_plan, the parts that carry it out in
-# experiment_parts, the report in experiment_report, --publish in experiment_publish and --ship in ship; their
-# names stay importable from here.
+# This module is the CLI (parse_args + main). The plan lives in .plan, the parts that carry it out in .parts,
+# the report in .report, --publish in .publish and --ship in .ship.
 
 from __future__ import annotations
 
@@ -64,34 +63,26 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from lerobot_lpaf.tools.experiment_parts import (
-    DONE,
-    EVAL_BATCH,
-    HEATMAP_AZIMUTHS,
-    HEATMAP_POLICIES,
+from lerobot_lpaf.tools.common.cli import add_scene_flags
+from lerobot_lpaf.tools.experiments.parts import (
     SHARED_DATA,
     STALE_CHOICES,
+    EvalScene,
     Timer,
-    bin_script,
     check_recorded_scene,
-    checkpoint_dir,
-    finished,
     heatmaps,
     moves,
     offline,
     policy_paths,
     record,
-    run_cmd,
     shared_data,
     sweep,
     train,
 )
-from lerobot_lpaf.tools.experiment_plan import (
+from lerobot_lpaf.tools.experiments.plan import (
     ABLATIONS,
     ADAPTER_BASES,
     BUDGETS,
-    CONFIGS_DIR,
-    MOVE_SEED_OFFSET,
     MOVE_SETS,
     NO_INSTRUCTION_BASES,
     Budget,
@@ -101,66 +92,11 @@ from lerobot_lpaf.tools.experiment_plan import (
     run_chain,
     select_policies,
     stage_lr,
-    sweep_azimuths,
 )
-from lerobot_lpaf.tools.experiment_publish import publish
-from lerobot_lpaf.tools.experiment_report import (
-    ABLATION_BASELINES,
-    ABLATION_TABLES,
-    TRAINING_AZIMUTHS,
-    ablation_tables,
-    move_results,
+from lerobot_lpaf.tools.experiments.publish import publish
+from lerobot_lpaf.tools.experiments.report import (
     report,
-    run_provenance,
-    summary_tables,
 )
-
-__all__ = [
-    "ABLATIONS",
-    "ABLATION_BASELINES",
-    "ABLATION_TABLES",
-    "BUDGETS",
-    "CONFIGS_DIR",
-    "DONE",
-    "EVAL_BATCH",
-    "HEATMAP_AZIMUTHS",
-    "HEATMAP_POLICIES",
-    "MOVE_SEED_OFFSET",
-    "MOVE_SETS",
-    "PARTS",
-    "SHARED_DATA",
-    "STALE_CHOICES",
-    "TRAINING_AZIMUTHS",
-    "Budget",
-    "Run",
-    "Timer",
-    "ablation_tables",
-    "shared_data",
-    "bin_script",
-    "check_recorded_scene",
-    "checkpoint_dir",
-    "finished",
-    "heatmaps",
-    "main",
-    "move_results",
-    "moves",
-    "offline",
-    "parse_args",
-    "plan_runs",
-    "policy_paths",
-    "publish",
-    "record",
-    "report",
-    "run_chain",
-    "run_cmd",
-    "run_provenance",
-    "select_policies",
-    "stage_lr",
-    "summary_tables",
-    "sweep",
-    "sweep_azimuths",
-    "train",
-]
 
 PARTS = ("record", "train", "offline", "heatmap", "sweep", "remount", "small_moves", "report")
 
@@ -221,24 +157,15 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "stage 1's learning rate; warp_mse, warp_onepass, warp_frozen: the same as mse, onepass, frozen for "
         "lpaf_warp; warp_noaug: lpaf_warp without the synthetic turned views for its turn predictor)",
     )
-    scene = p.add_mutually_exclusive_group()
-    scene.add_argument(
-        "--landmark",
-        dest="landmark",
-        action="store_true",
-        help="record and evaluate with the scene's landmark behind the far wall (--env.landmark=true), which "
+    add_scene_flags(
+        p,
+        landmark_help="record and evaluate with the scene's landmark behind the far wall (--env.landmark=true), which "
         "makes the global camera's azimuth visible in its image: the default, the headline results' scene "
         "(the flag is kept for older commands)",
-    )
-    scene.add_argument(
-        "--no-landmark",
-        dest="landmark",
-        action="store_false",
-        help="record and evaluate on the 4-fold-symmetric table without the landmark (--env.landmark=false), "
+        no_landmark_help="record and evaluate on the 4-fold-symmetric table without the landmark (--env.landmark=false), "
         "which looks the same from azimuths 90 degrees apart: the symmetry study, and the default before the "
         "landmark became it",
     )
-    p.set_defaults(landmark=True)
     p.add_argument(
         "--base",
         default=None,
@@ -425,18 +352,13 @@ def run_parts(
     elif "heatmap" in parts:
         heatmaps(b, paths, probe, out, timer)
     # the scene and the evaluation layouts, the same for the orbit and the camera moves
-    scene = {
-        "landmark": args.landmark,
-        "stale": args.stale,
-        "eval_seed": args.eval_seed,
-        "target_color": args.target_color,
-    }
+    scene = EvalScene(args.task, args.seed, args.landmark, args.stale, args.eval_seed, args.target_color)
     if "sweep" in parts:
-        sweep(args.task, b, paths, out, args.seed, timer, **scene)
+        sweep(scene, b, paths, out, timer)
     for kind in MOVE_SETS:
         if kind in parts:
             n = args.move_episodes or 4 * b.sweep_episodes
-            moves(args.task, kind, n, paths, out, args.seed, timer, **scene)
+            moves(scene, kind, n, paths, out, timer)
     if "report" in parts:
         extra = "".join(
             f" --{flag} {value}"
@@ -481,7 +403,7 @@ def ship_policies(
     evaluate: dict[str, str],
 ) -> None:
     """``--ship``: the final checkpoints of ``--ship-policies`` with their model cards (:func:`.ship.ship`)."""
-    from lerobot_lpaf.tools.ship import ship
+    from lerobot_lpaf.tools.experiments.ship import ship
 
     labels = [x for x in args.ship_policies.split(",") if x]
     missing = [x for x in labels if x not in evaluate]

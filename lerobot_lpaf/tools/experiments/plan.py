@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
-from pathlib import Path
 
-CONFIGS_DIR = Path(__file__).resolve().parents[2] / "configs"
+from lerobot_lpaf.paths import REPO_ROOT
+
+CONFIGS_DIR = REPO_ROOT / "configs"
 
 
 @dataclass(frozen=True)

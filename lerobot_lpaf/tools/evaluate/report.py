@@ -9,10 +9,10 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
-from lerobot_lpaf.tools.io import atomic_write_text
-from lerobot_lpaf.tools.stats import wilson_interval
-from lerobot_lpaf.tools.sweep_grid import ENTRY_DIMS, dim_label, entry_value
-from lerobot_lpaf.tools.sweep_plots import (
+from lerobot_lpaf.tools.common.io import atomic_write_text
+from lerobot_lpaf.tools.common.stats import wilson_interval
+from lerobot_lpaf.tools.evaluate.grid import ENTRY_DIMS, dim_label, entry_value
+from lerobot_lpaf.tools.evaluate.plots import (
     HEATMAP_PNG,
     PLOT_PNG,
     REMOUNT_HEATMAP_PNG,

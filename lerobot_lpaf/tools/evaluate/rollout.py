@@ -156,7 +156,7 @@ def load_policy_for_env(path: str, label: str, cfg: Any, env_cfg: Any, rename_ma
     the saved processors with the device / rename overrides lerobot-eval passes.
 
     (For a policy and its processors from a checkpoint alone, without an env, see
-    :func:`lerobot_lpaf.tools.loading.load_policy`.)"""
+    :func:`lerobot_lpaf.tools.common.loading.load_policy`.)"""
     from lerobot.policies import make_policy, make_pre_post_processors
 
     policy = make_policy(cfg=cfg, env_cfg=env_cfg, rename_map=rename_map)
@@ -184,7 +184,7 @@ def set_oracle(lp: LoadedPolicy, reference_env_cfg: Any, env_cfg: Any | None) ->
 
     from lerobot_lpaf.envs.camera import CameraPose, table_plane_corners
     from lerobot_lpaf.policy.fusion import RectifyFusion
-    from lerobot_lpaf.tools.sweep_grid import pose_of
+    from lerobot_lpaf.tools.evaluate.grid import pose_of
 
     fusion = getattr(lp.policy, "fusion", None)
     if not isinstance(fusion, RectifyFusion):

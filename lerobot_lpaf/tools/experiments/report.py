@@ -15,9 +15,11 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_lpaf.envs.pusht3d import SUCCESS_COVERAGE, initial_coverage
-from lerobot_lpaf.tools import provenance
-from lerobot_lpaf.tools.experiment_parts import DONE, SHARED_DATA
-from lerobot_lpaf.tools.experiment_plan import (
+from lerobot_lpaf.tools.common.io import atomic_write_json, atomic_write_text
+from lerobot_lpaf.tools.common.stats import wilson_interval
+from lerobot_lpaf.tools.experiments import provenance
+from lerobot_lpaf.tools.experiments.parts import DONE, SHARED_DATA
+from lerobot_lpaf.tools.experiments.plan import (
     BUDGETS,
     EVAL_SEED_OFFSET,
     MOVE_SETS,
@@ -25,8 +27,6 @@ from lerobot_lpaf.tools.experiment_plan import (
     eval_seed_of,
     first_episode_seed,
 )
-from lerobot_lpaf.tools.io import atomic_write_json, atomic_write_text
-from lerobot_lpaf.tools.stats import wilson_interval
 
 TRAINING_AZIMUTHS = (-90, -45, 0, 45, 90)
 
@@ -194,8 +194,8 @@ def ablation_tables(sweep_res: dict, labels: list[str]) -> list[str]:
 
 def move_results(out: Path, kind: str) -> dict[str, dict] | None:
     """{policy: success, n, 95% interval} of the ``kind`` moves under ``out``, or None when not evaluated."""
-    from lerobot_lpaf.tools.sweep_report import remount_summary
-    from lerobot_lpaf.tools.sweep_store import REMOUNTS_JSON
+    from lerobot_lpaf.tools.evaluate.report import remount_summary
+    from lerobot_lpaf.tools.evaluate.store import REMOUNTS_JSON
 
     path = out / kind / REMOUNTS_JSON
     if not path.exists():

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from lerobot_lpaf.tools.io import atomic_write_json
+from lerobot_lpaf.tools.common.io import atomic_write_json
 
 STAGING_DIR = ".lpaf_staging"
 COMMIT_FILE = "COMMIT.json"

@@ -46,10 +46,10 @@ from torch import Tensor
 from lerobot_lpaf.multiview.camera_meta import CAMERA_META_FILE, CameraStreamMeta, read_camera_meta
 from lerobot_lpaf.paths import require_dataset_root
 from lerobot_lpaf.policy.fusion import WarpFusion
-from lerobot_lpaf.tools.batches import as_float_image
-from lerobot_lpaf.tools.cli import HelpFormatter
-from lerobot_lpaf.tools.io import atomic_save_figure, atomic_write_json
-from lerobot_lpaf.tools.loading import load_policy
+from lerobot_lpaf.tools.common.batches import as_float_image
+from lerobot_lpaf.tools.common.cli import HelpFormatter
+from lerobot_lpaf.tools.common.io import atomic_save_figure, atomic_write_json
+from lerobot_lpaf.tools.common.loading import load_policy
 
 HEATMAP_JSON = "heatmap.json"
 RESULTS_FORMAT = "lpaf-heatmap/1"

@@ -2,13 +2,13 @@
 viewpoints over any pose dimension (azimuth over the full circle, elevation, distance, field of view, look-at
 offset, roll) and random remounts (N episodes, each from a camera pose drawn from stated ranges).
 
-Every cell is evaluated with lerobot-eval's own code path (:mod:`lerobot_lpaf.tools.evaluation`): the env is
+Every cell is evaluated with lerobot-eval's own code path (:mod:`lerobot_lpaf.tools.evaluate.rollout`): the env is
 built by ``lerobot.envs.factory.make_env`` from the env config with the global camera moved, the policy by
 ``lerobot.policies.make_policy`` and its *saved* processors by ``make_pre_post_processors`` with the same
 device / rename overrides lerobot-eval passes, env processors by ``make_env_pre_post_processors``, and the
 rollouts by ``lerobot.scripts.lerobot_eval.eval_policy`` with ``start_seed=seed``, so episode ``i`` of every
 viewpoint and every policy starts from the same initial state (seed ``seed + i``). A remount episode's camera
-pose is drawn from its seed too (:mod:`lerobot_lpaf.tools.sweep_remount`): the same poses for every policy.
+pose is drawn from its seed too (:mod:`lerobot_lpaf.tools.evaluate.remount`): the same poses for every policy.
 The scene is the env's default (the landmark; ``--env.landmark=false``: the symmetric table); a policy whose
 checkpoint says it was trained on the other scene gets a warning naming the flag that matches it.
 
@@ -53,21 +53,8 @@ from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-from lerobot_lpaf.tools.cli import HelpFormatter
-from lerobot_lpaf.tools.evaluation import (
-    LoadedPolicy,
-    derive_label,
-    evaluate_cell,
-    load_policy_config,
-    load_policy_for_env,
-    make_base_env_config,
-    make_labels,
-    policy_identity,
-    scene_warnings,
-    set_oracle,
-    split_paths,
-)
-from lerobot_lpaf.tools.sweep_grid import (
+from lerobot_lpaf.tools.common.cli import HelpFormatter
+from lerobot_lpaf.tools.evaluate.grid import (
     DEFAULT_AZIMUTHS,
     GRID_DIMENSIONS,
     Viewpoint,
@@ -77,15 +64,21 @@ from lerobot_lpaf.tools.sweep_grid import (
     viewpoint_of,
     with_viewpoint,
 )
-from lerobot_lpaf.tools.sweep_plots import HEATMAP_PNG, PLOT_PNG, plot_dimension, plot_heatmap, plot_success
-from lerobot_lpaf.tools.sweep_remount import (
+from lerobot_lpaf.tools.evaluate.plots import (
+    HEATMAP_PNG,
+    PLOT_PNG,
+    plot_dimension,
+    plot_heatmap,
+    plot_success,
+)
+from lerobot_lpaf.tools.evaluate.remount import (
     DEFAULT_CHUNK,
     RemountSpec,
     parse_remount,
     remount_env_config,
     remount_poses,
 )
-from lerobot_lpaf.tools.sweep_report import (
+from lerobot_lpaf.tools.evaluate.report import (
     AZIMUTH_BINS,
     CSV_COLUMNS,
     REMOUNTS_CSV,
@@ -99,7 +92,20 @@ from lerobot_lpaf.tools.sweep_report import (
     write_remount_reports,
     write_reports,
 )
-from lerobot_lpaf.tools.sweep_store import (
+from lerobot_lpaf.tools.evaluate.rollout import (
+    LoadedPolicy,
+    derive_label,
+    evaluate_cell,
+    load_policy_config,
+    load_policy_for_env,
+    make_base_env_config,
+    make_labels,
+    policy_identity,
+    scene_warnings,
+    set_oracle,
+    split_paths,
+)
+from lerobot_lpaf.tools.evaluate.store import (
     REMOUNTS_FORMAT,
     REMOUNTS_JSON,
     RESULTS_FORMAT,

@@ -17,7 +17,9 @@ from lerobot_lpaf.multiview.camera_meta import (
     recorded_landmark,
     write_camera_meta,
 )
-from lerobot_lpaf.tools.dataset_store import (
+from lerobot_lpaf.tools.common.io import atomic_write_json
+from lerobot_lpaf.tools.record.settings import FPS, RecordSettings
+from lerobot_lpaf.tools.record.store import (
     AppendMismatchError,
     EpisodeStore,
     SettingDifference,
@@ -27,8 +29,6 @@ from lerobot_lpaf.tools.dataset_store import (
     repair,
     setting_differences,
 )
-from lerobot_lpaf.tools.io import atomic_write_json
-from lerobot_lpaf.tools.record_settings import FPS, RecordSettings
 
 RECORD_LOG_FORMAT = "lpaf-record/2"
 

@@ -29,9 +29,9 @@ from tqdm import tqdm
 
 from lerobot_lpaf.multiview.camera_meta import CameraStreamMeta, read_camera_meta
 from lerobot_lpaf.paths import require_dataset_root
-from lerobot_lpaf.tools.batches import ITEM_BOOKKEEPING, as_float_image
-from lerobot_lpaf.tools.io import atomic_save_figure, atomic_write_json, policy_label
-from lerobot_lpaf.tools.loading import load_policy
+from lerobot_lpaf.tools.common.batches import ITEM_BOOKKEEPING, as_float_image
+from lerobot_lpaf.tools.common.io import atomic_save_figure, atomic_write_json, policy_label
+from lerobot_lpaf.tools.common.loading import load_policy
 
 ACTION_PAD = f"{ACTION}_is_pad"
 

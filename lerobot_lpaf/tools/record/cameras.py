@@ -20,7 +20,7 @@ import re
 from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
-from lerobot_lpaf.tools.record_settings import REFERENCE_KEY
+from lerobot_lpaf.tools.record.settings import REFERENCE_KEY
 
 if TYPE_CHECKING:
     from lerobot_lpaf.envs.camera import PoseSpace

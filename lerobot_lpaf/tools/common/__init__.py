@@ -1,0 +1,1 @@
+"""Helpers several tool jobs share: statistics, atomic writes, argument parsing, policy loading, dataset batches."""

@@ -1,0 +1,1 @@
+"""Experiments: ``lpaf-reproduce`` (plan, parts, report, publish, ship, provenance) and ``lpaf-combine`` (several seeds)."""

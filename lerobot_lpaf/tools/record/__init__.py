@@ -1,0 +1,1 @@
+"""``lpaf-record``: multiview scripted-expert recording into a LeRobotDataset (CLI: :mod:`.cli`)."""
