@@ -56,6 +56,22 @@ def test_help_lists_lpaf_fields():
         assert flag in out, flag
 
 
+@pytest.mark.parametrize("policy_type", ["lpaf", "lpaf_adapter"])
+def test_help_documents_every_shared_fusion_field_for_both_policy_types(policy_type):
+    """The fusion fields live once (FusionFields); --help shows each one's comment for lpaf and lpaf_adapter."""
+    import re
+    from dataclasses import fields
+
+    from lerobot_lpaf.policy.configuration_fusion import FusionFields
+
+    out = _run([str(BIN / "lerobot-train"), f"--policy.type={policy_type}", "--help"], timeout=120)
+    options = out[out.index("options:") :] if "options:" in out else out
+    for f in fields(FusionFields):
+        match = re.search(rf"^  --policy\.{f.name} \S+\n((?:\s{{20,}}\S.*\n)+)", options, re.M)
+        assert match, f"--policy.{f.name} has no help text for {policy_type}"
+        assert "(default:" in match.group(1), f.name
+
+
 def test_plain_policy_type_run(mv_root, tmp_path):
     out_dir = tmp_path / "plain"
     log = _run(

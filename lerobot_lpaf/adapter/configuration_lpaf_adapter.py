@@ -29,7 +29,7 @@ import draccus
 from lerobot.configs import NormalizationMode, PolicyFeature, PreTrainedConfig
 from lerobot.optim import AdamWConfig
 
-from lerobot_lpaf.policy.configuration_lpaf import ALIGNMENT_LOSSES, CURRICULA, FUSION_TYPES
+from lerobot_lpaf.policy.configuration_fusion import FusionFields, check_choice
 
 # lpaf's stages 2 and 3 (their index in lpaf's TRAINING_STAGES goes into the curriculum_position buffer).
 ADAPTER_STAGES = ("fusion", "joint")
@@ -44,18 +44,13 @@ NO_DOWNLOAD_OVERRIDES = {
 PLACEHOLDER_PREFIX = "MISSING"
 
 
-def _check_choice(name: str, value: str, allowed: tuple[str, ...]) -> None:
-    if value not in allowed:
-        raise ValueError(f"`{name}` must be one of {list(allowed)}, found {value!r}.")
-
-
 @PreTrainedConfig.register_subclass("lpaf_adapter")
 @dataclass
-class LpafAdapterConfig(PreTrainedConfig):
+class LpafAdapterConfig(FusionFields, PreTrainedConfig):
     """Configuration of the LPAF adapter: a base policy checkpoint + a fusion module on its vision features.
 
     Every field is documented by the comment above it; ``lerobot-train --policy.type=lpaf_adapter --help`` shows
-    them. The fusion fields mean what they mean for ``lpaf`` (:class:`~lerobot_lpaf.policy.LpafConfig`).
+    them. The fusion and multi-view fields are inherited from :class:`FusionFields`, shared with ``lpaf`` (:class:`~lerobot_lpaf.policy.LpafConfig`).
     """
 
     # The policy to adapt: a local checkpoint folder (.../pretrained_model) or a Hub id of an in-tree LeRobot
@@ -72,42 +67,6 @@ class LpafAdapterConfig(PreTrainedConfig):
     # per-token MLP on its features), warp, mlp, mixer, attention, affine or none (on the encoder's features only;
     # see lerobot_lpaf.policy.fusion).
     fusion_type: str = "rectify"
-    # Hidden size of the mlp fusion (also inside warp and rectify), of the mixer's channel-mixing MLP and of the
-    # attention fusion's q/k/v.
-    fusion_hidden_dim: int = 64
-    # Hidden size of the mixer's token-mixing MLP.
-    fusion_token_hidden_dim: int = 64
-    # warp and rectify fusions: hidden size of the pose predictor's head (warp: the turn predictor; rectify: the
-    # corner regressor).
-    fusion_pose_hidden_dim: int = 32
-    # warp fusion: candidate turns over the full circle that the stage-2 search tries (36: every 10 deg).
-    fusion_search_angles: int = 36
-    # warp and rectify fusions: weight of the pose loss (the turn predictor's, the corner regressor's) in stage
-    # fusion and in stage joint (warp: only when alignment_weight > 0, times alignment_weight; rectify: always).
-    fusion_pose_weight: float = 1.0
-    # warp fusion: the turn predictor also learns from the inputs resampled by a random extra turn of up to this
-    # many degrees (0: off).
-    fusion_pose_augment_deg: float = 45.0
-    # rectify fusion: side (pixels) of the image its corner regressor and photometric refinement read (the
-    # reference camera's image as the base's encoder receives it, in the base's normalisation, area-resized).
-    fusion_rectify_size: int = 48
-    # rectify fusion: channels of the regressor's convolutions.
-    fusion_rectify_width: int = 32
-    # rectify fusion: starting turns (evenly spaced over the full circle) of the training-time photometric
-    # alignment that finds where each auxiliary camera's view lands in the reference view.
-    fusion_align_starts: int = 8
-    # rectify fusion: the regressor also learns from synthetic views (training images warped by a random
-    # homography turned by up to this many degrees, scaled, shifted and skewed; 0: off).
-    fusion_rectify_turn_deg: float = 180.0
-    # rectify fusion: Adam steps of the photometric refinement of the regressor's corners against the mean
-    # reference image (a running mean over stages fusion and joint, saved with the checkpoint), at every
-    # prediction (0: the regressor alone).
-    fusion_refine_iters: int = 30
-    # rectify fusion, inference: Adam steps that update each batch row's corners from its previous prediction
-    # (the camera stays put within an episode; reset() forgets them). 0: refine every prediction anew.
-    fusion_track_iters: int = 5
-    # Alignment loss between the base's reference-view features and the fused auxiliary-view features: cos or mse.
-    alignment_loss: str = "cos"
     # Stage joint: loss = base loss + alignment_weight x alignment (0: the base's own loss only).
     alignment_weight: float = 0.0
 
@@ -115,15 +74,6 @@ class LpafAdapterConfig(PreTrainedConfig):
     training_stage: str = "fusion"
     # Stage joint: train the fusion module only (the base stays frozen).
     freeze_base: bool = False
-    # Share of samples that are reference/reference pairs (the fusion stays the identity on the reference view).
-    reference_pair_prob: float = 0.2
-    # How auxiliary views enter: progressive (groups by increasing |azimuth - reference azimuth|) or one_pass.
-    curriculum: str = "progressive"
-    # Optimizer steps between adding the next group of auxiliary views (progressive curriculum).
-    curriculum_steps_per_view: int = 500
-    # Seed of the per-sample view choice (combined with stage and step: a resumed run draws the same views).
-    multiview_seed: int = 0
-
     # The base's image feature that the auxiliary views replace (names after --rename_map). None: the base's
     # image feature that the dataset's meta/lpaf_cameras.json calls the reference, else the base's only image
     # feature.
@@ -162,32 +112,9 @@ class LpafAdapterConfig(PreTrainedConfig):
             raise
 
     def _check_fields(self) -> None:
-        _check_choice("fusion_type", self.fusion_type, FUSION_TYPES)
-        if (
-            self.fusion_rectify_size < 16
-            or self.fusion_rectify_width < 1
-            or self.fusion_align_starts < 1
-            or not 0 <= self.fusion_rectify_turn_deg <= 180
-            or self.fusion_refine_iters < 0
-            or self.fusion_track_iters < 0
-            or self.fusion_pose_weight < 0
-        ):
-            raise ValueError(
-                "rectify fusion settings: fusion_rectify_size must be >= 16, fusion_rectify_width >= 1, "
-                "fusion_align_starts >= 1, fusion_rectify_turn_deg in [0, 180], fusion_refine_iters >= 0, "
-                f"fusion_track_iters >= 0 and fusion_pose_weight >= 0, found {self.fusion_rectify_size}, "
-                f"{self.fusion_rectify_width}, {self.fusion_align_starts}, {self.fusion_rectify_turn_deg}, "
-                f"{self.fusion_refine_iters}, {self.fusion_track_iters} and {self.fusion_pose_weight}."
-            )
-        _check_choice("alignment_loss", self.alignment_loss, ALIGNMENT_LOSSES)
-        _check_choice("training_stage", self.training_stage, ADAPTER_STAGES)
-        _check_choice("curriculum", self.curriculum, CURRICULA)
-        if not 0.0 <= self.reference_pair_prob <= 1.0:
-            raise ValueError(f"`reference_pair_prob` must be in [0, 1], found {self.reference_pair_prob}.")
-        if self.curriculum_steps_per_view < 1:
-            raise ValueError(
-                f"`curriculum_steps_per_view` must be >= 1, found {self.curriculum_steps_per_view}."
-            )
+        self.check_fusion_fields(self.fusion_type)
+        self.check_multiview_fields()
+        check_choice("training_stage", self.training_stage, ADAPTER_STAGES)
         if self.alignment_weight < 0:
             raise ValueError(f"`alignment_weight` must be >= 0, found {self.alignment_weight}.")
         if self.base_config is not None and self.base_config.get("type") not in SUPPORTED_BASE_TYPES:

@@ -56,7 +56,8 @@ from lerobot_lpaf.multiview.transform import (
     view_generator,
 )
 from lerobot_lpaf.paths import require_checkpoint_dir
-from lerobot_lpaf.policy.configuration_lpaf import FUSION_TYPES, TRAINING_STAGES
+from lerobot_lpaf.policy.configuration_fusion import FUSION_TYPES
+from lerobot_lpaf.policy.configuration_lpaf import TRAINING_STAGES
 from lerobot_lpaf.policy.fusion import RectifyFusion, WarpFusion, make_fusion, weighted_pose_loss
 from lerobot_lpaf.policy.modeling_lpaf import alignment_loss, read_weights
 

@@ -269,7 +269,7 @@ class FusionHook:
 
 def other_fusions_message() -> str:
     """Which fusion types work where the rectification cannot be applied."""
-    from lerobot_lpaf.policy.configuration_lpaf import FUSION_TYPES
+    from lerobot_lpaf.policy.configuration_fusion import FUSION_TYPES
 
     others = [t for t in FUSION_TYPES if t != "rectify"]
     return (

@@ -26,33 +26,28 @@ from pathlib import Path
 from lerobot.configs import FeatureType, NormalizationMode, PolicyFeature, PreTrainedConfig
 from lerobot.optim import AdamWConfig
 
-FUSION_TYPES = (
-    "mlp",
-    "mixer",
-    "affine",
-    "none",
-    "attention",
-    "warp",
-    "rectify",
-)  # append only: the index is saved in checkpoints
-ALIGNMENT_LOSSES = ("cos", "mse")
+from lerobot_lpaf.policy.configuration_fusion import (
+    ALIGNMENT_LOSSES,
+    CURRICULA,
+    FUSION_TYPES,
+    FusionFields,
+    check_choice,
+)
+
+__all__ = ["ALIGNMENT_LOSSES", "CURRICULA", "FUSION_TYPES", "TRAINING_STAGES", "VISION_STEMS", "LpafConfig"]
+
 TRAINING_STAGES = ("action", "fusion", "joint")
-CURRICULA = ("progressive", "one_pass")
 VISION_STEMS = ("patch", "conv")
-
-
-def _check_choice(name: str, value: str, allowed: tuple[str, ...]) -> None:
-    if value not in allowed:
-        raise ValueError(f"`{name}` must be one of {list(allowed)}, found {value!r}.")
 
 
 @PreTrainedConfig.register_subclass("lpaf")
 @dataclass
-class LpafConfig(PreTrainedConfig):
+class LpafConfig(FusionFields, PreTrainedConfig):
     """Configuration of the LPAF policy: a small CNN/ViT encoder, a lightweight fusion module over the visual
     tokens, a hashed-word language embedding and an ACT-style action-chunk decoder.
 
     Every field is documented by the comment above it; ``lerobot-train --policy.type=lpaf --help`` shows them.
+    The fusion module's and the multi-view stages' fields are inherited from :class:`FusionFields` (shared with ``lpaf_adapter``).
     """
 
     # Observation steps given to the policy (only 1 is supported: no observation history).
@@ -120,44 +115,6 @@ class LpafConfig(PreTrainedConfig):
     # homography that maps the global image onto the reference view, resamples the image with it before the
     # encoder, then the per-token MLP), affine (per-channel scale+shift, FTM baseline), none.
     fusion_type: str = "mlp"
-    # Hidden size of the mlp fusion (also inside warp), of the mixer's channel-mixing MLP and of the attention
-    # fusion's q/k/v.
-    fusion_hidden_dim: int = 64
-    # Hidden size of the mixer's token-mixing MLP.
-    fusion_token_hidden_dim: int = 64
-    # warp and rectify fusions: hidden size of the pose predictor's head (warp: the turn predictor, which reads 4
-    # channels of every global token; rectify: the corner regressor).
-    fusion_pose_hidden_dim: int = 32
-    # warp fusion: candidate turns over the full circle that the training-time search tries (36: every 10 deg).
-    fusion_search_angles: int = 36
-    # warp and rectify fusions: weight of the pose loss (the turn predictor's, the corner regressor's) in stages
-    # fusion and joint.
-    fusion_pose_weight: float = 1.0
-    # warp fusion: the turn predictor also learns from synthetic views, the inputs resampled by a random extra
-    # turn of up to this many degrees (fills the angles between the training cameras; 0: off).
-    fusion_pose_augment_deg: float = 45.0
-    # rectify fusion: side (pixels) of the image its homography regressor reads (the global image is
-    # area-resized to it).
-    fusion_rectify_size: int = 48
-    # rectify fusion: channels of the regressor's convolutions.
-    fusion_rectify_width: int = 32
-    # rectify fusion: starting turns (evenly spaced over the full circle) of the training-time photometric
-    # alignment that finds where each auxiliary camera's view lands in the reference view.
-    fusion_align_starts: int = 8
-    # rectify fusion: the regressor also learns from synthetic views (training inputs warped by a random
-    # homography turned by up to this many degrees, scaled, shifted and skewed; 0: off). 180 covers the full
-    # circle of camera azimuths.
-    fusion_rectify_turn_deg: float = 180.0
-    # rectify fusion: Adam steps of the photometric refinement of the regressor's corners against the mean
-    # reference view, at every prediction (two thirds at half size; 0: the regressor alone).
-    fusion_refine_iters: int = 30
-    # rectify fusion, inference: Adam steps that update each episode's corners from the previous prediction
-    # (the camera stays put or drifts within an episode; the first prediction of an episode gets
-    # fusion_refine_iters). 0: refine every prediction from the regressor anew.
-    fusion_track_iters: int = 5
-    # Alignment loss between reference tokens and fused auxiliary tokens (paper eq. 4): cos (1 - cosine
-    # similarity per token, averaged; the paper's best) or mse.
-    alignment_loss: str = "cos"
     # Weight of the alignment loss in stage joint (loss = action + alignment_weight * alignment).
     alignment_weight: float = 1.0
 
@@ -169,17 +126,6 @@ class LpafConfig(PreTrainedConfig):
     # Stage action: train on a random global stream (reference or auxiliary) per sample instead of the
     # reference view (the DiffusionVLA multi-view data-mixing baseline).
     view_mixing: bool = False
-    # Stages fusion/joint: share of samples that are reference/reference pairs, so the fusion stays the
-    # identity on the reference view.
-    reference_pair_prob: float = 0.2
-    # How auxiliary views enter stages fusion/joint: progressive (groups by increasing |azimuth - reference
-    # azimuth|, e.g. +-45 then +-90) or one_pass (all at once).
-    curriculum: str = "progressive"
-    # Optimizer steps between adding the next group of auxiliary views (progressive curriculum).
-    curriculum_steps_per_view: int = 500
-    # Seed of the per-sample view choice (combined with stage and step: a resumed run draws the same views).
-    multiview_seed: int = 0
-
     # Image feature of the reference global camera. None: lpaf_cameras.json, else the first image feature.
     reference_image_key: str | None = None
     # Image features of the auxiliary global cameras (training only, absent at inference). None:
@@ -228,11 +174,10 @@ class LpafConfig(PreTrainedConfig):
 
     def _check_fields(self) -> None:
         """Raise ValueError naming the first field whose value is not allowed."""
-        _check_choice("fusion_type", self.fusion_type, FUSION_TYPES)
-        _check_choice("alignment_loss", self.alignment_loss, ALIGNMENT_LOSSES)
-        _check_choice("training_stage", self.training_stage, TRAINING_STAGES)
-        _check_choice("curriculum", self.curriculum, CURRICULA)
-        _check_choice("vision_stem", self.vision_stem, VISION_STEMS)
+        self.check_fusion_fields(self.fusion_type)
+        self.check_multiview_fields()
+        check_choice("training_stage", self.training_stage, TRAINING_STAGES)
+        check_choice("vision_stem", self.vision_stem, VISION_STEMS)
         if self.vision_stem == "conv" and self.vision_pretrained is None and self.vision_patch_size % 4:
             raise ValueError(
                 "the conv stem (vision_stem='conv') starts with a 4x4 patchify convolution: the conv stem needs a "
@@ -249,39 +194,6 @@ class LpafConfig(PreTrainedConfig):
             raise ValueError(
                 f"widths must be divisible by the head counts: vision_width={self.vision_width} / "
                 f"vision_heads={self.vision_heads}, dim_model={self.dim_model} / n_heads={self.n_heads}."
-            )
-        if (
-            self.fusion_search_angles < 2
-            or self.fusion_pose_hidden_dim < 1
-            or self.fusion_pose_weight < 0
-            or not 0 <= self.fusion_pose_augment_deg <= 180
-        ):
-            raise ValueError(
-                "warp fusion settings: fusion_search_angles must be >= 2, fusion_pose_hidden_dim >= 1, "
-                "fusion_pose_weight >= 0 and fusion_pose_augment_deg in [0, 180], found "
-                f"{self.fusion_search_angles}, {self.fusion_pose_hidden_dim}, {self.fusion_pose_weight} and "
-                f"{self.fusion_pose_augment_deg}."
-            )
-        if (
-            self.fusion_rectify_size < 16
-            or self.fusion_rectify_width < 1
-            or self.fusion_align_starts < 1
-            or not 0 <= self.fusion_rectify_turn_deg <= 180
-            or self.fusion_refine_iters < 0
-            or self.fusion_track_iters < 0
-        ):
-            raise ValueError(
-                "rectify fusion settings: fusion_rectify_size must be >= 16, fusion_rectify_width >= 1, "
-                "fusion_align_starts >= 1, fusion_rectify_turn_deg in [0, 180], fusion_refine_iters >= 0 and "
-                f"fusion_track_iters >= 0, found {self.fusion_rectify_size}, {self.fusion_rectify_width}, "
-                f"{self.fusion_align_starts}, {self.fusion_rectify_turn_deg}, {self.fusion_refine_iters} and "
-                f"{self.fusion_track_iters}."
-            )
-        if not 0.0 <= self.reference_pair_prob <= 1.0:
-            raise ValueError(f"`reference_pair_prob` must be in [0, 1], found {self.reference_pair_prob}.")
-        if self.curriculum_steps_per_view < 1:
-            raise ValueError(
-                f"`curriculum_steps_per_view` must be >= 1, found {self.curriculum_steps_per_view}."
             )
         if self.view_mixing and self.training_stage != "action":
             raise ValueError(

@@ -1,0 +1,134 @@
+"""The config fields of the fusion module and of the multi-view stages, shared by ``lpaf`` (:class:`LpafConfig`)
+and ``lpaf_adapter`` (:class:`LpafAdapterConfig`).
+
+Both configs inherit this dataclass, so a field has one home, one default and one comment, and stays a flat
+``--policy.<field>`` option of either policy type; draccus shows the comment above each field in
+``lerobot-train --policy.type=lpaf --help`` and ``--policy.type=lpaf_adapter --help``. The fields whose default
+differs between the two (``fusion_type``, ``alignment_weight``) stay in each config.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+FUSION_TYPES = (
+    "mlp",
+    "mixer",
+    "affine",
+    "none",
+    "attention",
+    "warp",
+    "rectify",
+)  # append only: the index is saved in checkpoints
+ALIGNMENT_LOSSES = ("cos", "mse")
+CURRICULA = ("progressive", "one_pass")
+
+
+def check_choice(name: str, value: str, allowed: tuple[str, ...]) -> None:
+    """Raise ValueError when ``value`` (of field ``name``) is not one of ``allowed``."""
+    if value not in allowed:
+        raise ValueError(f"`{name}` must be one of {list(allowed)}, found {value!r}.")
+
+
+@dataclass
+class FusionFields:
+    """The fusion module's settings (see :mod:`lerobot_lpaf.policy.fusion`) and how the auxiliary views enter
+    stages fusion and joint (:mod:`lerobot_lpaf.multiview`).
+
+    One class, not two: draccus looks a field's comment up in the first base class only, so a second mixin's
+    fields would lose their ``--help`` text.
+    """
+
+    # Hidden size of the mlp fusion (also inside warp and rectify), of the mixer's channel-mixing MLP and of the
+    # attention fusion's q/k/v.
+    fusion_hidden_dim: int = 64
+    # Hidden size of the mixer's token-mixing MLP.
+    fusion_token_hidden_dim: int = 64
+    # warp and rectify fusions: hidden size of the pose predictor's head (warp: the turn predictor, which reads 4
+    # channels of every global token; rectify: the corner regressor).
+    fusion_pose_hidden_dim: int = 32
+    # warp fusion: candidate turns over the full circle that the training-time search tries (36: every 10 deg).
+    fusion_search_angles: int = 36
+    # warp and rectify fusions: weight of the pose loss (the turn predictor's, the corner regressor's) in stages
+    # fusion and joint.
+    fusion_pose_weight: float = 1.0
+    # warp fusion: the turn predictor also learns from synthetic views, the inputs resampled by a random extra
+    # turn of up to this many degrees (fills the angles between the training cameras; 0: off).
+    fusion_pose_augment_deg: float = 45.0
+    # rectify fusion: side (pixels) of the image its homography regressor and photometric refinement read (the
+    # global image as the policy's vision encoder receives it, area-resized).
+    fusion_rectify_size: int = 48
+    # rectify fusion: channels of the regressor's convolutions.
+    fusion_rectify_width: int = 32
+    # rectify fusion: starting turns (evenly spaced over the full circle) of the training-time photometric
+    # alignment that finds where each auxiliary camera's view lands in the reference view.
+    fusion_align_starts: int = 8
+    # rectify fusion: the regressor also learns from synthetic views (training inputs warped by a random
+    # homography turned by up to this many degrees, scaled, shifted and skewed; 0: off). 180 covers the full
+    # circle of camera azimuths.
+    fusion_rectify_turn_deg: float = 180.0
+    # rectify fusion: Adam steps of the photometric refinement of the regressor's corners against the mean
+    # reference view (a running mean over stages fusion and joint, saved with the checkpoint), at an episode's
+    # first prediction (two thirds at half size; 0: the regressor alone).
+    fusion_refine_iters: int = 30
+    # rectify fusion, inference: Adam steps that update each episode's corners from the previous prediction
+    # (the camera stays put or drifts within an episode; reset() forgets them). 0: refine every prediction
+    # from the regressor anew.
+    fusion_track_iters: int = 5
+    # Alignment loss between the reference view's features and the fused auxiliary view's (paper eq. 4): cos (1 -
+    # cosine similarity per token, averaged; the paper's best) or mse.
+    alignment_loss: str = "cos"
+
+    def check_fusion_fields(self, fusion_type: str) -> None:
+        """Raise ValueError naming the fusion settings that are not allowed (``fusion_type`` included)."""
+        check_choice("fusion_type", fusion_type, FUSION_TYPES)
+        check_choice("alignment_loss", self.alignment_loss, ALIGNMENT_LOSSES)
+        if (
+            self.fusion_search_angles < 2
+            or self.fusion_pose_hidden_dim < 1
+            or self.fusion_pose_weight < 0
+            or not 0 <= self.fusion_pose_augment_deg <= 180
+        ):
+            raise ValueError(
+                "warp fusion settings: fusion_search_angles must be >= 2, fusion_pose_hidden_dim >= 1, "
+                "fusion_pose_weight >= 0 and fusion_pose_augment_deg in [0, 180], found "
+                f"{self.fusion_search_angles}, {self.fusion_pose_hidden_dim}, {self.fusion_pose_weight} and "
+                f"{self.fusion_pose_augment_deg}."
+            )
+        if (
+            self.fusion_rectify_size < 16
+            or self.fusion_rectify_width < 1
+            or self.fusion_align_starts < 1
+            or not 0 <= self.fusion_rectify_turn_deg <= 180
+            or self.fusion_refine_iters < 0
+            or self.fusion_track_iters < 0
+        ):
+            raise ValueError(
+                "rectify fusion settings: fusion_rectify_size must be >= 16, fusion_rectify_width >= 1, "
+                "fusion_align_starts >= 1, fusion_rectify_turn_deg in [0, 180], fusion_refine_iters >= 0 and "
+                f"fusion_track_iters >= 0, found {self.fusion_rectify_size}, {self.fusion_rectify_width}, "
+                f"{self.fusion_align_starts}, {self.fusion_rectify_turn_deg}, {self.fusion_refine_iters} and "
+                f"{self.fusion_track_iters}."
+            )
+
+    # --- how the auxiliary views enter stages fusion and joint (see lerobot_lpaf.multiview)
+    # Stages fusion/joint: share of samples that are reference/reference pairs, so the fusion stays the
+    # identity on the reference view.
+    reference_pair_prob: float = 0.2
+    # How auxiliary views enter stages fusion/joint: progressive (groups by increasing |azimuth - reference
+    # azimuth|, e.g. +-45 then +-90) or one_pass (all at once).
+    curriculum: str = "progressive"
+    # Optimizer steps between adding the next group of auxiliary views (progressive curriculum).
+    curriculum_steps_per_view: int = 500
+    # Seed of the per-sample view choice (combined with stage and step: a resumed run draws the same views).
+    multiview_seed: int = 0
+
+    def check_multiview_fields(self) -> None:
+        """Raise ValueError naming the multi-view setting that is not allowed."""
+        check_choice("curriculum", self.curriculum, CURRICULA)
+        if not 0.0 <= self.reference_pair_prob <= 1.0:
+            raise ValueError(f"`reference_pair_prob` must be in [0, 1], found {self.reference_pair_prob}.")
+        if self.curriculum_steps_per_view < 1:
+            raise ValueError(
+                f"`curriculum_steps_per_view` must be >= 1, found {self.curriculum_steps_per_view}."
+            )
