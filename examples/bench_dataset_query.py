@@ -4,7 +4,7 @@ LeRobot 0.6.1 decoded every camera's PNG of each chunk frame to return one colum
 sample on a 6-stream dataset); the plugin used to patch that. This prints what the installed LeRobot takes,
 with and without the action chunk in the same run, so the chunk's cost is the difference. Usage::
 
-    python examples/bench_dataset_query.py [--work /tmp/lpaf_bench_query] [--streams 6] [--samples 200]
+    python examples/bench_dataset_query.py [--work DIR] [--streams 6] [--samples 200]
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import shutil
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -57,7 +58,9 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--work", type=Path, default=Path("/tmp/lpaf_bench_query"), help="scratch folder")
+    parser.add_argument(
+        "--work", type=Path, default=Path(tempfile.gettempdir()) / "lpaf_bench_query", help="scratch folder"
+    )
     parser.add_argument("--streams", type=int, default=6, help="camera streams in the dataset")
     parser.add_argument("--samples", type=int, default=200, help="random samples timed per setting")
     parser.add_argument("--chunk", type=int, default=10, help="action chunk length (frames)")

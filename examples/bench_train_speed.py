@@ -7,7 +7,7 @@ loader, per step, averaged over ``--log-freq`` steps); the first log window (war
 median of the rest is reported as samples/s = batch / (updt_s + data_s). The wall time of each run (with the
 process start-up) is printed too. Usage::
 
-    python examples/bench_train_speed.py [--work /tmp/lpaf_bench] [--lpaf-steps 200] [--act-steps 20]
+    python examples/bench_train_speed.py [--work DIR] [--lpaf-steps 200] [--act-steps 20]
         [--num-workers 0] [--batch-size 32] [--threads 0] [--lpaf-arg=--policy.vision_depth=2 ...]
 """
 
@@ -20,6 +20,7 @@ import shutil
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -130,7 +131,7 @@ def run_train(name: str, args: argparse.Namespace, policy_args: list[str], steps
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--work", type=Path, default=Path("/tmp/lpaf_bench"))
+    parser.add_argument("--work", type=Path, default=Path(tempfile.gettempdir()) / "lpaf_bench")
     parser.add_argument("--size", type=int, default=96)
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--frames", type=int, default=50)

@@ -5,6 +5,7 @@ name."""
 
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 
@@ -75,3 +76,58 @@ def test_publish_puts_the_heatmaps_under_their_caption_and_names_a_missing_block
     with pytest.raises(ValueError, match=r"no <!-- RESULTS:pub:START --> \.\.\. <!-- RESULTS:pub:END -->"):
         publish(out, tmp_path / "pub", readme)
 
+
+# ----------------------------------------------------------------------------------------------------------
+# Nothing of the build machine in what ships or is published
+# ----------------------------------------------------------------------------------------------------------
+def test_portable_text_names_paths_relative_to_the_repository_or_the_run_folder(tmp_path):
+    from lerobot_lpaf.paths import REPO_ROOT
+    from lerobot_lpaf.tools.common.portable import absolute_paths, portable_text
+
+    run = tmp_path / "exp1"
+    text = (
+        f'{{"root": "{REPO_ROOT}/runs/x/data/train", "ckpt": "{run}/train/ref/checkpoints/last", '
+        f'"cache": "{Path.home()}/.cache/lerobot", "url": "https://huggingface.co/lerobot/act", "log": "/dev/null"}}'
+    )
+    out = portable_text(text, run)
+    assert '"root": "runs/x/data/train"' in out
+    assert '"ckpt": "exp1/train/ref/checkpoints/last"' in out
+    assert '"cache": "~/.cache/lerobot"' in out
+    assert "https://huggingface.co/lerobot/act" in out and absolute_paths(out) == []
+
+
+def test_publish_copies_text_results_without_absolute_paths(tmp_path):
+    from lerobot_lpaf.tools.common.portable import absolute_paths
+    from lerobot_lpaf.tools.experiments.publish import copy_results
+
+    run = tmp_path / "runs" / "exp"
+    run.mkdir(parents=True)
+    (run / "summary.json").write_text(json.dumps({"commands": [f"lpaf-sweep --output-dir={run}/sweep"]}))
+    (run / "results.csv").write_text(f"policy,path\nref,{run}/train/ref\n")
+    copied = copy_results({n: run / n for n in ("summary.json", "results.csv")}, tmp_path / "pub", run)
+    assert copied == ["summary.json", "results.csv"]
+    for name in copied:
+        text = (tmp_path / "pub" / name).read_text()
+        assert absolute_paths(text) == [] and "exp/" in text, text
+
+
+def test_nothing_under_examples_names_an_absolute_path():
+    """Published results, shipped checkpoints (config.json, train_config.json, model cards), docs and scripts
+    under examples/ and the README name no absolute path of the machine that made them."""
+    import subprocess
+
+    from lerobot_lpaf.paths import REPO_ROOT
+    from lerobot_lpaf.tools.common.portable import absolute_paths
+
+    tracked = subprocess.run(
+        ["git", "ls-files", "examples", "README.md"],
+        cwd=REPO_ROOT,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.split()
+    suffixes = (".json", ".md", ".csv", ".txt", ".py", ".sh")
+    files = [REPO_ROOT / f for f in tracked if f.endswith(suffixes)]
+    assert any("checkpoints" in str(f) for f in files) and any("results" in str(f) for f in files)
+    found = {str(f.relative_to(REPO_ROOT)): absolute_paths(f.read_text()) for f in files}
+    assert {f: p for f, p in found.items() if p} == {}

@@ -7,11 +7,11 @@ block mechanism). (``--ship``, the final checkpoints with model cards, lives in 
 
 from __future__ import annotations
 
-import shutil
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from lerobot_lpaf.tools.common.io import atomic_write_text
+from lerobot_lpaf.tools.common.portable import copy_portable, portable_text
 from lerobot_lpaf.tools.experiments.plan import MOVE_SETS
 
 HEATMAP_CAPTION = (
@@ -22,8 +22,10 @@ HEATMAP_CAPTION = (
 Figure = tuple[str, str]
 
 
-def copy_results(copies: Mapping[str, Path], dest: Path) -> list[str]:
-    """Copy every source of ``copies`` (published file name -> source path) that exists into ``dest``.
+def copy_results(copies: Mapping[str, Path], dest: Path, run_dir: Path | None = None) -> list[str]:
+    """Copy every source of ``copies`` (published file name -> source path) that exists into ``dest``, the text
+    files with their absolute paths made relative to the repository or the run folder ``run_dir``
+    (:func:`~lerobot_lpaf.tools.common.portable.portable_text`).
 
     Returns:
         the published names copied, in the order of ``copies`` (the others' parts did not run).
@@ -32,7 +34,7 @@ def copy_results(copies: Mapping[str, Path], dest: Path) -> list[str]:
     copied = []
     for name, src in copies.items():
         if src.exists():
-            shutil.copy2(src, dest / name)
+            copy_portable(src, dest / name, run_dir)
             copied.append(name)
     return copied
 
@@ -65,7 +67,7 @@ def fill_readme_block(
     def links(group: Sequence[Figure]) -> str:
         return "".join(f"![{alt}]({rel}/{name})\n" for alt, name in group)
 
-    body = results_md.read_text().replace("## ", "### ", 1)
+    body = portable_text(results_md.read_text()).replace("## ", "### ", 1)
     extra = "".join(f"\n{caption}\n\n{links(group)}" for caption, group in captioned if group)
     block = f"{startm}\n{body}\n{links(figures)}{extra}{endm}"
     atomic_write_text(readme, text[: text.index(startm)] + block + text[text.index(endm) + len(endm) :])
@@ -84,13 +86,13 @@ def publish(out: Path, dest: Path, readme: Path | None) -> None:
         **{f"{kind}.csv": out / kind / "remounts.csv" for kind in MOVE_SETS},
         **{f"{kind}_episodes.csv": out / kind / "remount_episodes.csv" for kind in MOVE_SETS},
     }
-    copied = copy_results(copies, dest)  # the parts that ran (results.md names the missing ones)
+    copied = copy_results(copies, dest, out)  # the parts that ran (results.md names the missing ones)
     # <policy>/heatmap_frame_000000.png -> heatmap_<policy>_frame_000000.png
     heatmaps = {
         f"heatmap_{src.parent.name}_{src.name.removeprefix('heatmap_')}": src
         for src in sorted((out / "heatmap").glob("*/heatmap_frame_*.png"))
     }
-    copy_results(heatmaps, dest)
+    copy_results(heatmaps, dest, out)
     if readme is None:
         return
     plots = [
@@ -116,7 +118,7 @@ def publish_combined(out: Path, dest: Path, readme: Path | None) -> None:
         "success_vs_azimuth.png",
         "success_vs_azimuth_all.png",
     )
-    copied = copy_results({name: out / name for name in names}, dest)
+    copied = copy_results({name: out / name for name in names}, dest, out)
     if readme is None:
         return
     figures = [

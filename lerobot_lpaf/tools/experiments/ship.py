@@ -24,6 +24,8 @@ from typing import Any
 import torch
 from safetensors.torch import load_file, save_file
 
+from lerobot_lpaf.tools.common.portable import copy_portable, portable_text
+
 SAMPLE_FILE = "regression_sample.safetensors"
 CHECKPOINT_GLOBS = ("config.json", "model.safetensors", "train_config.json", "policy_*processor*")
 
@@ -176,9 +178,10 @@ def ship(
         target.mkdir(parents=True)
         for pattern in CHECKPOINT_GLOBS:
             for f in src.glob(pattern):
-                shutil.copy2(f, target / f.name)
+                copy_portable(f, target / f.name, out)
         save_sample(target / SAMPLE_FILE, sample, predict_sample(target, sample))
         chain = {name: summary.get("runs", {}).get(f"train/{name}", {}) for name in chains[label]}
-        (target / "README.md").write_text(model_card(label, summary, chain, sweep, ship_command))
+        card = model_card(label, summary, chain, sweep, ship_command)
+        (target / "README.md").write_text(portable_text(card, out))
         shipped.append(target)
     return shipped
