@@ -9,8 +9,9 @@ Action: float32 (2,), the pusher's absolute target position in gym-pusht pixels 
 ``is_success`` (bool) and ``task`` (the instruction, also ``env.unwrapped.task_description``).
 
 Determinism: every episode has an integer ``episode_seed`` (the ``seed`` given to ``reset``, or one drawn from
-the env's generator otherwise); the initial state, the per-episode camera sample and the camera's drift
-during the episode derive only from it, so the same seed gives the same episode and the same frames.
+the env's generator otherwise); the initial state, the per-episode camera sample, the camera's drift during the
+episode, the per-episode appearance, its distractors and the light drift derive only from it (each from its own
+generator), so the same seed gives the same episode and the same frames.
 """
 
 from __future__ import annotations
@@ -23,6 +24,20 @@ import numpy as np
 from gymnasium import spaces
 
 from lerobot_lpaf.envs._gl import mujoco
+from lerobot_lpaf.envs.appearance import (
+    Appearance,
+    AppearanceRanges,
+    AppearanceRig,
+    Distractor,
+    LightDrift,
+    check_appearance,
+    check_appearance_ranges,
+    check_light_drift,
+    distractor_slots,
+    drift_appearance,
+    light_drift_rng,
+    place_distractors,
+)
 from lerobot_lpaf.envs.camera import (
     DEFAULT_DISTANCE_M,
     DEFAULT_ELEVATION_DEG,
@@ -43,7 +58,9 @@ from lerobot_lpaf.envs.scene import (
     DEFAULT_WRIST_FOVY_DEG,
     GLOBAL_CAMERA,
     LANDMARK_RGBA,
+    PUSHER_RADIUS_M,
     PUSHER_RGBA,
+    PX_PER_M,
     WORKSPACE_PX,
     WRIST_CAMERA,
     TableScene,
@@ -77,6 +94,14 @@ class TableTopEnv(gym.Env):
             (see :class:`~lerobot_lpaf.envs.camera.PoseRanges`).
         camera_drift: optional :class:`~lerobot_lpaf.envs.camera.CameraDrift` (or a dict of its fields): the
             pose moves after every step, deterministically given the episode seed. None / all zero: fixed.
+        appearance: optional :class:`~lerobot_lpaf.envs.appearance.Appearance` (or a dict of its fields): lights,
+            table / floor / wall colours and the number of distractor objects; None: today's scene.
+        appearance_ranges: optional :class:`~lerobot_lpaf.envs.appearance.AppearanceRanges` (or a dict): fields
+            drawn per episode from the episode seed instead of the fixed appearance.
+        light_drift: optional :class:`~lerobot_lpaf.envs.appearance.LightDrift` (or a dict): the lights change
+            after every step, deterministically given the episode seed. None / all zero: fixed lights.
+            With the default appearance, no ranges and no drift the env never writes the scene's lights or
+            colours and has no distractor geoms: it renders exactly as before the appearance axis existed.
         render_size: side of the ``render()`` image (global camera), pixels; default max(256, image_size).
         render_mode: only "rgb_array".
         episode_length: time limit in steps (the episode is truncated after it); default the task's
@@ -111,6 +136,9 @@ class TableTopEnv(gym.Env):
         camera_target_offset_range: float | None = None,
         camera_roll_range: tuple[float, float] | None = None,
         camera_drift: CameraDrift | dict | None = None,
+        appearance: Appearance | dict | None = None,
+        appearance_ranges: AppearanceRanges | dict | None = None,
+        light_drift: LightDrift | dict | None = None,
         render_size: int | None = None,
         render_mode: str | None = "rgb_array",
         episode_length: int | None = None,
@@ -171,6 +199,11 @@ class TableTopEnv(gym.Env):
         )
         self.camera_drift = check_camera_drift(f"{name}.camera_drift", camera_drift)
         self._drift_rng: np.random.Generator | None = None
+        self._base_appearance = check_appearance(f"{name}.appearance", appearance)
+        self._appearance_ranges = check_appearance_ranges(f"{name}.appearance_ranges", appearance_ranges)
+        self.light_drift = check_light_drift(f"{name}.light_drift", light_drift)
+        self._light_drift_rng: np.random.Generator | None = None
+        slots = distractor_slots(self._base_appearance, self._appearance_ranges)
         self.wrist_enabled = bool(wrist_enabled)
         self.sim = TableScene(
             self._objects_xml(),
@@ -183,8 +216,16 @@ class TableTopEnv(gym.Env):
             pusher_rgba=self.pusher_rgba,
             landmark=bool(landmark),
             landmark_rgba=self.landmark_rgba,
+            distractor_slots=slots,
         )
         self.landmark = bool(landmark)
+        # Only an env that changes the appearance writes it (the default one renders exactly as before).
+        changes_appearance = (
+            self._base_appearance != Appearance() or self._appearance_ranges.any or self.light_drift.active
+        )
+        self._appearance_rig = AppearanceRig(self.sim.model, slots) if changes_appearance else None
+        self.appearance = self._base_appearance  # the current one (per-episode draw, then drift)
+        self.distractors: list[Distractor] = []
         image_space = spaces.Box(0, 255, (self.image_size, self.image_size, 3), dtype=np.uint8)
         pixels = {GLOBAL_CAMERA: image_space}
         if self.wrist_enabled:
@@ -230,6 +271,7 @@ class TableTopEnv(gym.Env):
         self.sim.set_global_pose(self._sample_camera_pose(episode_seed))
         self._drift_rng = drift_rng(episode_seed) if self.camera_drift.active else None
         self._reset_task(episode_seed, options or {})
+        self._reset_appearance(episode_seed)
         mujoco.mj_forward(self.sim.model, self.sim.data)
         _, _, task_info = self._evaluate()
         return self._get_obs(), self._info(False, task_info)
@@ -245,6 +287,10 @@ class TableTopEnv(gym.Env):
         if self.camera_drift.active:  # the camera moves; physics, body frames and rewards are not touched
             pose = drift_pose(self.sim.global_pose, self.camera_drift, self._drift_rng)
             self.sim.set_global_pose(pose, kinematics=False)
+        if self.light_drift.active:  # the lights change; physics, body frames and rewards are not touched
+            self.appearance = drift_appearance(self.appearance, self.light_drift, self._light_drift_rng)
+            self._appearance_rig.apply(self.appearance)
+            mujoco.mj_camlight(self.sim.model, self.sim.data)
         reward, terminated, task_info = self._evaluate()
         return (
             self._get_obs(),
@@ -288,6 +334,32 @@ class TableTopEnv(gym.Env):
         self.sim.close()
 
     # --- helpers ------------------------------------------------------------------------------------------
+    def _reset_appearance(self, episode_seed: int) -> None:
+        """Draw and write the episode's appearance and distractors (after the task is placed: the distractors
+        keep clear of it)."""
+        self._light_drift_rng = light_drift_rng(episode_seed) if self.light_drift.active else None
+        if self._appearance_rig is None:
+            return
+        self.appearance = self._appearance_ranges.sample(self._base_appearance, episode_seed)
+        self._appearance_rig.apply(self.appearance)
+        if self._appearance_rig.slots:
+            avoid = [*self._distractor_avoid_rgb(), self.appearance.table_rgb]
+            self.distractors = place_distractors(
+                self.appearance.n_distractors, episode_seed, self._distractor_keep_out(), avoid
+            )
+            self._appearance_rig.show_distractors(self.distractors)
+
+    def _distractor_keep_out(self) -> list[Any]:
+        """Shapely geometries (gym-pusht px) distractors keep clear of at the start of an episode: the pusher;
+        tasks add their objects."""
+        from shapely.geometry import Point
+
+        return [Point(self.sim.pusher_px()).buffer(PUSHER_RADIUS_M * PX_PER_M)]
+
+    def _distractor_avoid_rgb(self) -> list[tuple[float, ...]]:
+        """Colours distractors must not be mistaken for: the pusher and the landmark; tasks add theirs."""
+        return [tuple(self.pusher_rgba[:3]), tuple(self.landmark_rgba[:3])]
+
     def _sample_camera_pose(self, episode_seed: int) -> CameraPose:
         return self._camera_ranges.sample(self._base_pose, episode_seed)
 

@@ -161,6 +161,14 @@ class Buttons3DEnv(TableTopEnv):
         self._place(buttons_px, pusher_px)
         mujoco.mj_forward(self.sim.model, self.sim.data)
 
+    def _distractor_keep_out(self) -> list[Any]:
+        from shapely.geometry import Point
+
+        return [*super()._distractor_keep_out(), *(Point(c).buffer(BUTTON_RADIUS_PX) for c in self.button_px)]
+
+    def _distractor_avoid_rgb(self) -> list[tuple[float, ...]]:
+        return [*super()._distractor_avoid_rgb(), *BUTTON_COLORS.values()]
+
     def pressed_index(self) -> int:
         """Index of the button under the pusher centre, or -1."""
         dist = np.linalg.norm(self.button_px - self.sim.pusher_px(), axis=-1)

@@ -16,6 +16,17 @@ The global camera (see :mod:`lerobot_lpaf.envs.camera`): a fixed pose (``camera_
     lerobot-eval --env.type=buttons3d --env.camera_azimuth=180 --env.camera_target_offset=[0.05,0] \
         --env.camera_roll=10 --env.camera_roll_range=[-15,15] --env.camera_target_offset_range=0.04 \
         --env.camera_drift.kind=random_walk --env.camera_drift.azimuth=0.3 ...
+
+The appearance (see :mod:`lerobot_lpaf.envs.appearance`): lights, table / floor / wall colours and distractor
+objects, fixed (``appearance.*``), drawn per episode from the episode seed (``appearance_ranges.*``, the same
+field names, each a range ``[lo, hi]``; a colour's as ``[[r, g, b], [r, g, b]]``) and, for the lights,
+drifting within the episode (``light_drift.*``), e.g.::
+
+    lerobot-eval --env.type=pusht3d --env.appearance.light_intensity=0.6 --env.appearance.table_rgb=[0.8,0.7,0.6] \
+        --env.appearance_ranges.light_azimuth_deg=[-90,90] --env.appearance_ranges.n_distractors=[0,4] \
+        --env.appearance_ranges.table_rgb=[[0.5,0.5,0.5],[1,1,1]] --env.light_drift.light_intensity=0.02 ...
+
+At their defaults the scene is today's, byte for byte.
 """
 
 from __future__ import annotations
@@ -26,6 +37,14 @@ from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
 from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
 
+from lerobot_lpaf.envs.appearance import (
+    Appearance,
+    AppearanceRanges,
+    LightDrift,
+    check_appearance,
+    check_appearance_ranges,
+    check_light_drift,
+)
 from lerobot_lpaf.envs.camera import (
     DEFAULT_DISTANCE_M,
     DEFAULT_ELEVATION_DEG,
@@ -40,6 +59,14 @@ from lerobot_lpaf.envs.camera import (
     check_target_offset,
     check_target_offset_radius,
 )
+
+# The appearance fields of the env configs at the value that is the scene from before they existed (their
+# defaults): tools that key stored results or recordings on the env config's fields can leave them out there.
+APPEARANCE_NEUTRAL_ENV_VALUES = {
+    "appearance": Appearance(),
+    "appearance_ranges": AppearanceRanges(),
+    "light_drift": LightDrift(),
+}
 
 GLOBAL_PIXELS = "pixels/global"
 WRIST_PIXELS = "pixels/wrist"
@@ -104,6 +131,19 @@ class TableTopEnvConfig(EnvConfig):
     # step (kind=random_walk, deterministic given the episode seed) or a steady change (kind=linear). E.g.
     # --env.camera_drift.azimuth=0.3 drifts the azimuth by about 0.3 * sqrt(steps) degrees.
     camera_drift: CameraDrift = field(default_factory=CameraDrift)
+    # Appearance of the scene (lerobot_lpaf.envs.appearance.Appearance): headlight and directional light
+    # (intensity factor, colour, direction), table / floor / wall colours, number of distractor objects.
+    # E.g. --env.appearance.light_intensity=0.5 --env.appearance.wall_rgb=[0.2,0.3,0.6]
+    # --env.appearance.n_distractors=3. Default: today's scene.
+    appearance: Appearance = field(default_factory=Appearance)
+    # Per-episode ranges of the appearance fields, drawn from the episode seed (independently of the task and the
+    # camera), e.g. --env.appearance_ranges.light_intensity=[0.4,1.5]
+    # --env.appearance_ranges.floor_rgb=[[0,0,0],[1,1,1]] --env.appearance_ranges.n_distractors=[0,5].
+    appearance_ranges: AppearanceRanges = field(default_factory=AppearanceRanges)
+    # Change of the lights during an episode (all zero = none), like camera_drift: a Gaussian random walk per
+    # step (kind=random_walk) or a steady change (kind=linear), e.g. --env.light_drift.light_intensity=0.02
+    # --env.light_drift.light_azimuth_deg=1.
+    light_drift: LightDrift = field(default_factory=LightDrift)
     features: dict[str, PolicyFeature] = field(default_factory=dict)
     features_map: dict[str, str] = field(default_factory=dict)
 
@@ -141,6 +181,9 @@ class TableTopEnvConfig(EnvConfig):
         )
         self.camera_drift = check_camera_drift("--env.camera_drift", self.camera_drift)
         check_camera_value("--env.wrist_fovy", "fovy_deg", self.wrist_fovy)
+        self.appearance = check_appearance("--env.appearance", self.appearance)
+        self.appearance_ranges = check_appearance_ranges("--env.appearance_ranges", self.appearance_ranges)
+        self.light_drift = check_light_drift("--env.light_drift", self.light_drift)
 
         image_shape = (self.image_size, self.image_size, 3)
         self.features = {
@@ -211,6 +254,9 @@ class TableTopEnvConfig(EnvConfig):
             "camera_target_offset_range": self.camera_target_offset_range,
             "camera_roll_range": self.camera_roll_range,
             "camera_drift": self.camera_drift,
+            "appearance": self.appearance,
+            "appearance_ranges": self.appearance_ranges,
+            "light_drift": self.light_drift,
             "episode_length": self.episode_length,
         }
 

@@ -222,6 +222,16 @@ class PushT3DEnv(TableTopEnv):
         self.sim.set_pusher_px(state[:2])
         self.set_block_pose(separate_block(state[:2], state[2:]))
 
+    def _distractor_keep_out(self) -> list[Any]:
+        return [*super()._distractor_keep_out(), self.goal_geometry, t_geometry(self.block_pose())]
+
+    def _distractor_avoid_rgb(self) -> list[tuple[float, ...]]:
+        return [
+            *super()._distractor_avoid_rgb(),
+            tuple(float(c) for c in BLOCK_RGBA.split()[:3]),
+            tuple(float(c) for c in GOAL_RGBA.split()[:3]),
+        ]
+
     def _evaluate(self) -> tuple[float, bool, dict[str, Any]]:
         coverage = self.coverage()
         success = coverage > SUCCESS_COVERAGE

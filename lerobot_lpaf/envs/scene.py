@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lerobot_lpaf.envs._gl import mujoco, renderer_error_hint
+from lerobot_lpaf.envs.appearance import distractors_xml
 from lerobot_lpaf.envs.camera import DEFAULT_WRIST_FOVY_DEG, CameraPose, apply_camera_pose, check_camera_value
 
 WORKSPACE_PX = 512.0  # gym-pusht window size
@@ -109,10 +110,18 @@ def build_scene_xml(
     pusher_rgba: tuple[float, float, float, float] = PUSHER_RGBA,
     landmark: bool = True,
     landmark_rgba: tuple[float, float, float, float] = LANDMARK_RGBA,
+    distractor_slots: int = 0,
 ) -> str:
     """MJCF of the table scene with the task's bodies/geoms (``objects_xml``, world-body children) added, and
     with ``landmark`` (the default) the far wall coloured and the block behind it (no collisions); without it the
-    four walls are equal."""
+    four walls are equal. ``distractor_slots`` > 0 adds that many hidden distractor slots after the task's
+    objects (:func:`~lerobot_lpaf.envs.appearance.distractors_xml`); with 0, the default, the XML is the one from
+    before distractors existed.
+
+    The light ``top``, the headlight and the materials ``table``, ``floor`` and ``wall`` are today's appearance
+    (:class:`~lerobot_lpaf.envs.appearance.Appearance` defaults); the env changes them in the compiled model."""
+    if distractor_slots:
+        objects_xml = f"{objects_xml}\n{distractors_xml(distractor_slots)}"
     w = WALL_INNER_M + WALL_HALF_THICKNESS_M  # wall box centre
     half_len = WALL_INNER_M + 2 * WALL_HALF_THICKNESS_M
     walls = [
@@ -203,6 +212,7 @@ class TableScene:
         landmark: colour the far wall and add the block behind it (see ``LANDMARK_HALF_SIZE_M``; the default);
             False: four equal walls.
         landmark_rgba: colour of the far wall and the block.
+        distractor_slots: hidden distractor objects to pre-allocate (see :func:`build_scene_xml`).
     """
 
     def __init__(
@@ -214,6 +224,7 @@ class TableScene:
         pusher_rgba: tuple[float, float, float, float] = PUSHER_RGBA,
         landmark: bool = True,
         landmark_rgba: tuple[float, float, float, float] = LANDMARK_RGBA,
+        distractor_slots: int = 0,
     ) -> None:
         self.xml = build_scene_xml(
             objects_xml,
@@ -223,7 +234,9 @@ class TableScene:
             pusher_rgba=pusher_rgba,
             landmark=landmark,
             landmark_rgba=landmark_rgba,
+            distractor_slots=distractor_slots,
         )
+        self.distractor_slots = int(distractor_slots)
         self.model = mujoco.MjModel.from_xml_string(self.xml)
         self.data = mujoco.MjData(self.model)
         self.wrist = wrist
