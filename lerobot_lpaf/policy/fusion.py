@@ -32,6 +32,7 @@ import torch.nn.functional as F  # noqa: N812
 from torch import Tensor, nn
 
 from . import homography as hg
+from .augmentation import random_view
 from .configuration_lpaf import FUSION_TYPES, LpafConfig
 
 
@@ -517,12 +518,11 @@ class RectifyFusion(nn.Module):
             with torch.no_grad():
                 src = images.repeat(self.synthetic_per_image, 1, 1, 1)  # (S * B, 3, H, W)
                 src_targets = targets.repeat(self.synthetic_per_image, 1, 1)
-                n = src.shape[0]
-                moves = hg.random_corners(n, max_turn_deg=math.degrees(self.synthetic_turn)).to(images.device)
-                synthetic = hg.warp_images(src, hg.invert_corners(moves))
-                move_h = hg.homography_from_points(hg.canonical(images.device).expand(n, 4, 2), moves)
+                synthetic, synthetic_targets = random_view(
+                    src, max_turn_deg=math.degrees(self.synthetic_turn), targets=src_targets
+                )
                 images = torch.cat([images, synthetic])
-                targets = torch.cat([targets, hg.apply_homography(move_h, src_targets)])
+                targets = torch.cat([targets, synthetic_targets])
         return F.smooth_l1_loss(self.regressor(images), targets, beta=0.05)
 
 

@@ -1,0 +1,202 @@
+"""Training-time augmentation of the global camera images: photometric jitter and random homography views.
+
+- :func:`photometric_jitter`: per-sample random brightness, contrast, colour balance, bias, sensor noise and a
+  few synthetic distractor blobs, on images in [0, 1].
+- :func:`random_view`: each image warped by a random homography of the family the ``rectify`` fusion's corner
+  regressor learns from (:func:`~lerobot_lpaf.policy.homography.random_corners`: turned, scaled, shifted and
+  skewed), with the corners that rectify each view back (the regressor's exact target). ``RectifyFusion``'s
+  synthetic views are made by this same function.
+- :class:`ImageRange`: the per-channel affine map between the normalised images the policy's ``forward`` sees
+  (the lpaf preprocessor's normalizer step ran before it) and [0, 1], where the jitter's ranges are defined.
+
+Value range: lerobot's datasets and envs give camera images as float CHW in [0, 1]; the policy's training
+``forward`` receives them *normalised* (``normalization_mapping["VISUAL"]``, MEAN_STD by default, with ImageNet
+mean/std under lerobot-train's default ``--dataset.use_imagenet_stats``). :func:`photometric_jitter` works in
+[0, 1] (it clamps there), so the policy maps the normalised images back to [0, 1] first (:class:`ImageRange`)
+and normalises the result again. :func:`random_view` is range-free: bilinear resampling commutes with the
+per-channel affine normalisation, so it may run on either.
+
+Every random draw comes from the ``generator`` argument (a CPU ``torch.Generator``; None: torch's global RNG), in
+an order that does not depend on the image values, so the output is a deterministic function of the images and
+the generator's state. The policy applies these in training only, to the global camera only (the wrist cameras
+and inference are never touched): see ``LpafConfig.global_view_augment``, ``photometric_augment`` and
+``single_camera``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from . import homography as hg
+
+# Ranges of photometric_jitter at strength 1 (each scales linearly with the strength; 0: the identity).
+BRIGHTNESS = 0.3  # multiplicative gain in [1 - 0.3, 1 + 0.3]
+CONTRAST = 0.3  # contrast factor about the image's mean grey in [1 - 0.3, 1 + 0.3]
+COLOUR = 0.1  # per-channel gain in [1 - 0.1, 1 + 0.1] (white balance)
+BIAS = 0.08  # additive offset in [-0.08, 0.08] (all channels)
+NOISE = 0.03  # per-sample gaussian noise standard deviation in [0, 0.03]
+MAX_BLOBS = 3  # distractor blobs per sample: uniform in {0, ..., round(3 * strength)}
+BLOB_SIZE = (0.04, 0.12)  # blob half-extents, a fraction of the image side (not scaled by the strength)
+
+__all__ = ["ImageRange", "photometric_jitter", "random_view"]
+
+
+def _uniform(shape: tuple[int, ...], lo: float, hi: float, generator: torch.Generator | None) -> Tensor:
+    """CPU uniform draws in [lo, hi)."""
+    return torch.rand(shape, generator=generator) * (hi - lo) + lo
+
+
+def _blob_masks(n: int, k: int, height: int, width: int, generator: torch.Generator | None) -> Tensor:
+    """Masks of ``k`` random rectangles or ellipses per sample: (n, k, height, width) bool (CPU)."""
+    centre = _uniform((n, k, 2), -1.0, 1.0, generator)  # (n, k, 2) normalised (x, y)
+    half = _uniform(
+        (n, k, 2), 2 * BLOB_SIZE[0], 2 * BLOB_SIZE[1], generator
+    )  # half-extents, normalised units
+    ellipse = torch.rand((n, k), generator=generator) < 0.5  # (n, k)
+    grid = hg.pixel_centres(height, width)  # (H, W, 2)
+    rel = (grid[None, None] - centre[:, :, None, None]) / half[:, :, None, None]  # (n, k, H, W, 2)
+    in_rect = rel.abs().amax(-1) <= 1.0
+    in_ellipse = rel.pow(2).sum(-1) <= 1.0
+    return torch.where(ellipse[:, :, None, None], in_ellipse, in_rect)
+
+
+def photometric_jitter(
+    images: Tensor, generator: torch.Generator | None = None, strength: float = 1.0
+) -> Tensor:
+    """Random photometric changes, drawn independently per sample, of images in [0, 1]: (B, 3, H, W) -> same.
+
+    In this order, with the ranges at ``strength`` 1 (each range scales linearly with ``strength``):
+
+    1. distractor blobs: ``{0..round(3 * strength)}`` rectangles or ellipses (half-extents 4-12 % of the image
+       side, anywhere in the image, may be partly outside), each filled with a uniform random colour in [0, 1]^3;
+    2. contrast: ``(x - m) * c + m``, ``c`` in [0.7, 1.3], ``m`` the sample's mean grey;
+    3. brightness: gain in [0.7, 1.3];
+    4. colour balance: a gain per channel in [0.9, 1.1];
+    5. bias: one offset in [-0.08, 0.08] added to every channel;
+    6. sensor noise: gaussian per pixel and channel, standard deviation drawn per sample in [0, 0.03];
+
+    then clamped to [0, 1]. ``strength`` <= 0 returns the images unchanged (a copy). The input is not modified.
+    Deterministic given ``generator`` (a CPU generator; None: torch's global RNG): the draws are made on the CPU
+    in a fixed order and moved to the images' device.
+    """
+    if images.ndim != 4 or images.shape[1] != 3:
+        raise ValueError(f"photometric_jitter needs (B, 3, H, W) images, found shape {tuple(images.shape)}.")
+    if strength <= 0:
+        return images.clone()
+    b, c, h, w = images.shape
+    device, dtype = images.device, images.dtype
+    s = float(strength)
+
+    # --- all draws, CPU, fixed order ---------------------------------------------------------------------
+    max_blobs = round(MAX_BLOBS * s)
+    if max_blobs > 0:
+        count = torch.randint(0, max_blobs + 1, (b,), generator=generator)  # (B,)
+        colour = torch.rand((b, max_blobs, c), generator=generator)  # (B, K, 3)
+        masks = _blob_masks(b, max_blobs, h, w, generator)  # (B, K, H, W)
+        masks &= (torch.arange(max_blobs)[None] < count[:, None])[:, :, None, None]
+    contrast = _uniform((b, 1, 1, 1), 1 - CONTRAST * s, 1 + CONTRAST * s, generator)
+    gain = _uniform((b, 1, 1, 1), 1 - BRIGHTNESS * s, 1 + BRIGHTNESS * s, generator)
+    colour_gain = _uniform((b, c, 1, 1), 1 - COLOUR * s, 1 + COLOUR * s, generator)
+    bias = _uniform((b, 1, 1, 1), -BIAS * s, BIAS * s, generator)
+    noise_std = _uniform((b, 1, 1, 1), 0.0, NOISE * s, generator)
+    noise = torch.randn((b, c, h, w), generator=generator)  # (B, 3, H, W)
+
+    def dev(t: Tensor) -> Tensor:
+        return t.to(device=device, dtype=dtype)
+
+    # --- apply ---------------------------------------------------------------------------------------------
+    out = images
+    if max_blobs > 0:
+        for k in range(max_blobs):  # later blobs cover earlier ones
+            mask = masks[:, k, None].to(device)  # (B, 1, H, W)
+            out = torch.where(mask, dev(colour[:, k, :, None, None]), out)
+    mean = out.mean(dim=(1, 2, 3), keepdim=True)  # (B, 1, 1, 1) mean grey
+    out = (out - mean) * dev(contrast) + mean
+    out = out * dev(gain) * dev(colour_gain) + dev(bias)
+    out = out + dev(noise) * dev(noise_std)
+    return out.clamp(0.0, 1.0)
+
+
+def random_view(
+    images: Tensor,
+    generator: torch.Generator | None = None,
+    max_turn_deg: float = 180.0,
+    targets: Tensor | None = None,
+    padding: str = "border",
+) -> tuple[Tensor, Tensor]:
+    """Each image seen through a random view change of the ``rectify`` regressor's synthetic family.
+
+    The change is :func:`~lerobot_lpaf.policy.homography.random_corners` (turned by up to ``max_turn_deg``,
+    scaled by 0.6-1.6, shifted by up to 0.15 and each corner moved by up to 0.15, normalised image units: what
+    a camera moved around a table does to its picture), drawn per sample from ``generator``.
+
+    Args:
+        images: (B, C, H, W) images (any value range: bilinear resampling, ``padding`` outside the input).
+        generator: CPU generator of the draws (None: torch's global RNG).
+        max_turn_deg: Largest turn of the view change, degrees (180: the full circle).
+        targets: (B, 4, 2) corners that rectify each *input* image onto the reference view (the regressor's
+            target for it); None: the identity (the inputs are the reference view).
+        padding: ``warp_images`` padding outside the input: ``border`` (nearest border pixel) or ``zeros``.
+    Returns:
+        views (B, C, H, W), and corners (B, 4, 2): for each view, the corners that rectify it onto what
+        ``targets`` rectify its input onto (with ``targets`` None: ``warp_images(views, corners)`` gives back the
+        input, up to what left the picture). Neither carries a gradient to the random draws.
+    """
+    n = images.shape[0]
+    moves = hg.random_corners(n, generator=generator, max_turn_deg=max_turn_deg).to(
+        images.device
+    )  # (B, 4, 2)
+    views = hg.warp_images(images, hg.invert_corners(moves), padding=padding)  # (B, C, H, W)
+    if targets is None:
+        return views, moves
+    move_h = hg.homography_from_points(hg.canonical(images.device).expand(n, 4, 2), moves)  # (B, 3, 3)
+    return views, hg.apply_homography(move_h, targets)
+
+
+@dataclass
+class ImageRange:
+    """The per-channel affine map between normalised images (what the lpaf preprocessor's normalizer step
+    gives the policy) and [0, 1]: ``normalised = unit * scale + offset``; scale and offset are (3, 1, 1).
+
+    Build it with :meth:`from_stats` from the same statistics and mode as the normalizer step (lerobot-train
+    gives the policy ``dataset_stats``; with ``--dataset.use_imagenet_stats``, the default, the camera entries
+    are ImageNet's mean/std)."""
+
+    scale: Tensor
+    offset: Tensor
+
+    @classmethod
+    def from_stats(cls, stats: Mapping[str, object] | None, mode: str, eps: float = 1e-8) -> ImageRange:
+        """From one camera's stats (``mean``/``std``, ``min``/``max``, ``q01``/``q99`` or ``q10``/``q90``) and the
+        normalisation mode name (``IDENTITY``, ``MEAN_STD``, ``MIN_MAX``, ``QUANTILES``, ``QUANTILE10``), with
+        lerobot's NormalizerProcessorStep formulas. KeyError when the mode needs stats that are missing."""
+        mode = str(getattr(mode, "value", mode)).upper()
+        if mode == "IDENTITY":
+            return cls(torch.ones(3, 1, 1), torch.zeros(3, 1, 1))
+
+        def stat(name: str) -> Tensor:
+            if stats is None or name not in stats:
+                raise KeyError(name)
+            return torch.as_tensor(stats[name], dtype=torch.float32).reshape(-1, 1, 1)
+
+        if mode == "MEAN_STD":
+            mean, denom = stat("mean"), stat("std") + eps
+            return cls(1.0 / denom, -mean / denom)
+        bounds = {"MIN_MAX": ("min", "max"), "QUANTILES": ("q01", "q99"), "QUANTILE10": ("q10", "q90")}
+        if mode not in bounds:
+            raise ValueError(f"unsupported normalisation mode for the image augmentation: {mode!r}.")
+        lo, hi = (stat(k) for k in bounds[mode])
+        denom = torch.where(hi - lo == 0, torch.full_like(hi, eps), hi - lo)
+        return cls(2.0 / denom, -2.0 * lo / denom - 1.0)
+
+    def to_unit(self, images: Tensor) -> Tensor:
+        """Normalised (B, 3, H, W) -> [0, 1] (B, 3, H, W)."""
+        return (images - self.offset.to(images)) / self.scale.to(images)
+
+    def from_unit(self, images: Tensor) -> Tensor:
+        """[0, 1] (B, 3, H, W) -> normalised (B, 3, H, W)."""
+        return images * self.scale.to(images) + self.offset.to(images)
