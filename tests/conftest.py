@@ -121,7 +121,12 @@ def make_multiview_dataset(
         for _ in range(n_frames):
             action = pos + 0.2 * (goal - pos)
             views = render_views(pos, background)
-            frame = {k: views[k] for k in features if k.startswith("observation.images")}
+            # A global key render_views does not know (e.g. observation.images.front) shows the reference view.
+            frame = {
+                k: views.get(k, views["observation.images.global"])
+                for k in features
+                if k.startswith("observation.images")
+            }
             frame["observation.state"] = pos.astype(np.float32)
             frame["action"] = action.astype(np.float32)
             frame["task"] = TASKS[ep % len(TASKS)]
@@ -142,6 +147,17 @@ def mv_root(tmp_path_factory) -> Path:
     """Root of a session-wide synthetic multi-view dataset (3 episodes x 16 frames, 48x48, 6 cameras)."""
     root = tmp_path_factory.mktemp("datasets") / "multiview"
     make_multiview_dataset(root)
+    return root
+
+
+@pytest.fixture(scope="session")
+def one_camera_root(tmp_path_factory) -> Path:
+    """Root of a session-wide dataset with one global camera and a wrist camera, as lerobot-record writes them
+    (``observation.images.front`` + ``observation.images.wrist``, no meta/lpaf_cameras.json; 2 x 12 frames)."""
+    root = tmp_path_factory.mktemp("datasets") / "one_camera"
+    make_multiview_dataset(
+        root, n_episodes=2, n_frames=12, with_meta=False, global_keys={"observation.images.front": 0.0}
+    )
     return root
 
 

@@ -52,6 +52,11 @@ def test_help_lists_lpaf_fields():
         "--policy.auxiliary_image_keys",
         "--policy.view_mixing",
         "--policy.freeze_policy",
+        "--policy.global_view_augment",
+        "--policy.global_view_augment_turn_deg",
+        "--policy.photometric_augment",
+        "--policy.single_camera",
+        "--policy.single_camera_jitter",
     ):
         assert flag in out, flag
 

@@ -15,7 +15,9 @@ What it does, per training stage:
   (reference or any auxiliary) per sample (the DiffusionVLA multi-view data-mixing baseline).
 - ``fusion`` / ``joint``: per sample, a reference/reference pair with probability ``reference_pair_prob``,
   else a reference/auxiliary pair with the auxiliary view drawn uniformly among the views the
-  :class:`~lerobot_lpaf.multiview.curriculum.ViewCurriculum` enables at the current step.
+  :class:`~lerobot_lpaf.multiview.curriculum.ViewCurriculum` enables at the current step. In the one-camera
+  mode (``single_camera``) the "auxiliary" view of a pair is a synthetic view of the reference image
+  (:data:`SYNTHETIC_VIEWS`, made by the policy) and the auxiliary streams are not used.
 
 The random choices come from a ``torch.Generator`` seeded from (seed, stage, step) (:func:`view_generator`), so
 a run, and a resumed run, draw the same views.
@@ -113,12 +115,24 @@ def stage1_auxiliary_advice(roles: CameraRoles) -> str:
     )
 
 
-def missing_auxiliary_message(roles: CameraRoles, stage: str) -> str:
-    """What to do when stage ``stage`` (fusion/joint) finds no auxiliary camera, given the roles it has."""
+# The flag of the lpaf policy's one-camera mode, named by the missing-auxiliary message.
+SINGLE_CAMERA_FLAG = "--policy.single_camera=true"
+
+
+def missing_auxiliary_message(roles: CameraRoles, stage: str, single_camera_option: bool = False) -> str:
+    """What to do when stage ``stage`` (fusion/joint) finds no auxiliary camera, given the roles it has;
+    ``single_camera_option``: the policy has the one-camera mode (``lpaf``'s ``single_camera``), so the message
+    names it too."""
     msg = (
         f"stage {stage!r} trains on reference/auxiliary view pairs but no auxiliary global camera is known "
         f"(camera roles: {roles.describe()})."
     )
+    if single_camera_option:
+        msg += (
+            f" To train this stage on synthetic views of the reference camera alone (random homography views, "
+            f"no auxiliary camera needed; with --policy.fusion_type=rectify their exact homographies are the "
+            f"regressor's targets), pass {SINGLE_CAMERA_FLAG} (one-camera mode)."
+        )
     if roles.unused:
         msg += (
             f" Name the auxiliary ones among the cameras without a role at this stage: "
@@ -212,15 +226,22 @@ def view_generator(seed: int, stage: str, step: int) -> torch.Generator:
     return torch.Generator().manual_seed((seed * 1_000_003 + STAGES.index(stage) * 10_007 + step) % (2**63))
 
 
+# The pseudo stream of the one-camera mode (``single_camera``): synthetic views of the reference camera, made by
+# the policy from the reference images (ViewSelection.keys[1] in that mode).
+SYNTHETIC_VIEWS = "synthetic views of the reference"
+
+
 @dataclass
 class ViewSelection:
     """The global images of one training batch.
 
     Attributes:
-        inputs: (B, C, H, W) the global view fed to the encoder + fusion (reference or auxiliary).
+        inputs: (B, C, H, W) the global view fed to the encoder + fusion (reference or auxiliary). In the
+            one-camera mode, the reference images: the policy replaces the rows whose ``view_index`` is 1 by
+            synthetic views of them.
         reference: (B, C, H, W) the reference view of the same instants (alignment target).
         view_index: (B,) index into ``keys`` of each sample's input view (0 = reference).
-        keys: the candidate keys, reference first.
+        keys: the candidate keys, reference first (one-camera mode: the reference and :data:`SYNTHETIC_VIEWS`).
     """
 
     inputs: Tensor
@@ -238,6 +259,10 @@ class MultiviewTransform:
         curriculum: The auxiliary-view curriculum (stages fusion/joint).
         view_mixing: Stage ``action`` only: random global stream per sample.
         reference_pair_prob: Stages fusion/joint: probability of a reference/reference pair.
+        single_camera: Stages fusion/joint: the one-camera mode, True (the pairs are reference/synthetic views
+            of the reference, :data:`SYNTHETIC_VIEWS`; auxiliary streams are not used), False (off: a stage
+            without an auxiliary camera fails with a message naming the mode's flag) or None (the caller has no
+            such mode: the message does not name it).
     """
 
     def __init__(
@@ -247,11 +272,13 @@ class MultiviewTransform:
         curriculum: ViewCurriculum,
         view_mixing: bool = False,
         reference_pair_prob: float = 0.0,
+        single_camera: bool | None = None,
     ):
         if stage not in STAGES:
             raise ValueError(f"stage must be one of {list(STAGES)}, found {stage!r}.")
-        if stage != "action" and not roles.auxiliary:
-            raise ValueError(missing_auxiliary_message(roles, stage))
+        self.single_camera = bool(single_camera) and stage != "action"
+        if stage != "action" and not roles.auxiliary and not self.single_camera:
+            raise ValueError(missing_auxiliary_message(roles, stage, single_camera is not None))
         if view_mixing and not roles.auxiliary:
             raise ValueError("view_mixing needs auxiliary global cameras; none is known for this dataset.")
         self.roles = roles
@@ -264,11 +291,13 @@ class MultiviewTransform:
         """The global streams samples may be drawn from at ``step``, reference first."""
         if self.stage == "action":
             return self.roles.global_keys if self.view_mixing else (self.roles.reference,)
+        if self.single_camera:
+            return (self.roles.reference, SYNTHETIC_VIEWS)
         return (self.roles.reference, *self.curriculum.active_views(step))
 
     def required_keys(self) -> tuple[str, ...]:
         """Streams the batch must hold for this stage (all auxiliary views, whatever the curriculum says)."""
-        if self.stage == "action" and not self.view_mixing:
+        if (self.stage == "action" and not self.view_mixing) or self.single_camera:
             return (self.roles.reference,)
         return self.roles.global_keys
 
@@ -298,7 +327,7 @@ class MultiviewTransform:
             aux = torch.randint(1, len(keys), (bsize,), generator=generator)
             ref_pair = torch.rand(bsize, generator=generator) < self.reference_pair_prob
             index = torch.where(ref_pair, torch.zeros_like(aux), aux)
-        if len(keys) == 1:
+        if len(keys) == 1 or self.single_camera:
             inputs = reference
         else:
             stacked = torch.stack([batch[k] for k in keys])  # (K, B, C, H, W)

@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from lerobot.configs import PreTrainedConfig
+from lerobot.configs import FeatureType, PreTrainedConfig
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.policies.utils import log_model_loading_keys
 from lerobot.utils.constants import ACTION, OBS_LANGUAGE_ATTENTION_MASK, OBS_LANGUAGE_TOKENS, OBS_STATE
@@ -53,14 +53,18 @@ from lerobot_lpaf.multiview.camera_meta import (
 from lerobot_lpaf.multiview.curriculum import ViewCurriculum
 from lerobot_lpaf.multiview.transform import (
     ROLES_ARE_FIXED,
+    SYNTHETIC_VIEWS,
     CameraRoles,
     MultiviewTransform,
+    ViewSelection,
     resolve_camera_roles,
     stage1_auxiliary_advice,
     view_generator,
 )
 from lerobot_lpaf.paths import require_checkpoint_dir
 
+from . import homography as hg
+from .augmentation import ImageRange, photometric_jitter, random_view
 from .configuration_lpaf import FUSION_TYPES, TRAINING_STAGES, LpafConfig
 from .encoders import LanguageEncoder, TimmEncoder, ViTEncoder
 from .fusion import RectifyFusion, WarpFusion, make_fusion, per_sample_alignment, weighted_pose_loss
@@ -196,7 +200,9 @@ class LpafPolicy(PreTrainedPolicy):
 
     Args:
         config: The policy config (``input_features`` / ``output_features`` filled in).
-        dataset_stats: Unused (normalisation is done by the processor pipeline); accepted for lerobot.
+        dataset_stats: The statistics the processor pipeline normalises with (lerobot-train passes them; else
+            ``dataset_meta.stats``). Read only by the training-time photometric jitter (``photometric_augment``,
+            ``single_camera_jitter``), which maps the normalised global images back to [0, 1].
         dataset_meta: Dataset metadata; its ``root`` is read for ``meta/lpaf_cameras.json`` when the camera
             roles are not set in the config. The resolved roles are written back into the config.
     """
@@ -228,6 +234,9 @@ class LpafPolicy(PreTrainedPolicy):
             if trained is not None:
                 logging.info(f"lpaf: trained on {scene_name(trained)} ({source})")
         self._warned_task: str | None = None  # the first unseen task warned about at inference
+        # Normalisation statistics for the photometric jitter (not saved: the processor pipeline holds them).
+        self._image_stats = dataset_stats if dataset_stats is not None else getattr(meta, "stats", None)
+        self._image_ranges: dict[str, ImageRange] = {}
         self._warned_extra_images = False
 
         # --- vision encoder, one for every camera --------------------------------------------------------
@@ -290,7 +299,12 @@ class LpafPolicy(PreTrainedPolicy):
             config.curriculum_steps_per_view,
         )
         self.multiview = MultiviewTransform(
-            self.roles, config.training_stage, self.curriculum, config.view_mixing, config.reference_pair_prob
+            self.roles,
+            config.training_stage,
+            self.curriculum,
+            config.view_mixing,
+            config.reference_pair_prob,
+            single_camera=config.single_camera,
         )
         self._apply_stage_freezing()
         self.reset()
@@ -535,17 +549,26 @@ class LpafPolicy(PreTrainedPolicy):
         ``action``: L1 action loss (reference view, or a random global view with ``view_mixing``);
         ``fusion``: alignment loss only; ``joint``: action loss through the fusion on reference/auxiliary
         inputs + ``alignment_weight`` x alignment loss. Returns (loss, dict of python floats).
+
+        Before the losses, the one-camera mode (``single_camera``) makes the pairs' synthetic views of the
+        reference, and in training mode the global-camera augmentation (``global_view_augment``,
+        ``photometric_augment``) changes the selected global inputs (never the wrist cameras or the reference
+        target); see :mod:`lerobot_lpaf.policy.augmentation`.
         """
         cfg = self.config
         step = self.curriculum_step
-        sel = self.multiview.select(batch, step, view_generator(cfg.multiview_seed, cfg.training_stage, step))
+        generator = view_generator(cfg.multiview_seed, cfg.training_stage, step)
+        sel = self.multiview.select(batch, step, generator)
         info: dict[str, float] = {
             "curriculum_step": float(step),
             "active_views": float(len(sel.keys)),
             "reference_share": float((sel.view_index == 0).float().mean()),
         }
         rectify = isinstance(self.fusion, RectifyFusion) and cfg.training_stage != "action"
-        if rectify:  # where each stream's view lands in the reference view (the regressor's targets)
+        corners = None
+        if self.multiview.single_camera:  # synthetic views of the reference, their exact corners as targets
+            sel.inputs, corners = self._single_camera_views(sel, generator)
+        elif rectify:  # where each stream's view lands in the reference view (the regressor's targets)
             corners = self.fusion.alignment_targets(
                 sel.inputs,
                 sel.reference,
@@ -554,13 +577,17 @@ class LpafPolicy(PreTrainedPolicy):
                 batch.get("episode_index"),  # lerobot's preprocessor passes it on (complementary data)
                 self.roles.per_episode,
             )
+        if rectify:
             self.fusion.update_template(sel.reference)
+        augmented = self._augment_global(sel, corners, generator, info)
+        if augmented is not None:
+            sel.inputs, corners = augmented
         if cfg.training_stage == "fusion":
             with torch.no_grad():
                 target = self.encode_views(sel.reference, batch)
                 if rectify:  # teacher forcing: rectify at the aligned corners
                     inputs = self.encode_views(self.global_input(sel.inputs, corners), batch)
-                elif bool((sel.view_index == 0).all()):
+                elif bool((sel.view_index == 0).all()) and augmented is None:
                     inputs = target
                 else:
                     inputs = self.encode_views(sel.inputs, batch)
@@ -606,6 +633,89 @@ class LpafPolicy(PreTrainedPolicy):
                     self.fusion, sel.inputs, corners, self.config.fusion_pose_weight, info
                 )
         return loss, info
+
+    # ------------------------------------------------------------------------------------------------------
+    # Global-camera augmentation and one-camera mode (training forward only)
+    # ------------------------------------------------------------------------------------------------------
+    def _stream_range(self, key: str) -> ImageRange:
+        """The map between the normalised images of stream ``key`` and [0, 1], from the normalizer's stats."""
+        if key not in self._image_ranges:
+            mapping = self.config.normalization_mapping
+            mode = mapping.get("VISUAL", mapping.get(FeatureType.VISUAL, "IDENTITY"))
+            stats = self._image_stats
+            try:
+                self._image_ranges[key] = ImageRange.from_stats(
+                    None if stats is None else stats.get(key), mode
+                )
+            except KeyError as err:
+                found = "no dataset statistics" if stats is None else f"statistics of {sorted(stats)}"
+                raise ValueError(
+                    f"lpaf: the photometric jitter (photometric_augment, single_camera_jitter) works on [0, 1] "
+                    f"images and needs the normalisation statistics of {key} (its {mode} normalisation needs "
+                    f"{err}); found {found}. lerobot-train passes them; building LpafPolicy yourself, pass "
+                    "dataset_stats=<the stats of the preprocessor> (or dataset_meta), or set "
+                    "photometric_augment=0 and single_camera_jitter=0."
+                ) from None
+        return self._image_ranges[key]
+
+    def _jitter(
+        self, images: Tensor, row_keys: list[str], generator: torch.Generator, strength: float
+    ) -> Tensor:
+        """Photometric jitter of normalised images (B, 3, H, W), row ``i`` of stream ``row_keys[i]``: mapped to
+        [0, 1], jittered, normalised again."""
+        ranges = [self._stream_range(k) for k in row_keys]
+        rows = ImageRange(torch.stack([r.scale for r in ranges]), torch.stack([r.offset for r in ranges]))
+        return rows.from_unit(photometric_jitter(rows.to_unit(images), generator, strength))  # (B, 3, H, W)
+
+    @torch.no_grad()
+    def _single_camera_views(self, sel: ViewSelection, generator: torch.Generator) -> tuple[Tensor, Tensor]:
+        """One-camera mode: the rows of ``sel`` whose view is :data:`SYNTHETIC_VIEWS` (``view_index`` 1) become
+        random homography views of their reference image (``global_view_augment_turn_deg``) with photometric
+        jitter (``single_camera_jitter``); the others stay the reference. Returns the inputs (B, 3, H, W) and the
+        corners (B, 4, 2) that rectify each onto its reference image (exact; the identity for the reference)."""
+        cfg = self.config
+        reference = sel.reference
+        inputs = reference.clone()
+        corners = hg.canonical(reference.device).expand(reference.shape[0], 4, 2).clone()
+        rows = (sel.view_index != 0).nonzero().flatten().to(reference.device)
+        if len(rows):
+            views, moved = random_view(reference[rows], generator, cfg.global_view_augment_turn_deg)
+            if cfg.single_camera_jitter > 0:
+                views = self._jitter(
+                    views, [self.roles.reference] * len(rows), generator, cfg.single_camera_jitter
+                )
+            inputs[rows], corners[rows] = views, moved
+        return inputs, corners
+
+    @torch.no_grad()
+    def _augment_global(
+        self, sel: ViewSelection, corners: Tensor | None, generator: torch.Generator, info: dict[str, float]
+    ) -> tuple[Tensor, Tensor | None] | None:
+        """The training augmentation of the global input images ``sel.inputs`` (never the wrist cameras, never the
+        reference target): a random homography view of a ``global_view_augment`` share of the rows (their
+        ``corners`` (B, 4, 2), when given, moved with them), then photometric jitter of every row at strength
+        ``photometric_augment``. None when both are off or the policy is not in training mode."""
+        cfg = self.config
+        if not self.training or (cfg.global_view_augment <= 0 and cfg.photometric_augment <= 0):
+            return None
+        images = sel.inputs.clone()
+        if cfg.global_view_augment > 0:
+            chosen = torch.rand(images.shape[0], generator=generator) < cfg.global_view_augment  # (B,)
+            info["global_view_augment_share"] = float(chosen.float().mean())
+            rows = chosen.nonzero().flatten().to(images.device)
+            if len(rows):
+                targets = None if corners is None else corners[rows]
+                images[rows], moved = random_view(
+                    images[rows], generator, cfg.global_view_augment_turn_deg, targets
+                )
+                if corners is not None:
+                    corners = corners.clone()
+                    corners[rows] = moved
+        if cfg.photometric_augment > 0:
+            streams = [self.roles.reference if k == SYNTHETIC_VIEWS else k for k in sel.keys]
+            row_keys = [streams[i] for i in sel.view_index.tolist()]
+            images = self._jitter(images, row_keys, generator, cfg.photometric_augment)
+        return images, corners
 
     # ------------------------------------------------------------------------------------------------------
     # Checkpoints and Hub
