@@ -33,6 +33,7 @@ from torch import Tensor, nn
 
 from . import homography as hg
 from .configuration_lpaf import FUSION_TYPES, LpafConfig
+from .distributed import sum_over_processes
 
 
 class MLPFusion(nn.Module):
@@ -362,6 +363,16 @@ class RectifyFusion(nn.Module):
     with the targets (teacher forcing); stage 3 and inference with the prediction. At init the prediction is
     the identity and the MLP's output layer is zero, so the module is the identity.
 
+    Under DDP (``torchrun --nproc-per-node=N lerobot-train``): each rank holds the same parameters (DDP averages
+    the gradients), the same ``template`` / ``template_count`` (:meth:`update_template` sums every rank's
+    reference images of the step over the processes, so the template is the mean over all ranks' images and the
+    count the number of images all ranks have seen; DDP's buffer broadcast from rank 0 then changes nothing),
+    and its own ``_targets``: each rank aligns and caches the streams (and episodes) of its own batches, so a
+    stream's target may differ slightly between ranks and the regressor learns from their mean. Saved (rank 0's
+    ``model.safetensors``, as in a single process): the parameters, ``template`` and ``template_count``; not
+    saved: ``_targets`` (realigned from ``align_starts`` turns by the next run, resumed or next stage),
+    ``_tracked`` and ``fixed_corners``.
+
     Args:
         dim: D, the token width.
         hidden_dim: Hidden size of the per-token MLP.
@@ -441,11 +452,16 @@ class RectifyFusion(nn.Module):
 
     @torch.no_grad()
     def update_template(self, reference: Tensor) -> None:
-        """Add reference images (B, 3, H, W) to the running mean the prediction is refined against."""
+        """Add reference images (B, 3, H, W) to the running mean the prediction is refined against (under DDP
+        every rank's images of the step: a collective, called by every rank's training forward)."""
         size = self.regressor.size
         small = F.interpolate(reference, size=(size, size), mode="area")
-        n, b = self.template_count, reference.shape[0]
-        self.template.copy_((self.template * n + small.sum(0, keepdim=True)) / (n + b))
+        # Under DDP every rank adds every rank's images (one all-reduce of the sum and the count).
+        added = sum_over_processes(
+            torch.cat([small.sum(0).flatten(), small.new_tensor([reference.shape[0]])])
+        )
+        n, b = self.template_count, added[-1]
+        self.template.copy_((self.template * n + added[:-1].view_as(self.template)) / (n + b))
         self.template_count.add_(b)
 
     def rectify(self, images: Tensor, corners: Tensor | None = None) -> Tensor:
