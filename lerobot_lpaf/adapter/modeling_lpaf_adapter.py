@@ -57,6 +57,7 @@ from lerobot_lpaf.multiview.transform import (
 )
 from lerobot_lpaf.paths import require_checkpoint_dir
 from lerobot_lpaf.policy.configuration_lpaf import FUSION_TYPES, TRAINING_STAGES
+from lerobot_lpaf.policy.distributed import process_rank_and_count
 from lerobot_lpaf.policy.fusion import RectifyFusion, WarpFusion, make_fusion, weighted_pose_loss
 from lerobot_lpaf.policy.modeling_lpaf import alignment_loss, read_weights
 
@@ -430,7 +431,10 @@ class LpafAdapterPolicy(PreTrainedPolicy):
         """Training loss of the current stage on a normalised batch (see module docstring)."""
         cfg = self.config
         step = self.curriculum_step
-        sel = self.multiview.select(batch, step, view_generator(cfg.multiview_seed, cfg.training_stage, step))
+        rank = process_rank_and_count()[0]  # under DDP each process draws its own views
+        sel = self.multiview.select(
+            batch, step, view_generator(cfg.multiview_seed, cfg.training_stage, step, rank)
+        )
         info: dict[str, float] = {
             "curriculum_step": float(step),
             "active_views": float(len(sel.keys)),

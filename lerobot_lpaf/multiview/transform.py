@@ -17,8 +17,8 @@ What it does, per training stage:
   else a reference/auxiliary pair with the auxiliary view drawn uniformly among the views the
   :class:`~lerobot_lpaf.multiview.curriculum.ViewCurriculum` enables at the current step.
 
-The random choices come from a ``torch.Generator`` seeded from (seed, stage, step) (:func:`view_generator`), so
-a run, and a resumed run, draw the same views.
+The random choices come from a ``torch.Generator`` seeded from (seed, stage, step) and, under DDP, the process's
+rank (:func:`view_generator`), so a run, and a resumed run on as many processes, draw the same views.
 """
 
 from __future__ import annotations
@@ -207,9 +207,12 @@ def resolve_camera_roles(
     )
 
 
-def view_generator(seed: int, stage: str, step: int) -> torch.Generator:
-    """CPU generator for the view choice of one training step, a pure function of (seed, stage, step)."""
-    return torch.Generator().manual_seed((seed * 1_000_003 + STAGES.index(stage) * 10_007 + step) % (2**63))
+def view_generator(seed: int, stage: str, step: int, rank: int = 0) -> torch.Generator:
+    """CPU generator for the view choice of one training step, a pure function of (seed, stage, step, rank):
+    ``rank`` is the process's rank in a data-parallel run (DDP), so that every process draws its own views for
+    its own samples instead of all repeating rank 0's draws; rank 0 (and a single process) draws as before."""
+    base = seed * 1_000_003 + STAGES.index(stage) * 10_007 + step
+    return torch.Generator().manual_seed((base + rank * 1_000_000_007) % (2**63))
 
 
 @dataclass

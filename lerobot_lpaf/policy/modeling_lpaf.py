@@ -62,6 +62,7 @@ from lerobot_lpaf.multiview.transform import (
 from lerobot_lpaf.paths import require_checkpoint_dir
 
 from .configuration_lpaf import FUSION_TYPES, TRAINING_STAGES, LpafConfig
+from .distributed import process_rank_and_count
 from .encoders import LanguageEncoder, TimmEncoder, ViTEncoder
 from .fusion import RectifyFusion, WarpFusion, make_fusion, per_sample_alignment, weighted_pose_loss
 from .head import ActionChunkHead, l1_chunk_loss
@@ -538,7 +539,10 @@ class LpafPolicy(PreTrainedPolicy):
         """
         cfg = self.config
         step = self.curriculum_step
-        sel = self.multiview.select(batch, step, view_generator(cfg.multiview_seed, cfg.training_stage, step))
+        rank = process_rank_and_count()[0]  # under DDP each process draws its own views
+        sel = self.multiview.select(
+            batch, step, view_generator(cfg.multiview_seed, cfg.training_stage, step, rank)
+        )
         info: dict[str, float] = {
             "curriculum_step": float(step),
             "active_views": float(len(sel.keys)),
