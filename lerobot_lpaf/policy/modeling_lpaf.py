@@ -66,6 +66,7 @@ from lerobot_lpaf.paths import require_checkpoint_dir
 from . import homography as hg
 from .augmentation import ImageRange, photometric_jitter, random_view
 from .configuration_lpaf import FUSION_TYPES, TRAINING_STAGES, LpafConfig
+from .distributed import process_rank_and_count
 from .encoders import LanguageEncoder, TimmEncoder, ViTEncoder
 from .fusion import RectifyFusion, WarpFusion, make_fusion, per_sample_alignment, weighted_pose_loss
 from .head import ActionChunkHead, l1_chunk_loss
@@ -557,7 +558,8 @@ class LpafPolicy(PreTrainedPolicy):
         """
         cfg = self.config
         step = self.curriculum_step
-        generator = view_generator(cfg.multiview_seed, cfg.training_stage, step)
+        rank = process_rank_and_count()[0]  # under DDP each process draws its own views and augmentations
+        generator = view_generator(cfg.multiview_seed, cfg.training_stage, step, rank)
         sel = self.multiview.select(batch, step, generator)
         info: dict[str, float] = {
             "curriculum_step": float(step),
