@@ -258,7 +258,8 @@ def test_combined_numbers_match_the_hand_computed_ones(tmp_path):
     assert list(rows) == list(AZIMUTHS)
     assert rows[0.0]["mean_success"] == pytest.approx((3 / 4 + 1 / 4) / 2)
     assert rows[0.0]["per_seed"] == {"0": 0.75, "1": 0.25}
-    assert c["missing_parts"] == {"0": ["offline"], "1": ["offline", "small_moves"]}
+    looks = ["appearance", "appearance_remount"]
+    assert c["missing_parts"] == {"0": ["offline", *looks], "1": ["offline", "small_moves", *looks]}
     assert c["runs"]["seed1/train/mixing"] == {"commit": "abc1def", "dirty": False}
     assert (
         c["runs"]["seed0/train/lpaf_warp_s3"]["commit"] == "abc0def"

@@ -402,12 +402,16 @@ def test_report_covers_the_parts_that_ran_and_the_camera_moves(tmp_path):
     # The scene is named whatever the default: the landmark (the default) ...
     assert summary["landmark"] is True and " --landmark" in summary["command"]
     assert f"`{summary['command']}`" in md
-    assert summary["missing_parts"] == ["offline", "small_moves"] and summary["offline"] is None
+    missing = ["offline", "small_moves", "appearance", "appearance_remount"]
+    assert summary["missing_parts"] == missing and summary["offline"] is None
     assert summary["remount"]["reference"]["n"] == 20 and summary["remount"]["reference"]["success"] == 0.25
     assert summary["remount"]["mixing"]["success"] == 0.6
     # Every evaluation part that finished is listed with its commit, the camera moves as well as the sweep.
     assert {k: v["commit"] for k, v in summary["runs"].items()} == {"sweep": "a" * 40, "remount": "a" * 40}
-    assert "Not in this report (their outputs are missing): offline, small_moves." in md
+    assert (
+        "Not in this report (their outputs are missing): offline, small_moves, appearance, appearance_remount."
+        in md
+    )
     assert "| reference | 25.0% [" in md and "(5/20) |" in md and "Paired-view offline error" not in md
     # ... or the symmetric table.
     report("buttons3d", "full", tmp_path, {"reference": "reference"}, 0, landmark=False)
@@ -722,3 +726,47 @@ def test_pusht3d_report_gives_mean_max_coverage_per_azimuth():
     assert "| b | 0.190 | 0.190 | - |" in md
     assert "| block untouched (where it starts) | 0.026 | - | - |" in md
     assert "coverage" not in "\n".join(summary_tables(sweep, None, ["a"]))
+
+
+def test_augmentation_controls_and_one_camera_mode_are_planned_with_their_options():
+    """reference_aug / mixing_aug: stage 1 with the global-view augmentation (mixing_aug also mixing);
+    lpaf_rect_1cam: rectify's stages 2 and 3 in one-camera mode, from the reference run's stage-1 checkpoint."""
+    from lerobot_lpaf.tools.experiments.plan import AUGMENTATION, plan_runs, run_chain
+
+    runs, evaluate = plan_runs(BUDGETS["smoke"], ablations=False)
+    by_name = {r.name: r for r in runs}
+    ref_aug, mix_aug = by_name[evaluate["reference_aug"]], by_name[evaluate["mixing_aug"]]
+    assert ref_aug.stage == mix_aug.stage == "stage1_action" and ref_aug.init is None
+    assert ref_aug.overrides == AUGMENTATION and float(AUGMENTATION["policy.global_view_augment"]) > 0
+    assert mix_aug.overrides == {"policy.view_mixing": "true", **AUGMENTATION}
+    assert ref_aug.steps == by_name["reference"].steps
+    chain = run_chain(runs, evaluate["lpaf_rect_1cam"])
+    assert chain == ["reference", "lpaf_rect_1cam_s2", "lpaf_rect_1cam_s3"]
+    for name in chain[1:]:
+        assert by_name[name].overrides["policy.single_camera"] == "true"
+    assert by_name["lpaf_rect_1cam_s2"].overrides["policy.fusion_type"] == "rectify"
+
+
+def test_appearance_parts_draw_the_look_per_episode_on_fresh_layouts(tmp_path, monkeypatch):
+    """appearance (reference pose) and appearance_remount (random remounts) pass the appearance ranges to
+    lpaf-sweep, on episode seeds no other part uses, and the marker records the appearance."""
+    from lerobot_lpaf.tools.experiments import parts
+    from lerobot_lpaf.tools.experiments.plan import APPEARANCE_SET, EVAL_SEED_OFFSET, MOVE_SETS
+
+    calls: list[list[str]] = []
+    monkeypatch.setattr(parts, "run_cmd", lambda cmd, log: calls.append(cmd))
+    timer = parts.Timer(tmp_path / "timings.json")
+    scene = parts.EvalScene("buttons3d", 0, eval_seed=900_000)
+    for kind in ("appearance", "appearance_remount", "remount"):
+        parts.moves(scene, kind, 4, {"p": tmp_path / "ckpt"}, tmp_path, timer)
+    looks = [c for c in calls if f"--appearance={APPEARANCE_SET}" in c]
+    assert len(looks) == 2 and f"--appearance={APPEARANCE_SET}" not in calls[2]
+    assert not any(a.startswith("--remount.azimuth") for a in calls[0])  # the reference pose
+    assert {a for a in calls[1] if a.startswith("--remount.")} == {
+        a for a in calls[2] if a.startswith("--remount.")
+    }
+    assert MOVE_SETS["appearance_remount"] == MOVE_SETS["remount"]
+    seeds = {int(next(a for a in c if a.startswith("--seed="))[7:]) for c in calls}
+    assert len(seeds) == 3 and len(set(EVAL_SEED_OFFSET.values())) == len(EVAL_SEED_OFFSET)
+    marker = json.loads((tmp_path / "appearance" / parts.DONE).read_text())
+    assert marker["settings"]["appearance"] == APPEARANCE_SET

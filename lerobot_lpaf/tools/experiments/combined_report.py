@@ -14,6 +14,7 @@ from typing import Any
 
 from lerobot_lpaf.tools.common.io import atomic_write_json, atomic_write_text
 from lerobot_lpaf.tools.evaluate.plots import PLOT_PNG, plot_success
+from lerobot_lpaf.tools.experiments.plan import MOVE_TITLES
 from lerobot_lpaf.tools.experiments.seeds import BANDS, MOVE_KINDS, SUMMARY_JSON
 
 RESULTS_MD = "results.md"
@@ -22,8 +23,7 @@ METRIC_TITLES = {
     "sweep": "mean over all azimuths",
     "[0,30]": "|azimuth| in [0,30]",
     "(60,90]": "|azimuth| in (60,90]",
-    "remount": "random remounts (each episode at a random camera pose)",
-    "small_moves": "small moves (each episode at a slightly moved reference camera)",
+    **{kind: title for kind, (_, title) in MOVE_TITLES.items()},
 }
 
 
@@ -103,8 +103,10 @@ def _difference_table(combined: dict[str, Any]) -> list[str]:
         "",
         "### Paired differences (percentage points, policy minus baseline, across-seed mean [95% CI])",
         "",
-        "| policy - baseline | all azimuths | [0,30] | (60,90] | remount | small moves | seeds (all azimuths) |",
-        "|---|---|---|---|---|---|---|",
+        "| policy - baseline | all azimuths | [0,30] | (60,90] | "
+        + " | ".join(MOVE_TITLES[kind][0] for kind in MOVE_KINDS)
+        + " | seeds (all azimuths) |",
+        "|---" * (len(METRIC_TITLES) + 2) + "|",
         *rows,
     ]
 
@@ -158,7 +160,7 @@ def _layout_note(combined: dict[str, Any]) -> list[str]:
     on the same layouts, each seed's own otherwise (and how many layouts the seeds share anyway)."""
     if len(combined["seeds"]) < 2:
         return []
-    names = {"sweep": "the sweep", "remount": "the remounts", "small_moves": "the small moves"}
+    names = {"sweep": "the sweep", **{kind: f"the {heading}" for kind, (heading, _) in MOVE_TITLES.items()}}
     shared, own = [], []
     for part, info in combined.get("layouts", {}).items():
         counts = set(info["per_seed"].values())
@@ -237,8 +239,7 @@ def _summary_table(combined: dict[str, Any]) -> list[str]:
         "sweep": "orbit, mean over azimuths",
         "[0,30]": "orbit, abs(azimuth) <= 30",
         "(60,90]": "orbit, abs(azimuth) > 60",
-        "remount": "random remounts",
-        "small_moves": "small moves",
+        **{kind: heading for kind, (heading, _) in MOVE_TITLES.items()},
     }
     return [
         "",

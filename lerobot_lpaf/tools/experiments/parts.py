@@ -21,6 +21,8 @@ from pathlib import Path
 from lerobot_lpaf.tools.common.io import atomic_write_json
 from lerobot_lpaf.tools.experiments import provenance
 from lerobot_lpaf.tools.experiments.plan import (
+    APPEARANCE_MOVES,
+    APPEARANCE_SET,
     CONFIGS_DIR,
     MOVE_SETS,
     ORACLES,
@@ -515,9 +517,11 @@ def sweep(scene: EvalScene, b: Budget, paths: dict[str, Path], out: Path, timer:
 
 
 def moves(scene: EvalScene, kind: str, n: int, paths: dict[str, Path], out: Path, timer: Timer) -> None:
-    """``n`` episodes per policy at random camera poses of ``MOVE_SETS[kind]`` (lpaf-sweep --remount.*),
-    episode ``i`` with episode seed ``E + 100000 + i`` (remount) or ``E + 200000 + i`` (small_moves), ``E`` =
-    ``eval_seed`` (by default training ``seed`` + 200000). The oracle labels are grid-only: not evaluated here."""
+    """``n`` episodes per policy at random camera poses of ``MOVE_SETS[kind]`` (lpaf-sweep --remount.*; none:
+    the reference pose), the appearance parts (``APPEARANCE_MOVES``) also with the scene's look drawn per episode
+    from ``APPEARANCE_SET`` (lpaf-sweep --appearance); episode ``i`` with episode seed ``E + EVAL_SEED_OFFSET[kind]
+    + i``, ``E`` = ``eval_seed`` (by default training ``seed`` + 200000). The oracle labels are grid-only: not
+    evaluated here."""
     paths = {label: path for label, path in paths.items() if label not in ORACLES}
     plan = {
         "policies": {k: str(v) for k, v in paths.items()},
@@ -526,6 +530,9 @@ def moves(scene: EvalScene, kind: str, n: int, paths: dict[str, Path], out: Path
         "seed": scene.first_seed(kind),
     }
     grid = [f"--remount.n={n}", *[f"--remount.{k}={v}" for k, v in MOVE_SETS[kind].items()]]
+    if kind in APPEARANCE_MOVES:
+        plan["appearance"] = APPEARANCE_SET
+        grid.append(f"--appearance={APPEARANCE_SET}")
     run_sweep(scene, kind, plan, grid, paths, out, timer)
 
 

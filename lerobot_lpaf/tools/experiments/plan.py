@@ -184,11 +184,21 @@ class _Plan:
         )
 
 
+# The augmentation of reference_aug and mixing_aug (LpafConfig.global_view_augment, photometric_augment): half
+# of the samples' global images replaced by a random homography view, every one photometrically jittered.
+AUGMENTATION = {"policy.global_view_augment": "0.5", "policy.photometric_augment": "1.0"}
+
+
 def _stage1_policies(plan: _Plan) -> None:
     """The policies trained with the stage-1 config for the whole budget."""
     steps = plan.budget.steps
     plan.add("reference", Run("reference", "stage1_action", steps))
     plan.add("mixing", Run("mixing", "stage1_action", steps, overrides={"policy.view_mixing": "true"}))
+    # The augmentation controls: the same, trained with random homography views of the global image (the family
+    # of rectify's synthetic views) and photometric jitter, on the fly, the wrist camera untouched.
+    plan.add("reference_aug", Run("reference_aug", "stage1_action", steps, overrides=dict(AUGMENTATION)))
+    mixing_aug = {"policy.view_mixing": "true", **AUGMENTATION}
+    plan.add("mixing_aug", Run("mixing_aug", "stage1_action", steps, overrides=mixing_aug))
     # The wrist camera alone (no global view at all): what the global view adds over it.
     wrist_only = {
         "policy.reference_image_key": "observation.images.wrist",
@@ -277,6 +287,9 @@ def _warp_policies(plan: _Plan, chosen: set[str]) -> None:
     plan.chain("lpaf_warp_mix", "warp", {"policy.view_mixing": "false"}, stage1="mixing")
     # The global image rectified onto the reference view by a predicted homography (any camera move).
     plan.chain("lpaf_rect", "rectify")
+    # One-camera mode: stages 2 and 3 learn from synthetic views of the reference stream alone.
+    one_cam = {"policy.single_camera": "true"}
+    plan.chain("lpaf_rect_1cam", "rectify", one_cam, one_cam)
     plan.chain("lpaf_rect_mix", "rectify", {"policy.view_mixing": "false"}, stage1="mixing")
     _paper_ablations(plan, chosen, "warp_", "lpaf_warp", "warp")
     if "warp_noaug" in chosen:  # the turn predictor learns from the recorded streams only
@@ -405,14 +418,57 @@ MOVE_SETS = {
         "roll": "10",
     },
     "small_moves": {"azimuth": "-10,10", "elevation": "50,60", "distance": "0.855,0.945"},
+    # Appearance changes alone (the camera at the reference pose) and with random remounts: APPEARANCE_SET.
+    "appearance": {},
+}
+MOVE_SETS["appearance_remount"] = dict(MOVE_SETS["remount"])
+
+# The scene's look, drawn per episode (lpaf-sweep --appearance, envs.appearance): the light's intensity, colour
+# and direction, the headlight, the table, floor and wall colours and up to 3 distractor objects on the table.
+# General ranges, not tuned to any policy; no training run sees these scenes (the fusion's regressor learns
+# from synthetic photometric jitter of the training images only).
+APPEARANCE_SET = ",".join(
+    (
+        "headlight_intensity=0.5..1.5",
+        "light_intensity=0.3..2.0",
+        "light_rgb=0.75/0.75/0.75..1/1/1",
+        "light_azimuth_deg=-180..180",
+        "light_elevation_deg=30..90",
+        "table_rgb=0.55/0.55/0.5..1/1/1",
+        "floor_rgb=0.1/0.1/0.1..0.7/0.7/0.7",
+        "wall_rgb=0.2/0.15/0.1..0.7/0.6/0.5",
+        "n_distractors=0..3",
+    )
+)
+# The camera-move parts whose episodes also draw the appearance.
+APPEARANCE_MOVES = ("appearance", "appearance_remount")
+# What the tables call each camera-move part: (column heading, table title).
+MOVE_TITLES = {
+    "remount": ("random remounts", "random remounts (each episode at a random camera pose)"),
+    "small_moves": ("small moves", "small moves (each episode at a slightly moved reference camera)"),
+    "appearance": (
+        "appearance",
+        "appearance changes alone (light, colours and distractors drawn per episode; the reference camera pose)",
+    ),
+    "appearance_remount": (
+        "appearance + remounts",
+        "appearance changes with random remounts (each episode a random look and a random camera pose)",
+    ),
 }
 
 # Episode seeds of the evaluation parts. Episode i of a part runs with seed (its first episode seed) + i,
-# the first ones counted from --eval-seed E: sweep E, remount E + 100000, small_moves E + 200000. Without
+# the first ones counted from --eval-seed E: sweep E, remount E + 100000, small_moves E + 200000, appearance
+# E + 300000, appearance_remount E + 400000 (fresh layouts for each part). Without
 # --eval-seed, E is the training seed + DEFAULT_EVAL_SEED_OFFSET, so that every training seed gets its own
 # layouts (and the folders made before --eval-seed existed keep their recorded seeds).
 DEFAULT_EVAL_SEED_OFFSET = 200_000
-EVAL_SEED_OFFSET = {"sweep": 0, "remount": 100_000, "small_moves": 200_000}
+EVAL_SEED_OFFSET = {
+    "sweep": 0,
+    "remount": 100_000,
+    "small_moves": 200_000,
+    "appearance": 300_000,
+    "appearance_remount": 400_000,
+}
 # The camera-move parts' first episode seeds as offsets from the training seed (the default --eval-seed).
 MOVE_SEED_OFFSET = {kind: DEFAULT_EVAL_SEED_OFFSET + EVAL_SEED_OFFSET[kind] for kind in MOVE_SETS}
 

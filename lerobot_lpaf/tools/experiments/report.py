@@ -20,9 +20,12 @@ from lerobot_lpaf.tools.common.stats import wilson_interval
 from lerobot_lpaf.tools.experiments import provenance
 from lerobot_lpaf.tools.experiments.parts import DONE, SHARED_DATA
 from lerobot_lpaf.tools.experiments.plan import (
+    APPEARANCE_MOVES,
+    APPEARANCE_SET,
     BUDGETS,
     EVAL_SEED_OFFSET,
     MOVE_SETS,
+    MOVE_TITLES,
     Budget,
     eval_seed_of,
     first_episode_seed,
@@ -365,10 +368,11 @@ def report(
     for kind, res in move_res.items():
         if res is None:
             continue
-        ranges = ", ".join(f"{k} {v}" for k, v in MOVE_SETS[kind].items())
+        ranges = ", ".join(f"{k} {v}" for k, v in MOVE_SETS[kind].items()) or "the reference pose"
+        look = f"; appearance {APPEARANCE_SET}" if kind in APPEARANCE_MOVES else ""
         md += [
             "",
-            f"### {kind.replace('_', ' ').capitalize()}: each episode at a random camera pose ({ranges})",
+            f"### {MOVE_TITLES[kind][1].capitalize()}: camera {ranges}{look}",
             "",
             "| policy | success (95% Wilson interval) |",
             "|---|---|",

@@ -98,7 +98,18 @@ from lerobot_lpaf.tools.experiments.report import (
     report,
 )
 
-PARTS = ("record", "train", "offline", "heatmap", "sweep", "remount", "small_moves", "report")
+PARTS = (
+    "record",
+    "train",
+    "offline",
+    "heatmap",
+    "sweep",
+    "remount",
+    "small_moves",
+    "appearance",
+    "appearance_remount",
+    "report",
+)
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:

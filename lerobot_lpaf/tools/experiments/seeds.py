@@ -41,6 +41,8 @@ LEVEL = 0.95
 BASELINES = (
     "mixing",
     "reference",
+    "mixing_aug",
+    "reference_aug",
     "mixing_cont",
     "none_ft",
     # lpaf-reproduce --base: the base policy type's controls
@@ -51,7 +53,7 @@ BANDS: dict[str, Callable[[float], bool]] = {
     "[0,30]": lambda a: a <= 30,
     "(60,90]": lambda a: 60 < a <= 90,
 }
-MOVE_KINDS = tuple(MOVE_SETS)  # remount, small_moves
+MOVE_KINDS = tuple(MOVE_SETS)  # remount, small_moves, appearance, appearance_remount
 METRICS = ("sweep", *BANDS, *MOVE_KINDS)
 # The pose fields of a sweep entry, copied into the per-azimuth rows.
 POSE_FIELDS = ("azimuth_deg", "elevation_deg", "distance_m", "fovy_deg", "target_offset_m", "roll_deg")
