@@ -7,6 +7,7 @@ from .camera_meta import (
     CAMERA_META_FILE,
     CameraStreamMeta,
     read_camera_meta,
+    read_episode_appearances,
     read_episode_camera_poses,
     write_camera_meta,
 )
@@ -22,6 +23,7 @@ __all__ = [
     "ViewSelection",
     "angular_distance",
     "read_camera_meta",
+    "read_episode_appearances",
     "read_episode_camera_poses",
     "resolve_camera_roles",
     "view_generator",

@@ -20,7 +20,10 @@ in their own fields)::
                                           "ranges": {"azimuth_deg": [-90.0, 90.0], "elevation_deg": [35.0, 75.0]}}
 
 and the pose each episode drew is in the recording log ``meta/lpaf_record.json``, in the episode's entry
-(``"camera_poses": {stream: pose}``, committed with the episode; :func:`read_episode_camera_poses`).
+(``"camera_poses": {stream: pose}``, committed with the episode; :func:`read_episode_camera_poses`). In the same
+way, a recording whose appearance is drawn per episode (``lpaf-record --appearance`` with ranges; the spec is the
+log's ``settings.appearance``) has each episode's starting appearance in its entry (``"appearance": {field:
+value}``; :func:`read_episode_appearances`).
 
 A dataset without the file (lerobot/pusht, aloha...) simply has no camera metadata: the policy then falls
 back to its config (first image feature = reference, no auxiliary streams).
@@ -142,6 +145,22 @@ def read_episode_camera_poses(root: str | Path | None) -> dict[int, dict[str, di
         int(e["episode_index"]): dict(e["camera_poses"])
         for e in log.get("episodes", [])
         if e.get("camera_poses")
+    }
+
+
+def read_episode_appearances(root: str | Path | None) -> dict[int, dict[str, Any]]:
+    """The appearance every recorded episode started with, where it was drawn per episode (``lpaf-record
+    --appearance`` with ranges): episode index -> the fields of :class:`~lerobot_lpaf.envs.appearance.Appearance`
+    (colours as lists), from the episodes of the recording log ``meta/lpaf_record.json``. Empty when the
+    dataset has no log or its appearance was the same in every episode (the log's ``settings.appearance``)."""
+    if root is None:
+        return {}
+    path = Path(root) / RECORD_LOG_FILE
+    if not path.is_file():
+        return {}
+    log = json.loads(path.read_text())
+    return {
+        int(e["episode_index"]): dict(e["appearance"]) for e in log.get("episodes", []) if e.get("appearance")
     }
 
 

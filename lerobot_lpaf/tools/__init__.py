@@ -18,7 +18,8 @@ console script is a thin CLI (its parser and ``main``) over the library function
   training seeds combined with layout-bootstrap intervals (:mod:`.experiments.seeds`) and their tables and plot
   (:mod:`.experiments.combined_report`).
 - :mod:`.common`: what several jobs use: statistics (:mod:`.common.stats`: Wilson interval, bootstrap over
-  layouts), atomic writes (:mod:`.common.io`), argument helpers (:mod:`.common.cli`), a policy and its processors
+  layouts), atomic writes (:mod:`.common.io`), argument helpers (:mod:`.common.cli`), the ``--appearance`` option
+  of lpaf-record and lpaf-sweep (:mod:`.common.appearance`), a policy and its processors
   from a checkpoint (:mod:`.common.loading`), dataset items as model inputs (:mod:`.common.batches`).
 
 Nothing is imported here, so ``import lerobot_lpaf.tools.<job>.<module>`` stays light.

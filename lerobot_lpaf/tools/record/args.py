@@ -6,6 +6,7 @@ import argparse
 import math
 from pathlib import Path
 
+from lerobot_lpaf.tools.common.appearance import add_appearance_option, parse_appearance_option
 from lerobot_lpaf.tools.common.cli import HelpFormatter, add_scene_flags
 from lerobot_lpaf.tools.record.cameras import parse_aux_cameras
 from lerobot_lpaf.tools.record.loop import RecordJob
@@ -131,6 +132,12 @@ def build_parser() -> argparse.ArgumentParser:
         "without an instruction input such as ACT; evaluate with --env.target_color=<colour>. Default: a random "
         "button of each episode.",
     )
+    add_appearance_option(
+        p,
+        "Every camera sees it. meta/lpaf_record.json records it (compared on --append) and, with ranges, the "
+        "appearance each episode starts with; evaluate with lpaf-sweep --appearance (or lerobot-eval's "
+        "--env.appearance.*, --env.appearance_ranges.*, --env.light_drift.*).",
+    )
     storage = p.add_mutually_exclusive_group()
     storage.add_argument(
         "--images",
@@ -215,6 +222,7 @@ def settings_from_args(args: argparse.Namespace) -> RecordSettings:
         "distance_m": float(distance),
         "fovy_deg": float(fovy),
     }
+    appearance = parse_appearance_option(args.appearance)
     aux_cameras = parse_aux_cameras(args.aux_camera or [], reference)
     clash = sorted(set(aux_cameras) & {*keys, REFERENCE_KEY, WRIST_KEY})
     if clash:
@@ -233,6 +241,7 @@ def settings_from_args(args: argparse.Namespace) -> RecordSettings:
         max_steps=args.max_steps,
         aux_cameras=aux_cameras,
         target_color=args.target_color,
+        appearance=appearance,
     )
 
 

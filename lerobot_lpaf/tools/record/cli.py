@@ -12,7 +12,10 @@ Each frame holds, rendered at the same simulation instant:
 and ``meta/lpaf_cameras.json`` records each stream's role and camera pose (or its ranges), the recording log
 ``meta/lpaf_record.json`` each episode's drawn poses (committed with the episode). The scene is the one with the landmark
 behind the far wall (``--landmark``, the default) or the 4-fold-symmetric table (``--no-landmark``), recorded in
-``meta/lpaf_record.json``; a log from before the flag existed is the symmetric table.
+``meta/lpaf_record.json``; a log from before the flag existed is the symmetric table. ``--appearance SPEC``
+(repeatable, :mod:`lerobot_lpaf.tools.common.appearance`) sets the scene's lights, colours and distractor objects,
+fixed, drawn per episode from ranges or drifting; the log records it (``settings.appearance``, ``{}`` = today's
+scene, also for a log from before the option) and, with ranges, each episode's starting appearance.
 
 Safety: an episode is buffered in memory and only written once it is complete, then committed to the dataset
 atomically (:mod:`lerobot_lpaf.tools.record.store`), with Ctrl-C / SIGTERM deferred while it is written. Killed
@@ -20,7 +23,7 @@ at any moment, SIGKILL included, the recorder keeps every finished episode: the 
 ``LeRobotDataset(repo_id, root=...)``, and the same command with ``--append`` first finishes or drops (and says
 which) the episode that was being committed, then goes on. An existing dataset is never overwritten: the
 recorder refuses, or appends with ``--append`` after checking that every recorded setting (task, cameras and their
-poses or ranges, image size, wrist, landmark, storage, fps, the env's own settings such as the number of buttons)
+poses or ranges, image size, wrist, landmark, appearance, storage, fps, the env's own settings such as the number of buttons)
 is this command's.
 
 Example::

@@ -10,6 +10,7 @@ import logging
 from pathlib import Path
 from typing import Any
 
+from lerobot_lpaf.envs.configs import APPEARANCE_NEUTRAL_ENV_VALUES
 from lerobot_lpaf.multiview.camera_meta import (
     RECORD_LOG_FILE,
     CameraStreamMeta,
@@ -17,6 +18,7 @@ from lerobot_lpaf.multiview.camera_meta import (
     recorded_landmark,
     write_camera_meta,
 )
+from lerobot_lpaf.tools.common.appearance import describe_appearance, spec_from_dict
 from lerobot_lpaf.tools.common.io import atomic_write_json
 from lerobot_lpaf.tools.record.settings import FPS, RecordSettings
 from lerobot_lpaf.tools.record.store import (
@@ -57,6 +59,7 @@ SETTING_LABELS = {
     "landmark": "landmark (--landmark / --no-landmark)",
     "aux_cameras": "auxiliary cameras at poses (--aux-camera)",
     "target_color": "button named in every episode (--target-color)",
+    "appearance": "appearance (--appearance)",
 }
 EPISODE_LENGTH_LABEL = "episode length in steps (--max-steps)"
 STORAGE_LABEL = "storage (--images / --video)"
@@ -76,6 +79,8 @@ _ENV_FIELDS_OF_FLAGS = {
     "landmark",
     "episode_length",
     "target_color",
+    # --appearance (compared as the recorder's setting; left out of new logs' env_config at their neutral value)
+    *APPEARANCE_NEUTRAL_ENV_VALUES,
 }
 APPEND_ADVICE = (
     "Run the command with the flags the dataset was recorded with (its meta/lpaf_record.json lists them), or "
@@ -93,13 +98,16 @@ def comparable_settings(log: dict[str, Any]) -> dict[str, Any]:
 
     A log written before ``landmark`` existed recorded the scene without it: its landmark is False
     (:func:`~lerobot_lpaf.multiview.camera_meta.recorded_landmark`), so appending with the landmark (now the
-    default) to such a dataset is refused. One written before ``--aux-camera`` existed has no such camera."""
+    default) to such a dataset is refused. One written before ``--aux-camera`` existed has no such camera, one
+    written before ``--appearance`` existed today's appearance; the appearance is compared in the option's
+    spelling (:func:`~lerobot_lpaf.tools.common.appearance.format_appearance_spec`)."""
     settings, env = log.get("settings", {}), log.get("env_config", {})
     out = {label: settings[key] for key, label in SETTING_LABELS.items() if key in settings}
     if "settings" in log:
         out[SETTING_LABELS["landmark"]] = recorded_landmark(log)
         out[SETTING_LABELS["aux_cameras"]] = settings.get("aux_cameras", {})
         out[SETTING_LABELS["target_color"]] = settings.get("target_color")
+        out[SETTING_LABELS["appearance"]] = _recorded_appearance(settings.get("appearance"))
     if "episode_length" in env:
         out[EPISODE_LENGTH_LABEL] = env["episode_length"]
     for key, value in env.items():
@@ -110,6 +118,15 @@ def comparable_settings(log: dict[str, Any]) -> dict[str, Any]:
     if "only_successful" in log:
         out[KEPT_LABEL] = log["only_successful"]
     return out
+
+
+def _recorded_appearance(stored: Any) -> Any:
+    """The appearance of a log's settings in the option's spelling (``none (today's scene)`` when absent:
+    a log from before ``--appearance``); what does not parse (an edited log) is compared as it is."""
+    try:
+        return describe_appearance(spec_from_dict(stored))
+    except (TypeError, ValueError, AttributeError):
+        return stored
 
 
 def read_log(root: Path) -> dict[str, Any] | None:
@@ -205,17 +222,21 @@ def open_store(
 
 
 def _env_config_dict(env_cfg: Any) -> dict:
-    """The env config's own settings (type + fields, without the derived feature maps), JSON-able."""
+    """The env config's own settings (type + fields, without the derived feature maps), JSON-able. The
+    appearance fields are left out at their neutral value (today's scene), so a log of the default appearance
+    has the shape of one written before they existed; otherwise they are stored as dicts of their fields."""
     import dataclasses
 
-    out = {"type": env_cfg.type}
-    out.update(
-        {
-            f.name: getattr(env_cfg, f.name)
-            for f in dataclasses.fields(env_cfg)
-            if not f.name.startswith("feature")
-        }
-    )
+    out: dict[str, Any] = {"type": env_cfg.type}
+    for f in dataclasses.fields(env_cfg):
+        if f.name.startswith("feature"):
+            continue
+        value = getattr(env_cfg, f.name)
+        if f.name in APPEARANCE_NEUTRAL_ENV_VALUES:
+            if value == APPEARANCE_NEUTRAL_ENV_VALUES[f.name]:
+                continue
+            value = dataclasses.asdict(value)
+        out[f.name] = value
     return json.loads(json.dumps(out, default=str))
 
 
@@ -224,4 +245,5 @@ def _jsonable(settings: RecordSettings) -> dict:
 
     d = asdict(settings)
     d["image_size"] = list(settings.image_size)
+    d["appearance"] = settings.appearance.as_dict()  # {} for today's scene
     return d

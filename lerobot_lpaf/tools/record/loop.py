@@ -84,6 +84,8 @@ class Episode:
     task: str
     # The pose of every auxiliary camera drawn for this episode (--aux-camera with ranges): stream -> pose dict.
     camera_poses: dict[str, dict[str, Any]] = field(default_factory=dict)
+    # The appearance the episode starts with when it is drawn per episode (--appearance with ranges), as a dict.
+    appearance: dict[str, Any] | None = None
 
 
 def run_episode(env, expert, seed: int, aux_poses: dict[str, Any], wrist: bool) -> Episode:
@@ -189,6 +191,8 @@ def keep_episode(
         }
         if episode.camera_poses:  # committed with the episode: a kill never leaves one without its poses
             entry["camera_poses"] = episode.camera_poses
+        if episode.appearance is not None:
+            entry["appearance"] = episode.appearance
         committed = {**log, "episodes": [*log["episodes"], entry], "next_seed": seed + 1}
         with guard.deferred():  # the log is published with the episode, in the same commit
             store.save_episode(episode.frames, side_files={RECORD_LOG_FILE: committed})
@@ -217,7 +221,8 @@ def record_episodes(
     """Attempt episodes at consecutive seeds until ``job.num_episodes`` are saved or the attempts run out.
 
     ``aux_poses``: the auxiliary cameras of fixed pose; those drawn per episode are added from each episode's
-    seed (:meth:`RecordSettings.episode_aux_poses`) and logged with the episode."""
+    seed (:meth:`RecordSettings.episode_aux_poses`) and logged with the episode, as is the appearance an
+    episode starts with when it is drawn per episode (:meth:`RecordSettings.episode_appearance`)."""
     from tqdm import tqdm
 
     first_seed, max_attempts = seed_range(job, log)
@@ -233,6 +238,8 @@ def record_episodes(
         with guard.deferred():
             episode = run_episode(env, expert, seed, {**aux_poses, **drawn}, settings.wrist)
         episode.camera_poses = {key: pose.as_dict() for key, pose in drawn.items()}
+        appearance = settings.episode_appearance(seed)
+        episode.appearance = None if appearance is None else appearance.as_dict()
         summary.rollout_s += time.perf_counter() - t_ep
         summary.attempted += 1
         saved_before = summary.saved

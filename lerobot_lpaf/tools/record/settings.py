@@ -6,6 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
+from lerobot_lpaf.envs.appearance import Appearance, AppearanceSpec
 from lerobot_lpaf.multiview.camera_meta import CameraStreamMeta
 
 if TYPE_CHECKING:
@@ -45,6 +46,14 @@ class RecordSettings:
     # buttons3d: the colour named in every episode (--target-color), for policies without an instruction input;
     # None: a random button of each episode.
     target_color: str | None = None
+    # The scene's appearance (--appearance): fixed, drawn per episode from ranges, drifting; default: today's.
+    appearance: AppearanceSpec = field(default_factory=AppearanceSpec)
+
+    def episode_appearance(self, episode_seed: int) -> Appearance | None:
+        """The appearance episode ``episode_seed`` starts with when it is drawn per episode (``--appearance``
+        with ranges; what the env draws at reset); None when every episode has the same."""
+        spec = self.appearance
+        return spec.ranges.sample(spec.appearance, episode_seed) if spec.ranges.any else None
 
     def fixed_aux_poses(self) -> dict[str, CameraPose]:
         """The auxiliary cameras whose pose is the same in every episode (``--aux-azimuths`` at the reference
@@ -94,6 +103,8 @@ def env_config_kwargs(settings: RecordSettings) -> dict[str, Any]:
         kwargs["episode_length"] = settings.max_steps
     if settings.target_color is not None:
         kwargs["target_color"] = settings.target_color
+    if not settings.appearance.is_default:
+        kwargs.update(settings.appearance.env_config_kwargs())
     return kwargs
 
 
