@@ -1,6 +1,7 @@
 """The viewpoint grid of ``lpaf-sweep``: grid options, viewpoints over every pose dimension of the global
-camera (azimuth over the full circle, elevation, distance, field of view, look-at offset, roll) and the env
-configs that look from them."""
+camera (azimuth over the full circle, elevation, distance, field of view, look-at offset, roll) and over
+appearance dimensions of the scene (headlight and directional-light intensity, the light's direction, the number
+of distractor objects; :mod:`lerobot_lpaf.envs.appearance`), and the env configs that look from them."""
 
 from __future__ import annotations
 
@@ -57,7 +58,15 @@ GRID_DIMENSIONS: dict[str, tuple[str, str, str]] = {
     "target_x_m": ("--target-offsets-x", "camera_target_offset", "look-at offset x (m)"),
     "target_y_m": ("--target-offsets-y", "camera_target_offset", "look-at offset y (m)"),
     "roll_deg": ("--rolls", "camera_roll", "roll (deg)"),
+    # Appearance dimensions: fields of the env config's ``appearance`` (an Appearance) of the same name.
+    "headlight_intensity": ("--headlight-intensities", "appearance", "headlight intensity (x default)"),
+    "light_intensity": ("--light-intensities", "appearance", "light intensity (x default)"),
+    "light_azimuth_deg": ("--light-azimuths", "appearance", "light azimuth (deg)"),
+    "light_elevation_deg": ("--light-elevations", "appearance", "light elevation (deg)"),
+    "n_distractors": ("--distractor-counts", "appearance", "distractor objects"),
 }
+# The appearance dimensions (the others are the global camera's pose).
+APPEARANCE_DIMS = tuple(d for d, (_, env_field, _) in GRID_DIMENSIONS.items() if env_field == "appearance")
 # Short names of the dimensions in viewpoint names (video folders).
 _SHORT = {
     "elevation_deg": "el",
@@ -66,14 +75,42 @@ _SHORT = {
     "target_x_m": "tx",
     "target_y_m": "ty",
     "roll_deg": "roll",
+    "headlight_intensity": "hl",
+    "light_intensity": "li",
+    "light_azimuth_deg": "laz",
+    "light_elevation_deg": "lel",
+    "n_distractors": "nd",
 }
+
+
+def parse_dimension_values(dim: str, text: str) -> list[float] | list[int]:
+    """The values of grid dimension ``dim`` in ``text`` (:func:`parse_float_list`); an appearance dimension's
+    are validated here, naming its option (ints for ``n_distractors``).
+
+    Raises:
+        ValueError: naming the option, the allowed range and the value found."""
+    from lerobot_lpaf.envs.appearance import _KINDS, check_appearance_value
+
+    option = GRID_DIMENSIONS[dim][0]
+    values = parse_float_list(text, option)
+    if dim not in APPEARANCE_DIMS:
+        return values
+    kind = _KINDS[dim]
+    if kind == "count":
+        bad = [v for v in values if not float(v).is_integer()]
+        if bad:
+            raise ValueError(f"{option}: expected integers (numbers of distractor objects), found {bad[0]:g}")
+        values = [int(v) for v in values]
+    return [check_appearance_value(option, kind, v) for v in values]
 
 
 @dataclass(frozen=True)
 class Viewpoint:
-    """A global-camera viewpoint of the grid; a dimension at None keeps the env config's value.
+    """A global-camera viewpoint (and scene appearance) of the grid; a dimension at None keeps the env config's
+    value.
 
-    ``target_x_m`` / ``target_y_m`` set one coordinate of the look-at offset each (the other stays)."""
+    ``target_x_m`` / ``target_y_m`` set one coordinate of the look-at offset each (the other stays); the
+    appearance dimensions (``APPEARANCE_DIMS``) one field each of the env config's fixed appearance."""
 
     azimuth_deg: float
     elevation_deg: float | None = None
@@ -82,6 +119,11 @@ class Viewpoint:
     target_x_m: float | None = None
     target_y_m: float | None = None
     roll_deg: float | None = None
+    headlight_intensity: float | None = None
+    light_intensity: float | None = None
+    light_azimuth_deg: float | None = None
+    light_elevation_deg: float | None = None
+    n_distractors: int | None = None
 
     @property
     def name(self) -> str:
@@ -128,7 +170,12 @@ def _find_field(env_cfg: Any, candidates: Sequence[str]) -> str:
 
 
 def with_viewpoint(env_cfg: Any, vp: Viewpoint) -> Any:
-    """A copy of ``env_cfg`` whose global camera looks from ``vp`` (validated by the env config)."""
+    """A copy of ``env_cfg`` whose global camera looks from ``vp`` and whose scene has ``vp``'s appearance
+    dimensions (validated by the env config).
+
+    Raises:
+        ValueError: a bad value (naming the env field), or an appearance dimension that the env config also
+            draws per episode (its ``appearance_ranges``: the range would replace the grid's value)."""
     changes: dict[str, Any] = {_find_field(env_cfg, _AZIMUTH_FIELDS): float(vp.azimuth_deg)}
     if vp.elevation_deg is not None:
         changes[_find_field(env_cfg, _ELEVATION_FIELDS)] = float(vp.elevation_deg)
@@ -142,6 +189,18 @@ def with_viewpoint(env_cfg: Any, vp: Viewpoint) -> Any:
             float(x if vp.target_x_m is None else vp.target_x_m),
             float(y if vp.target_y_m is None else vp.target_y_m),
         )
+    looks = {dim: getattr(vp, dim) for dim in APPEARANCE_DIMS if getattr(vp, dim) is not None}
+    if looks:
+        name = _find_field(env_cfg, ("appearance",))
+        ranges = getattr(env_cfg, "appearance_ranges", None)
+        ranged = sorted(dim for dim in looks if ranges is not None and getattr(ranges, dim) is not None)
+        if ranged:
+            options = ", ".join(GRID_DIMENSIONS[d][0] for d in ranged)
+            raise ValueError(
+                f"{options}: {', '.join(ranged)} is also drawn per episode (--appearance {ranged[0]}=lo..hi or "
+                f"--env.appearance_ranges.{ranged[0]}), which would replace the grid's values: give one of them"
+            )
+        changes[name] = getattr(env_cfg, name).replace(**looks)
     return dataclasses.replace(env_cfg, **changes)
 
 
@@ -167,20 +226,43 @@ def pose_of(env_cfg: Any) -> dict[str, Any]:
     }
 
 
-# The pose dimensions of an entry, in table / plot order (the grid dimensions).
+def appearance_of(env_cfg: Any) -> dict[str, Any]:
+    """The fixed appearance dimensions of ``env_cfg`` as entry fields (``APPEARANCE_DIMS``; None where the env
+    has no appearance). Per-episode ranges draw over them: see ``lerobot_lpaf.tools.common.appearance``."""
+    appearance = getattr(env_cfg, "appearance", None)
+    return {dim: None if appearance is None else getattr(appearance, dim) for dim in APPEARANCE_DIMS}
+
+
+# The dimensions of an entry, in table / plot order (the grid dimensions: the camera pose, then the appearance).
 ENTRY_DIMS = tuple(GRID_DIMENSIONS)
 
 
 def entry_value(entry: dict, dim: str) -> float | None:
-    """The value of pose dimension ``dim`` (a ``GRID_DIMENSIONS`` key) in a results entry; None where the
-    entry does not record it (entries from before that dimension existed)."""
+    """The value of dimension ``dim`` (a ``GRID_DIMENSIONS`` key) in a results entry; None where the entry does
+    not record a pose dimension (entries from before that dimension existed). An entry without an appearance
+    dimension was evaluated before entries recorded it: its env settings' appearance (``--env.appearance.*``),
+    else today's scene, the default value."""
     if dim in ("target_x_m", "target_y_m"):
         offset = entry.get("target_offset_m")
         return None if offset is None else float(offset[0 if dim == "target_x_m" else 1])
     value = entry.get(dim)
+    if value is None and dim in APPEARANCE_DIMS:
+        from lerobot_lpaf.envs.appearance import Appearance
+
+        env = entry.get("env")
+        stored = env.get("appearance") if isinstance(env, dict) else None
+        value = stored.get(dim) if isinstance(stored, dict) else None
+        if value is None:
+            value = getattr(Appearance(), dim)
     return None if value is None else float(value)
 
 
 def dim_label(dim: str) -> str:
     """What a dimension is, for axis labels and table heads, e.g. ``distance (m)``."""
     return GRID_DIMENSIONS[dim][2]
+
+
+def axis_label(dim: str) -> str:
+    """A plot's axis label for dimension ``dim``: ``global camera distance (m)``, ``light intensity (x
+    default)``."""
+    return dim_label(dim) if dim in APPEARANCE_DIMS else f"global camera {dim_label(dim)}"

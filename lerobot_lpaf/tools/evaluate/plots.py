@@ -3,7 +3,8 @@
 - ``success_vs_azimuth.png``: success rate vs azimuth, one curve per policy (colour) and other pose settings
   (line style), shaded between each entry's ``ci95_low`` and ``ci95_high`` (lpaf-sweep's 95% Wilson intervals;
   lpaf-combine's layout-bootstrap intervals); the full circle [-180, 180] when the azimuths go past +-90.
-- ``success_vs_<dimension>.png``: the same against each other pose dimension the grid sweeps.
+- ``success_vs_<dimension>.png``: the same against each other dimension the grid sweeps (camera pose or
+  appearance, e.g. ``success_vs_light_intensity.png``, ``success_vs_n_distractors.png``).
 - ``heatmap_azimuth_elevation.png``: one panel per policy, success per (azimuth, elevation) cell in five
   distinct colours (20% steps), value written in each cell.
 - ``remount_success_vs_azimuth.png`` / ``remount_heatmap_azimuth_elevation.png``: remount episodes binned by
@@ -18,7 +19,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from lerobot_lpaf.tools.common.io import atomic_save_figure
-from lerobot_lpaf.tools.evaluate.grid import ENTRY_DIMS, dim_label, entry_value
+from lerobot_lpaf.tools.evaluate.grid import ENTRY_DIMS, axis_label, entry_value
 
 PLOT_PNG = "success_vs_azimuth.png"
 HEATMAP_PNG = "heatmap_azimuth_elevation.png"
@@ -39,12 +40,21 @@ _SHORT = {
     "target_x_m": "tx",
     "target_y_m": "ty",
     "roll_deg": "roll",
+    "headlight_intensity": "headlight",
+    "light_intensity": "light",
+    "light_azimuth_deg": "light az",
+    "light_elevation_deg": "light el",
+    "n_distractors": "distractors",
 }
 
 
 def dimension_plot_name(dim: str) -> str:
     """File name of the success-vs-``dim`` plot, e.g. ``success_vs_distance_m.png``."""
     return f"success_vs_{dim}.png"
+
+
+def _fmt(value: float | None) -> str:
+    return "-" if value is None else f"{value:g}"
 
 
 def _pyplot():
@@ -81,7 +91,7 @@ def _plot_curves(entries: Sequence[dict], x_dim: str, path: Path, title: str, xl
         gid = group_ids.setdefault(tuple(group[i] for i in varying), len(group_ids))
         name = label
         if varying:
-            name += " (" + ", ".join(f"{_SHORT[others[i]]} {group[i]:g}" for i in varying) + ")"
+            name += " (" + ", ".join(f"{_SHORT[others[i]]} {_fmt(group[i])}" for i in varying) + ")"
         ax.plot(
             xs,
             [100 * x["success_rate"] for x in es],
@@ -121,13 +131,14 @@ def plot_success(entries: Sequence[dict], path: Path, title: str) -> None:
 
 
 def plot_dimension(entries: Sequence[dict], dim: str, path: Path, title: str) -> None:
-    """Success rate vs pose dimension ``dim`` (e.g. ``distance_m``), one curve per (policy, other settings)."""
+    """Success rate vs dimension ``dim`` (e.g. ``distance_m``, ``light_intensity``), one curve per (policy,
+    other settings)."""
     _plot_curves(
         [e for e in entries if entry_value(e, dim) is not None],
         dim,
         path,
         title,
-        f"global camera {dim_label(dim)}",
+        axis_label(dim),
     )
 
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from lerobot_lpaf.tools.common.io import atomic_write_text
 from lerobot_lpaf.tools.common.stats import wilson_interval
-from lerobot_lpaf.tools.evaluate.grid import ENTRY_DIMS, dim_label, entry_value
+from lerobot_lpaf.tools.evaluate.grid import APPEARANCE_DIMS, ENTRY_DIMS, dim_label, entry_value
 from lerobot_lpaf.tools.evaluate.plots import (
     HEATMAP_PNG,
     PLOT_PNG,
@@ -43,6 +43,7 @@ CSV_COLUMNS = (
     "target_offset_x_m",
     "target_offset_y_m",
     "roll_deg",
+    *APPEARANCE_DIMS,
     "n_episodes",
     "n_success",
     "success_rate",
@@ -68,7 +69,19 @@ def _blank(value: float | None) -> float | str:
     return "" if value is None else value
 
 
+def _appearance_cells(values: dict) -> dict:
+    """CSV cells of the appearance dimensions (``n_distractors`` as an int; blank where unknown)."""
+    out = {}
+    for dim in APPEARANCE_DIMS:
+        value = values.get(dim)
+        out[dim] = "" if value is None else (int(value) if dim == "n_distractors" else float(value))
+    return out
+
+
 def write_csv(entries: Sequence[dict], path: Path) -> None:
+    """results.csv: one row per grid entry; the appearance columns hold each cell's fixed appearance (an entry
+    from before they existed: today's scene, or its ``--env.appearance.*``; per-episode draws are in the
+    entry's ``appearances`` in results.json)."""
     rows = []
     for e in entries:
         row = {c: e.get(c, "") for c in CSV_COLUMNS if c != "seeds"}
@@ -79,6 +92,7 @@ def write_csv(entries: Sequence[dict], path: Path) -> None:
         )
         row["target_offset_x_m"] = _blank(entry_value(e, "target_x_m"))
         row["target_offset_y_m"] = _blank(entry_value(e, "target_y_m"))
+        row.update(_appearance_cells({dim: entry_value(e, dim) for dim in APPEARANCE_DIMS}))
         row["seeds"] = " ".join(str(s) for s in e["seeds"])
         rows.append(row)
     _write_csv_rows(path, CSV_COLUMNS, rows)
@@ -291,6 +305,7 @@ REMOUNT_EPISODE_COLUMNS = (
     "target_offset_x_m",
     "target_offset_y_m",
     "roll_deg",
+    *APPEARANCE_DIMS,
 )
 
 
@@ -314,8 +329,9 @@ def remount_table(entries: Sequence[dict], title: str) -> str:
 
 
 def write_remount_reports(entries: Sequence[dict], output_dir: Path, title: str, ranges: dict) -> list[str]:
-    """remounts.csv (one row per policy), remount_episodes.csv (one row per episode and its camera pose),
-    remounts.md and the remount plots; returns the names of the files written."""
+    """remounts.csv (one row per policy), remount_episodes.csv (one row per episode, its camera pose and the
+    appearance it started with: drawn per episode with ``--appearance`` ranges, else the fixed one), remounts.md
+    and the remount plots; returns the names of the files written."""
     first = {}
     for e in entries:
         first[e["label"]] = min(first.get(e["label"], e["start_seed"]), e["start_seed"])
@@ -333,9 +349,16 @@ def write_remount_reports(entries: Sequence[dict], output_dir: Path, title: str,
             **{k: p[k] for k in ("azimuth_deg", "elevation_deg", "distance_m", "fovy_deg", "roll_deg")},
             "target_offset_x_m": p["target_offset_m"][0],
             "target_offset_y_m": p["target_offset_m"][1],
+            **_appearance_cells({**{dim: entry_value(e, dim) for dim in APPEARANCE_DIMS}, **looks}),
         }
         for e in entries
-        for p, ok, reward in zip(e["poses"], e["successes"], e["max_rewards"], strict=True)
+        for p, ok, reward, looks in zip(
+            e["poses"],
+            e["successes"],
+            e["max_rewards"],
+            e.get("appearances") or [{}] * len(e["poses"]),
+            strict=True,
+        )
     ]
     _write_csv_rows(output_dir / REMOUNT_EPISODES_CSV, REMOUNT_EPISODE_COLUMNS, episodes)
     atomic_write_text(output_dir / REMOUNTS_MD, remount_table(entries, title))

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from lerobot_lpaf.envs.camera import CameraDrift
+from lerobot_lpaf.envs.configs import APPEARANCE_NEUTRAL_ENV_VALUES
 from lerobot_lpaf.tools.common.io import atomic_write_text
 from lerobot_lpaf.tools.common.stats import wilson_interval
 from lerobot_lpaf.tools.evaluate.grid import Viewpoint
@@ -30,7 +31,8 @@ _DERIVED_ENV_FIELDS = ("features", "features_map")
 # before the field existed (same scene XML, same camera): left out of the settings at that value, so that the
 # resume keys and the results of earlier sweeps stay valid. That value is not always the default: ``landmark`` is
 # True by default, and its neutral value is False (the symmetric table of the sweeps from before the field), so a
-# cell on the landmark scene names ``"landmark": true`` whether or not the flag was passed.
+# cell on the landmark scene names ``"landmark": true`` whether or not the flag was passed. The appearance fields
+# (``appearance``, ``appearance_ranges``, ``light_drift``) at today's scene are left out the same way.
 _NEUTRAL_ENV_VALUES: dict[str, Any] = {
     "landmark": False,
     "camera_target_offset": (0.0, 0.0),
@@ -38,6 +40,7 @@ _NEUTRAL_ENV_VALUES: dict[str, Any] = {
     "camera_target_offset_range": None,
     "camera_roll_range": None,
     "camera_drift": CameraDrift(),
+    **APPEARANCE_NEUTRAL_ENV_VALUES,
 }
 
 
@@ -146,12 +149,21 @@ def make_entry(
     eval_s: float,
     video_paths: list[str],
     pose: dict | None = None,
+    appearance: dict | None = None,
+    appearances: list[dict] | None = None,
 ) -> dict:
     """One results.json entry from ``eval_policy``'s ``per_episode`` list. ``pose``: the cell's effective
-    camera pose (``sweep_grid.pose_of``) for distance_m, fovy_deg, target_offset_m and roll_deg (None if
-    not given, as in entries from before these dimensions existed)."""
+    camera pose (``grid.pose_of``) for distance_m, fovy_deg, target_offset_m and roll_deg (None if
+    not given, as in entries from before these dimensions existed). ``appearance``: the cell's fixed appearance
+    dimensions (``grid.appearance_of``: headlight_intensity, light_intensity, light_azimuth_deg,
+    light_elevation_deg, n_distractors), stored as fields of the entry; ``appearances``: the appearance each
+    episode started with where the env draws it per episode (stored as ``appearances``, one per seed)."""
     pose = pose or {}
     stats = _episode_stats(per_episode)
+    looks = dict(appearance or {})
+    if appearances is not None:
+        _check_seeds("appearances", appearances, stats["seeds"])
+        looks["appearances"] = appearances
     return {
         "key": key,
         **_policy_fields(label, policy_id, policy_type, env),
@@ -161,6 +173,7 @@ def make_entry(
         "fovy_deg": pose.get("fovy_deg"),
         "target_offset_m": pose.get("target_offset_m"),
         "roll_deg": pose.get("roll_deg"),
+        **looks,
         **{k: stats[k] for k in ("n_episodes", "n_success", "success_rate", "ci95_low", "ci95_high")},
         "mean_max_reward": stats["mean_max_reward"],
         "mean_sum_reward": stats["mean_sum_reward"],
@@ -172,6 +185,11 @@ def make_entry(
         "evaluated_at": time.strftime("%Y-%m-%dT%H:%M:%S"),
         "seed": seed,
     }
+
+
+def _check_seeds(what: str, per_seed: list[dict], seeds: list[int]) -> None:
+    if [p["seed"] for p in per_seed] != seeds:
+        raise ValueError(f"{what} are for seeds {[p['seed'] for p in per_seed]}, episodes {seeds}")
 
 
 def remount_key(policy_id: dict, env: dict, start_seed: int, n_episodes: int) -> str:
@@ -196,13 +214,17 @@ def make_remount_entry(
     per_episode: list[dict],
     eval_s: float,
     video_paths: list[str],
+    appearances: list[dict] | None = None,
 ) -> dict:
-    """One remounts.json entry (a chunk of remount episodes): per-episode seeds, successes and camera poses."""
+    """One remounts.json entry (a chunk of remount episodes): per-episode seeds, successes and camera poses, and
+    where the env draws the appearance per episode (``--appearance`` with ranges) the appearance each episode
+    started with (``appearances``)."""
     stats = _episode_stats(per_episode)
-    if [p["seed"] for p in poses] != stats["seeds"]:
-        raise ValueError(
-            f"remount poses are for seeds {[p['seed'] for p in poses]}, episodes {stats['seeds']}"
-        )
+    _check_seeds("remount poses", poses, stats["seeds"])
+    looks = {}
+    if appearances is not None:
+        _check_seeds("appearances", appearances, stats["seeds"])
+        looks["appearances"] = appearances
     return {
         "key": key,
         "kind": "remount",
@@ -211,6 +233,7 @@ def make_remount_entry(
         "start_seed": start_seed,
         **stats,
         "poses": poses,
+        **looks,
         "eval_s": eval_s,
         "video_paths": video_paths,
         "evaluated_at": time.strftime("%Y-%m-%dT%H:%M:%S"),

@@ -1,6 +1,9 @@
 """``lpaf-sweep``: success rate of one or several policies over every kind of global-camera move: a grid of
 viewpoints over any pose dimension (azimuth over the full circle, elevation, distance, field of view, look-at
-offset, roll) and random remounts (N episodes, each from a camera pose drawn from stated ranges).
+offset, roll) and random remounts (N episodes, each from a camera pose drawn from stated ranges); and over the
+scene's appearance: ``--appearance SPEC`` for every episode (fixed, drawn per episode from ranges, drifting
+lights; :mod:`lerobot_lpaf.tools.common.appearance`) and appearance dimensions of the grid (light intensities,
+the light's direction, distractor counts), crossed with the camera's.
 
 Every cell is evaluated with lerobot-eval's own code path (:mod:`lerobot_lpaf.tools.evaluate.rollout`): the env is
 built by ``lerobot.envs.factory.make_env`` from the env config with the global camera moved, the policy by
@@ -15,15 +18,19 @@ checkpoint says it was trained on the other scene gets a warning naming the flag
 Outputs in ``--output-dir``:
     results.json            every evaluated grid cell (also cells of earlier runs with other settings),
                             rewritten atomically after each cell; a re-run skips cells whose key is there.
-    results.csv             this run's grid cells, one row per (policy, viewpoint).
+    results.csv             this run's grid cells, one row per (policy, viewpoint): the camera pose and the
+                            appearance dimensions (headlight_intensity, light_intensity, light_azimuth_deg,
+                            light_elevation_deg, n_distractors); results.json also has ``appearances``, each
+                            episode's drawn appearance, where --appearance has ranges.
     table.md                success per |azimuth| bin [0,30], (30,60], ... (150,180] (pooled episodes, 95%
                             Wilson), one row group per setting of the other pose dimensions.
     success_vs_azimuth.png  one curve per policy (and other pose setting), shaded 95% Wilson intervals.
-    success_vs_<dim>.png    the same against each other swept dimension (distance_m, fovy_deg, ...).
+    success_vs_<dim>.png    the same against each other swept dimension (distance_m, fovy_deg, light_intensity,
+                            n_distractors, ...).
     heatmap_azimuth_elevation.png  success per (azimuth, elevation) cell, one panel per policy.
     remounts.json           the remount chunks (resumable like results.json), with each episode's pose.
     remounts.csv / remounts.md     remount success per policy: rate, 95% Wilson interval, n.
-    remount_episodes.csv    one row per remount episode: seed, success, camera pose.
+    remount_episodes.csv    one row per remount episode: seed, success, camera pose, appearance dimensions.
     remount_success_vs_azimuth.png, remount_heatmap_azimuth_elevation.png  remount episodes by drawn pose.
     videos/<label>/<view>/  optional rollout videos (``--max-videos``).
 
@@ -39,6 +46,11 @@ Examples::
     # 200 random remounts, the same 200 camera poses for every policy
     lpaf-sweep ... --remount.n=200 --remount.azimuth=-90,90 --remount.elevation=35,75 \\
         --remount.distance=0.8,1.05 --remount.fovy=35,60 --remount.target_offset=0.05 --remount.roll=10
+    # the appearance: 2 azimuths x 4 light intensities x 3 distractor counts = 24 cells
+    lpaf-sweep ... --azimuths=0,45 --light-intensities=0.4,0.7,1,1.5 --distractor-counts=0,2,4
+    # appearance with remounts: each episode a random camera pose and a random appearance, the same for every policy
+    lpaf-sweep ... --remount.n=200 --remount.azimuth=-90,90 \\
+        --appearance light_intensity=0.3..1.2,light_azimuth_deg=-90..90,light_elevation_deg=40..90,n_distractors=0..3
 """
 
 from __future__ import annotations
@@ -53,12 +65,22 @@ from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
+from lerobot_lpaf.tools.common.appearance import (
+    add_appearance_option,
+    describe_appearance,
+    episode_appearances,
+    parse_appearance_option,
+    with_appearance,
+)
 from lerobot_lpaf.tools.common.cli import HelpFormatter
 from lerobot_lpaf.tools.evaluate.grid import (
+    APPEARANCE_DIMS,
     DEFAULT_AZIMUTHS,
     GRID_DIMENSIONS,
     Viewpoint,
+    appearance_of,
     make_grid,
+    parse_dimension_values,
     parse_float_list,
     pose_of,
     viewpoint_of,
@@ -182,6 +204,17 @@ _GRID_HELP = {
     "[-0.25, 0.25]; default: the env config's.",
     "roll_deg": "global-camera rolls about the line of sight in degrees, in [-180, 180] (positive turns the "
     "picture clockwise); default: the env config's.",
+    "headlight_intensity": "appearance: intensities of the headlight (the light at the camera), factors of "
+    "today's in [0, 3]; default: the env's (--appearance / --env.appearance.headlight_intensity, else 1).",
+    "light_intensity": "appearance: intensities of the scene's directional light, factors of today's in [0, 3], "
+    "e.g. 0.4,0.7,1,1.5; default: the env's (else 1).",
+    "light_azimuth_deg": "appearance: where the directional light comes from around the table, degrees in "
+    "[-360, 360] (camera convention); no effect at light elevation 90 (today's): cross with --light-elevations "
+    "or set --appearance light_elevation_deg=45; default: the env's (else 0).",
+    "light_elevation_deg": "appearance: elevations of the directional light above the table, degrees in "
+    "(0, 90] (90 = straight down); default: the env's (else 90).",
+    "n_distractors": "appearance: numbers of distractor objects on the table, ints in [0, 8], e.g. 0,2,4 "
+    "(placed from each episode's seed); default: the env's (else 0).",
 }
 
 
@@ -228,11 +261,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--env.type", dest="env_type", required=True, help="LeRobot env type, e.g. pusht3d or buttons3d."
     )
+    add_appearance_option(
+        p,
+        "Every episode of the sweep, grid cells and remounts alike, has it (ranges: each episode its own draw, "
+        "the same for every policy); it is part of each result's env settings, so cells stored with another "
+        "appearance are not reused. The same as --env.appearance.*, --env.appearance_ranges.* and "
+        "--env.light_drift.* (give one or the other).",
+    )
     grid = p.add_argument_group(
         "viewpoint grid",
         "Each option is a comma list (-90,-45,0) or start:stop:step (stop included); the grid is every "
-        "combination; give values that start with '-' as --option=VALUE. Without any grid option the grid is "
-        "--azimuths' default, unless --remount.n is given: then only the remounts are evaluated.",
+        "combination, of the camera's pose and of the appearance dimensions (--azimuths=0,45 "
+        "--light-intensities=0.5,1 is 4 cells); give values that start with '-' as --option=VALUE. Without any "
+        "grid option the grid is --azimuths' default, unless --remount.n is given: then only the remounts are "
+        "evaluated.",
     )
     grid.add_argument(
         "--azimuths",
@@ -390,7 +432,7 @@ def grid_values(args: argparse.Namespace, remount: RemountSpec | None) -> dict[s
     given = {dim: text for dim, text in given.items() if text is not None}
     if not given and remount is not None:
         return None
-    values = {dim: parse_float_list(text, GRID_DIMENSIONS[dim][0]) for dim, text in given.items()}
+    values = {dim: parse_dimension_values(dim, text) for dim, text in given.items()}
     values.setdefault("azimuth_deg", list(DEFAULT_AZIMUTHS))
     return values
 
@@ -425,7 +467,8 @@ def run_sweep(
         rename_map = json.loads(args.rename_map)
         if not isinstance(rename_map, dict):
             raise ValueError(f"--rename_map: expected a JSON object, found {args.rename_map!r}")
-        base_env = make_base_env_config(args.env_type, env_overrides)
+        appearance = parse_appearance_option(args.appearance)
+        base_env = with_appearance(make_base_env_config(args.env_type, env_overrides), appearance)
         viewpoints = make_grid(values) if values is not None else []
         env_cfgs = {vp: with_viewpoint(base_env, vp) for vp in viewpoints}
         remount_env = remount_env_config(base_env, remount) if remount is not None else None
@@ -442,11 +485,18 @@ def run_sweep(
     output_dir.mkdir(parents=True, exist_ok=True)
     store = ResultStore(output_dir / RESULTS_JSON) if viewpoints else None
     remount_store = ResultStore(output_dir / REMOUNTS_JSON, REMOUNTS_FORMAT) if remount is not None else None
-    what = "azimuth" if set(values or {}) <= {"azimuth_deg", "elevation_deg"} else "pose"
+    camera_dims = set(values or {}) - set(APPEARANCE_DIMS)
+    what = "azimuth" if camera_dims <= {"azimuth_deg", "elevation_deg"} else "pose"
+    if set(values or {}) & set(APPEARANCE_DIMS):
+        what += " and scene appearance"
     title = f"{args.env_type}: success vs global-camera {what} ({args.n_episodes} episodes per viewpoint)"
+    looks = "" if appearance.is_default else f"; appearance {describe_appearance(appearance)}"
+    title += looks
     remount_title = ""
     if remount is not None:
-        remount_title = f"{args.env_type}: success over {remount.n} random remounts ({remount.describe()})"
+        remount_title = (
+            f"{args.env_type}: success over {remount.n} random remounts ({remount.describe()}{looks})"
+        )
 
     run_entries: list[dict] = []
     remount_entries: list[dict] = []
@@ -517,6 +567,7 @@ def run_sweep(
                 ranges=remount.ranges(),
                 start_seed=start_seed,
                 poses=remount_poses(env_cfg, start_seed, n),
+                appearances=episode_appearances(env_cfg, range(start_seed, start_seed + n)),
             )
             remount_store.put(entry)
             remount_entries.append(entry)
@@ -528,6 +579,8 @@ def run_sweep(
                 effective_elevation=viewpoint_of(env_cfg)[1],
                 seed=args.seed,
                 pose=pose_of(env_cfg),
+                appearance=appearance_of(env_cfg),
+                appearances=episode_appearances(env_cfg, range(args.seed, args.seed + args.n_episodes)),
             )
             store.put(entry)
             run_entries.append(entry)
