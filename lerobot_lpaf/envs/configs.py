@@ -308,3 +308,16 @@ class Buttons3DEnvConfig(TableTopEnvConfig):
         if self.target_color is not None:
             kwargs["target_color"] = self.target_color
         return kwargs
+
+
+def _first_line(text: str | None) -> str:
+    return (text or "").strip().splitlines()[0] if (text or "").strip() else ""
+
+
+# The env types of lerobot_lpaf (``--env.type``, ``lpaf-record --task``, ``lpaf-reproduce --task``) -> what each
+# task is: the first line of its config's docstring, so that a task registered above is listed with it.
+TASKS: dict[str, str] = {
+    name: _first_line(cls.__doc__)
+    for name, cls in EnvConfig.get_known_choices().items()
+    if issubclass(cls, TableTopEnvConfig)
+}

@@ -8,7 +8,7 @@ import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
-from typing import Any
+from typing import Any, NamedTuple
 
 DEFAULT_AZIMUTHS = tuple(float(a) for a in range(-90, 91, 10))
 
@@ -47,16 +47,65 @@ def parse_float_list(text: str, option: str) -> list[float]:
     return values
 
 
-# The pose dimensions a grid can sweep: Viewpoint field -> (CLI option, env-config field, what it is).
-# The look-at offset is swept per axis; its env field is the pair camera_target_offset.
-GRID_DIMENSIONS: dict[str, tuple[str, str, str]] = {
-    "azimuth_deg": ("--azimuths", "camera_azimuth", "azimuth (deg)"),
-    "elevation_deg": ("--elevations", "camera_elevation", "elevation (deg)"),
-    "distance_m": ("--distances", "camera_distance", "distance (m)"),
-    "fovy_deg": ("--fovys", "camera_fovy", "vertical field of view (deg)"),
-    "target_x_m": ("--target-offsets-x", "camera_target_offset", "look-at offset x (m)"),
-    "target_y_m": ("--target-offsets-y", "camera_target_offset", "look-at offset y (m)"),
-    "roll_deg": ("--rolls", "camera_roll", "roll (deg)"),
+class GridDimension(NamedTuple):
+    """A pose dimension a grid can sweep: its ``lpaf-sweep`` option, the env-config field it sets, its axis
+    label, and what the option takes (its ``--help``)."""
+
+    option: str
+    env_field: str
+    label: str
+    help: str
+
+
+# The pose dimensions a grid can sweep: Viewpoint field -> GridDimension (a new one is one entry here, with its
+# --help). The look-at offset is swept per axis; its env field is the pair camera_target_offset.
+GRID_DIMENSIONS: dict[str, GridDimension] = {
+    "azimuth_deg": GridDimension(
+        "--azimuths",
+        "camera_azimuth",
+        "azimuth (deg)",
+        "global-camera azimuths in degrees; the full circle is valid, e.g. -180:150:30 (180 is -180) "
+        "(default: -90:90:10).",
+    ),
+    "elevation_deg": GridDimension(
+        "--elevations",
+        "camera_elevation",
+        "elevation (deg)",
+        "global-camera elevations in degrees, in (0, 90); default: the env config's.",
+    ),
+    "distance_m": GridDimension(
+        "--distances",
+        "camera_distance",
+        "distance (m)",
+        "global-camera distances from the look-at point in metres, in (0.4, 5]; default: the env config's.",
+    ),
+    "fovy_deg": GridDimension(
+        "--fovys",
+        "camera_fovy",
+        "vertical field of view (deg)",
+        "global-camera vertical fields of view in degrees, in (5, 150); default: the env config's.",
+    ),
+    "target_x_m": GridDimension(
+        "--target-offsets-x",
+        "camera_target_offset",
+        "look-at offset x (m)",
+        "x coordinates (metres, to the right of the reference view) of the camera's look-at point on the table, "
+        "each in [-0.25, 0.25]; crossed with --target-offsets-y; default: the env config's.",
+    ),
+    "target_y_m": GridDimension(
+        "--target-offsets-y",
+        "camera_target_offset",
+        "look-at offset y (m)",
+        "y coordinates (metres, away from the reference view) of the camera's look-at point, each in "
+        "[-0.25, 0.25]; default: the env config's.",
+    ),
+    "roll_deg": GridDimension(
+        "--rolls",
+        "camera_roll",
+        "roll (deg)",
+        "global-camera rolls about the line of sight in degrees, in [-180, 180] (positive turns the picture "
+        "clockwise); default: the env config's.",
+    ),
 }
 # Short names of the dimensions in viewpoint names (video folders).
 _SHORT = {
@@ -134,7 +183,7 @@ def with_viewpoint(env_cfg: Any, vp: Viewpoint) -> Any:
         changes[_find_field(env_cfg, _ELEVATION_FIELDS)] = float(vp.elevation_deg)
     for dim in ("distance_m", "fovy_deg", "roll_deg"):
         if getattr(vp, dim) is not None:
-            changes[_find_field(env_cfg, (GRID_DIMENSIONS[dim][1],))] = float(getattr(vp, dim))
+            changes[_find_field(env_cfg, (GRID_DIMENSIONS[dim].env_field,))] = float(getattr(vp, dim))
     if vp.target_x_m is not None or vp.target_y_m is not None:
         name = _find_field(env_cfg, ("camera_target_offset",))
         x, y = getattr(env_cfg, name)
@@ -183,4 +232,4 @@ def entry_value(entry: dict, dim: str) -> float | None:
 
 def dim_label(dim: str) -> str:
     """What a dimension is, for axis labels and table heads, e.g. ``distance (m)``."""
-    return GRID_DIMENSIONS[dim][2]
+    return GRID_DIMENSIONS[dim].label

@@ -15,18 +15,61 @@ from __future__ import annotations
 import argparse
 import dataclasses
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 from lerobot_lpaf.envs.camera import check_camera_range, check_target_offset_radius
 
-# --remount.<name> -> (PoseRanges field, env-config range field, unit, whether one number R means [-R, R]).
-REMOUNT_OPTIONS: dict[str, tuple[str, str, str, bool]] = {
-    "azimuth": ("azimuth_deg", "camera_azimuth_range", "degrees", True),
-    "elevation": ("elevation_deg", "camera_elevation_range", "degrees", False),
-    "distance": ("distance_m", "camera_distance_range", "metres", False),
-    "fovy": ("fovy_deg", "camera_fovy_range", "degrees", False),
-    "roll": ("roll_deg", "camera_roll_range", "degrees", True),
+
+class RemountRange(NamedTuple):
+    """A ``--remount.<name>`` range: the PoseRanges field, the env-config range field, the unit, whether one
+    number R means [-R, R], and what the option takes (its ``--help``)."""
+
+    field: str
+    env_field: str
+    unit: str
+    symmetric: bool
+    help: str
+
+
+# --remount.<name> -> RemountRange (a new one is one entry here, with its --help).
+REMOUNT_OPTIONS: dict[str, RemountRange] = {
+    "azimuth": RemountRange(
+        "azimuth_deg",
+        "camera_azimuth_range",
+        "degrees",
+        True,
+        "azimuth range in degrees, lo,hi within [-360, 360] (e.g. -180,180: the full circle) or R for [-R, R].",
+    ),
+    "elevation": RemountRange(
+        "elevation_deg",
+        "camera_elevation_range",
+        "degrees",
+        False,
+        "elevation range in degrees, within (0, 90).",
+    ),
+    "distance": RemountRange(
+        "distance_m", "camera_distance_range", "metres", False, "distance range in metres, within (0.4, 5]."
+    ),
+    "fovy": RemountRange(
+        "fovy_deg",
+        "camera_fovy_range",
+        "degrees",
+        False,
+        "vertical field-of-view range in degrees, within (5, 150).",
+    ),
+    "roll": RemountRange(
+        "roll_deg",
+        "camera_roll_range",
+        "degrees",
+        True,
+        "roll range in degrees, lo,hi within [-180, 180] or R for [-R, R].",
+    ),
 }
+# --remount.target_offset, the look-at disc (a radius, not a range).
+TARGET_OFFSET_HELP = (
+    "look-at radius in metres: the look-at point is drawn uniformly over the disc of radius R around the env's "
+    "look-at offset (R <= 0.25)."
+)
 DEFAULT_CHUNK = 25
 
 
@@ -48,10 +91,10 @@ class RemountSpec:
     def ranges(self) -> dict[str, Any]:
         """The ranges that are set, JSON-able (Pose field -> [lo, hi] or radius)."""
         out: dict[str, Any] = {}
-        for _, (field, _, _, _) in REMOUNT_OPTIONS.items():
-            value = getattr(self, field)
+        for spec in REMOUNT_OPTIONS.values():
+            value = getattr(self, spec.field)
             if value is not None:
-                out[field] = list(value)
+                out[spec.field] = list(value)
         if self.target_offset_radius_m is not None:
             out["target_offset_radius_m"] = self.target_offset_radius_m
         return out
@@ -59,10 +102,12 @@ class RemountSpec:
     def describe(self) -> str:
         """e.g. ``azimuth [-90, 90] deg, target offset r <= 0.05 m``."""
         parts = []
-        for name, (field, _, unit, _) in REMOUNT_OPTIONS.items():
-            value = getattr(self, field)
+        for name, spec in REMOUNT_OPTIONS.items():
+            value = getattr(self, spec.field)
             if value is not None:
-                parts.append(f"{name} [{value[0]:g}, {value[1]:g}] {'deg' if unit == 'degrees' else 'm'}")
+                parts.append(
+                    f"{name} [{value[0]:g}, {value[1]:g}] {'deg' if spec.unit == 'degrees' else 'm'}"
+                )
         if self.target_offset_radius_m is not None:
             parts.append(f"target offset r <= {self.target_offset_radius_m:g} m")
         return ", ".join(parts)
@@ -107,13 +152,14 @@ def parse_remount(args: argparse.Namespace) -> RemountSpec | None:
     if not given:
         raise ValueError(
             f"--remount.n={args.remount_n}: expected at least one range to draw the camera poses from "
-            "(--remount.azimuth, .elevation, .distance, .fovy, .roll, .target_offset)"
+            f"({', '.join(f'--remount.{name}' for name in (*REMOUNT_OPTIONS, 'target_offset'))})"
         )
     fields: dict[str, Any] = {}
-    for name, (field, _, _, symmetric) in REMOUNT_OPTIONS.items():
+    for name, spec in REMOUNT_OPTIONS.items():
         if name in given:
             option = f"--remount.{name}"
-            fields[field] = check_camera_range(option, field, _parse_bounds(option, given[name], symmetric))
+            bounds = _parse_bounds(option, given[name], spec.symmetric)
+            fields[spec.field] = check_camera_range(option, spec.field, bounds)
     if "target_offset" in given:
         try:
             radius = float(given["target_offset"])
@@ -129,9 +175,9 @@ def remount_env_config(env_cfg: Any, spec: RemountSpec) -> Any:
     """A copy of ``env_cfg`` that draws each episode's camera from the remount ranges (validated by the env
     config, e.g. the offset disc must fit around the env's own look-at offset)."""
     changes: dict[str, Any] = {}
-    for field, env_field, _, _ in REMOUNT_OPTIONS.values():
-        if getattr(spec, field) is not None:
-            changes[env_field] = getattr(spec, field)
+    for option in REMOUNT_OPTIONS.values():
+        if getattr(spec, option.field) is not None:
+            changes[option.env_field] = getattr(spec, option.field)
     if spec.target_offset_radius_m is not None:
         changes["camera_target_offset_range"] = spec.target_offset_radius_m
     names = {f.name for f in dataclasses.fields(env_cfg)}

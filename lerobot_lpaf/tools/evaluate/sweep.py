@@ -53,7 +53,8 @@ from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-from lerobot_lpaf.tools.common.cli import HelpFormatter
+from lerobot_lpaf.envs.configs import TASKS
+from lerobot_lpaf.tools.common.cli import ChoicesHelpFormatter, choices_block
 from lerobot_lpaf.tools.evaluate.grid import (
     DEFAULT_AZIMUTHS,
     GRID_DIMENSIONS,
@@ -73,6 +74,8 @@ from lerobot_lpaf.tools.evaluate.plots import (
 )
 from lerobot_lpaf.tools.evaluate.remount import (
     DEFAULT_CHUNK,
+    REMOUNT_OPTIONS,
+    TARGET_OFFSET_HELP,
     RemountSpec,
     parse_remount,
     remount_env_config,
@@ -170,20 +173,6 @@ __all__ = [
 
 logger = logging.getLogger("lpaf-sweep")
 
-# Grid options besides --azimuths: Viewpoint field -> (argparse dest, help).
-_GRID_HELP = {
-    "elevation_deg": "global-camera elevations in degrees, in (0, 90); default: the env config's.",
-    "distance_m": "global-camera distances from the look-at point in metres, in (0.4, 5]; default: the env "
-    "config's.",
-    "fovy_deg": "global-camera vertical fields of view in degrees, in (5, 150); default: the env config's.",
-    "target_x_m": "x coordinates (metres, to the right of the reference view) of the camera's look-at point on "
-    "the table, each in [-0.25, 0.25]; crossed with --target-offsets-y; default: the env config's.",
-    "target_y_m": "y coordinates (metres, away from the reference view) of the camera's look-at point, each in "
-    "[-0.25, 0.25]; default: the env config's.",
-    "roll_deg": "global-camera rolls about the line of sight in degrees, in [-180, 180] (positive turns the "
-    "picture clockwise); default: the env config's.",
-}
-
 
 def _dest(dim: str) -> str:
     return "grid_" + dim
@@ -201,7 +190,12 @@ def build_parser() -> argparse.ArgumentParser:
             "camera are passed as --env.<field>=<value> (as in lerobot-eval), e.g. --env.camera_drift.azimuth="
             "0.3 to evaluate with a drifting camera."
         ),
-        formatter_class=HelpFormatter,
+        epilog=choices_block(
+            "lerobot_lpaf's tasks (--env.type; their env configs have the camera fields the grid and the "
+            "remounts move):",
+            TASKS,
+        ),
+        formatter_class=ChoicesHelpFormatter,
     )
     p.add_argument(
         "--policy.path",
@@ -226,7 +220,11 @@ def build_parser() -> argparse.ArgumentParser:
         "calibration. Grid cells only (remount poses change per episode: oracle labels skip them).",
     )
     p.add_argument(
-        "--env.type", dest="env_type", required=True, help="LeRobot env type, e.g. pusht3d or buttons3d."
+        "--env.type",
+        dest="env_type",
+        required=True,
+        help=f"LeRobot env type: one of lerobot_lpaf's tasks {', '.join(TASKS)} (each listed at the end with "
+        "what it is) or another registered LeRobot env type.",
     )
     grid = p.add_argument_group(
         "viewpoint grid",
@@ -234,16 +232,8 @@ def build_parser() -> argparse.ArgumentParser:
         "combination; give values that start with '-' as --option=VALUE. Without any grid option the grid is "
         "--azimuths' default, unless --remount.n is given: then only the remounts are evaluated.",
     )
-    grid.add_argument(
-        "--azimuths",
-        dest=_dest("azimuth_deg"),
-        default=None,
-        metavar="LIST",
-        help="global-camera azimuths in degrees; the full circle is valid, e.g. -180:150:30 (180 is -180) "
-        "(default: -90:90:10).",
-    )
-    for dim, text in _GRID_HELP.items():
-        grid.add_argument(GRID_DIMENSIONS[dim][0], dest=_dest(dim), default=None, metavar="LIST", help=text)
+    for dim, spec in GRID_DIMENSIONS.items():
+        grid.add_argument(spec.option, dest=_dest(dim), default=None, metavar="LIST", help=spec.help)
     p.add_argument(
         "--n-episodes",
         type=int,
@@ -271,49 +261,17 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="N",
         help="number of remount episodes per policy (0: none).",
     )
-    remount.add_argument(
-        "--remount.azimuth",
-        dest="remount_azimuth",
-        default=None,
-        metavar="LO,HI|R",
-        help="azimuth range in degrees, lo,hi within [-360, 360] (e.g. -180,180: the full circle) or R for "
-        "[-R, R].",
-    )
-    remount.add_argument(
-        "--remount.elevation",
-        dest="remount_elevation",
-        default=None,
-        metavar="LO,HI",
-        help="elevation range in degrees, within (0, 90).",
-    )
-    remount.add_argument(
-        "--remount.distance",
-        dest="remount_distance",
-        default=None,
-        metavar="LO,HI",
-        help="distance range in metres, within (0.4, 5].",
-    )
-    remount.add_argument(
-        "--remount.fovy",
-        dest="remount_fovy",
-        default=None,
-        metavar="LO,HI",
-        help="vertical field-of-view range in degrees, within (5, 150).",
-    )
-    remount.add_argument(
-        "--remount.roll",
-        dest="remount_roll",
-        default=None,
-        metavar="LO,HI|R",
-        help="roll range in degrees, lo,hi within [-180, 180] or R for [-R, R].",
-    )
+    for name, spec in REMOUNT_OPTIONS.items():
+        metavar = "LO,HI|R" if spec.symmetric else "LO,HI"
+        remount.add_argument(
+            f"--remount.{name}", dest=f"remount_{name}", default=None, metavar=metavar, help=spec.help
+        )
     remount.add_argument(
         "--remount.target_offset",
         dest="remount_target_offset",
         default=None,
         metavar="R",
-        help="look-at radius in metres: the look-at point is drawn uniformly over the disc of radius R around "
-        "the env's look-at offset (R <= 0.25).",
+        help=TARGET_OFFSET_HELP,
     )
     remount.add_argument(
         "--remount.chunk",
@@ -390,7 +348,7 @@ def grid_values(args: argparse.Namespace, remount: RemountSpec | None) -> dict[s
     given = {dim: text for dim, text in given.items() if text is not None}
     if not given and remount is not None:
         return None
-    values = {dim: parse_float_list(text, GRID_DIMENSIONS[dim][0]) for dim, text in given.items()}
+    values = {dim: parse_float_list(text, GRID_DIMENSIONS[dim].option) for dim, text in given.items()}
     values.setdefault("azimuth_deg", list(DEFAULT_AZIMUTHS))
     return values
 

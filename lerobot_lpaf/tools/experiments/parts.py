@@ -31,6 +31,23 @@ from lerobot_lpaf.tools.experiments.plan import (
 )
 from lerobot_lpaf.tools.record.settings import aux_stream_key
 
+# The parts of the experiment (``--parts``), in the order they run -> what each does, for ``--help``. A move
+# set of ``MOVE_SETS`` is a part of the same name.
+PARTS = {
+    "record": "the multiview training dataset (reference 0 deg, auxiliary +-45 / +-90 deg, wrist) and a held-out "
+    "probe dataset seen from every sweep azimuth (lpaf-record)",
+    "train": "every policy through the real lerobot-train with the stage configs in configs/<task>/ (same "
+    "encoder and the same total number of gradient steps for every policy)",
+    "offline": "the paired-view offline action error per azimuth (lpaf-offline-error)",
+    "heatmap": "latent-similarity heatmaps of the fusion policies on a held-out frame (lpaf-heatmap)",
+    "sweep": "closed-loop success per azimuth with lerobot-eval's rollout code (lpaf-sweep)",
+    "remount": "closed-loop success at random remounts: each episode's camera at a pose drawn from wide ranges "
+    "of azimuth, elevation, distance, field of view, look-at offset and roll, the same poses for every policy "
+    "(lpaf-sweep --remount.*)",
+    "small_moves": "closed-loop success with the reference camera nudged (azimuth, elevation, distance drawn "
+    "per episode from small ranges), the same poses for every policy (lpaf-sweep --remount.*)",
+    "report": "summary.json and results.md (tables, ablations) from the outputs above",
+}
 DONE = "LPAF_DONE.json"
 # ``<output>/data/SHARED_DATA``: the folder whose recordings this one uses (``--data-from``) and their markers.
 SHARED_DATA = "LPAF_SHARED_DATA.json"
@@ -82,7 +99,12 @@ class Timer:
         print(f"[{part}] {seconds:.0f}s", flush=True)
 
 
-STALE_CHOICES = ("refuse", "rerun", "reuse")
+# --stale: what to do with a finished part whose recorded settings or code differ from now -> what it does.
+STALE_CHOICES = {
+    "refuse": "stop and say why",
+    "rerun": "redo it and what starts from it",
+    "reuse": "keep it, with a warning",
+}
 EVAL_BATCH = 10  # envs stepped together in the sweeps (episode i still runs with seed start + i)
 
 

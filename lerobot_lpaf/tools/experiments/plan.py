@@ -62,6 +62,12 @@ BUDGETS = {
         save_freq=300,
     ),
 }
+# What each budget is for (``--budget``, shown by --help).
+BUDGET_ABOUT = {
+    "smoke": "minutes, for CI",
+    "small": "about 45 minutes on 2 CPU cores",
+    "full": "the README numbers",
+}
 
 
 @dataclass
@@ -79,18 +85,19 @@ class Run:
     init_flag: str = "policy.path"
 
 
-# The paper's ablations of lpaf_mlp, then the same ones of lpaf_warp plus its synthetic turned views (``warp_``).
-ABLATIONS = (
-    "mse",
-    "onepass",
-    "frozen",
-    "nowrist",
-    "s3lr",
-    "warp_mse",
-    "warp_onepass",
-    "warp_frozen",
-    "warp_noaug",
-)
+# The paper's ablations of lpaf_mlp, then the same ones of lpaf_warp plus its synthetic turned views (``warp_``):
+# name (``--ablations``) -> what it changes, shown by ``lpaf-reproduce --help`` (with the policies it adds).
+ABLATIONS = {
+    "mse": "lpaf_mlp with the mse alignment loss instead of cos (stages 2 and 3)",
+    "onepass": "lpaf_mlp with all auxiliary views at once (one-pass view curriculum)",
+    "frozen": "lpaf_mlp's stage 3 with the policy frozen (the fusion alone trains)",
+    "nowrist": "reference and lpaf_mlp without the wrist camera",
+    "s3lr": "lpaf_mlp's stage 3 at stage 1's learning rate (instead of the stage-3 config's, 10x lower)",
+    "warp_mse": "mse for lpaf_warp",
+    "warp_onepass": "onepass for lpaf_warp",
+    "warp_frozen": "frozen for lpaf_warp",
+    "warp_noaug": "lpaf_warp without the synthetic turned views for its turn predictor",
+}
 
 
 def stage_lr(task: str, stage: str) -> float:
@@ -142,19 +149,29 @@ def chosen_ablations(ablations: bool | set[str] | frozenset[str]) -> set[str]:
     return chosen
 
 
+# The kinds of planned policy, each listed apart by ``lpaf-reproduce --help``.
+POLICY_KINDS = ("comparison", "control", "ablation", "oracle")
+
+
 @dataclass
 class _Plan:
-    """The runs planned so far, in dependency order, and {policy label: final run name}."""
+    """The runs planned so far, in dependency order, {policy label: final run name}, and for each policy what it
+    is (``about``, one line for ``lpaf-reproduce --help``) and its kind (one of ``POLICY_KINDS``)."""
 
     budget: Budget
     steps: StageSteps
     runs: list[Run] = field(default_factory=list)
     evaluate: dict[str, str] = field(default_factory=dict)
+    about: dict[str, str] = field(default_factory=dict)
+    kind: dict[str, str] = field(default_factory=dict)
 
-    def add(self, label: str, *runs: Run) -> None:
-        """Plan ``runs`` (in order); the policy ``label`` is the last of them."""
+    def add(self, label: str, *runs: Run, about: str = "", kind: str = "comparison") -> None:
+        """Plan ``runs`` (in order); the policy ``label`` is the last of them. ``about``: what the policy is, in
+        one line (every planned policy needs one: ``lpaf-reproduce --help`` lists it, and a test checks)."""
         self.runs += runs
         self.evaluate[label] = runs[-1].name
+        self.about[label] = about
+        self.kind[label] = kind
 
     def chain(
         self,
@@ -163,8 +180,11 @@ class _Plan:
         s2_over: dict[str, str] | None = None,
         s3_over: dict[str, str] | None = None,
         stage1: str = "reference",
+        about: str = "",
+        kind: str = "comparison",
     ) -> None:
-        """Stages 2 and 3 of a fusion policy on ``stage1``'s checkpoint at the end of stage 1."""
+        """Stages 2 and 3 of a fusion policy on ``stage1``'s checkpoint at the end of stage 1 (``about``,
+        ``kind``: as for :meth:`add`)."""
         s = self.steps
         # Two curriculum groups (+-45, then +-90): the second joins halfway through stage 2.
         s2 = Run(
@@ -179,32 +199,47 @@ class _Plan:
                 **(s2_over or {}),
             },
         )
-        self.add(
-            label, s2, Run(f"{label}_s3", "stage3_joint", s.s3, init=s2.name, overrides=dict(s3_over or {}))
-        )
+        s3 = Run(f"{label}_s3", "stage3_joint", s.s3, init=s2.name, overrides=dict(s3_over or {}))
+        self.add(label, s2, s3, about=about, kind=kind)
 
 
 def _stage1_policies(plan: _Plan) -> None:
     """The policies trained with the stage-1 config for the whole budget."""
     steps = plan.budget.steps
-    plan.add("reference", Run("reference", "stage1_action", steps))
-    plan.add("mixing", Run("mixing", "stage1_action", steps, overrides={"policy.view_mixing": "true"}))
+    plan.add(
+        "reference",
+        Run("reference", "stage1_action", steps),
+        about="stage 1 only, trained for the whole budget (the paper's baseline)",
+    )
+    plan.add(
+        "mixing",
+        Run("mixing", "stage1_action", steps, overrides={"policy.view_mixing": "true"}),
+        about="no fusion, action loss on a random global stream per sample (multi-view data mixing)",
+    )
     # The wrist camera alone (no global view at all): what the global view adds over it.
     wrist_only = {
         "policy.reference_image_key": "observation.images.wrist",
         "policy.wrist_image_keys": "[]",
         "policy.auxiliary_image_keys": "[]",
     }
-    plan.add("wrist_only", Run("wrist_only", "stage1_action", steps, overrides=wrist_only))
+    plan.add(
+        "wrist_only",
+        Run("wrist_only", "stage1_action", steps, overrides=wrist_only),
+        about="the wrist camera alone (no global view): how much the global view is needed at all",
+    )
 
 
 def _paper_ablations(plan: _Plan, chosen: set[str], prefix: str, base: str, fusion: str) -> None:
     """The paper's alignment-loss, curriculum and frozen-policy ablations of the ``base`` chain."""
     if f"{prefix}mse" in chosen:
-        plan.chain(f"{base}_mse", fusion, {"policy.alignment_loss": "mse"}, {"policy.alignment_loss": "mse"})
+        mse = {"policy.alignment_loss": "mse"}
+        plan.chain(
+            f"{base}_mse", fusion, mse, mse, about=f"{base} with the mse alignment loss", kind="ablation"
+        )
     if f"{prefix}onepass" in chosen:
         one_pass = {"policy.curriculum": "one_pass"}
-        plan.chain(f"{base}_onepass", fusion, one_pass, one_pass)
+        about = f"{base} with the one-pass view curriculum"
+        plan.chain(f"{base}_onepass", fusion, one_pass, one_pass, about=about, kind="ablation")
     if f"{prefix}frozen" in chosen:
         frozen = Run(
             f"{base}_frozen_s3",
@@ -213,7 +248,7 @@ def _paper_ablations(plan: _Plan, chosen: set[str], prefix: str, base: str, fusi
             init=f"{base}_s2",
             overrides={"policy.freeze_policy": "true"},
         )
-        plan.add(f"{base}_frozen", frozen)
+        plan.add(f"{base}_frozen", frozen, about=f"{base}'s stage 3 with the policy frozen", kind="ablation")
 
 
 def _mlp_only_ablations(plan: _Plan, chosen: set[str], stage1_lr: float) -> None:
@@ -224,8 +259,11 @@ def _mlp_only_ablations(plan: _Plan, chosen: set[str], stage1_lr: float) -> None
         plan.add(
             "reference_nowrist",
             Run("reference_nowrist", "stage1_action", plan.budget.steps, overrides=nowrist),
+            about="reference without the wrist camera",
+            kind="ablation",
         )
-        plan.chain("lpaf_mlp_nowrist", "mlp", nowrist, nowrist, stage1="reference_nowrist")
+        about = "lpaf_mlp without the wrist camera (on reference_nowrist)"
+        plan.chain("lpaf_mlp_nowrist", "mlp", nowrist, nowrist, "reference_nowrist", about, "ablation")
     if "s3lr" in chosen:
         s3lr = Run(
             "lpaf_mlp_s3lr_s3",
@@ -234,7 +272,9 @@ def _mlp_only_ablations(plan: _Plan, chosen: set[str], stage1_lr: float) -> None
             init="lpaf_mlp_s2",
             overrides={"policy.optimizer_lr": f"{stage1_lr:g}"},
         )
-        plan.add("lpaf_mlp_s3lr", s3lr)
+        plan.add(
+            "lpaf_mlp_s3lr", s3lr, about="lpaf_mlp's stage 3 at stage 1's learning rate", kind="ablation"
+        )
 
 
 def _controls(plan: _Plan) -> None:
@@ -252,6 +292,8 @@ def _controls(plan: _Plan) -> None:
             init_step=s.s1,
             overrides={"policy.fusion_type": "none"},
         ),
+        about="stage 3 with fusion_type=none: fine-tuning on reference/auxiliary pairs without a fusion module",
+        kind="control",
     )
     plan.add(
         "mixing_cont",
@@ -263,6 +305,8 @@ def _controls(plan: _Plan) -> None:
             init_step=s.s1,
             overrides={"policy.view_mixing": "true"},
         ),
+        about="multi-view data mixing continued from the reference run's stage-1 checkpoint",
+        kind="control",
     )
 
 
@@ -270,23 +314,69 @@ def _warp_policies(plan: _Plan, chosen: set[str]) -> None:
     """Ours, planned last: attention, warp and rectify fusion, each of the last two also on the mixing run, and
     the warp ablations."""
     # Input-dependent token routing (what a per-token or fixed-mixing map lacks).
-    plan.chain("lpaf_attn", "attention")
+    plan.chain(
+        "lpaf_attn", "attention", about="ours: attention fusion (input-dependent token routing), stages 1-3"
+    )
     # An input-dependent resampling of the token grid by the predicted turn of the camera.
-    plan.chain("lpaf_warp", "warp")
+    about = (
+        "ours: predicts the camera's turn and resamples the token grid with a learned homography of it (then the "
+        "paper's per-token MLP), stages 1-3"
+    )
+    plan.chain("lpaf_warp", "warp", about=about)
     # Stacked with multi-view data: the warp chain on the mixing run's stage-1 checkpoint.
-    plan.chain("lpaf_warp_mix", "warp", {"policy.view_mixing": "false"}, stage1="mixing")
+    about = "lpaf_warp's stages 2-3 on the mixing run's stage-1 checkpoint (fusion stacked with mixing)"
+    plan.chain("lpaf_warp_mix", "warp", {"policy.view_mixing": "false"}, stage1="mixing", about=about)
     # The global image rectified onto the reference view by a predicted homography (any camera move).
-    plan.chain("lpaf_rect", "rectify")
-    plan.chain("lpaf_rect_mix", "rectify", {"policy.view_mixing": "false"}, stage1="mixing")
+    about = (
+        "ours, the headline method: rectifies the global image onto the reference view with a predicted "
+        "homography (any camera move), then the paper's per-token MLP; stages 1-3"
+    )
+    plan.chain("lpaf_rect", "rectify", about=about)
+    about = "lpaf_rect's stages 2-3 on the mixing run's stage-1 checkpoint (rectify stacked with mixing)"
+    plan.chain("lpaf_rect_mix", "rectify", {"policy.view_mixing": "false"}, stage1="mixing", about=about)
     _paper_ablations(plan, chosen, "warp_", "lpaf_warp", "warp")
     if "warp_noaug" in chosen:  # the turn predictor learns from the recorded streams only
         noaug = {"policy.fusion_pose_augment_deg": "0"}
-        plan.chain("lpaf_warp_noaug", "warp", noaug, noaug)
+        about = "lpaf_warp without the synthetic turned views"
+        plan.chain("lpaf_warp_noaug", "warp", noaug, noaug, about=about, kind="ablation")
 
 
-# Oracle labels: the checkpoint of the policy named here, evaluated on the sweep with the exact homography of each
-# viewpoint's camera pose instead of its prediction (lpaf-sweep --oracle-labels): the upper bound of rectify.
-ORACLES = {"lpaf_rect_oracle": "lpaf_rect"}
+@dataclass(frozen=True)
+class Oracle:
+    """An oracle label: the checkpoint of ``policy``, evaluated on the sweep with the exact homography of each
+    viewpoint's camera pose instead of its prediction (lpaf-sweep --oracle-labels); ``about`` for --help."""
+
+    policy: str
+    about: str
+
+
+ORACLES = {
+    "lpaf_rect_oracle": Oracle(
+        "lpaf_rect",
+        "lpaf_rect's checkpoint rectifying with the exact homography of each viewpoint's camera pose instead of "
+        "its prediction: the upper bound of rectify, given the calibration",
+    ),
+}
+
+
+def _lpaf_plan(b: Budget, ablations: bool | set[str] | frozenset[str], stage1_lr: float) -> _Plan:
+    """The plan of :func:`plan_runs`, with what each policy is (``_Plan.about``, ``_Plan.kind``)."""
+    chosen = chosen_ablations(ablations)
+    plan = _Plan(b, stage_steps(b))
+    _stage1_policies(plan)
+    about = "FTM-style per-channel affine fusion, stages 2+3 on the reference run's stage-1 checkpoint"
+    plan.chain("affine", "affine", about=about)
+    plan.chain("lpaf_mlp", "mlp", about="the paper's per-token MLP fusion, stages 1-3")
+    plan.chain("lpaf_mixer", "mixer", about="ours: token+channel-mixing MLP fusion, stages 1-3")
+    _paper_ablations(plan, chosen, "", "lpaf_mlp", "mlp")
+    _mlp_only_ablations(plan, chosen, stage1_lr)
+    _controls(plan)
+    _warp_policies(plan, chosen)
+    for label, oracle in ORACLES.items():
+        plan.evaluate[label] = plan.evaluate[oracle.policy]
+        plan.about[label] = oracle.about
+        plan.kind[label] = "oracle"
+    return plan
 
 
 def plan_runs(
@@ -296,24 +386,39 @@ def plan_runs(
 
     ``ablations``: True for all of ``ABLATIONS``, or the subset to plan. ``stage1_lr``: the task's stage-1
     learning rate, which the ``s3lr`` ablation uses for stage 3."""
-    chosen = chosen_ablations(ablations)
-    plan = _Plan(b, stage_steps(b))
-    _stage1_policies(plan)
-    plan.chain("affine", "affine")
-    plan.chain("lpaf_mlp", "mlp")
-    plan.chain("lpaf_mixer", "mixer")
-    _paper_ablations(plan, chosen, "", "lpaf_mlp", "mlp")
-    _mlp_only_ablations(plan, chosen, stage1_lr)
-    _controls(plan)
-    _warp_policies(plan, chosen)
-    for oracle, policy in ORACLES.items():
-        plan.evaluate[oracle] = plan.evaluate[policy]
+    plan = _lpaf_plan(b, ablations, stage1_lr)
     return plan.runs, plan.evaluate
 
 
+@dataclass(frozen=True)
+class PolicyInfo:
+    """What ``lpaf-reproduce --help`` says of a planned policy: what it is, and its kind (``POLICY_KINDS``)."""
+
+    about: str
+    kind: str
+
+
+def _described(plan: _Plan) -> dict[str, PolicyInfo]:
+    return {label: PolicyInfo(plan.about[label], plan.kind[label]) for label in plan.evaluate}
+
+
+def describe_policies(ablations: bool | set[str] | frozenset[str] = False) -> dict[str, PolicyInfo]:
+    """Every policy :func:`plan_runs` plans with ``ablations`` (the --policies it accepts), in plan order,
+    with what it is: the source of ``lpaf-reproduce --help``'s lists of policies."""
+    return _described(_lpaf_plan(BUDGETS["smoke"], ablations, 1e-3))
+
+
+def describe_adapter_policies(base: str) -> dict[str, PolicyInfo]:
+    """Every policy :func:`plan_adapter_runs` plans for ``base`` (the --policies of --base), with what it is."""
+    return _described(_adapter_plan(BUDGETS["smoke"], base, 1e-3))
+
+
 # Policies of LeRobot's own types that lpaf-reproduce --base compares with and without lpaf_adapter; each has a
-# stage-1 config configs/<task>/<base>_reference.json (trained on the reference and wrist cameras only).
-ADAPTER_BASES = ("act",)
+# stage-1 config configs/<task>/<base>_reference.json (trained on the reference and wrist cameras only):
+# name -> what it is, for --help.
+ADAPTER_BASES = {
+    "act": "LeRobot's ACT (no instruction input: buttons3d needs --target-color)",
+}
 # Those among them that read no instruction (buttons3d then needs a button named in every episode).
 NO_INSTRUCTION_BASES = ("act",)
 
@@ -330,13 +435,21 @@ def plan_adapter_runs(b: Budget, base: str, base_lr: float) -> tuple[list[Run], 
     Returns:
         The training runs in dependency order, and {policy label: final run name}.
     """
+    plan = _adapter_plan(b, base, base_lr)
+    return plan.runs, plan.evaluate
+
+
+def _adapter_plan(b: Budget, base: str, base_lr: float) -> _Plan:
+    """The plan of :func:`plan_adapter_runs`, with what each policy is."""
     if base not in ADAPTER_BASES:
         raise ValueError(f"unknown base policy type {base!r}, expected one of {list(ADAPTER_BASES)}")
     plan = _Plan(b, stage_steps(b))
     s = plan.steps
     ref = f"{base}_reference"
     wrap = {"init": ref, "init_step": s.s1, "init_flag": "policy.base_policy_path"}
-    plan.add(ref, Run(ref, ref, b.steps))
+    plan.add(
+        ref, Run(ref, ref, b.steps), about=f"{base} on the reference and wrist cameras, the whole budget"
+    )
     mixing = {
         "policy.training_stage": "joint",
         "policy.fusion_type": "none",
@@ -346,6 +459,8 @@ def plan_adapter_runs(b: Budget, base: str, base_lr: float) -> tuple[list[Run], 
     plan.add(
         f"{base}_mixing_cont",
         Run(f"{base}_mixing_cont", "adapter_stage2_fusion", s.s2 + s.s3, overrides=mixing, **wrap),
+        about=f"multi-view data mixing continued from {ref}'s stage-1 checkpoint (lpaf_adapter, fusion none)",
+        kind="control",
     )
     s2 = Run(
         f"{base}_lpaf_rect_s2",
@@ -357,8 +472,10 @@ def plan_adapter_runs(b: Budget, base: str, base_lr: float) -> tuple[list[Run], 
         },
         **wrap,
     )
-    plan.add(f"{base}_lpaf_rect", s2, Run(f"{base}_lpaf_rect_s3", "adapter_stage3_joint", s.s3, init=s2.name))
-    return plan.runs, plan.evaluate
+    s3 = Run(f"{base}_lpaf_rect_s3", "adapter_stage3_joint", s.s3, init=s2.name)
+    about = f"{ref}'s stage-1 checkpoint wrapped in lpaf_adapter with the rectify fusion, stages 2-3"
+    plan.add(f"{base}_lpaf_rect", s2, s3, about=about)
+    return plan
 
 
 def select_policies(

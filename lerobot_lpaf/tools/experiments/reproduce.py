@@ -7,36 +7,10 @@ The scene is the one with the landmark behind the far wall (``--landmark``, the 
 ``--no-landmark`` records and evaluates the 4-fold-symmetric table. The default output folder names the scene
 (``runs/<task>_landmark_<budget>`` or ``runs/<task>_<budget>``), and ``summary.json`` records it (``landmark``).
 
-Parts, each skipped when its outputs already exist (re-running after an interruption continues where it
-stopped; a training run that was cut off resumes from its last checkpoint with ``lerobot-train --resume``):
-
-1. ``record``  : the multiview training dataset (reference 0 deg, auxiliary +-45 / +-90 deg, wrist) and a
-                 held-out probe dataset seen from every sweep azimuth (``lpaf-record``);
-2. ``train``   : every policy through the real ``lerobot-train`` with the stage configs in ``configs/<task>/``
-                 (same encoder and the same total number of gradient steps for every policy);
-3. ``offline`` : the paired-view offline action error per azimuth (``lpaf-offline-error``);
-4. ``heatmap`` : latent-similarity heatmaps of the fusion policies on a held-out frame (``lpaf-heatmap``);
-5. ``sweep``   : closed-loop success per azimuth with lerobot-eval's rollout code (``lpaf-sweep``);
-6. ``report``  : ``summary.json`` and ``results.md`` (tables, ablations) from the outputs above.
-
-Policies (main comparison):
-  reference   stage 1 only, trained for the whole budget (the paper's baseline)
-  mixing      no fusion, action loss on a random global stream per sample (multi-view data mixing)
-  wrist_only  the wrist camera alone (no global view): how much the global view is needed at all
-  affine      FTM-style per-channel affine fusion, stages 2+3 on the reference run's stage-1 checkpoint
-  lpaf_mlp    the paper's per-token MLP fusion, stages 1-3
-  lpaf_mixer  ours: token+channel-mixing MLP fusion, stages 1-3
-  lpaf_attn   ours: attention fusion (input-dependent token routing), stages 1-3
-  lpaf_warp   ours: predicts the camera's turn and resamples the token grid with a learned homography of it
-              (then the paper's per-token MLP), stages 1-3
-  lpaf_warp_mix  lpaf_warp's stages 2-3 on the mixing run's stage-1 checkpoint (fusion stacked with mixing)
-Controls (same stage-1 checkpoint as the fusion policies, same remaining steps):
-  none_ft     stage 3 with fusion_type=none: fine-tuning on reference/auxiliary pairs without a fusion module
-  mixing_cont multi-view mixing continued from the reference checkpoint
-Ablations (``--ablations``): mse alignment, one-pass view curriculum, stage 3 with the policy frozen,
-without the wrist camera (reference and lpaf_mlp), and stage 3 at stage 1's learning rate; the first three also
-for lpaf_warp (``warp_mse``, ``warp_onepass``, ``warp_frozen``), and lpaf_warp without its synthetic turned
-views (``warp_noaug``).
+The parts (``--parts``) run in order, each skipped when its outputs already exist (re-running after an
+interruption continues where it stopped; a training run that was cut off resumes from its last checkpoint with
+``lerobot-train --resume``). The parts, the policies (``--policies``), the controls, the ablations
+(``--ablations``) and the ``--base`` plans are listed at the end of this help, each with what it is.
 
 Stage 1 of the fusion policies is the reference run's checkpoint at step S1, so that stage 1 + 2 + 3 = S steps
 for every fusion policy and the reference run has S steps too.
@@ -63,8 +37,10 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from lerobot_lpaf.tools.common.cli import add_scene_flags
+from lerobot_lpaf.envs.configs import TASKS
+from lerobot_lpaf.tools.common.cli import add_scene_flags, choices_block
 from lerobot_lpaf.tools.experiments.parts import (
+    PARTS,
     SHARED_DATA,
     STALE_CHOICES,
     EvalScene,
@@ -82,11 +58,14 @@ from lerobot_lpaf.tools.experiments.parts import (
 from lerobot_lpaf.tools.experiments.plan import (
     ABLATIONS,
     ADAPTER_BASES,
+    BUDGET_ABOUT,
     BUDGETS,
     MOVE_SETS,
     NO_INSTRUCTION_BASES,
     Budget,
     Run,
+    describe_adapter_policies,
+    describe_policies,
     plan_adapter_runs,
     plan_runs,
     run_chain,
@@ -98,21 +77,69 @@ from lerobot_lpaf.tools.experiments.report import (
     report,
 )
 
-PARTS = ("record", "train", "offline", "heatmap", "sweep", "remount", "small_moves", "report")
+
+def _listed(entries: dict[str, str]) -> str:
+    """``name: what it is; ...`` of a registry, for an option's help."""
+    return "; ".join(f"{name}: {about}" for name, about in entries.items())
+
+
+def choices_epilog() -> str:
+    """The end of ``--help``: every part, policy, control, oracle, ablation and ``--base`` plan the command
+    accepts, each with what it is, from the registries the command uses (:data:`.parts.PARTS`, the plan of
+    :func:`.plan.plan_runs` / :func:`.plan.plan_adapter_runs`, :data:`.plan.ABLATIONS`, :data:`.plan.ADAPTER_BASES`)."""
+    main = describe_policies()
+    every = describe_policies(True)
+
+    def of_kind(policies: dict, kind: str) -> dict[str, str]:
+        return {label: info.about for label, info in policies.items() if info.kind == kind}
+
+    def added_by(ablation: str) -> list[str]:
+        return [label for label in describe_policies({ablation}) if label not in main]
+
+    ablations = {name: f"{about}; adds {', '.join(added_by(name))}" for name, about in ABLATIONS.items()}
+    blocks = [
+        choices_block("Parts (--parts, in the order they run; default: all):", PARTS),
+        choices_block(
+            "Policies (--policies; default: all; the main comparison):", of_kind(main, "comparison")
+        ),
+        choices_block(
+            "Controls (also --policies; the same stage-1 checkpoint as the fusion policies, the same remaining "
+            "steps):",
+            of_kind(main, "control"),
+        ),
+        choices_block("Oracles (also --policies; evaluated on the sweep only):", of_kind(main, "oracle")),
+        choices_block("Ablations (--ablations: all, or a comma list):", ablations),
+        choices_block(
+            "Policies the ablations add (--policies with --ablations):", of_kind(every, "ablation")
+        ),
+        choices_block(
+            "--base plans (--base NAME: the comparison with and without lpaf_adapter):", ADAPTER_BASES
+        ),
+    ]
+    for base in ADAPTER_BASES:
+        policies = {label: info.about for label, info in describe_adapter_policies(base).items()}
+        blocks.append(choices_block(f"Policies of --base {base} (--policies with --base {base}):", policies))
+    return "\n\n".join(blocks)
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(
-        prog="lpaf-reproduce", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+        prog="lpaf-reproduce",
+        description=__doc__,
+        epilog=choices_epilog(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument(
-        "--task", default="buttons3d", choices=("buttons3d", "pusht3d"), help="simulation (default buttons3d)"
+        "--task",
+        default="buttons3d",
+        choices=TASKS,
+        help=f"simulation (default buttons3d): {_listed(TASKS)}",
     )
     p.add_argument(
         "--budget",
         default="small",
-        choices=sorted(BUDGETS),
-        help="smoke: minutes, for CI; small: about 45 minutes on 2 CPU cores; full: the README numbers",
+        choices=BUDGETS,
+        help=_listed(BUDGET_ABOUT),
     )
     p.add_argument(
         "--output-dir",
@@ -152,10 +179,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         const=",".join(ABLATIONS),
         default="",
         help=f"also train and evaluate the paper's ablations: all of them, or a comma list of "
-        f"{','.join(ABLATIONS)} (mse: mse alignment loss; onepass: all auxiliary views at once; frozen: "
-        "stage 3 with the policy frozen; nowrist: reference and lpaf_mlp without the wrist camera; s3lr: stage 3 at "
-        "stage 1's learning rate; warp_mse, warp_onepass, warp_frozen: the same as mse, onepass, frozen for "
-        "lpaf_warp; warp_noaug: lpaf_warp without the synthetic turned views for its turn predictor)",
+        f"{','.join(ABLATIONS)} (each listed at the end with what it changes and the policies it adds)",
     )
     add_scene_flags(
         p,
@@ -174,7 +198,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "reference.json, trained on the reference and wrist cameras) on the reference view "
         "(<base>_reference), wrapped in lpaf_adapter with the rectify fusion on its stage-1 checkpoint "
         "(<base>_lpaf_rect), and with multi-view mixing continued from that checkpoint for the same remaining "
-        "steps (<base>_mixing_cont); no --ablations, no heatmap part. Default folder runs/<task>_<base>_...",
+        "steps (<base>_mixing_cont); no --ablations, no heatmap part. Default folder runs/<task>_<base>_... "
+        "The bases and their policies are listed at the end.",
     )
     p.add_argument(
         "--target-color",
@@ -199,7 +224,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "--policies",
         default="",
         help="comma list: train and evaluate only these policies (and the runs they start from), e.g. "
-        "reference,mixing,lpaf_mlp on a small machine; a later run without it adds the others (default: all)",
+        "reference,mixing,lpaf_mlp on a small machine; a later run without it adds the others (default: all; "
+        "every policy is listed at the end)",
     )
     p.add_argument(
         "--device",
@@ -229,9 +255,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         default="refuse",
         choices=STALE_CHOICES,
         help="a finished part (recording, training run, sweep) whose recorded settings or code differ from now: "
-        "refuse (stop and say why), rerun (redo it and what starts from it) or reuse (keep it, with a warning)",
+        + _listed(STALE_CHOICES),
     )
-    p.add_argument("--parts", default=",".join(PARTS), help=f"comma-separated subset of {','.join(PARTS)}")
+    p.add_argument(
+        "--parts",
+        default=",".join(PARTS),
+        help=f"comma-separated subset of {','.join(PARTS)} (each listed at the end with what it does)",
+    )
     p.add_argument(
         "--publish",
         default=None,

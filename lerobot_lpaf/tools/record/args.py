@@ -6,7 +6,7 @@ import argparse
 import math
 from pathlib import Path
 
-from lerobot_lpaf.tools.common.cli import HelpFormatter, add_scene_flags
+from lerobot_lpaf.tools.common.cli import ChoicesHelpFormatter, add_scene_flags, choices_block
 from lerobot_lpaf.tools.record.cameras import parse_aux_cameras
 from lerobot_lpaf.tools.record.loop import RecordJob
 from lerobot_lpaf.tools.record.settings import REFERENCE_KEY, TASKS, WRIST_KEY, RecordSettings, aux_stream_key
@@ -45,9 +45,14 @@ def build_parser() -> argparse.ArgumentParser:
             "camera, auxiliary global cameras rendered at the same instant, a wrist camera, state and action. "
             "Any kill, SIGKILL included, keeps every finished episode; an existing dataset is never overwritten."
         ),
-        formatter_class=HelpFormatter,
+        epilog=choices_block("Tasks (--task):", TASKS),
+        formatter_class=ChoicesHelpFormatter,
     )
-    p.add_argument("--task", required=True, help=f"env type to record: one of {', '.join(TASKS)}.")
+    p.add_argument(
+        "--task",
+        required=True,
+        help=f"env type to record: one of {', '.join(TASKS)} (each listed at the end with what it is).",
+    )
     p.add_argument(
         "--repo-id", required=True, help="dataset repo id stored in the metadata, e.g. local/pusht3d_mv."
     )

@@ -6,12 +6,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
+from lerobot_lpaf.envs.configs import TASKS  # noqa: F401  (env type -> what the task is; lpaf-record --task)
 from lerobot_lpaf.multiview.camera_meta import CameraStreamMeta
 
 if TYPE_CHECKING:
     from lerobot_lpaf.envs.camera import CameraPose, PoseSpace
 
-TASKS = ("pusht3d", "buttons3d")
 FPS = 10
 REFERENCE_KEY = "observation.images.global"
 WRIST_KEY = "observation.images.wrist"
