@@ -83,7 +83,7 @@ def test_alignment_recovers_the_table_plane_homography_of_a_remount(rendered_pai
     found, err = hg.align_shared(aux, ref, starts)
     pixels = (found - truth).norm(dim=-1).mean().item() * 48  # normalised units -> pixels at 96 px
     assert pixels < 2.0, (found, truth)
-    identity_err = hg.photometric_error(aux, ref, hg.canonical().expand(4, 4, 2)).mean()
+    identity_err = hg.alignment_cost(aux, ref, hg.canonical().expand(4, 4, 2)).mean()
     assert err < 0.5 * identity_err
 
 
