@@ -15,7 +15,12 @@ ROOT = Path(__file__).resolve().parents[1]
 # bits of the arithmetic (they differ between torch builds and CPUs) into the corners: its chunk moved by 5.6e-4
 # (normalised units, entries about 0.76) between the environment it was shipped from and a fresh install with torch 2.14.1, while a
 # broken checkpoint or changed model code moves it by orders of magnitude more.
-TOLERANCE = {"rectify": 2e-3}
+# Since issue 21 the estimate itself differs from the one the shipped lpaf_rect sample was predicted with (raw
+# pixel differences, Adam): for this reference-view observation the old corners were 0.5 px off the exact
+# homography (the identity), the new ones (zero-mean normalised cross-correlation) 0.3 px; the chunk moved by up
+# to 0.035, and lies 0.011 from the chunk at the exact homography where the shipped one lies 0.046. Until the
+# checkpoint is shipped again, rectify allows 0.05.
+TOLERANCE = {"rectify": 5e-2}
 SHIPPED = sorted(p.parent for p in (ROOT / "examples" / "checkpoints").glob(f"*/*/{SAMPLE_FILE}"))
 
 

@@ -29,7 +29,12 @@ import draccus
 from lerobot.configs import NormalizationMode, PolicyFeature, PreTrainedConfig
 from lerobot.optim import AdamWConfig
 
-from lerobot_lpaf.policy.configuration_lpaf import ALIGNMENT_LOSSES, CURRICULA, FUSION_TYPES
+from lerobot_lpaf.policy.configuration_lpaf import (
+    ALIGNMENT_LOSSES,
+    CURRICULA,
+    FUSION_TYPES,
+    check_rectify_checks,
+)
 
 # lpaf's stages 2 and 3 (their index in lpaf's TRAINING_STAGES goes into the curriculum_position buffer).
 ADAPTER_STAGES = ("fusion", "joint")
@@ -99,13 +104,24 @@ class LpafAdapterConfig(PreTrainedConfig):
     # rectify fusion: the regressor also learns from synthetic views (training images warped by a random
     # homography turned by up to this many degrees, scaled, shifted and skewed; 0: off).
     fusion_rectify_turn_deg: float = 180.0
-    # rectify fusion: Adam steps of the photometric refinement of the regressor's corners against the mean
-    # reference image (a running mean over stages fusion and joint, saved with the checkpoint), at every
-    # prediction (0: the regressor alone).
+    # rectify fusion: Levenberg-Marquardt iterations (at most; they stop when converged) of the refinement of an
+    # estimate from one frame against the mean reference image (a running mean over stages fusion and joint, saved
+    # with the checkpoint), at half fusion_rectify_size, from the regressor's corners: zero-mean normalised
+    # cross-correlation, blind to the light's gain and bias (0: the regressor alone, unchecked).
     fusion_refine_iters: int = 30
-    # rectify fusion, inference: Adam steps that update each batch row's corners from its previous prediction
-    # (the camera stays put within an episode; reset() forgets them). 0: refine every prediction anew.
+    # rectify fusion, inference: iterations of a re-fit of each batch row's kept corners from themselves (the
+    # camera stays put within an episode; reset() forgets them). 0: estimate every prediction anew.
     fusion_track_iters: int = 5
+    # --- rectify fusion: confidence check and the cost of tracking (issue 21; see LpafConfig). Checkpoints
+    # saved without these fields load with these defaults. ---
+    # The least ZNCC score a fit needs to be trusted (else: the kept corners, the regressor's, the identity).
+    fusion_min_score: float = 0.5
+    # Inference: predictions between two re-fits of the kept corners while their score holds (0: only when it
+    # drops).
+    fusion_track_every: int = 20
+    # Inference: re-fit the kept corners when their score falls this much below their first score after a fit.
+    fusion_track_drop: float = 0.03
+    # --- end of the rectify confidence/tracking block ---
     # Alignment loss between the base's reference-view features and the fused auxiliary-view features: cos or mse.
     alignment_loss: str = "cos"
     # Stage joint: loss = base loss + alignment_weight x alignment (0: the base's own loss only).
@@ -179,6 +195,7 @@ class LpafAdapterConfig(PreTrainedConfig):
                 f"{self.fusion_rectify_width}, {self.fusion_align_starts}, {self.fusion_rectify_turn_deg}, "
                 f"{self.fusion_refine_iters}, {self.fusion_track_iters} and {self.fusion_pose_weight}."
             )
+        check_rectify_checks(self)
         _check_choice("alignment_loss", self.alignment_loss, ALIGNMENT_LOSSES)
         _check_choice("training_stage", self.training_stage, ADAPTER_STAGES)
         _check_choice("curriculum", self.curriculum, CURRICULA)

@@ -46,6 +46,21 @@ def _check_choice(name: str, value: str, allowed: tuple[str, ...]) -> None:
         raise ValueError(f"`{name}` must be one of {list(allowed)}, found {value!r}.")
 
 
+def check_rectify_checks(config) -> None:
+    """Raise ValueError for rectify confidence/tracking settings (``fusion_min_score``, ``fusion_track_every``,
+    ``fusion_track_drop``; LpafConfig and LpafAdapterConfig) out of range."""
+    if (
+        not -1.0 <= config.fusion_min_score <= 1.0
+        or config.fusion_track_every < 0
+        or config.fusion_track_drop < 0
+    ):
+        raise ValueError(
+            "rectify fusion checks: fusion_min_score must be in [-1, 1], fusion_track_every >= 0 and "
+            f"fusion_track_drop >= 0, found {config.fusion_min_score}, {config.fusion_track_every} and "
+            f"{config.fusion_track_drop}."
+        )
+
+
 @PreTrainedConfig.register_subclass("lpaf")
 @dataclass
 class LpafConfig(PreTrainedConfig):
@@ -148,13 +163,30 @@ class LpafConfig(PreTrainedConfig):
     # homography turned by up to this many degrees, scaled, shifted and skewed; 0: off). 180 covers the full
     # circle of camera azimuths.
     fusion_rectify_turn_deg: float = 180.0
-    # rectify fusion: Adam steps of the photometric refinement of the regressor's corners against the mean
-    # reference view, at every prediction (two thirds at half size; 0: the regressor alone).
+    # rectify fusion: Levenberg-Marquardt iterations (at most; they stop when converged) of the refinement of an
+    # estimate from one frame (an episode's first prediction, and in training) against the mean reference view,
+    # at half fusion_rectify_size, from the regressor's corners: zero-mean normalised cross-correlation, blind to
+    # the light's gain and bias (0: the regressor alone, unchecked).
     fusion_refine_iters: int = 30
-    # rectify fusion, inference: Adam steps that update each episode's corners from the previous prediction
-    # (the camera stays put or drifts within an episode; the first prediction of an episode gets
-    # fusion_refine_iters). 0: refine every prediction from the regressor anew.
+    # rectify fusion, inference: iterations (at most) of a re-fit of each episode's kept corners from themselves,
+    # at fusion_rectify_size: at the episode's second prediction, then as fusion_track_every and
+    # fusion_track_drop say (the camera stays put or drifts within an episode). 0: estimate every prediction
+    # anew.
     fusion_track_iters: int = 5
+    # --- rectify fusion: confidence check and the cost of tracking (issue 21). Checkpoints saved without these
+    # fields load with these defaults. ---
+    # The least score (ZNCC of the rectified global image with the mean reference view, in [-1, 1]) a fit needs
+    # to be trusted; a fit below it (or with degenerate corners) falls back to the corners kept from the
+    # episode's previous prediction, else to the regressor's raw corners if they pass and beat the identity,
+    # else to the identity (no warp).
+    fusion_min_score: float = 0.5
+    # Inference: predictions between two re-fits of the kept corners while their score holds (every prediction
+    # re-scores them, which is cheap); 0: re-fit only when the score drops.
+    fusion_track_every: int = 20
+    # Inference: re-fit the kept corners when their score falls this much below the score they had at the first
+    # prediction after their last fit (or below fusion_min_score). 0.03 is about a 1-pixel misalignment at 96 px.
+    fusion_track_drop: float = 0.03
+    # --- end of the rectify confidence/tracking block ---
     # Alignment loss between reference tokens and fused auxiliary tokens (paper eq. 4): cos (1 - cosine
     # similarity per token, averaged; the paper's best) or mse.
     alignment_loss: str = "cos"
@@ -277,6 +309,7 @@ class LpafConfig(PreTrainedConfig):
                 f"{self.fusion_align_starts}, {self.fusion_rectify_turn_deg}, {self.fusion_refine_iters} and "
                 f"{self.fusion_track_iters}."
             )
+        check_rectify_checks(self)
         if not 0.0 <= self.reference_pair_prob <= 1.0:
             raise ValueError(f"`reference_pair_prob` must be in [0, 1], found {self.reference_pair_prob}.")
         if self.curriculum_steps_per_view < 1:

@@ -340,7 +340,9 @@ class CornerRegressor(nn.Module):
         nn.init.zeros_(self.head[2].bias)
 
     def forward(self, images: Tensor) -> Tensor:  # (B, 3, H, W) -> (B, 4, 2)
-        small = F.interpolate(images, size=(self.size, self.size), mode="area")
+        small = images
+        if images.shape[-2:] != (self.size, self.size):
+            small = F.interpolate(images, size=(self.size, self.size), mode="area")
         offsets = self.head(self.features(small)).view(-1, 4, 2)
         return hg.canonical(images.device, offsets.dtype) + offsets
 
@@ -370,6 +372,13 @@ class RectifyFusion(nn.Module):
         regressor_hidden_dim: Hidden size of the regressor's head.
         align_starts: Starting turns of the training-time alignment.
         synthetic_turn: Largest turn (radians) of the synthetic views; 0 turns them off.
+        refine_iters: Levenberg-Marquardt iterations (at most) of the refinement against the template of an
+            estimate from one frame (at half the regressor's size); 0: the regressor alone.
+        track_iters: Iterations (at most) of a re-fit of the tracked corners within an episode (at the
+            regressor's size); 0: no tracking, every call estimates anew.
+        min_score: The confidence check's least score (ZNCC against the template, in [-1, 1]).
+        track_every: Calls between two re-fits of the tracked corners (0: only when their score drops).
+        track_drop: Fall of the tracked corners' score that triggers a re-fit.
     """
 
     align_samples = 8  # frames per stream and step the alignment uses (the stream's pose is shared)
@@ -386,15 +395,31 @@ class RectifyFusion(nn.Module):
         synthetic_turn: float,
         refine_iters: int = 0,
         track_iters: int = 0,
+        min_score: float = 0.5,
+        track_every: int = 20,
+        track_drop: float = 0.03,
     ):
         super().__init__()
         self.regressor = CornerRegressor(regressor_size, regressor_width, regressor_hidden_dim)
         self.refine_iters, self.track_iters = refine_iters, track_iters
+        self.min_score, self.track_every, self.track_drop = min_score, track_every, track_drop
         # The mean reference view the prediction is refined against (normalised images, regressor size): a
-        # running mean over the reference images of stages 2 and 3, saved with the checkpoint.
+        # running mean over the reference images of stages 2 and 3, saved with the checkpoint. The alignment
+        # compares by zero-mean normalised cross-correlation, so its gain and bias (the light of the training
+        # data) do not matter.
         self.register_buffer("template", torch.zeros(1, 3, regressor_size, regressor_size))
         self.register_buffer("template_count", torch.zeros(()))
-        self._tracked: Tensor | None = None  # inference: each batch row's last corners (see reset_tracking)
+        # Inference (see reset_tracking): per batch row, the corners kept between calls, the score later scores
+        # are compared with and whether they passed the confidence check; the calls since they were fitted
+        # (-1: estimated at this episode's first call, re-fitted at its second).
+        self._tracked: Tensor | None = None
+        self._tracked_score: Tensor | None = None
+        self._confident: Tensor | None = None
+        self._since = 0
+        # ... and what re-scoring and warping with them needs, computed once per set of corners.
+        self._check: hg.ScoreCheck | None = None
+        self._grids: dict[tuple[int, ...], Tensor] = {}
+        self._stats: tuple[tuple[int | None, float], tuple[Tensor, Tensor]] | None = None  # _template_stats
         self.mlp = MLPFusion(dim, hidden_dim)
         self.align_starts, self.synthetic_turn = align_starts, synthetic_turn
         # Stream key, or (stream key, episode index) for a per-episode stream -> its aligned corners (4, 2), this
@@ -405,39 +430,153 @@ class RectifyFusion(nn.Module):
         self.fixed_corners: Tensor | None = None
 
     def predict_corners(self, images: Tensor) -> Tensor:  # (B, 3, H, W) -> (B, 4, 2)
-        """The corners that rectify ``images``: the regressor's, refined photometrically against the template
-        (``refine_iters`` Adam steps, two thirds at half size). At inference each batch row's corners are kept
-        and the next call starts from them with ``track_iters`` steps (the camera stays put or drifts within an
-        episode); :meth:`reset_tracking` forgets them."""
+        """The corners that rectify ``images``, checked before they are trusted.
+
+        Without refinement (``refine_iters == 0`` or no template yet): the regressor's (:meth:`regress`).
+        Otherwise (:meth:`_estimate`) the regressor's corners are refined against the template (zero-mean
+        normalised cross-correlation, Levenberg-Marquardt, :func:`.homography.refine_scored`, at half the
+        regressor's size) and the fit is trusted if it passes the confidence check: plausible corners
+        (:func:`.homography.plausible_corners`) and a score of at least ``min_score``. A fit that fails it
+        falls back, in this order, to: the corners kept from the episode's previous call (inference); the
+        regressor's unrefined corners if they pass the check and score better than the identity; the identity
+        (no warp). A blank, corrupted or unrelated frame therefore never warps the image away.
+
+        At inference each batch row's corners are kept between calls (:meth:`_track`; the camera is fixed or
+        drifts slowly within an episode): a call only re-scores them (cheap), re-fits them from themselves with
+        ``track_iters`` iterations at the regressor's size at the episode's second call (the first call's fit
+        is a coarse one), then every ``track_every`` calls (0: never again) and whenever the score falls by
+        ``track_drop`` below its reference or below ``min_score``, and keeps them when that fit fails the
+        check. :meth:`reset_tracking` forgets them."""
         if self.fixed_corners is not None:
             return self.fixed_corners.to(images.device, images.dtype).expand(images.shape[0], 4, 2)
         if self.refine_iters <= 0 or float(self.template_count) == 0:
-            return self.regressor(images)
-        size = self.regressor.size
-        tracked = self._tracked
-        if (
-            not self.training
-            and tracked is not None
-            and tracked.shape[0] == images.shape[0]
-            and self.track_iters
-        ):
-            corners = hg.refine(images, self.template, tracked, (self.track_iters,), (size,))
-        else:
-            coarse = max(1, 2 * self.refine_iters // 3)
-            corners = hg.refine(
-                images,
-                self.template,
-                self.regressor(images),
-                (coarse, self.refine_iters - coarse),
-                (size // 2, size),
+            return self.regress(images)
+        with torch.no_grad():
+            size = self.regressor.size
+            small = (
+                images
+                if images.shape[-2:] == (size, size)
+                else F.interpolate(images, (size, size), mode="area")
             )
-        if not self.training:
-            self._tracked = corners
+            tracked = self._tracked
+            if (
+                not self.training
+                and tracked is not None
+                and tracked.shape[0] == images.shape[0]
+                and self.track_iters
+            ):
+                return self._track(small).to(images.dtype)
+            corners, confident = self._estimate(small)
+            if not self.training:
+                self._confident = confident
+                self._since = -1  # the estimate is a coarse one, which the next call re-fits at the full size
+                self._keep(corners)
+            return corners.to(images.dtype)
+
+    def _keep(self, corners: Tensor) -> None:
+        """Keep ``corners`` (B, 4, 2) for the next calls; the score they get at the next one is what later
+        scores are compared with."""
+        self._tracked, self._tracked_score, self._check, self._grids = corners, None, None, {}
+
+    def _accept(self, corners: Tensor, score: Tensor) -> Tensor:
+        """The confidence check: plausible corners that score at least ``min_score``. (B, 4, 2), (B,) -> (B,)."""
+        return hg.plausible_corners(corners) & (score >= self.min_score)
+
+    def regress(self, images: Tensor) -> Tensor:
+        """The regressor's corners for ``images`` (B, 3, H, W) -> (B, 4, 2), read after
+        :meth:`match_photometry`, so that a gain and a bias of the light do not move them."""
+        return self.regressor(self.match_photometry(images))
+
+    def match_photometry(self, images: Tensor) -> Tensor:
+        """What the regressor reads, in training and at inference: ``images`` at the regressor's size with each
+        channel's mean and standard deviation set to the template's, (B, 3, H, W) -> (B, 3, size, size). A
+        dimmer or brighter light, another exposure or white balance (a gain and a bias per channel) give it the
+        same input. Before a template exists: zero mean, unit variance."""
+        size = self.regressor.size
+        small = (
+            images if images.shape[-2:] == (size, size) else F.interpolate(images, (size, size), mode="area")
+        )
+        std, mean = torch.std_mean(small, dim=(-2, -1), keepdim=True)
+        t_std, t_mean = self._template_stats()
+        scale = t_std.to(small.dtype) / (std + 1e-3)
+        return small * scale + (t_mean.to(small.dtype) - mean * scale)
+
+    def _template_stats(self) -> tuple[Tensor, Tensor]:
+        """The template's per-channel standard deviation and mean (1, 3, 1, 1) each; 1 and 0 before a template
+        exists. Cached until the template changes."""
+        # (An inference tensor, a module built in inference mode, has no version counter: not cached.)
+        key = (None if self.template.is_inference() else self.template._version, float(self.template_count))
+        if self._stats is None or self._stats[0] != key or key[0] is None:
+            if key[1] == 0:
+                stats = (
+                    torch.ones_like(self.template[..., :1, :1]),
+                    torch.zeros_like(self.template[..., :1, :1]),
+                )
+            else:
+                stats = torch.std_mean(self.template, dim=(-2, -1), keepdim=True)
+            self._stats = (key, stats)
+        return self._stats[1]
+
+    def _estimate(self, small: Tensor) -> tuple[Tensor, Tensor]:
+        """An estimate from this frame alone (an episode's first call, training), with its fallbacks: the
+        images at the regressor's size (B, 3, s, s) -> corners (B, 4, 2) and whether they passed the check (B,)
+        (False: the regressor's or the identity, see :meth:`predict_corners`)."""
+        b, side = small.shape[0], self.regressor.size // 2
+        raw = self.regress(small).float()
+        # The fit at half the regressor's size: cheap, and a wide basin (the re-fits within an episode refine
+        # it at the full size). Its score is that of the fit's last evaluation (at most half a pixel before).
+        refined, score = hg.refine_scored(small, self.template, raw, (self.refine_iters,), (side,))
+        ok = self._accept(refined, score)
+        if bool(ok.all()):
+            return refined, ok
+        # The fallbacks (the kept corners come first, in _track): the unrefined corners if they pass the check
+        # and beat the identity, else the identity.
+        ident = hg.canonical(small.device).expand(b, 4, 2)
+        raw_score = hg.ncc_score(small, self.template, raw, side)
+        raw_ok = self._accept(raw, raw_score) & (raw_score > hg.ncc_score(small, self.template, ident, side))
+        corners = torch.where(ok[:, None, None], refined, torch.where(raw_ok[:, None, None], raw, ident))
+        return corners, ok | raw_ok
+
+    def _track(self, small: Tensor) -> Tensor:
+        """Within an episode: the kept corners, re-scored on this frame (the images at the regressor's size)
+        and re-fitted when due (see :meth:`predict_corners`); rows whose kept corners never passed the check
+        are estimated anew at the second call and every ``track_every`` calls. Updates the kept state; returns
+        (B, 4, 2)."""
+        assert self._tracked is not None and self._confident is not None
+        corners, confident = self._tracked, self._confident
+        self._since += 1
+        due = self._since == 0 or (self.track_every > 0 and self._since >= self.track_every)
+        if due:  # every row: a re-fit, or a new estimate where the kept corners are a fallback
+            refit, retry = confident, ~confident
+        else:  # the rows whose score fell
+            if self._check is None:
+                self._check = hg.prepare_check(self.template, corners)
+            score = hg.checked_score(small.float(), self._check)
+            if self._tracked_score is None:  # their first score: what later ones are compared with
+                self._tracked_score = score
+            weak = (score < self._tracked_score - self.track_drop) | (score < self.min_score)
+            refit = confident & weak
+            if not bool(refit.any()):
+                return corners  # as they are: their score check and warp grid stay cached
+            retry = torch.zeros_like(refit)
+        corners, confident = corners.clone(), confident.clone()
+        rows = refit.nonzero().flatten()
+        if len(rows):
+            found, found_score = hg.refine_scored(
+                small[rows], self.template, corners[rows], (self.track_iters,), (self.regressor.size,)
+            )
+            corners[rows] = torch.where(self._accept(found, found_score)[:, None, None], found, corners[rows])
+        rows = retry.nonzero().flatten()
+        if len(rows):
+            corners[rows], confident[rows] = self._estimate(small[rows])
+        self._confident, self._since = confident, 0 if due else self._since
+        self._keep(corners)  # a failed fit keeps the tracked corners (and they get a new reference score)
         return corners
 
     def reset_tracking(self) -> None:
         """Forget the corners kept between inference calls (a new episode: the camera may have moved)."""
-        self._tracked = None
+        self._tracked = self._tracked_score = self._confident = self._check = None
+        self._since, self._grids = 0, {}
 
     @torch.no_grad()
     def update_template(self, reference: Tensor) -> None:
@@ -451,9 +590,15 @@ class RectifyFusion(nn.Module):
     def rectify(self, images: Tensor, corners: Tensor | None = None) -> Tensor:
         """Images resampled onto the reference view: (B, 3, H, W) -> (B, 3, H, W); ``corners`` (B, 4, 2)
         override the prediction (teacher forcing)."""
-        if corners is None:
-            corners = self.predict_corners(images)
-        return hg.warp_images(images, corners)
+        if corners is not None:
+            return hg.warp_images(images, corners)
+        corners = self.predict_corners(images)
+        if corners is not self._tracked:
+            return hg.warp_images(images, corners)
+        key = tuple(images.shape)  # the kept corners: their grid once per image size
+        if key not in self._grids:
+            self._grids[key] = hg.warp_grid(corners, images.shape[-2:])
+        return hg.warp_with_grid(images, self._grids[key])
 
     def forward(self, tokens: Tensor) -> Tensor:  # (B, N, D) -> (B, N, D), tokens of rectified images
         return self.mlp(tokens)
@@ -523,7 +668,7 @@ class RectifyFusion(nn.Module):
                 move_h = hg.homography_from_points(hg.canonical(images.device).expand(n, 4, 2), moves)
                 images = torch.cat([images, synthetic])
                 targets = torch.cat([targets, hg.apply_homography(move_h, src_targets)])
-        return F.smooth_l1_loss(self.regressor(images), targets, beta=0.05)
+        return F.smooth_l1_loss(self.regress(images), targets, beta=0.05)
 
 
 def weighted_pose_loss(
@@ -593,6 +738,9 @@ def make_fusion(
             math.radians(config.fusion_rectify_turn_deg),
             config.fusion_refine_iters,
             config.fusion_track_iters,
+            config.fusion_min_score,
+            config.fusion_track_every,
+            config.fusion_track_drop,
         )
     if config.fusion_type == "affine":
         return AffineFusion(dim)

@@ -1,0 +1,209 @@
+"""The rectify fusion's homography estimate under appearance changes (issue 21): an alignment cost that a gain
+and a bias of the light do not move, a confidence check that falls back instead of warping the image away, and
+tracking that re-fits only when the view changes; on buttons3d frames rendered by the env (96 px)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from lerobot_lpaf.policy import homography as hg
+from lerobot_lpaf.policy.fusion import RectifyFusion
+
+ROOT = Path(__file__).resolve().parents[1]
+SHIPPED_RECT = ROOT / "examples" / "checkpoints" / "buttons3d_landmark" / "lpaf_rect"
+# Per-channel gain and bias of a change of light and exposure (images in [0, 1]): much dimmer, bluer.
+GAIN = torch.tensor([0.45, 0.6, 0.8]).view(1, 3, 1, 1)
+BIAS = torch.tensor([0.2, -0.1, 0.3]).view(1, 3, 1, 1)
+
+
+def pixels(a: torch.Tensor, b: torch.Tensor) -> float:
+    """Mean distance of two sets of corners, in pixels of a 96 px image."""
+    return (a - b).norm(dim=-1).mean().item() * 48
+
+
+def _tensor(images: list[np.ndarray]) -> torch.Tensor:
+    return torch.tensor(np.stack(images)).permute(0, 3, 1, 2).float() / 255
+
+
+@pytest.fixture(scope="module")
+def frames():
+    """Four scenes seen from the reference camera, from a camera moved to 45 deg and from 48 deg (a drift), in
+    [0, 1] (4, 3, 96, 96) each, and the exact table-plane corners of the two moved cameras."""
+    import gymnasium as gym
+
+    import lerobot_lpaf.envs  # noqa: F401
+    from lerobot_lpaf.envs.camera import CameraPose, table_plane_corners
+
+    env = gym.make("lerobot_lpaf/Buttons3D-v0", disable_env_checker=True, landmark=True, image_size=96)
+    poses = {"ref": CameraPose(0.0), "p45": CameraPose(45.0), "p48": CameraPose(48.0)}
+    views: dict[str, list[np.ndarray]] = {k: [] for k in poses}
+    for seed in range(4):
+        env.reset(seed=seed)
+        for key, image in env.unwrapped.render_global_views(poses).items():
+            views[key].append(image)
+    env.close()
+    truth = {
+        k: torch.tensor(table_plane_corners(poses["ref"], poses[k], 96), dtype=torch.float32)
+        for k in ("p45", "p48")
+    }
+    return {k: _tensor(v) for k, v in views.items()}, truth
+
+
+def _fusion(template: torch.Tensor, predicts: torch.Tensor, **kwargs) -> RectifyFusion:
+    """A rectify fusion in eval mode whose template is the mean of ``template`` and whose regressor predicts
+    ``predicts`` (4, 2) for every image (its last layer starts at zero: the bias alone is the offset)."""
+    fusion = RectifyFusion(8, 8, 48, 8, 8, align_starts=2, synthetic_turn=0.0, **kwargs).eval()
+    fusion.update_template(template)
+    with torch.no_grad():
+        fusion.regressor.head[2].bias.copy_((predicts - hg.canonical()).flatten())
+    return fusion
+
+
+def test_refinement_of_a_relit_image_against_itself_returns_to_the_identity(frames):
+    """The alignment cost is blind to a gain and a bias per channel: an image refined against itself under a
+    much dimmer, bluer light, from corners 3-4 pixels off, comes back to the identity within 0.1 pixel (raw
+    pixel differences, which the gain and bias change everywhere, left it half a pixel off)."""
+    views, _ = frames
+    ref = views["ref"][:2]
+    relit = ref * GAIN + BIAS
+    offset = torch.tensor([[0.08, -0.06], [0.05, 0.07], [-0.07, 0.04], [0.06, -0.05]])
+    start = hg.canonical().expand(2, 4, 2) + offset
+    refined = hg.refine(relit, ref, start)
+    assert pixels(start, hg.canonical()) > 3.0
+    assert pixels(refined, hg.canonical().expand(2, 4, 2)) < 0.1, refined
+    # 0 up to the small variance floor (NCC_EPS) that makes a flat image's score 0
+    torch.testing.assert_close(
+        hg.alignment_cost(relit, ref, hg.canonical().expand(2, 4, 2)), torch.zeros(2), atol=5e-3, rtol=0
+    )
+
+
+def test_training_alignment_of_a_relit_stream_finds_the_table_plane_homography(frames):
+    """The training-time alignment targets too: frames of the 45-deg camera under another light are aligned with
+    the reference frames (taken under the training light) from 8 starting turns within 0.6 pixel of the exact
+    homography (raw pixel differences: 1.3 pixels)."""
+    views, truth = frames
+    starts = hg.turned_canonical(torch.arange(8) * (2 * math.pi / 8))
+    found, cost = hg.align_shared(views["p45"] * GAIN + BIAS, views["ref"], starts)
+    assert pixels(found, truth["p45"]) < 0.6, (found, truth["p45"])
+    assert cost < hg.alignment_cost(views["p45"], views["ref"], hg.canonical().expand(4, 4, 2)).mean()
+
+
+def test_corners_that_no_camera_gives_are_not_plausible(frames):
+    _, truth = frames
+    canon = hg.canonical()
+    bad = {
+        "folded": canon[[0, 2, 1, 3]],
+        "mirrored": canon * torch.tensor([-1.0, 1.0]),
+        "tiny": canon * 0.2,
+        "far": canon + 2.5,
+        "nan": torch.full((4, 2), float("nan")),
+    }
+    good = torch.stack([canon, truth["p45"], truth["p48"], hg.turned_canonical(torch.tensor([2.0]))[0]])
+    assert hg.plausible_corners(good).all()
+    assert not hg.plausible_corners(torch.stack(list(bad.values()))).any()
+
+
+@pytest.mark.parametrize("frame", ["blank", "noise"])
+def test_a_blank_or_corrupted_frame_falls_back_instead_of_warping_the_image_away(frames, frame):
+    """At an episode's first call, a frame that matches nothing (flat grey, or noise) cannot pass the confidence
+    check: the estimate falls back to the identity, not to the regressor's corners (here a regressor fooled
+    into a turned, zoomed view) nor wherever a fit drifted. Within an episode, such a frame keeps the corners
+    tracked from the previous call."""
+    views, truth = frames
+    image = (
+        torch.full((1, 3, 96, 96), 0.5)
+        if frame == "blank"
+        else torch.rand(1, 3, 96, 96, generator=torch.Generator().manual_seed(0))
+    )
+    fooled = hg.turned_canonical(torch.tensor([1.0]))[0] * 0.7
+    fusion = _fusion(views["ref"], fooled, refine_iters=30, track_iters=5)
+    tracking = _fusion(views["ref"], truth["p45"] + 0.03, refine_iters=30, track_iters=5)
+    with torch.inference_mode():
+        corners = fusion.predict_corners(image)
+        torch.testing.assert_close(corners, hg.canonical()[None])
+        torch.testing.assert_close(fusion.rectify(image), image, atol=1e-5, rtol=0)  # no warp
+
+        kept = tracking.predict_corners(views["p45"][:1])
+        assert pixels(kept, truth["p45"]) < 2.0
+        torch.testing.assert_close(tracking.predict_corners(image), kept)
+
+
+def test_the_confidence_check_rejects_a_bad_fit(frames):
+    """A regressor that predicts a folded quadrilateral: its fit is not trusted and the estimate falls back to
+    the identity (right for this reference-view frame); a fit that scores below ``min_score`` is not trusted
+    either."""
+    views, truth = frames
+    folded = hg.canonical()[[0, 2, 1, 3]]
+    fusion = _fusion(views["ref"], folded, refine_iters=30, track_iters=5)
+    with torch.inference_mode():
+        corners = fusion.predict_corners(views["ref"][:1])
+    torch.testing.assert_close(corners, hg.canonical()[None])
+
+    good = _fusion(views["ref"], truth["p45"] + 0.03, refine_iters=30, track_iters=5)
+    strict = _fusion(views["ref"], truth["p45"] + 0.03, refine_iters=30, track_iters=5, min_score=0.99)
+    with torch.inference_mode():
+        assert pixels(good.predict_corners(views["p45"][:1]), truth["p45"]) < 2.0  # scores about 0.9
+        torch.testing.assert_close(strict.predict_corners(views["p45"][:1]), hg.canonical()[None])
+
+
+def test_tracking_refits_only_when_the_view_changes(frames, monkeypatch):
+    """Within an episode the kept corners are only re-scored: one fit at the first call (coarse), one re-fit at
+    the second (full size), none while the view holds; a camera that drifts (45 -> 48 deg) lowers the score,
+    which triggers a re-fit that follows it."""
+    views, truth = frames
+    fits = []
+    fit = hg._fit
+    monkeypatch.setattr(hg, "_fit", lambda *a, **k: fits.append(1) or fit(*a, **k))
+    fusion = _fusion(views["ref"], truth["p45"] + 0.03, refine_iters=30, track_iters=5)
+    counts = []
+    with torch.inference_mode():
+        for i in range(4):
+            fusion.predict_corners(views["p45"][i : i + 1])
+            counts.append(len(fits))
+        assert counts == [1, 2, 2, 2], counts
+        kept = fusion.predict_corners(views["p45"][:1])
+        assert len(fits) == 2 and pixels(kept, truth["p45"]) < 1.5
+        moved = fusion.predict_corners(views["p48"][:1])
+    assert len(fits) == 3
+    assert pixels(moved, truth["p48"]) < 1.5 < pixels(kept, truth["p48"]), (moved, kept, truth["p48"])
+
+
+def test_shipped_rect_estimate_is_not_fooled_by_another_light():
+    """The shipped lpaf_rect checkpoint (its regressor trained without photometric augmentation), camera where it
+    was trained, light 40 % dimmer or brighter: the estimate stays within 1.5 pixels of the identity (with the
+    refinement on raw pixel differences it was 17-35 pixels off)."""
+    import gymnasium as gym
+
+    import lerobot_lpaf.envs  # noqa: F401
+    from lerobot_lpaf.tools.loading import load_policy
+
+    policy, pre, _ = load_policy(str(SHIPPED_RECT), "cpu", required_type="lpaf")
+    env = gym.make("lerobot_lpaf/Buttons3D-v0", disable_env_checker=True, landmark=True, image_size=96)
+    model = env.unwrapped.sim.model
+    base = (
+        model.light_diffuse.copy(),
+        model.vis.headlight.diffuse.copy(),
+        model.vis.headlight.ambient.copy(),
+    )
+    errors = {}
+    try:
+        for scale in (0.6, 1.4):
+            model.light_diffuse[:] = base[0] * scale
+            model.vis.headlight.diffuse[:] = base[1] * scale
+            model.vis.headlight.ambient[:] = base[2] * scale
+            for seed in range(2):
+                obs, _ = env.reset(seed=seed)
+                raw = _tensor([obs["pixels"]["global"]])
+                image = pre({"observation.images.global": raw, "task": ["Press the red button."]})
+                policy.reset()
+                with torch.inference_mode():
+                    corners = policy.fusion.predict_corners(image["observation.images.global"])
+                errors[scale, seed] = pixels(corners, hg.canonical()[None])
+    finally:
+        env.close()
+    assert max(errors.values()) < 1.5, errors
