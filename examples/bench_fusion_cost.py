@@ -3,9 +3,11 @@
 Every call empties the action queue first, so each ``select_action`` runs the whole model (encoder, fusion,
 decoder). To isolate the fusion's cost, one policy instance is timed with its ``fusion`` module swapped for
 each type's (interleaved over several rounds, same weights everywhere else) and compared with ``none``.
-``rectify`` is timed twice: ``rectify`` as within an episode (its corners tracked from the previous call,
-``fusion_track_iters`` refinement steps) and ``rectify@reset`` as the first call of an episode (the regressor,
-then ``fusion_refine_iters`` steps). Parameter counts come from a policy built with each fusion type. Usage::
+``rectify`` is timed twice: ``rectify`` as within an episode (its corners tracked from the previous call) and
+``rectify@reset`` as the first call of an episode (the regressor, then its refinement). Parameter counts come
+from a policy built with each fusion type. Random images and a random template: rectify's confidence check
+rejects its fits there, so its figures are those of the fallback path; its cost on real frames against
+``fusion_type=none`` is what ``examples/bench_rectify_cost.py`` measures. Usage::
 
     python examples/bench_fusion_cost.py [--size 96] [--iters 20] [--rounds 40] [--threads N] [--fusion-hidden-dim 64]
 """
