@@ -176,6 +176,9 @@ def test_augmentation_off_by_default_and_never_at_inference(mv_meta, mv_root, mo
         raise AssertionError("augmentation ran")
 
     def fresh(**overrides):  # same seed, same weights; the rectify fusion's template and cache start empty
+        # (without the rectify regressor's own jitter, fusion_rectify_jitter, on by default: see
+        # tests/test_rectify_robust.py)
+        overrides.setdefault("fusion_rectify_jitter", 0.0)
         return make_policy(mv_meta, "joint", pretrained_path="unused", fusion_type="rectify", **overrides)
 
     def first_loss(policy, batch) -> float:

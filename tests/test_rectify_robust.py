@@ -207,3 +207,38 @@ def test_shipped_rect_estimate_is_not_fooled_by_another_light():
     finally:
         env.close()
     assert max(errors.values()) < 1.5, errors
+
+
+def test_the_regressor_learns_from_jittered_images(mv_meta, mv_root):
+    """Stage 2 of a rectify policy: the corner regressor reads every training image (the batch's and its
+    synthetic views) through the photometric jitter, in the images' normalisation, with the geometric targets
+    unchanged; fusion_rectify_jitter=0 leaves them as they are, and inference never jitters."""
+    from conftest import make_policy, processed_batch
+
+    seen: list[torch.Tensor] = []
+
+    def spy(policy):
+        regress = policy.fusion.regress
+        policy.fusion.regress = lambda images: seen.append(images.detach().clone()) or regress(images)
+
+    for strength in (0.0, 1.0):
+        policy = make_policy(
+            mv_meta, "fusion", pretrained_path="unused", fusion_type="rectify", fusion_rectify_jitter=strength
+        )
+        batch = processed_batch(policy.config, mv_meta, mv_root, batch_size=4)
+        spy(policy)
+        policy.train()
+        seen.clear()
+        policy.forward(batch)
+        (regressor_input,) = seen
+        assert regressor_input.shape[0] == 4 * (1 + policy.fusion.synthetic_per_image)
+        if strength == 0:
+            plain = regressor_input
+    # The same selection, views and targets (the jitter draws after them), other pixels.
+    assert plain.shape == regressor_input.shape and not torch.allclose(plain, regressor_input, atol=1e-3)
+
+    def refuse(images):
+        raise AssertionError("jittered outside training")
+
+    policy.eval()
+    policy.fusion.pose_loss(batch[policy.roles.reference], hg.canonical().expand(4, 4, 2), refuse)

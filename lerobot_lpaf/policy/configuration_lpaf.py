@@ -186,6 +186,11 @@ class LpafConfig(PreTrainedConfig):
     # Inference: re-fit the kept corners when their score falls this much below the score they had at the first
     # prediction after their last fit (or below fusion_min_score). 0.03 is about a 1-pixel misalignment at 96 px.
     fusion_track_drop: float = 0.03
+    # Stages fusion and joint: strength of the photometric jitter (lerobot_lpaf.policy.augmentation:
+    # brightness, contrast, colour, bias, noise, distractor blobs) of every image the corner regressor learns
+    # from, real and synthetic views (their targets stay the geometric ones), so that it does not take the light
+    # of the training data for granted; needs the dataset's image statistics (lerobot-train passes them). 0: off.
+    fusion_rectify_jitter: float = 1.0
     # --- end of the rectify confidence/tracking block ---
     # Alignment loss between reference tokens and fused auxiliary tokens (paper eq. 4): cos (1 - cosine
     # similarity per token, averaged; the paper's best) or mse.
@@ -336,6 +341,8 @@ class LpafConfig(PreTrainedConfig):
                 f"{self.fusion_track_iters}."
             )
         check_rectify_checks(self)
+        if self.fusion_rectify_jitter < 0:
+            raise ValueError(f"`fusion_rectify_jitter` must be >= 0, found {self.fusion_rectify_jitter}.")
         if not 0.0 <= self.reference_pair_prob <= 1.0:
             raise ValueError(f"`reference_pair_prob` must be in [0, 1], found {self.reference_pair_prob}.")
         self._check_augmentation_fields()

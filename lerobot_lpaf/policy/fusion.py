@@ -25,7 +25,7 @@ stage-1 policy behaves the same with or without it.
 from __future__ import annotations
 
 import math
-from collections.abc import Collection
+from collections.abc import Callable, Collection
 
 import torch
 import torch.nn.functional as F  # noqa: N812
@@ -654,11 +654,16 @@ class RectifyFusion(nn.Module):
             self._targets[cache_key] = corners
         return corners
 
-    def pose_loss(self, images: Tensor, targets: Tensor) -> Tensor:
+    def pose_loss(
+        self, images: Tensor, targets: Tensor, jitter: Callable[[Tensor], Tensor] | None = None
+    ) -> Tensor:
         """Corner regression loss (smooth L1, normalised image units) of the regressor on the images and, in
         training mode with ``synthetic_turn > 0``, on ``synthetic_per_image`` synthetic views of each: the image
         warped by a random homography, whose target is the image's own target moved by that homography.
-        (B, 3, H, W), (B, 4, 2) -> scalar."""
+        In training mode ``jitter`` (the policy's photometric jitter, :func:`.augmentation.photometric_jitter`
+        in the images' normalisation) changes the appearance of every image the regressor reads, real and
+        synthetic ((1 + S) * B rows: the B images, then S blocks of synthetic views in the same row order); the
+        targets stay the geometric ones. (B, 3, H, W), (B, 4, 2) -> scalar."""
         if self.training and self.synthetic_turn > 0:
             with torch.no_grad():
                 src = images.repeat(self.synthetic_per_image, 1, 1, 1)  # (S * B, 3, H, W)
@@ -668,17 +673,29 @@ class RectifyFusion(nn.Module):
                 )
                 images = torch.cat([images, synthetic])
                 targets = torch.cat([targets, synthetic_targets])
+        if self.training and jitter is not None:
+            with torch.no_grad():
+                images = jitter(images)
         return F.smooth_l1_loss(self.regress(images), targets, beta=0.05)
 
 
 def weighted_pose_loss(
-    fusion: WarpFusion | RectifyFusion, inputs: Tensor, target: Tensor, weight: float, info: dict[str, float]
+    fusion: WarpFusion | RectifyFusion,
+    inputs: Tensor,
+    target: Tensor,
+    weight: float,
+    info: dict[str, float],
+    jitter: Callable[[Tensor], Tensor] | None = None,
 ) -> Tensor:
     """``weight`` x the pose loss of a warp or rectify fusion (its ``pose_loss(inputs, target)``: the turn
-    predictor towards the searched turn (B,), or the corner regressor towards the aligned corners (B, 4, 2));
-    logs it as ``pose_loss`` and the mean size of the target pose (``searched_turn_deg``, or ``aligned_shift``:
-    the aligned corners' mean distance from the identity, normalised image units) into ``info``."""
-    pose = fusion.pose_loss(inputs, target)
+    predictor towards the searched turn (B,), or the corner regressor towards the aligned corners (B, 4, 2),
+    reading its inputs through ``jitter`` when given, see :meth:`RectifyFusion.pose_loss`); logs it as
+    ``pose_loss`` and the mean size of the target pose (``searched_turn_deg``, or ``aligned_shift``: the aligned
+    corners' mean distance from the identity, normalised image units) into ``info``."""
+    if isinstance(fusion, RectifyFusion):
+        pose = fusion.pose_loss(inputs, target, jitter)
+    else:
+        pose = fusion.pose_loss(inputs, target)
     info["pose_loss"] = pose.item()
     if isinstance(fusion, RectifyFusion):
         info["aligned_shift"] = float((target - hg.canonical(target.device)).norm(dim=-1).mean())

@@ -30,6 +30,7 @@ Which parameters train (:meth:`LpafPolicy.get_optim_params`, also applied to ``r
 import json
 import logging
 from collections import deque
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -602,7 +603,12 @@ class LpafPolicy(PreTrainedPolicy):
                 )
             if rectify:
                 loss = loss + weighted_pose_loss(
-                    self.fusion, sel.inputs, corners, self.config.fusion_pose_weight, info
+                    self.fusion,
+                    sel.inputs,
+                    corners,
+                    self.config.fusion_pose_weight,
+                    info,
+                    self._regressor_jitter(sel, generator),
                 )
             return loss, info
 
@@ -630,9 +636,38 @@ class LpafPolicy(PreTrainedPolicy):
                 )
             if rectify:
                 loss = loss + weighted_pose_loss(
-                    self.fusion, sel.inputs, corners, self.config.fusion_pose_weight, info
+                    self.fusion,
+                    sel.inputs,
+                    corners,
+                    self.config.fusion_pose_weight,
+                    info,
+                    self._regressor_jitter(sel, generator),
                 )
         return loss, info
+
+    def _regressor_jitter(self, sel: ViewSelection, generator: torch.Generator) -> Callable | None:
+        """The photometric jitter (``fusion_rectify_jitter``) of the images the rectify fusion's corner regressor
+        learns from: the rows of ``sel`` and the blocks of synthetic views made of them, each row jittered in its
+        stream's normalisation (:meth:`_jitter`). None when off, and (with a warning, once) when the
+        normalisation statistics it needs are missing."""
+        strength = self.config.fusion_rectify_jitter
+        if strength <= 0:
+            return None
+        streams = [self.roles.reference if k == SYNTHETIC_VIEWS else k for k in sel.keys]
+        row_keys = [streams[i] for i in sel.view_index.tolist()]
+        try:
+            for key in set(row_keys):
+                self._stream_range(key)
+        except ValueError as err:
+            if not getattr(self, "_warned_regressor_jitter", False):
+                logging.warning(f"lpaf: no photometric jitter for the rectify regressor: {err}")
+                self._warned_regressor_jitter = True
+            return None
+
+        def jitter(images: Tensor) -> Tensor:  # (k * B, 3, H, W): k blocks in the rows' order
+            return self._jitter(images, row_keys * (images.shape[0] // len(row_keys)), generator, strength)
+
+        return jitter
 
     # ------------------------------------------------------------------------------------------------------
     # Global-camera augmentation and one-camera mode (training forward only)
