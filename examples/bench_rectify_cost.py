@@ -104,7 +104,7 @@ def main() -> None:
         f"torch {torch.__version__}, {args.threads} thread(s), checkpoint {args.checkpoint} (shipped weights; "
         f"none: the same weights, fusion replaced by the identity), rectify settings: refine_iters "
         f"{cfg.fusion_refine_iters}, track_iters {cfg.fusion_track_iters}, track_every "
-        f"{cfg.fusion_track_every}, min_score {cfg.fusion_min_score}"
+        f"{getattr(cfg, 'fusion_track_every', '-')}, min_score {getattr(cfg, 'fusion_min_score', '-')}"
     )
     frames = render_episodes(BUTTONS3D_ID, args.azimuth, args.episodes, args.calls, args.landmark)
     batches = [[pre(copy.deepcopy(f)) for f in episode] for episode in frames]

@@ -453,12 +453,6 @@ class RectifyFusion(nn.Module):
         if self.refine_iters <= 0 or float(self.template_count) == 0:
             return self.regress(images)
         with torch.no_grad():
-            size = self.regressor.size
-            small = (
-                images
-                if images.shape[-2:] == (size, size)
-                else F.interpolate(images, (size, size), mode="area")
-            )
             tracked = self._tracked
             if (
                 not self.training
@@ -466,8 +460,8 @@ class RectifyFusion(nn.Module):
                 and tracked.shape[0] == images.shape[0]
                 and self.track_iters
             ):
-                return self._track(small).to(images.dtype)
-            corners, confident = self._estimate(small)
+                return self._track(images).to(images.dtype)
+            corners, confident = self._estimate(self._small(images))
             if not self.training:
                 self._confident = confident
                 self._since = -1  # the estimate is a coarse one, which the next call re-fits at the full size
@@ -488,15 +482,20 @@ class RectifyFusion(nn.Module):
         :meth:`match_photometry`, so that a gain and a bias of the light do not move them."""
         return self.regressor(self.match_photometry(images))
 
+    def _small(self, images: Tensor) -> Tensor:
+        """``images`` (B, 3, H, W) area-resized to the regressor's size (what the regressor, the template and
+        the alignment see)."""
+        size = self.regressor.size
+        return (
+            images if images.shape[-2:] == (size, size) else F.interpolate(images, (size, size), mode="area")
+        )
+
     def match_photometry(self, images: Tensor) -> Tensor:
         """What the regressor reads, in training and at inference: ``images`` at the regressor's size with each
         channel's mean and standard deviation set to the template's, (B, 3, H, W) -> (B, 3, size, size). A
         dimmer or brighter light, another exposure or white balance (a gain and a bias per channel) give it the
         same input. Before a template exists: zero mean, unit variance."""
-        size = self.regressor.size
-        small = (
-            images if images.shape[-2:] == (size, size) else F.interpolate(images, (size, size), mode="area")
-        )
+        small = self._small(images)
         std, mean = torch.std_mean(small, dim=(-2, -1), keepdim=True)
         t_std, t_mean = self._template_stats()
         scale = t_std.to(small.dtype) / (std + 1e-3)
@@ -538,11 +537,10 @@ class RectifyFusion(nn.Module):
         corners = torch.where(ok[:, None, None], refined, torch.where(raw_ok[:, None, None], raw, ident))
         return corners, ok | raw_ok
 
-    def _track(self, small: Tensor) -> Tensor:
-        """Within an episode: the kept corners, re-scored on this frame (the images at the regressor's size)
-        and re-fitted when due (see :meth:`predict_corners`); rows whose kept corners never passed the check
-        are estimated anew at the second call and every ``track_every`` calls. Updates the kept state; returns
-        (B, 4, 2)."""
+    def _track(self, images: Tensor) -> Tensor:
+        """Within an episode: the kept corners, re-scored on this frame (B, 3, H, W) and re-fitted when due (see
+        :meth:`predict_corners`); rows whose kept corners never passed the check are estimated anew at the
+        second call and every ``track_every`` calls. Updates the kept state; returns (B, 4, 2)."""
         assert self._tracked is not None and self._confident is not None
         corners, confident = self._tracked, self._confident
         self._since += 1
@@ -552,7 +550,9 @@ class RectifyFusion(nn.Module):
         else:  # the rows whose score fell
             if self._check is None:
                 self._check = hg.prepare_check(self.template, corners)
-            score = hg.checked_score(small.float(), self._check)
+            # Sampled from the full image at the template's pixels (no resizing: what matters is how the score
+            # moves between calls, which it measures the same way every call).
+            score = hg.checked_score(images.float(), self._check)
             if self._tracked_score is None:  # their first score: what later ones are compared with
                 self._tracked_score = score
             weak = (score < self._tracked_score - self.track_drop) | (score < self.min_score)
@@ -560,6 +560,7 @@ class RectifyFusion(nn.Module):
             if not bool(refit.any()):
                 return corners  # as they are: their score check and warp grid stay cached
             retry = torch.zeros_like(refit)
+        small = self._small(images)
         corners, confident = corners.clone(), confident.clone()
         rows = refit.nonzero().flatten()
         if len(rows):

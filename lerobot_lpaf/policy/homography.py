@@ -412,7 +412,9 @@ def prepare_check(template: Tensor, corners: Tensor) -> ScoreCheck:
 
 
 def checked_score(images: Tensor, check: ScoreCheck) -> Tensor:
-    """:func:`ncc_score` of ``images`` (B, C, h, w), at the template's size, by a prepared check: (B,)."""
+    """:func:`ncc_score` of ``images`` (B, C, H, W) by a prepared check: (B,). The rectified pixels are read
+    bilinearly from ``images`` as they are (not area-resized to the template's size first: at another size the
+    score is a little different, but the same every time, which is what re-scoring fixed corners needs)."""
     sampled = F.grid_sample(
         images.detach().float(), check.grid, mode="bilinear", padding_mode="border", align_corners=False
     )
