@@ -358,12 +358,15 @@ class RectifyFusion(nn.Module):
     off the plane, what the moved camera does not see). Nothing about the camera is given.
 
     Training (the policy's ``forward``): :meth:`alignment_targets` finds, for every auxiliary stream, the corners
-    that photometrically align its images with the reference images of the same frames (multi-start
-    alignment, cached per stream, or per stream and episode for a stream whose pose is drawn per episode, and
-    refined at every step); the reference stream's target is the identity.
-    The regressor regresses onto those targets and onto synthetic views (:meth:`pose_loss`). Stage 2 rectifies
-    with the targets (teacher forcing); stage 3 and inference with the prediction. At init the prediction is
-    the identity and the MLP's output layer is zero, so the module is the identity.
+    that align its images with the reference images of the same frames (zero-mean normalised
+    cross-correlation, multi-start, cached per stream, or per stream and episode for a stream whose pose is
+    drawn per episode, and refined at every step); the reference stream's target is the identity.
+    The regressor regresses onto those targets and onto synthetic views (:meth:`pose_loss`), reading
+    photometrically jittered copies of them (the policy's ``fusion_rectify_jitter``) with each channel's mean
+    and std matched to the template's (:meth:`match_photometry`). Stage 2 rectifies with the targets (teacher
+    forcing); stage 3 and inference with the prediction (:meth:`predict_corners`: refined, checked, with
+    fallbacks, tracked within an episode). At init the prediction is the identity and the MLP's output layer
+    is zero, so the module is the identity.
 
     Args:
         dim: D, the token width.
