@@ -67,14 +67,29 @@ class FusionFields:
     # homography turned by up to this many degrees, scaled, shifted and skewed; 0: off). 180 covers the full
     # circle of camera azimuths.
     fusion_rectify_turn_deg: float = 180.0
-    # rectify fusion: Adam steps of the photometric refinement of the regressor's corners against the mean
-    # reference view (a running mean over stages fusion and joint, saved with the checkpoint), at an episode's
-    # first prediction (two thirds at half size; 0: the regressor alone).
+    # rectify fusion: Levenberg-Marquardt iterations (at most; they stop when converged) of the refinement of an
+    # estimate from one frame (an episode's first prediction, and in training) against the mean reference view
+    # (a running mean over stages fusion and joint, saved with the checkpoint), at half fusion_rectify_size, from
+    # the regressor's corners: zero-mean normalised cross-correlation, blind to the light's gain and bias (0: the
+    # regressor alone, unchecked).
     fusion_refine_iters: int = 30
-    # rectify fusion, inference: Adam steps that update each episode's corners from the previous prediction
-    # (the camera stays put or drifts within an episode; reset() forgets them). 0: refine every prediction
-    # from the regressor anew.
+    # rectify fusion, inference: iterations (at most) of a re-fit of each episode's kept corners from themselves,
+    # at fusion_rectify_size: at the episode's second prediction, then as fusion_track_every and
+    # fusion_track_drop say (the camera stays put or drifts within an episode; reset() forgets them). 0:
+    # estimate every prediction anew.
     fusion_track_iters: int = 5
+    # rectify fusion: the least score (ZNCC of the rectified global image with the mean reference view, in
+    # [-1, 1]) a fit needs to be trusted; a fit below it (or with degenerate corners) falls back to the corners
+    # kept from the episode's previous prediction, else to the regressor's raw corners if they pass and beat the
+    # identity, else to the identity (no warp). Checkpoints saved without it load with this default.
+    fusion_min_score: float = 0.5
+    # rectify fusion, inference: predictions between two re-fits of the kept corners while their score holds
+    # (every prediction re-scores them, which is cheap); 0: re-fit only when the score drops.
+    fusion_track_every: int = 20
+    # rectify fusion, inference: re-fit the kept corners when their score falls this much below the score they
+    # had at the first prediction after their last fit (or below fusion_min_score). 0.03 is about a 1-pixel
+    # misalignment at 96 px.
+    fusion_track_drop: float = 0.03
     # Alignment loss between the reference view's features and the fused auxiliary view's (paper eq. 4): cos (1 -
     # cosine similarity per token, averaged; the paper's best) or mse.
     alignment_loss: str = "cos"
@@ -109,6 +124,16 @@ class FusionFields:
                 f"fusion_track_iters >= 0, found {self.fusion_rectify_size}, {self.fusion_rectify_width}, "
                 f"{self.fusion_align_starts}, {self.fusion_rectify_turn_deg}, {self.fusion_refine_iters} and "
                 f"{self.fusion_track_iters}."
+            )
+        if (
+            not -1.0 <= self.fusion_min_score <= 1.0
+            or self.fusion_track_every < 0
+            or self.fusion_track_drop < 0
+        ):
+            raise ValueError(
+                "rectify fusion checks: fusion_min_score must be in [-1, 1], fusion_track_every >= 0 and "
+                f"fusion_track_drop >= 0, found {self.fusion_min_score}, {self.fusion_track_every} and "
+                f"{self.fusion_track_drop}."
             )
 
     # --- how the auxiliary views enter stages fusion and joint (see lerobot_lpaf.multiview)

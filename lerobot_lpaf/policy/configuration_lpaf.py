@@ -115,6 +115,12 @@ class LpafConfig(FusionFields, PreTrainedConfig):
     # homography that maps the global image onto the reference view, resamples the image with it before the
     # encoder, then the per-token MLP), affine (per-channel scale+shift, FTM baseline), none.
     fusion_type: str = "mlp"
+    # Stages fusion and joint: strength of the photometric jitter (lerobot_lpaf.policy.augmentation:
+    # brightness, contrast, colour, bias, noise, distractor blobs) of every image the rectify fusion's corner
+    # regressor learns from, real and synthetic views (their targets stay the geometric ones), so that it does not
+    # take the light of the training data for granted; needs the dataset's image statistics (lerobot-train
+    # passes them). 0: off.
+    fusion_rectify_jitter: float = 1.0
     # Weight of the alignment loss in stage joint (loss = action + alignment_weight * alignment).
     alignment_weight: float = 1.0
 
@@ -221,6 +227,8 @@ class LpafConfig(FusionFields, PreTrainedConfig):
                 f"widths must be divisible by the head counts: vision_width={self.vision_width} / "
                 f"vision_heads={self.vision_heads}, dim_model={self.dim_model} / n_heads={self.n_heads}."
             )
+        if self.fusion_rectify_jitter < 0:
+            raise ValueError(f"`fusion_rectify_jitter` must be >= 0, found {self.fusion_rectify_jitter}.")
         self._check_augmentation_fields()
         if self.view_mixing and self.training_stage != "action":
             raise ValueError(

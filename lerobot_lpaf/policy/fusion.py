@@ -25,7 +25,7 @@ stage-1 policy behaves the same with or without it.
 from __future__ import annotations
 
 import math
-from collections.abc import Collection
+from collections.abc import Callable, Collection
 
 import torch
 import torch.nn.functional as F  # noqa: N812
@@ -342,7 +342,9 @@ class CornerRegressor(nn.Module):
         nn.init.zeros_(self.head[2].bias)
 
     def forward(self, images: Tensor) -> Tensor:  # (B, 3, H, W) -> (B, 4, 2)
-        small = F.interpolate(images, size=(self.size, self.size), mode="area")
+        small = images
+        if images.shape[-2:] != (self.size, self.size):
+            small = F.interpolate(images, size=(self.size, self.size), mode="area")
         offsets = self.head(self.features(small)).view(-1, 4, 2)
         return hg.canonical(images.device, offsets.dtype) + offsets
 
@@ -357,12 +359,15 @@ class RectifyFusion(nn.Module):
     off the plane, what the moved camera does not see). Nothing about the camera is given.
 
     Training (the policy's ``forward``): :meth:`alignment_targets` finds, for every auxiliary stream, the corners
-    that photometrically align its images with the reference images of the same frames (multi-start
-    alignment, cached per stream, or per stream and episode for a stream whose pose is drawn per episode, and
-    refined at every step); the reference stream's target is the identity.
-    The regressor regresses onto those targets and onto synthetic views (:meth:`pose_loss`). Stage 2 rectifies
-    with the targets (teacher forcing); stage 3 and inference with the prediction. At init the prediction is
-    the identity and the MLP's output layer is zero, so the module is the identity.
+    that align its images with the reference images of the same frames (zero-mean normalised
+    cross-correlation, multi-start, cached per stream, or per stream and episode for a stream whose pose is
+    drawn per episode, and refined at every step); the reference stream's target is the identity.
+    The regressor regresses onto those targets and onto synthetic views (:meth:`pose_loss`), reading
+    photometrically jittered copies of them (the policy's ``fusion_rectify_jitter``) with each channel's mean
+    and std matched to the template's (:meth:`match_photometry`). Stage 2 rectifies with the targets (teacher
+    forcing); stage 3 and inference with the prediction (:meth:`predict_corners`: refined, checked, with
+    fallbacks, tracked within an episode). At init the prediction is the identity and the MLP's output layer
+    is zero, so the module is the identity.
 
     Under DDP (``torchrun --nproc-per-node=N lerobot-train``): each rank holds the same parameters (DDP averages
     the gradients), the same ``template`` / ``template_count`` (:meth:`update_template` sums every rank's
@@ -382,6 +387,13 @@ class RectifyFusion(nn.Module):
         regressor_hidden_dim: Hidden size of the regressor's head.
         align_starts: Starting turns of the training-time alignment.
         synthetic_turn: Largest turn (radians) of the synthetic views; 0 turns them off.
+        refine_iters: Levenberg-Marquardt iterations (at most) of the refinement against the template of an
+            estimate from one frame (at half the regressor's size); 0: the regressor alone.
+        track_iters: Iterations (at most) of a re-fit of the tracked corners within an episode (at the
+            regressor's size); 0: no tracking, every call estimates anew.
+        min_score: The confidence check's least score (ZNCC against the template, in [-1, 1]).
+        track_every: Calls between two re-fits of the tracked corners (0: only when their score drops).
+        track_drop: Fall of the tracked corners' score that triggers a re-fit.
     """
 
     align_samples = 8  # frames per stream and step the alignment uses (the stream's pose is shared)
@@ -398,15 +410,31 @@ class RectifyFusion(nn.Module):
         synthetic_turn: float,
         refine_iters: int = 0,
         track_iters: int = 0,
+        min_score: float = 0.5,
+        track_every: int = 20,
+        track_drop: float = 0.03,
     ):
         super().__init__()
         self.regressor = CornerRegressor(regressor_size, regressor_width, regressor_hidden_dim)
         self.refine_iters, self.track_iters = refine_iters, track_iters
+        self.min_score, self.track_every, self.track_drop = min_score, track_every, track_drop
         # The mean reference view the prediction is refined against (normalised images, regressor size): a
-        # running mean over the reference images of stages 2 and 3, saved with the checkpoint.
+        # running mean over the reference images of stages 2 and 3, saved with the checkpoint. The alignment
+        # compares by zero-mean normalised cross-correlation, so its gain and bias (the light of the training
+        # data) do not matter.
         self.register_buffer("template", torch.zeros(1, 3, regressor_size, regressor_size))
         self.register_buffer("template_count", torch.zeros(()))
-        self._tracked: Tensor | None = None  # inference: each batch row's last corners (see reset_tracking)
+        # Inference (see reset_tracking): per batch row, the corners kept between calls, the score later scores
+        # are compared with and whether they passed the confidence check; the calls since they were fitted
+        # (-1: estimated at this episode's first call, re-fitted at its second).
+        self._tracked: Tensor | None = None
+        self._tracked_score: Tensor | None = None
+        self._confident: Tensor | None = None
+        self._since = 0
+        # ... and what re-scoring and warping with them needs, computed once per set of corners.
+        self._check: hg.ScoreCheck | None = None
+        self._grids: dict[tuple[int, ...], Tensor] = {}
+        self._stats: tuple[tuple[int | None, float], tuple[Tensor, Tensor]] | None = None  # _template_stats
         self.mlp = MLPFusion(dim, hidden_dim)
         self.align_starts, self.synthetic_turn = align_starts, synthetic_turn
         # Stream key, or (stream key, episode index) for a per-episode stream -> its aligned corners (4, 2), this
@@ -417,39 +445,154 @@ class RectifyFusion(nn.Module):
         self.fixed_corners: Tensor | None = None
 
     def predict_corners(self, images: Tensor) -> Tensor:  # (B, 3, H, W) -> (B, 4, 2)
-        """The corners that rectify ``images``: the regressor's, refined photometrically against the template
-        (``refine_iters`` Adam steps, two thirds at half size). At inference each batch row's corners are kept
-        and the next call starts from them with ``track_iters`` steps (the camera stays put or drifts within an
-        episode); :meth:`reset_tracking` forgets them."""
+        """The corners that rectify ``images``, checked before they are trusted.
+
+        Without refinement (``refine_iters == 0`` or no template yet): the regressor's (:meth:`regress`).
+        Otherwise (:meth:`_estimate`) the regressor's corners are refined against the template (zero-mean
+        normalised cross-correlation, Levenberg-Marquardt, :func:`.homography.refine_scored`, at half the
+        regressor's size) and the fit is trusted if it passes the confidence check: plausible corners
+        (:func:`.homography.plausible_corners`) and a score of at least ``min_score``. A fit that fails it
+        falls back, in this order, to: the corners kept from the episode's previous call (inference); the
+        regressor's unrefined corners if they pass the check and score better than the identity; the identity
+        (no warp). A blank, corrupted or unrelated frame therefore never warps the image away.
+
+        At inference each batch row's corners are kept between calls (:meth:`_track`; the camera is fixed or
+        drifts slowly within an episode): a call only re-scores them (cheap), re-fits them from themselves with
+        ``track_iters`` iterations at the regressor's size at the episode's second call (the first call's fit
+        is a coarse one), then every ``track_every`` calls (0: never again) and whenever the score falls by
+        ``track_drop`` below its reference or below ``min_score``, and keeps them when that fit fails the
+        check. :meth:`reset_tracking` forgets them."""
         if self.fixed_corners is not None:
             return self.fixed_corners.to(images.device, images.dtype).expand(images.shape[0], 4, 2)
         if self.refine_iters <= 0 or float(self.template_count) == 0:
-            return self.regressor(images)
+            return self.regress(images)
+        with torch.no_grad():
+            tracked = self._tracked
+            if (
+                not self.training
+                and tracked is not None
+                and tracked.shape[0] == images.shape[0]
+                and self.track_iters
+            ):
+                return self._track(images).to(images.dtype)
+            corners, confident = self._estimate(self._small(images))
+            if not self.training:
+                self._confident = confident
+                self._since = -1  # the estimate is a coarse one, which the next call re-fits at the full size
+                self._keep(corners)
+            return corners.to(images.dtype)
+
+    def _keep(self, corners: Tensor) -> None:
+        """Keep ``corners`` (B, 4, 2) for the next calls; the score they get at the next one is what later
+        scores are compared with."""
+        self._tracked, self._tracked_score, self._check, self._grids = corners, None, None, {}
+
+    def _accept(self, corners: Tensor, score: Tensor) -> Tensor:
+        """The confidence check: plausible corners that score at least ``min_score``. (B, 4, 2), (B,) -> (B,)."""
+        return hg.plausible_corners(corners) & (score >= self.min_score)
+
+    def regress(self, images: Tensor) -> Tensor:
+        """The regressor's corners for ``images`` (B, 3, H, W) -> (B, 4, 2), read after
+        :meth:`match_photometry`, so that a gain and a bias of the light do not move them."""
+        return self.regressor(self.match_photometry(images))
+
+    def _small(self, images: Tensor) -> Tensor:
+        """``images`` (B, 3, H, W) area-resized to the regressor's size (what the regressor, the template and
+        the alignment see)."""
         size = self.regressor.size
-        tracked = self._tracked
-        if (
-            not self.training
-            and tracked is not None
-            and tracked.shape[0] == images.shape[0]
-            and self.track_iters
-        ):
-            corners = hg.refine(images, self.template, tracked, (self.track_iters,), (size,))
-        else:
-            coarse = max(1, 2 * self.refine_iters // 3)
-            corners = hg.refine(
-                images,
-                self.template,
-                self.regressor(images),
-                (coarse, self.refine_iters - coarse),
-                (size // 2, size),
+        return (
+            images if images.shape[-2:] == (size, size) else F.interpolate(images, (size, size), mode="area")
+        )
+
+    def match_photometry(self, images: Tensor) -> Tensor:
+        """What the regressor reads, in training and at inference: ``images`` at the regressor's size with each
+        channel's mean and standard deviation set to the template's, (B, 3, H, W) -> (B, 3, size, size). A
+        dimmer or brighter light, another exposure or white balance (a gain and a bias per channel) give it the
+        same input. Before a template exists: zero mean, unit variance."""
+        small = self._small(images)
+        std, mean = torch.std_mean(small, dim=(-2, -1), keepdim=True)
+        t_std, t_mean = self._template_stats()
+        scale = t_std.to(small.dtype) / (std + 1e-3)
+        return small * scale + (t_mean.to(small.dtype) - mean * scale)
+
+    def _template_stats(self) -> tuple[Tensor, Tensor]:
+        """The template's per-channel standard deviation and mean (1, 3, 1, 1) each; 1 and 0 before a template
+        exists. Cached until the template changes."""
+        # (An inference tensor, a module built in inference mode, has no version counter: not cached.)
+        key = (None if self.template.is_inference() else self.template._version, float(self.template_count))
+        if self._stats is None or self._stats[0] != key or key[0] is None:
+            if key[1] == 0:
+                stats = (
+                    torch.ones_like(self.template[..., :1, :1]),
+                    torch.zeros_like(self.template[..., :1, :1]),
+                )
+            else:
+                stats = torch.std_mean(self.template, dim=(-2, -1), keepdim=True)
+            self._stats = (key, stats)
+        return self._stats[1]
+
+    def _estimate(self, small: Tensor) -> tuple[Tensor, Tensor]:
+        """An estimate from this frame alone (an episode's first call, training), with its fallbacks: the
+        images at the regressor's size (B, 3, s, s) -> corners (B, 4, 2) and whether they passed the check (B,)
+        (False: the regressor's or the identity, see :meth:`predict_corners`)."""
+        b, side = small.shape[0], self.regressor.size // 2
+        raw = self.regress(small).float()
+        # The fit at half the regressor's size: cheap, and a wide basin (the re-fits within an episode refine
+        # it at the full size). Its score is that of the fit's last evaluation (at most half a pixel before).
+        refined, score = hg.refine_scored(small, self.template, raw, (self.refine_iters,), (side,))
+        ok = self._accept(refined, score)
+        if bool(ok.all()):
+            return refined, ok
+        # The fallbacks (the kept corners come first, in _track): the unrefined corners if they pass the check
+        # and beat the identity, else the identity.
+        ident = hg.canonical(small.device).expand(b, 4, 2)
+        raw_score = hg.ncc_score(small, self.template, raw, side)
+        raw_ok = self._accept(raw, raw_score) & (raw_score > hg.ncc_score(small, self.template, ident, side))
+        corners = torch.where(ok[:, None, None], refined, torch.where(raw_ok[:, None, None], raw, ident))
+        return corners, ok | raw_ok
+
+    def _track(self, images: Tensor) -> Tensor:
+        """Within an episode: the kept corners, re-scored on this frame (B, 3, H, W) and re-fitted when due (see
+        :meth:`predict_corners`); rows whose kept corners never passed the check are estimated anew at the
+        second call and every ``track_every`` calls. Updates the kept state; returns (B, 4, 2)."""
+        assert self._tracked is not None and self._confident is not None
+        corners, confident = self._tracked, self._confident
+        self._since += 1
+        due = self._since == 0 or (self.track_every > 0 and self._since >= self.track_every)
+        if due:  # every row: a re-fit, or a new estimate where the kept corners are a fallback
+            refit, retry = confident, ~confident
+        else:  # the rows whose score fell
+            if self._check is None:
+                self._check = hg.prepare_check(self.template, corners)
+            # Sampled from the full image at the template's pixels (no resizing: what matters is how the score
+            # moves between calls, which it measures the same way every call).
+            score = hg.checked_score(images.float(), self._check)
+            if self._tracked_score is None:  # their first score: what later ones are compared with
+                self._tracked_score = score
+            weak = (score < self._tracked_score - self.track_drop) | (score < self.min_score)
+            refit = confident & weak
+            if not bool(refit.any()):
+                return corners  # as they are: their score check and warp grid stay cached
+            retry = torch.zeros_like(refit)
+        small = self._small(images)
+        corners, confident = corners.clone(), confident.clone()
+        rows = refit.nonzero().flatten()
+        if len(rows):
+            found, found_score = hg.refine_scored(
+                small[rows], self.template, corners[rows], (self.track_iters,), (self.regressor.size,)
             )
-        if not self.training:
-            self._tracked = corners
+            corners[rows] = torch.where(self._accept(found, found_score)[:, None, None], found, corners[rows])
+        rows = retry.nonzero().flatten()
+        if len(rows):
+            corners[rows], confident[rows] = self._estimate(small[rows])
+        self._confident, self._since = confident, 0 if due else self._since
+        self._keep(corners)  # a failed fit keeps the tracked corners (and they get a new reference score)
         return corners
 
     def reset_tracking(self) -> None:
         """Forget the corners kept between inference calls (a new episode: the camera may have moved)."""
-        self._tracked = None
+        self._tracked = self._tracked_score = self._confident = self._check = None
+        self._since, self._grids = 0, {}
 
     @torch.no_grad()
     def update_template(self, reference: Tensor) -> None:
@@ -468,9 +611,15 @@ class RectifyFusion(nn.Module):
     def rectify(self, images: Tensor, corners: Tensor | None = None) -> Tensor:
         """Images resampled onto the reference view: (B, 3, H, W) -> (B, 3, H, W); ``corners`` (B, 4, 2)
         override the prediction (teacher forcing)."""
-        if corners is None:
-            corners = self.predict_corners(images)
-        return hg.warp_images(images, corners)
+        if corners is not None:
+            return hg.warp_images(images, corners)
+        corners = self.predict_corners(images)
+        if corners is not self._tracked:
+            return hg.warp_images(images, corners)
+        key = tuple(images.shape)  # the kept corners: their grid once per image size
+        if key not in self._grids:
+            self._grids[key] = hg.warp_grid(corners, images.shape[-2:])
+        return hg.warp_with_grid(images, self._grids[key])
 
     def forward(self, tokens: Tensor) -> Tensor:  # (B, N, D) -> (B, N, D), tokens of rectified images
         return self.mlp(tokens)
@@ -525,11 +674,16 @@ class RectifyFusion(nn.Module):
             self._targets[cache_key] = corners
         return corners
 
-    def pose_loss(self, images: Tensor, targets: Tensor) -> Tensor:
+    def pose_loss(
+        self, images: Tensor, targets: Tensor, jitter: Callable[[Tensor], Tensor] | None = None
+    ) -> Tensor:
         """Corner regression loss (smooth L1, normalised image units) of the regressor on the images and, in
         training mode with ``synthetic_turn > 0``, on ``synthetic_per_image`` synthetic views of each: the image
         warped by a random homography, whose target is the image's own target moved by that homography.
-        (B, 3, H, W), (B, 4, 2) -> scalar."""
+        In training mode ``jitter`` (the policy's photometric jitter, :func:`.augmentation.photometric_jitter`
+        in the images' normalisation) changes the appearance of every image the regressor reads, real and
+        synthetic ((1 + S) * B rows: the B images, then S blocks of synthetic views in the same row order); the
+        targets stay the geometric ones. (B, 3, H, W), (B, 4, 2) -> scalar."""
         if self.training and self.synthetic_turn > 0:
             with torch.no_grad():
                 src = images.repeat(self.synthetic_per_image, 1, 1, 1)  # (S * B, 3, H, W)
@@ -539,17 +693,29 @@ class RectifyFusion(nn.Module):
                 )
                 images = torch.cat([images, synthetic])
                 targets = torch.cat([targets, synthetic_targets])
-        return F.smooth_l1_loss(self.regressor(images), targets, beta=0.05)
+        if self.training and jitter is not None:
+            with torch.no_grad():
+                images = jitter(images)
+        return F.smooth_l1_loss(self.regress(images), targets, beta=0.05)
 
 
 def weighted_pose_loss(
-    fusion: WarpFusion | RectifyFusion, inputs: Tensor, target: Tensor, weight: float, info: dict[str, float]
+    fusion: WarpFusion | RectifyFusion,
+    inputs: Tensor,
+    target: Tensor,
+    weight: float,
+    info: dict[str, float],
+    jitter: Callable[[Tensor], Tensor] | None = None,
 ) -> Tensor:
     """``weight`` x the pose loss of a warp or rectify fusion (its ``pose_loss(inputs, target)``: the turn
-    predictor towards the searched turn (B,), or the corner regressor towards the aligned corners (B, 4, 2));
-    logs it as ``pose_loss`` and the mean size of the target pose (``searched_turn_deg``, or ``aligned_shift``:
-    the aligned corners' mean distance from the identity, normalised image units) into ``info``."""
-    pose = fusion.pose_loss(inputs, target)
+    predictor towards the searched turn (B,), or the corner regressor towards the aligned corners (B, 4, 2),
+    reading its inputs through ``jitter`` when given, see :meth:`RectifyFusion.pose_loss`); logs it as
+    ``pose_loss`` and the mean size of the target pose (``searched_turn_deg``, or ``aligned_shift``: the aligned
+    corners' mean distance from the identity, normalised image units) into ``info``."""
+    if isinstance(fusion, RectifyFusion):
+        pose = fusion.pose_loss(inputs, target, jitter)
+    else:
+        pose = fusion.pose_loss(inputs, target)
     info["pose_loss"] = pose.item()
     if isinstance(fusion, RectifyFusion):
         info["aligned_shift"] = float((target - hg.canonical(target.device)).norm(dim=-1).mean())
@@ -609,6 +775,9 @@ def make_fusion(
             math.radians(config.fusion_rectify_turn_deg),
             config.fusion_refine_iters,
             config.fusion_track_iters,
+            config.fusion_min_score,
+            config.fusion_track_every,
+            config.fusion_track_drop,
         )
     if config.fusion_type == "affine":
         return AffineFusion(dim)
