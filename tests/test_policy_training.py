@@ -258,3 +258,35 @@ def test_rectify_stage2_on_a_recording_with_fixed_and_per_episode_cameras(poses_
     per_episode = {k for k in cached if isinstance(k, tuple)}
     assert per_episode and all(k[0] == orbit and k[1] in episodes for k in per_episode), cached
     assert cached - per_episode == {high}
+
+
+def test_action_state_skip_adds_the_state_to_every_action(mv_meta, mv_root, tmp_path):
+    from lerobot_lpaf.policy import LpafPolicy
+
+    plain = make_policy(mv_meta, "action")
+    skip = make_policy(mv_meta, "action", action_state_skip=True)
+    assert plain.state_skip is None and skip.state_skip is not None
+    skip.load_state_dict(plain.state_dict(), strict=False)  # same head: the skip is the only difference
+    batch = processed_batch(skip.config, mv_meta, mv_root, batch_size=4)
+    skip.eval()
+    plain.eval()
+    with torch.no_grad():
+        fused = plain.fusion(plain.encode_views(batch[plain.roles.reference], batch))
+        diff = skip.decode_actions(fused, batch) - plain.decode_actions(fused, batch)  # (B, T, A)
+    state = batch["observation.state"][:, : diff.shape[-1]]
+    assert torch.allclose(diff, state.unsqueeze(1).expand_as(diff), atol=1e-6)  # identity at the start
+
+    skip.train()
+    loss, _ = skip.forward(batch)
+    loss.backward()
+    assert skip.state_skip.weight.grad is not None and skip._module_group("state_skip.weight") == "policy"
+    skip.save_pretrained(tmp_path / "ckpt")
+    loaded = LpafPolicy.from_pretrained(tmp_path / "ckpt")
+    assert loaded.config.action_state_skip and torch.equal(loaded.state_skip.weight, skip.state_skip.weight)
+
+
+def test_action_state_skip_needs_a_state(tiny_config):
+    cfg = tiny_config(action_state_skip=True)
+    cfg.input_features = {k: f for k, f in cfg.input_features.items() if k != "observation.state"}
+    with pytest.raises(ValueError, match="action_state_skip"):
+        cfg.validate_features()

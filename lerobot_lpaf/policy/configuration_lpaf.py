@@ -107,6 +107,11 @@ class LpafConfig(PreTrainedConfig):
     n_decoder_layers: int = 1
     # Dropout in the action decoder.
     dropout: float = 0.0
+    # Add a learned linear map of the (normalised) state to every action of the chunk, starting as the identity
+    # when state and action have the same size (the lerobot_lpaf envs: pusher position and pusher target), so
+    # that the head starts by predicting the move from where the pusher is, as a delta action would, instead of
+    # the absolute target (examples/docs/pusht3d_diagnosis.md). Needs observation.state.
+    action_state_skip: bool = False
     # Size of the hashed word vocabulary of the task tokenizer (id 0 is padding).
     language_vocab_size: int = 1024
     # Words of the task kept by the tokenizer (padded / truncated).
@@ -353,6 +358,11 @@ class LpafConfig(PreTrainedConfig):
         if self.action_feature is None:
             raise ValueError(
                 f"The lpaf policy needs an 'action' output feature, found {self.output_features}."
+            )
+        if self.action_state_skip and self.robot_state_feature is None:
+            raise ValueError(
+                "`action_state_skip` adds the state to the predicted actions and needs an observation.state "
+                f"input, found input features {sorted(self.input_features or {})}."
             )
 
     @property

@@ -266,6 +266,13 @@ class LpafPolicy(PreTrainedPolicy):
         self.visual_pos = nn.Parameter(torch.randn(1, self.num_visual_tokens, dim) * 0.02)
         self.language = LanguageEncoder(config.language_vocab_size, dim)
         self.state_proj = nn.Linear(config.state_feature_dim, dim) if config.state_feature_dim else None
+        self.state_skip = None
+        if config.action_state_skip:  # actions = head output + a linear map of the state (identity at start)
+            action_dim = config.action_feature.shape[0]
+            self.state_skip = nn.Linear(config.state_feature_dim, action_dim)
+            nn.init.zeros_(self.state_skip.bias)
+            with torch.no_grad():
+                self.state_skip.weight.copy_(torch.eye(action_dim, config.state_feature_dim))
         self.head = ActionChunkHead(
             dim,
             config.n_heads,
@@ -420,7 +427,10 @@ class LpafPolicy(PreTrainedPolicy):
             memory.append(self.state_proj(batch[OBS_STATE]).unsqueeze(1))  # (B, 1, D)
         # The language and state tokens also condition the queries, so that already the first cross-attention
         # can look for the named object instead of a task-independent pattern.
-        return self.head(torch.cat(memory, dim=1), context=sum(memory[1:]))  # (B, T, A)
+        actions = self.head(torch.cat(memory, dim=1), context=sum(memory[1:]))  # (B, T, A)
+        if self.state_skip is not None:
+            actions = actions + self.state_skip(batch[OBS_STATE]).unsqueeze(1)
+        return actions
 
     # ------------------------------------------------------------------------------------------------------
     # Inference path
