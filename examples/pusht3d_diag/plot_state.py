@@ -19,7 +19,7 @@ def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("metrics", nargs="+")
     p.add_argument("--out", required=True)
-    p.add_argument("--floor", type=float, default=0.026, help="coverage of an untouched block")
+    p.add_argument("--floor", type=float, default=0.045, help="coverage of an untouched block (seeds 900000-900049)")
     args = p.parse_args()
     fig, ax = plt.subplots(figsize=(6, 4))
     for path in args.metrics:
