@@ -1,0 +1,50 @@
+"""Coverage vs training step of one lpaf run's checkpoint evaluations (eval_ckpt.sh outputs) -> one figure.
+
+    python examples/pusht3d_diag/plot_eval.py /work/runs-pusht3d/img/skip64/eval --na 2 --out fig.png
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from lerobot_lpaf.envs.pusht3d import initial_coverage
+
+
+def main() -> None:
+    p = argparse.ArgumentParser()
+    p.add_argument("eval_dir")
+    p.add_argument("--na", type=int, default=2)
+    p.add_argument("--out", required=True)
+    args = p.parse_args()
+    rows = []
+    for d in sorted(Path(args.eval_dir).glob(f"*_na{args.na}")):
+        eps = json.loads((d / "eval_info.json").read_text())["per_task"][0]["metrics"]["per_episode"]
+        cov = np.array([0.95 if e["success"] else min(e["max_reward"] * 0.95, 0.95) for e in eps])
+        start = np.array([initial_coverage(e["seed"]) for e in eps])
+        rows.append((int(d.name.split("_")[0]), cov.mean(), cov.std() / np.sqrt(len(cov)), start.mean(),
+                     int((cov > start + 0.05).sum()), len(cov)))  # fmt: skip
+    steps, mean, se, start, pushed, n = map(np.array, zip(*rows, strict=True))
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.errorbar(steps, mean, yerr=se, fmt="o-", label="policy (mean max coverage, +-1 s.e.)")
+    ax.plot(steps, start, "k:", label="block untouched, same episodes")
+    for s, m, k, total in zip(steps, mean, pushed, n, strict=True):
+        ax.annotate(f"{k}/{total}", (s, m), textcoords="offset points", xytext=(0, 8), ha="center", fontsize=8)
+    ax.set_xlabel("gradient steps (batch 32)")
+    ax.set_ylabel("mean max goal coverage")
+    ax.set_title("labels: episodes that raised coverage > 0.05 above the start", fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(args.out, dpi=90)
+    print(json.dumps([dict(zip(("step", "coverage", "se", "untouched", "pushed", "n"), map(float, r))) for r in rows]))
+
+
+if __name__ == "__main__":
+    main()
