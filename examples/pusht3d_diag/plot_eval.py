@@ -1,6 +1,6 @@
 """Coverage vs training step of one lpaf run's checkpoint evaluations (eval_ckpt.sh outputs) -> one figure.
 
-    python examples/pusht3d_diag/plot_eval.py /work/runs-pusht3d/img/skip64/eval --na 2 --out fig.png
+python examples/pusht3d_diag/plot_eval.py /work/runs-pusht3d/img/skip64/eval --na 2 --out fig.png
 """
 
 from __future__ import annotations
@@ -36,14 +36,23 @@ def main() -> None:
     ax.errorbar(steps, mean, yerr=se, fmt="o-", label="policy (mean max coverage, +-1 s.e.)")
     ax.plot(steps, start, "k:", label="block untouched, same episodes")
     for s, m, k, total in zip(steps, mean, pushed, n, strict=True):
-        ax.annotate(f"{k}/{total}", (s, m), textcoords="offset points", xytext=(0, 8), ha="center", fontsize=8)
+        ax.annotate(
+            f"{k}/{total}", (s, m), textcoords="offset points", xytext=(0, 8), ha="center", fontsize=8
+        )
     ax.set_xlabel("gradient steps (batch 32)")
     ax.set_ylabel("mean max goal coverage")
     ax.set_title("labels: episodes that raised coverage > 0.05 above the start", fontsize=9)
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(args.out, dpi=90)
-    print(json.dumps([dict(zip(("step", "coverage", "se", "untouched", "pushed", "n"), map(float, r))) for r in rows]))
+    print(
+        json.dumps(
+            [
+                dict(zip(("step", "coverage", "se", "untouched", "pushed", "n"), map(float, r), strict=True))
+                for r in rows
+            ]
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """Coverage vs training step of the state-only runs (train_state.py metrics.json files) -> one figure.
 
-    python examples/pusht3d_diag/plot_state.py examples/docs/pusht3d_diagnosis/state/*.json --out fig.png
+python examples/pusht3d_diag/plot_state.py examples/docs/pusht3d_diagnosis/state/*.json --out fig.png
 """
 
 from __future__ import annotations
@@ -19,7 +19,9 @@ def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("metrics", nargs="+")
     p.add_argument("--out", required=True)
-    p.add_argument("--floor", type=float, default=0.045, help="coverage of an untouched block (seeds 900000-900049)")
+    p.add_argument(
+        "--floor", type=float, default=0.045, help="coverage of an untouched block (seeds 900000-900049)"
+    )
     args = p.parse_args()
     fig, ax = plt.subplots(figsize=(6, 4))
     for path in args.metrics:
