@@ -307,20 +307,27 @@ class EpisodeStore:
         use_videos: bool,
         image_writer_threads: int = 4,
     ) -> EpisodeStore:
-        """Make a new empty dataset at ``root`` (which must not exist, or be an empty directory)."""
+        """Make a new empty dataset at ``root`` (which must not exist, or be an empty directory).
+
+        LeRobot writes the new metadata files in place, so it writes them into a sibling folder that is renamed
+        to ``root`` once whole: a reader (or a kill) never meets a ``meta/info.json`` cut short."""
         from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
 
         root = Path(root)
-        if root.exists():  # an empty directory: LeRobotDatasetMetadata.create wants to make it itself
-            root.rmdir()
+        building = root.with_name(f".{root.name}.creating")
+        if building.exists():  # left by a recorder killed while creating: nothing in it was recorded
+            shutil.rmtree(building)
         LeRobotDatasetMetadata.create(
             repo_id=repo_id,
             fps=fps,
             features=features,
             robot_type=robot_type,
-            root=root,
+            root=building,
             use_videos=use_videos,
         )
+        if root.exists():  # an empty directory: replaced by the new dataset
+            root.rmdir()
+        building.rename(root)
         return cls(repo_id, root, image_writer_threads)
 
     @property
