@@ -110,7 +110,7 @@ class RemountSpec:
                 )
         if self.target_offset_radius_m is not None:
             parts.append(f"target offset r <= {self.target_offset_radius_m:g} m")
-        return ", ".join(parts)
+        return ", ".join(parts) or "the env's camera pose"
 
     def chunks(self, seed: int) -> list[tuple[int, int]]:
         """(start seed, episodes) of each chunk: episodes ``seed .. seed + n - 1``."""
