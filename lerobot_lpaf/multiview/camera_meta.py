@@ -135,17 +135,7 @@ def read_episode_camera_poses(root: str | Path | None) -> dict[int, dict[str, di
     stream key -> pose (``azimuth_deg``, ``elevation_deg``, ``distance_m``, ``fovy_deg``, ``target_offset_m``,
     ``roll_deg``), from the episodes of the recording log ``meta/lpaf_record.json``. Empty when the dataset has
     no log or no per-episode stream."""
-    if root is None:
-        return {}
-    path = Path(root) / RECORD_LOG_FILE
-    if not path.is_file():
-        return {}
-    log = json.loads(path.read_text())
-    return {
-        int(e["episode_index"]): dict(e["camera_poses"])
-        for e in log.get("episodes", [])
-        if e.get("camera_poses")
-    }
+    return _per_episode(root, "camera_poses")
 
 
 def read_episode_appearances(root: str | Path | None) -> dict[int, dict[str, Any]]:
@@ -153,15 +143,18 @@ def read_episode_appearances(root: str | Path | None) -> dict[int, dict[str, Any
     --appearance`` with ranges): episode index -> the fields of :class:`~lerobot_lpaf.envs.appearance.Appearance`
     (colours as lists), from the episodes of the recording log ``meta/lpaf_record.json``. Empty when the
     dataset has no log or its appearance was the same in every episode (the log's ``settings.appearance``)."""
+    return _per_episode(root, "appearance")
+
+
+def _per_episode(root: str | Path | None, key: str) -> dict[int, dict[str, Any]]:
+    """Episode index -> ``key`` of each episode entry of the recording log that has it (empty: no log)."""
     if root is None:
         return {}
     path = Path(root) / RECORD_LOG_FILE
     if not path.is_file():
         return {}
-    log = json.loads(path.read_text())
-    return {
-        int(e["episode_index"]): dict(e["appearance"]) for e in log.get("episodes", []) if e.get("appearance")
-    }
+    episodes = json.loads(path.read_text()).get("episodes", [])
+    return {int(e["episode_index"]): dict(e[key]) for e in episodes if e.get(key)}
 
 
 def recorded_landmark(log: dict[str, Any]) -> bool | None:

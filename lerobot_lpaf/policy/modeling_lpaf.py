@@ -614,14 +614,7 @@ class LpafPolicy(PreTrainedPolicy):
                     self.fusion, inputs, angle, self.config.fusion_pose_weight, info
                 )
             if rectify:
-                loss = loss + weighted_pose_loss(
-                    self.fusion,
-                    sel.inputs,
-                    corners,
-                    self.config.fusion_pose_weight,
-                    info,
-                    self._regressor_jitter(sel, generator),
-                )
+                loss = loss + self._rectify_pose_loss(sel, corners, generator, info)
             return loss, info
 
         if rectify:  # the predicted rectification, as at inference (the regressor learns from its own loss)
@@ -647,15 +640,18 @@ class LpafPolicy(PreTrainedPolicy):
                     self.fusion, inputs, angle, self.config.fusion_pose_weight, info
                 )
             if rectify:
-                loss = loss + weighted_pose_loss(
-                    self.fusion,
-                    sel.inputs,
-                    corners,
-                    self.config.fusion_pose_weight,
-                    info,
-                    self._regressor_jitter(sel, generator),
-                )
+                loss = loss + self._rectify_pose_loss(sel, corners, generator, info)
         return loss, info
+
+    def _rectify_pose_loss(
+        self, sel: ViewSelection, corners: Tensor, generator: torch.Generator, info: dict[str, float]
+    ) -> Tensor:
+        """rectify's weighted corner loss on the selected global inputs (B, 3, H, W) and their targets (B, 4, 2),
+        the regressor's views photometrically jittered (stages fusion and joint)."""
+        jitter = self._regressor_jitter(sel, generator)
+        return weighted_pose_loss(
+            self.fusion, sel.inputs, corners, self.config.fusion_pose_weight, info, jitter
+        )
 
     def _regressor_jitter(self, sel: ViewSelection, generator: torch.Generator) -> Callable | None:
         """The photometric jitter (``fusion_rectify_jitter``) of the images the rectify fusion's corner regressor
