@@ -47,7 +47,7 @@ from typing import Any
 
 import numpy as np
 
-from lerobot_lpaf.envs.camera import _as_float, _is_pair, _wrap
+from lerobot_lpaf.envs.camera import _as_float, _is_pair, _wrap, check_drift
 
 RGB = tuple[float, float, float]
 
@@ -346,7 +346,6 @@ def distractor_slots(appearance: Appearance, ranges: AppearanceRanges) -> int:
 
 
 # --- drift of the lights ----------------------------------------------------------------------------------------
-LIGHT_DRIFT_KINDS = ("random_walk", "linear")
 # Drifted fields in the order of the random walk's normal draws (a colour takes three).
 LIGHT_DRIFT_FIELDS = (
     "light_intensity",
@@ -394,27 +393,7 @@ class LightDrift:
 
 def check_light_drift(label: str, drift: object) -> LightDrift:
     """Validate a light drift (a LightDrift, a mapping of its fields, or None = no drift)."""
-    if drift is None:
-        return LightDrift()
-    if isinstance(drift, Mapping):
-        unknown = sorted(set(drift) - {"kind", *LIGHT_DRIFT_FIELDS})
-        if unknown:
-            raise ValueError(
-                f"{label}: unknown fields {unknown}; expected some of {['kind', *LIGHT_DRIFT_FIELDS]}"
-            )
-        drift = LightDrift(**drift)
-    if not isinstance(drift, LightDrift):
-        raise ValueError(f"{label} must be a LightDrift, a dict of its fields or None, found {drift!r}")
-    if drift.kind not in LIGHT_DRIFT_KINDS:
-        raise ValueError(f"{label}.kind must be one of {list(LIGHT_DRIFT_KINDS)}, found {drift.kind!r}")
-    values = {name: _as_float(f"{label}.{name}", getattr(drift, name)) for name in LIGHT_DRIFT_FIELDS}
-    if drift.kind == "random_walk":
-        for name, value in values.items():
-            if value < 0:
-                raise ValueError(
-                    f"{label}.{name} must be >= 0 (a random walk's standard deviation per step), found {value:g}"
-                )
-    return LightDrift(kind=drift.kind, **values)
+    return check_drift(label, drift, LightDrift, LIGHT_DRIFT_FIELDS)
 
 
 def light_drift_rng(episode_seed: int) -> np.random.Generator:

@@ -443,29 +443,34 @@ class CameraDrift:
 _DRIFT_VALUES = ("azimuth", "elevation", "distance", "fovy", "roll", "target_offset")
 
 
-def check_camera_drift(label: str, drift: object) -> CameraDrift:
-    """Validate a drift (a CameraDrift, a mapping of its fields, or None = no drift)."""
+def check_drift(label: str, drift: object, cls: type, fields: tuple[str, ...]) -> Any:
+    """Validate a drift dataclass ``cls`` (an instance, a mapping of its ``kind`` and ``fields``, or None = no
+    drift): the kind one of ``DRIFT_KINDS``, each field a number, >= 0 for a random walk (a standard deviation).
+    The camera's (:class:`CameraDrift`) and the light's (``envs.appearance.LightDrift``)."""
     if drift is None:
-        return CameraDrift()
+        return cls()
     if isinstance(drift, Mapping):
-        unknown = sorted(set(drift) - {"kind", *_DRIFT_VALUES})
+        unknown = sorted(set(drift) - {"kind", *fields})
         if unknown:
-            raise ValueError(
-                f"{label}: unknown fields {unknown}; expected some of {['kind', *_DRIFT_VALUES]}"
-            )
-        drift = CameraDrift(**drift)
-    if not isinstance(drift, CameraDrift):
-        raise ValueError(f"{label} must be a CameraDrift, a dict of its fields or None, found {drift!r}")
+            raise ValueError(f"{label}: unknown fields {unknown}; expected some of {['kind', *fields]}")
+        drift = cls(**drift)
+    if not isinstance(drift, cls):
+        raise ValueError(f"{label} must be a {cls.__name__}, a dict of its fields or None, found {drift!r}")
     if drift.kind not in DRIFT_KINDS:
         raise ValueError(f"{label}.kind must be one of {list(DRIFT_KINDS)}, found {drift.kind!r}")
-    values = {name: _as_float(f"{label}.{name}", getattr(drift, name)) for name in _DRIFT_VALUES}
+    values = {name: _as_float(f"{label}.{name}", getattr(drift, name)) for name in fields}
     if drift.kind == "random_walk":
         for name, value in values.items():
             if value < 0:
                 raise ValueError(
                     f"{label}.{name} must be >= 0 (a random walk's standard deviation per step), found {value:g}"
                 )
-    return CameraDrift(kind=drift.kind, **values)
+    return cls(kind=drift.kind, **values)
+
+
+def check_camera_drift(label: str, drift: object) -> CameraDrift:
+    """Validate a camera drift (a CameraDrift, a mapping of its fields, or None = no drift)."""
+    return check_drift(label, drift, CameraDrift, _DRIFT_VALUES)
 
 
 def _wrap(value: float, half: float) -> float:
