@@ -11,6 +11,7 @@ user's home as ``~/...``. Relative paths and URLs are left alone.
 from __future__ import annotations
 
 import re
+import shutil
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -61,8 +62,6 @@ def absolute_paths(text: str, allowed: tuple[str, ...] = ("/dev/null", "/usr/bin
 
 def copy_portable(src: Path, dest: Path, run_dir: Path | None = None) -> None:
     """Copy ``src`` to ``dest``; a text file (:data:`TEXT_SUFFIXES`) with its paths made portable."""
-    import shutil
-
     if src.suffix in TEXT_SUFFIXES:
         with open(src, newline="") as f:  # newline="": a CSV's \r\n line ends are kept as they are
             text = portable_text(f.read(), run_dir)
