@@ -204,7 +204,8 @@ class _Plan:
 
 
 # The augmentation of reference_aug and mixing_aug (LpafConfig.global_view_augment, photometric_augment): half
-# of the samples' global images replaced by a random homography view, every one photometrically jittered.
+# of the samples' global images replaced by a random homography view, every one photometrically jittered (the
+# jitter is also in the buttons3d stage configs, so there only the homography views tell the controls apart).
 AUGMENTATION = {"policy.global_view_augment": "0.5", "policy.photometric_augment": "1.0"}
 
 
