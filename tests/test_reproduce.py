@@ -290,6 +290,41 @@ def test_landmark_reaches_the_recorder_and_the_sweep_and_guards_the_data(tmp_pat
         parts.check_recorded_scene(plain, True)
 
 
+def test_an_interrupted_recording_is_resumed_with_its_finished_episodes(tmp_path, monkeypatch):
+    """A record part killed after two of three episodes keeps them: the next run adds only the missing episode
+    (lpaf-record --append --until-episodes, no --seed), at the seed an uninterrupted run would have used, and a
+    third run has nothing to record."""
+    from lerobot_lpaf.tools.experiments import parts as parts
+
+    b = replace(BUDGETS["smoke"], episodes=3, probe_episodes=1)
+    timer = parts.Timer(tmp_path / "timings.json")
+    real, calls = parts.run_cmd, []
+
+    def killed_after_two(cmd, log):
+        calls.append(cmd)
+        if len(calls) == 1:  # the training dataset's first run: two episodes, then a kill
+            real([("--until-episodes=2" if c.startswith("--until-episodes") else c) for c in cmd], log)
+            raise KeyboardInterrupt
+        real(cmd, log)
+
+    monkeypatch.setattr(parts, "run_cmd", killed_after_two)
+    out = tmp_path / "run"
+    train = out / "data" / "train"
+    with pytest.raises(KeyboardInterrupt):
+        parts.record("buttons3d", b, out, 0, timer)
+    assert not (train / parts.DONE).exists() and "--seed=0" in calls[0]
+    parts.record("buttons3d", b, out, 0, timer)
+    assert "--append" in calls[1] and not any(c.startswith("--seed") for c in calls[1])
+    log = json.loads((train / "meta" / "lpaf_record.json").read_text())
+    assert [(e["episode_index"], e["seed"]) for e in log["episodes"]] == [(0, 0), (1, 1), (2, 2)]
+    info = json.loads((train / "meta" / "info.json").read_text())
+    assert info["total_episodes"] == 3 and info["total_frames"] == sum(e["length"] for e in log["episodes"])
+    assert (train / parts.DONE).exists() and (out / "data" / "probe" / parts.DONE).exists()
+    n_calls = len(calls)
+    parts.record("buttons3d", b, out, 0, timer)
+    assert len(calls) == n_calls  # finished: nothing to record
+
+
 def test_reproduce_cli_scene_flags_folder_and_guard(tmp_path, monkeypatch):
     from lerobot_lpaf.tools.experiments import parts as parts
     from lerobot_lpaf.tools.experiments import reproduce

@@ -8,6 +8,7 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from lerobot_lpaf.tools.common.stats import wilson_interval
@@ -233,9 +234,10 @@ def _env_features(image_size: int) -> dict:
     }
 
 
-def make_tiny_lpaf_checkpoint(out: Path, image_size: int = IMAGE) -> Path:
+def make_tiny_lpaf_checkpoint(out: Path, image_size: int = IMAGE, **overrides) -> Path:
     """A tiny untrained ``lpaf`` policy (1-block ViT, patch 8) saved like lerobot-train saves a
-    pretrained_model: config.json, model.safetensors, pre/post-processor files with normalisation stats."""
+    pretrained_model: config.json, model.safetensors, pre/post-processor files with normalisation stats.
+    ``overrides``: further LpafConfig fields (e.g. ``fusion_type``)."""
     import torch
     from lerobot.configs.types import FeatureType, PolicyFeature
 
@@ -256,6 +258,7 @@ def make_tiny_lpaf_checkpoint(out: Path, image_size: int = IMAGE) -> Path:
         n_action_steps=4,
         device="cpu",
         push_to_hub=False,
+        **overrides,
     )
     cfg.input_features = _env_features(image_size)
     cfg.output_features = {"action": PolicyFeature(FeatureType.ACTION, (2,))}
@@ -667,6 +670,68 @@ def test_remounts_same_poses_for_every_policy_and_resume(checkpoint: Path, tmp_p
     resumed = sw.run_sweep([*argv2, "--remount.n=4", *REMOUNT])
     assert [c["start_seed"] for c in count_rollouts] == [7, 9]  # policy b's two chunks
     assert [e["successes"] for e in resumed] == [e["successes"] for e in entries]
+
+
+def test_remount_oracle_rectifies_each_episode_with_its_own_camera_pose(tmp_path: Path, monkeypatch):
+    """--oracle-labels in remounts: every batch of envs is rectified row by row with the exact homography of
+    each episode's own drawn pose (the table_plane_corners of the poses stored in the entry), in batches that
+    start where lerobot-eval seeds them; the same checkpoint under a plain label predicts (no fixed corners)."""
+    import torch
+    from lerobot.scripts import lerobot_eval
+
+    from lerobot_lpaf.envs.camera import CameraPose, table_plane_corners
+
+    ckpt = make_tiny_lpaf_checkpoint(tmp_path / "rect" / "pretrained_model", fusion_type="rectify")
+    calls: list[dict] = []
+    real = lerobot_eval.eval_policy
+
+    def spying(*args, **kwargs):
+        fixed = kwargs["policy"].fusion.fixed_corners
+        calls.append(
+            {
+                "start_seed": kwargs["start_seed"],
+                "n": kwargs["n_episodes"],
+                "corners": None if fixed is None else fixed.clone(),
+            }
+        )
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(lerobot_eval, "eval_policy", spying)
+    out = tmp_path / "sweep"
+    argv = [f"--policy.path={ckpt},{ckpt}", "--labels=oracle,plain", *_argv(ckpt, out, "0", 2)[1:]]
+    argv = [a for a in argv if not a.startswith("--azimuths")]
+    entries = sw.run_sweep(
+        [
+            *argv,
+            "--oracle-labels=oracle",
+            "--eval.batch_size=2",
+            "--remount.n=5",
+            *REMOUNT,
+            "--remount.chunk=5",
+        ]
+    )
+    oracle_calls, plain_calls = calls[:3], calls[3:]
+    assert [(c["start_seed"], c["n"]) for c in oracle_calls] == [(7, 2), (9, 2), (11, 1)]
+    assert [(c["start_seed"], c["n"], c["corners"]) for c in plain_calls] == [(7, 5, None)]
+    (oracle,) = [e for e in entries if e["label"] == "oracle"]
+    assert "each episode's camera pose" in oracle["oracle"] and "oracle" not in entries[-1]
+    poses = {p["seed"]: p for p in oracle["poses"]}
+    assert sorted(poses) == [7, 8, 9, 10, 11] == oracle["seeds"]
+    for call in oracle_calls:
+        expected = []
+        for seed in range(call["start_seed"], call["start_seed"] + call["n"]):
+            p = poses[seed]
+            pose = CameraPose(
+                p["azimuth_deg"],
+                p["elevation_deg"],
+                p["distance_m"],
+                p["fovy_deg"],
+                tuple(p["target_offset_m"]),
+                p["roll_deg"],
+            )
+            expected.append(table_plane_corners(CameraPose(0.0), pose, IMAGE))
+        torch.testing.assert_close(call["corners"], torch.tensor(np.stack(expected), dtype=torch.float32))
+    assert len({round(float(c["corners"][0, 0, 0]), 4) for c in oracle_calls}) == 3  # poses differ
 
 
 def test_remount_cli_errors(tmp_path: Path, capsys):

@@ -172,14 +172,21 @@ def load_policy_for_env(path: str, label: str, cfg: Any, env_cfg: Any, rename_ma
     return LoadedPolicy(label, path, policy_identity(path), policy, preprocessor, postprocessor)
 
 
-def set_oracle(lp: LoadedPolicy, reference_env_cfg: Any, env_cfg: Any | None) -> None:
-    """Make a ``rectify`` policy rectify with the exact table-plane homography from ``env_cfg``'s fixed camera
-    pose to ``reference_env_cfg``'s (the camera the policy was trained on), instead of predicting it: the
-    oracle, an upper bound that is given the calibration. ``env_cfg`` None: back to the prediction.
+def set_oracle(
+    lp: LoadedPolicy, reference_env_cfg: Any, env_cfg: Any | None, poses: Sequence[Any] | None = None
+) -> None:
+    """Make a ``rectify`` policy rectify with the exact table-plane homography from the evaluated camera pose to
+    ``reference_env_cfg``'s (the camera the policy was trained on), instead of predicting it: the oracle, an upper
+    bound that is given the calibration. The evaluated pose is ``env_cfg``'s fixed one, or with ``poses`` one
+    pose per row of the batch (a :class:`~lerobot_lpaf.envs.camera.CameraPose`, or a dict of its fields as
+    :func:`lerobot_lpaf.tools.evaluate.remount.remount_poses` lists them): row ``i`` of every model call is
+    rectified with pose ``i``'s homography, as for a batch of envs with one camera each. ``env_cfg`` None: back
+    to the prediction.
 
     Raises:
         ValueError: the policy has no rectify fusion.
     """
+    import numpy as np
     import torch
 
     from lerobot_lpaf.envs.camera import CameraPose, table_plane_corners
@@ -196,8 +203,9 @@ def set_oracle(lp: LoadedPolicy, reference_env_cfg: Any, env_cfg: Any | None) ->
         fusion.fixed_corners = None
         return
 
-    def pose(cfg: Any) -> CameraPose:
-        fields = pose_of(cfg)
+    def as_pose(fields: Any) -> CameraPose:
+        if isinstance(fields, CameraPose):
+            return fields
         return CameraPose(
             fields["azimuth_deg"],
             fields["elevation_deg"],
@@ -207,8 +215,13 @@ def set_oracle(lp: LoadedPolicy, reference_env_cfg: Any, env_cfg: Any | None) ->
             fields["roll_deg"] or 0.0,
         )
 
-    corners = table_plane_corners(pose(reference_env_cfg), pose(env_cfg), int(env_cfg.image_size))
-    fusion.fixed_corners = torch.tensor(corners, dtype=torch.float32)
+    reference, size = as_pose(pose_of(reference_env_cfg)), int(env_cfg.image_size)
+    if poses is None:
+        corners = table_plane_corners(reference, as_pose(pose_of(env_cfg)), size)  # (4, 2)
+        fusion.fixed_corners = torch.tensor(corners, dtype=torch.float32)
+        return
+    rows = [table_plane_corners(reference, as_pose(p), size) for p in poses]
+    fusion.fixed_corners = torch.tensor(np.stack(rows), dtype=torch.float32)  # (B, 4, 2)
 
 
 def evaluate_cell(
@@ -261,3 +274,43 @@ def evaluate_cell(
     finally:
         close_envs(envs)
     return info
+
+
+def evaluate_oracle_remounts(
+    lp: LoadedPolicy,
+    reference_env_cfg: Any,
+    env_cfg: Any,
+    poses: Sequence[dict],
+    seed: int,
+    batch_size: int,
+    use_async_envs: bool,
+    max_videos: int,
+    videos_dir: Path | None,
+    rollout_progress: bool = False,
+) -> dict:
+    """The oracle (:func:`set_oracle`) on the episodes of seeds ``seed .. seed + len(poses) - 1`` of a
+    remount env config, whose camera pose is drawn per episode: ``poses[i]`` is episode ``seed + i``'s. The
+    episodes run in batches of ``batch_size`` envs, each batch with its own rows' homographies (lerobot-eval seeds
+    env ``j`` of a batch starting at ``s`` with ``s + j``); the same episodes as :func:`evaluate_cell` on the same
+    config. Returns ``evaluate_cell``'s ``per_episode`` (``episode_ix`` counted over all batches) and
+    ``video_paths``."""
+    per_episode: list[dict] = []
+    video_paths: list[str] = []
+    for start in range(0, len(poses), batch_size):
+        group = poses[start : start + batch_size]
+        set_oracle(lp, reference_env_cfg, env_cfg, group)
+        info = evaluate_cell(
+            lp,
+            env_cfg,
+            len(group),
+            seed + start,
+            len(group),
+            use_async_envs,
+            max(0, max_videos - len(video_paths)),
+            videos_dir,
+            rollout_progress,
+        )
+        per_episode += [{**e, "episode_ix": start + e["episode_ix"]} for e in info["per_episode"]]
+        video_paths += info.get("video_paths", [])
+    set_oracle(lp, reference_env_cfg, None)
+    return {"per_episode": per_episode, "video_paths": video_paths}

@@ -124,12 +124,14 @@ def _episode_stats(per_episode: list[dict]) -> dict[str, Any]:
 
 
 def _policy_fields(label: str, policy_id: dict, policy_type: str, env: dict) -> dict:
-    """The fields of a results.json or remounts.json entry that say which policy ran in which env."""
+    """The fields of a results.json or remounts.json entry that say which policy ran in which env (and, for an
+    oracle label, which exact homography it was given)."""
     return {
         "label": label,
         "policy_path": policy_id["path"],
         "policy_weights_sha256": policy_id["weights_sha256"],
         "policy_type": policy_type,
+        **({"oracle": policy_id["oracle"]} if "oracle" in policy_id else {}),
         "env_type": env["type"],
         "env": env,
     }

@@ -121,6 +121,7 @@ from lerobot_lpaf.tools.evaluate.rollout import (
     LoadedPolicy,
     derive_label,
     evaluate_cell,
+    evaluate_oracle_remounts,
     load_policy_config,
     load_policy_for_env,
     make_base_env_config,
@@ -239,7 +240,7 @@ def build_parser() -> argparse.ArgumentParser:
         default="",
         help="comma list of --labels whose (rectify) policy rectifies with the exact table-plane homography of "
         "each viewpoint's camera pose instead of its prediction: the oracle, an upper bound given the "
-        "calibration. Grid cells only (remount poses change per episode: oracle labels skip them).",
+        "calibration; in remounts each episode's own pose (a batch's rows rectified apart).",
     )
     p.add_argument(
         "--env.type",
@@ -450,9 +451,7 @@ def run_sweep(
     chunks = remount.chunks(args.seed) if remount is not None else []
     cells: list[tuple[int, Any]] = []
     for i in range(len(paths)):
-        cells += [(i, vp) for vp in viewpoints]
-        if labels[i] not in oracles:
-            cells += [(i, chunk) for chunk in chunks]
+        cells += [(i, vp) for vp in viewpoints] + [(i, chunk) for chunk in chunks]
     bar = tqdm(total=len(cells), desc="lpaf-sweep (policy, cell)", unit="cell", dynamic_ncols=True)
     n_done = n_skipped = 0
     loaded: LoadedPolicy | None = None
@@ -466,7 +465,8 @@ def run_sweep(
         env = env_settings(env_cfg)
         identity = policy_identity(paths[i]) if loaded is None or loaded.path != paths[i] else loaded.identity
         if labels[i] in oracles:
-            identity = {**identity, "oracle": "table-plane homography of the cell's camera pose"}
+            pose = "each episode's camera pose" if is_remount else "the cell's camera pose"
+            identity = {**identity, "oracle": f"table-plane homography of {pose}"}
         if is_remount:
             key = remount_key(identity, env, start_seed, n)
         else:
@@ -481,23 +481,19 @@ def run_sweep(
         if loaded is None or loaded.path != paths[i]:
             loaded = None  # free the previous policy first
             loaded = load_policy_for_env(paths[i], labels[i], policy_cfgs[i], base_env, rename_map)
-        if labels[i] in oracles:
+        if labels[i] in oracles and not is_remount:
             set_oracle(loaded, base_env, env_cfg)
         elif getattr(getattr(loaded.policy, "fusion", None), "fixed_corners", None) is not None:
             set_oracle(loaded, base_env, None)  # the same checkpoint under a label without the oracle
         videos_dir = output_dir / "videos" / _slug(labels[i]) / name
         t0 = time.perf_counter()
-        info = evaluate_cell(
-            loaded,
-            env_cfg,
-            n if is_remount else args.n_episodes,
-            start_seed if is_remount else args.seed,
-            args.batch_size,
-            args.use_async_envs,
-            args.max_videos,
-            videos_dir,
-            args.rollout_progress,
-        )
+        rollouts = (args.batch_size, args.use_async_envs, args.max_videos, videos_dir, args.rollout_progress)
+        if labels[i] in oracles and is_remount:  # a camera per episode: each batch row its own homography
+            poses = remount_poses(env_cfg, start_seed, n)
+            info = evaluate_oracle_remounts(loaded, base_env, env_cfg, poses, start_seed, *rollouts)
+        else:
+            seed = start_seed if is_remount else args.seed
+            info = evaluate_cell(loaded, env_cfg, n if is_remount else args.n_episodes, seed, *rollouts)
         common = dict(
             key=key,
             label=labels[i],

@@ -181,7 +181,9 @@ def record(
 ) -> tuple[Path, Path]:
     """The training and probe datasets (``lpaf-record``), on the scene with the landmark or (``landmark=False``)
     the symmetric table; the scene is passed to the recorder explicitly either way. ``target_color``: buttons3d
-    names that button in every episode (``lpaf-record --target-color``)."""
+    names that button in every episode (``lpaf-record --target-color``). An interrupted recording (a dataset
+    without its marker) is resumed: its finished episodes stay and the recorder adds the missing ones, at the
+    seeds an uninterrupted run would have used (``--append --until-episodes``); a stale one is recorded anew."""
     data, probe = out / "data" / "train", out / "data" / "probe"
     t0 = time.perf_counter()
     for name, settings in record_plan(task, b, seed, landmark, target_color).items():
@@ -193,16 +195,28 @@ def record(
         )
         if finished(root / DONE, "record", settings, stale):
             continue
-        if root.exists():  # interrupted or stale: record it anew
+        # Interrupted with today's settings and code (lpaf-record also checks the settings): the missing
+        # episodes, from its next seed; finished but stale, or interrupted under other code: anew.
+        started = root.parent / f".{name}.started.json"
+        resume = (
+            root.exists()
+            and any(root.iterdir())
+            and not (root / DONE).exists()
+            and started.exists()
+            and not provenance.stale_reasons(json.loads(started.read_text()), "record", settings)
+        )
+        if root.exists() and not resume:
             shutil.rmtree(root)
+        root.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_json(started, provenance.record_for("record", settings))
         run_cmd(
             [
                 bin_script("lpaf-record"),
                 f"--task={task}",
                 f"--root={root}",
                 f"--repo-id=local/{root.name}",
-                f"--num-episodes={n}",
-                f"--seed={s}",
+                f"--until-episodes={n}",
+                *(["--append"] if resume else [f"--seed={s}"]),
                 f"--aux-azimuths={aux}",
                 "--landmark" if landmark else "--no-landmark",
                 *([f"--target-color={target_color}"] if target_color else []),
@@ -425,7 +439,7 @@ def policy_paths(out: Path, evaluate: dict[str, str]) -> dict[str, Path]:
 
 
 def offline(paths: dict[str, Path], probe: Path, out: Path, timer: Timer) -> None:
-    paths = {label: path for label, path in paths.items() if label not in ORACLES}  # grid-only
+    paths = {label: path for label, path in paths.items() if label not in ORACLES}  # rollouts only
     res = out / "offline" / "offline_error.json"
     if res.exists() and set(json.loads(res.read_text())["policies"]) == set(paths):
         return
@@ -547,9 +561,8 @@ def moves(scene: EvalScene, kind: str, n: int, paths: dict[str, Path], out: Path
     """``n`` episodes per policy at random camera poses of ``MOVE_SETS[kind]`` (lpaf-sweep --remount.*; none:
     the reference pose), the appearance parts (``APPEARANCE_MOVES``) also with the scene's look drawn per episode
     from ``APPEARANCE_SET`` (lpaf-sweep --appearance); episode ``i`` with episode seed ``E + EVAL_SEED_OFFSET[kind]
-    + i``, ``E`` = ``eval_seed`` (by default training ``seed`` + 200000). The oracle labels are grid-only: not
-    evaluated here."""
-    paths = {label: path for label, path in paths.items() if label not in ORACLES}
+    + i``, ``E`` = ``eval_seed`` (by default training ``seed`` + 200000). An oracle label rectifies each episode
+    with the exact homography of that episode's camera pose."""
     plan = {
         "policies": {k: str(v) for k, v in paths.items()},
         "ranges": MOVE_SETS[kind],

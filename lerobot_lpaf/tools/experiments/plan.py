@@ -370,8 +370,9 @@ def _warp_policies(plan: _Plan, chosen: set[str]) -> None:
 
 @dataclass(frozen=True)
 class Oracle:
-    """An oracle label: the checkpoint of ``policy``, evaluated on the sweep with the exact homography of each
-    viewpoint's camera pose instead of its prediction (lpaf-sweep --oracle-labels); ``about`` for --help."""
+    """An oracle label: the checkpoint of ``policy``, evaluated on the sweep and the camera-move parts with the
+    exact homography of each viewpoint's or episode's camera pose instead of its prediction (lpaf-sweep
+    --oracle-labels); ``about`` for --help."""
 
     policy: str
     about: str
@@ -380,8 +381,8 @@ class Oracle:
 ORACLES = {
     "lpaf_rect_oracle": Oracle(
         "lpaf_rect",
-        "lpaf_rect's checkpoint rectifying with the exact homography of each viewpoint's camera pose instead of "
-        "its prediction: the upper bound of rectify, given the calibration",
+        "lpaf_rect's checkpoint rectifying with the exact homography of each viewpoint's or episode's camera pose "
+        "instead of its prediction: the upper bound of rectify, given the calibration",
     ),
 }
 

@@ -107,7 +107,9 @@ def choices_epilog() -> str:
             "steps):",
             of_kind(main, "control"),
         ),
-        choices_block("Oracles (also --policies; evaluated on the sweep only):", of_kind(main, "oracle")),
+        choices_block(
+            "Oracles (also --policies; evaluated in closed loop, not offline):", of_kind(main, "oracle")
+        ),
         choices_block("Ablations (--ablations: all, or a comma list):", ablations),
         choices_block(
             "Policies the ablations add (--policies with --ablations):", of_kind(every, "ablation")

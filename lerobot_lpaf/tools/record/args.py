@@ -64,7 +64,18 @@ def build_parser() -> argparse.ArgumentParser:
         help="dataset directory (default: $HF_LEROBOT_HOME/<repo-id>). Must be new, empty, or (with --append) "
         "an existing dataset recorded with the same streams.",
     )
-    p.add_argument("--num-episodes", type=int, default=50, help="episodes to save in the dataset.")
+    count = p.add_mutually_exclusive_group()
+    count.add_argument(
+        "--num-episodes", type=int, default=50, help="episodes to save in the dataset (in this run)."
+    )
+    count.add_argument(
+        "--until-episodes",
+        type=int,
+        default=None,
+        metavar="N",
+        help="instead of --num-episodes: record until the dataset holds N episodes (with --append, only the "
+        "missing ones: the same command resumes a killed recording and does nothing once it is complete).",
+    )
     p.add_argument(
         "--seed",
         type=int,
@@ -206,6 +217,8 @@ def settings_from_args(args: argparse.Namespace) -> RecordSettings:
         raise ValueError(f"--aux-azimuths: angles {aux} give the same stream name twice ({keys})")
     if args.num_episodes < 1:
         raise ValueError(f"--num-episodes: expected an integer >= 1, found {args.num_episodes}")
+    if args.until_episodes is not None and args.until_episodes < 1:
+        raise ValueError(f"--until-episodes: expected an integer >= 1, found {args.until_episodes}")
     if args.max_steps is not None and args.max_steps < 1:
         raise ValueError(f"--max-steps: expected an integer >= 1, found {args.max_steps}")
     if args.target_color is not None and args.task != "buttons3d":
@@ -256,6 +269,7 @@ def job_from_args(args: argparse.Namespace, root: Path) -> RecordJob:
         repo_id=args.repo_id,
         root=root,
         num_episodes=args.num_episodes,
+        until_episodes=args.until_episodes,
         seed=args.seed,
         max_attempts=args.max_attempts,
         use_videos=args.video,

@@ -9,7 +9,7 @@ import signal
 import sys
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -145,7 +145,8 @@ class RecordJob:
 
     repo_id: str
     root: Path
-    num_episodes: int
+    num_episodes: int  # episodes to save in this run (replaced by the missing ones with until_episodes)
+    until_episodes: int | None  # record until the dataset holds this many (None: num_episodes more)
     seed: int | None  # first attempted seed; None: 0, or with append the seed after the dataset's last one
     max_attempts: int | None  # None: 2 * num_episodes + 5
     use_videos: bool
@@ -288,6 +289,8 @@ def run_recording(settings: RecordSettings, job: RecordJob) -> RecordSummary:
             )
             created = not appended
             summary.appended = appended
+        if job.until_episodes is not None:  # only the missing episodes (none: a finished recording)
+            job = replace(job, num_episodes=max(0, job.until_episodes - store.total_episodes))
         record_episodes(env, expert, store, log, settings, aux_poses, guard, job, summary)
     except KeyboardInterrupt:
         summary.interrupted = True
