@@ -2,7 +2,8 @@
 summary (:func:`.multiseed.combine`).
 
 results.md: per metric (mean over all azimuths, the [0,30] and (60,90] |azimuth| bands, remounts, small moves)
-a table of each policy's per-seed mean [interval], across-seed mean [interval] and min-max spread; the paired
+a table of each policy's per-seed mean [interval], across-seed mean [interval] and min-max spread; the project's
+targets checked seed by seed (:mod:`.targets`, also in summary.json and, where missed, the README block); the paired
 differences against the baselines; the success per azimuth averaged over the seeds. The plot is lpaf-sweep's
 (:func:`.sweep_plots.plot_success`) fed the per-azimuth means and their layout-bootstrap bands.
 """
@@ -16,6 +17,7 @@ from lerobot_lpaf.tools.common.io import atomic_write_json, atomic_write_text
 from lerobot_lpaf.tools.evaluate.plots import PLOT_PNG, plot_success
 from lerobot_lpaf.tools.experiments.plan import MOVE_TITLES
 from lerobot_lpaf.tools.experiments.seeds import BANDS, MOVE_KINDS, SUMMARY_JSON
+from lerobot_lpaf.tools.experiments.targets import check_targets, missed_sentence, targets_markdown
 
 RESULTS_MD = "results.md"
 # Metric -> what its table's title says it is.
@@ -223,6 +225,7 @@ def results_markdown(combined: dict[str, Any]) -> str:
         ]
     md += _layout_note(combined)
     md += ["", "### Across-seed means (the README's table)", *_summary_table(combined)]
+    md += targets_markdown(check_targets(combined))
     for metric in METRIC_TITLES:
         md += _metric_table(combined, metric)
     md += _difference_table(combined)
@@ -289,6 +292,8 @@ def headline_markdown(combined: dict[str, Any]) -> str:
         )
         + "Per seed, paired differences and per azimuth: results.md in the same folder.",
     ]
+    missed = missed_sentence(check_targets(combined))
+    md += ["", missed] if missed else []
     return "\n".join(md) + "\n"
 
 
@@ -314,7 +319,7 @@ def write_outputs(combined: dict[str, Any], out: Path) -> list[Path]:
     returns their paths."""
     out.mkdir(parents=True, exist_ok=True)
     paths = [
-        atomic_write_json(out / SUMMARY_JSON, combined),
+        atomic_write_json(out / SUMMARY_JSON, {**combined, "targets": check_targets(combined)}),
         atomic_write_text(out / RESULTS_MD, results_markdown(combined)),
         atomic_write_text(out / HEADLINE_MD, headline_markdown(combined)),
     ]
