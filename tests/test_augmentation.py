@@ -170,7 +170,7 @@ def test_augmentation_off_by_default_and_never_at_inference(mv_meta, mv_root, mo
     eval mode and at inference the options change nothing."""
     from conftest import make_policy, processed_batch
 
-    from lerobot_lpaf.policy import modeling_lpaf
+    from lerobot_lpaf.policy import augmentation
 
     def forbidden(*args, **kwargs):
         raise AssertionError("augmentation ran")
@@ -191,8 +191,9 @@ def test_augmentation_off_by_default_and_never_at_inference(mv_meta, mv_root, mo
     batch = processed_batch(default.config, mv_meta, mv_root, batch_size=8)
     zeros = {"global_view_augment": 0.0, "photometric_augment": 0.0, "single_camera": False}
     with monkeypatch.context() as patch:
-        patch.setattr(modeling_lpaf, "random_view", forbidden)
-        patch.setattr(modeling_lpaf, "photometric_jitter", forbidden)
+        # GlobalCameraAugment (shared by lpaf and lpaf_adapter) calls them by their names in augmentation
+        patch.setattr(augmentation, "random_view", forbidden)
+        patch.setattr(augmentation, "photometric_jitter", forbidden)
         loss_default = first_loss(default, batch)
         assert first_loss(fresh(**zeros), batch) == loss_default
 
@@ -200,8 +201,9 @@ def test_augmentation_off_by_default_and_never_at_inference(mv_meta, mv_root, mo
     assert loss_augmented != loss_default and first_loss(fresh(**AUGMENT), batch) == loss_augmented
 
     with monkeypatch.context() as patch:
-        patch.setattr(modeling_lpaf, "random_view", forbidden)
-        patch.setattr(modeling_lpaf, "photometric_jitter", forbidden)
+        # GlobalCameraAugment (shared by lpaf and lpaf_adapter) calls them by their names in augmentation
+        patch.setattr(augmentation, "random_view", forbidden)
+        patch.setattr(augmentation, "photometric_jitter", forbidden)
         default, augmented = fresh().eval(), fresh(**AUGMENT).eval()
         assert first_loss(augmented, batch) == first_loss(default, batch)
         default, augmented = fresh().eval(), fresh(**AUGMENT).eval()

@@ -114,6 +114,7 @@ class LpafAdapterConfig(FusionFields, PreTrainedConfig):
     def _check_fields(self) -> None:
         self.check_fusion_fields(self.fusion_type)
         self.check_multiview_fields()
+        self.check_augmentation_fields(self.fusion_type)
         check_choice("training_stage", self.training_stage, ADAPTER_STAGES)
         if self.alignment_weight < 0:
             raise ValueError(f"`alignment_weight` must be >= 0, found {self.alignment_weight}.")

@@ -18,17 +18,20 @@ per-channel affine normalisation, so it may run on either.
 
 Every random draw comes from the ``generator`` argument (a CPU ``torch.Generator``; None: torch's global RNG), in
 an order that does not depend on the image values, so the output is a deterministic function of the images and
-the generator's state. The policy applies these in training only, to the global camera only (the wrist cameras
-and inference are never touched): see ``LpafConfig.global_view_augment``, ``photometric_augment`` and
-``single_camera``.
+the generator's state. The policies apply these in training only, to the global camera only (the wrist cameras
+and inference are never touched), through :class:`GlobalCameraAugment`, which ``lpaf`` and ``lpaf_adapter`` share:
+see the fields ``global_view_augment``, ``photometric_augment`` and ``single_camera`` of
+:class:`~lerobot_lpaf.policy.configuration_fusion.FusionFields`.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import torch
+from lerobot.configs import FeatureType
 from torch import Tensor
 
 from . import homography as hg
@@ -42,7 +45,7 @@ NOISE = 0.03  # per-sample gaussian noise standard deviation in [0, 0.03]
 MAX_BLOBS = 3  # distractor blobs per sample: uniform in {0, ..., round(3 * strength)}
 BLOB_SIZE = (0.04, 0.12)  # blob half-extents, a fraction of the image side (not scaled by the strength)
 
-__all__ = ["ImageRange", "photometric_jitter", "random_view"]
+__all__ = ["GlobalCameraAugment", "ImageRange", "photometric_jitter", "random_view"]
 
 
 def _uniform(shape: tuple[int, ...], lo: float, hi: float, generator: torch.Generator | None) -> Tensor:
@@ -127,6 +130,7 @@ def random_view(
     max_turn_deg: float = 180.0,
     targets: Tensor | None = None,
     padding: str = "border",
+    repeats: int = 1,
 ) -> tuple[Tensor, Tensor]:
     """Each image seen through a random view change of the ``rectify`` regressor's synthetic family.
 
@@ -141,15 +145,21 @@ def random_view(
         targets: (B, 4, 2) corners that rectify each *input* image onto the reference view (the regressor's
             target for it); None: the identity (the inputs are the reference view).
         padding: ``warp_images`` padding outside the input: ``border`` (nearest border pixel) or ``zeros``.
+        repeats: Consecutive images that share one draw (B must be a multiple): the observation steps of one
+            sample, seen by one camera (1: a draw per image).
     Returns:
         views (B, C, H, W), and corners (B, 4, 2): for each view, the corners that rectify it onto what
         ``targets`` rectify its input onto (with ``targets`` None: ``warp_images(views, corners)`` gives back the
         input, up to what left the picture). Neither carries a gradient to the random draws.
     """
     n = images.shape[0]
-    moves = hg.random_corners(n, generator=generator, max_turn_deg=max_turn_deg).to(
+    if repeats < 1 or n % repeats:
+        raise ValueError(f"random_view: {n} images are not groups of repeats={repeats}.")
+    moves = hg.random_corners(n // repeats, generator=generator, max_turn_deg=max_turn_deg).to(
         images.device
-    )  # (B, 4, 2)
+    )  # (B / repeats, 4, 2)
+    if repeats > 1:
+        moves = moves.repeat_interleave(repeats, 0)  # (B, 4, 2)
     views = hg.warp_images(images, hg.invert_corners(moves), padding=padding)  # (B, C, H, W)
     if targets is None:
         return views, moves
@@ -200,3 +210,119 @@ class ImageRange:
     def from_unit(self, images: Tensor) -> Tensor:
         """[0, 1] (B, 3, H, W) -> normalised (B, 3, H, W)."""
         return images * self.scale.to(images) + self.offset.to(images)
+
+
+class GlobalCameraAugment:
+    """The training-time changes of the global camera's images that ``lpaf`` and ``lpaf_adapter`` share, on the
+    normalised images their training ``forward`` receives: the one-camera mode's synthetic views
+    (``single_camera``, ``single_camera_jitter``) and the augmentation (``global_view_augment``,
+    ``photometric_augment``), with the turn ``global_view_augment_turn_deg``. The wrist cameras are never given
+    to it.
+
+    Args:
+        config: The policy's config (the :class:`~lerobot_lpaf.policy.configuration_fusion.FusionFields` above,
+            and ``normalization_mapping``, read when called: a stage's overrides are seen).
+        image_stats: The normalizer's statistics (per feature key), for the photometric jitter's map to [0, 1].
+        policy: The policy's name and class, for the message of missing statistics (e.g. ``("lpaf",
+            "LpafPolicy")``).
+    """
+
+    def __init__(self, config: Any, image_stats: Mapping[str, Any] | None, policy: tuple[str, str]):
+        self.config = config
+        self.image_stats = image_stats
+        self.policy = policy
+        self.ranges: dict[str, ImageRange] = {}
+
+    def stream_range(self, key: str) -> ImageRange:
+        """The map between the normalised images of stream ``key`` and [0, 1], from the normalizer's stats."""
+        if key not in self.ranges:
+            mapping = self.config.normalization_mapping
+            mode = mapping.get("VISUAL", mapping.get(FeatureType.VISUAL, "IDENTITY"))
+            stats = self.image_stats
+            try:
+                self.ranges[key] = ImageRange.from_stats(None if stats is None else stats.get(key), mode)
+            except KeyError as err:
+                name, cls = self.policy
+                found = "no dataset statistics" if stats is None else f"statistics of {sorted(stats)}"
+                raise ValueError(
+                    f"{name}: the photometric jitter (photometric_augment, single_camera_jitter) works on [0, 1] "
+                    f"images and needs the normalisation statistics of {key} (its {mode} normalisation needs "
+                    f"{err}); found {found}. lerobot-train passes them; building {cls} yourself, pass "
+                    "dataset_stats=<the stats of the preprocessor> (or dataset_meta), or set "
+                    "photometric_augment=0 and single_camera_jitter=0."
+                ) from None
+        return self.ranges[key]
+
+    def jitter(
+        self, images: Tensor, row_keys: Sequence[str], generator: torch.Generator, strength: float
+    ) -> Tensor:
+        """Photometric jitter of normalised images (B, 3, H, W), row ``i`` of stream ``row_keys[i]``: mapped to
+        [0, 1], jittered, normalised again."""
+        ranges = [self.stream_range(k) for k in row_keys]
+        rows = ImageRange(torch.stack([r.scale for r in ranges]), torch.stack([r.offset for r in ranges]))
+        return rows.from_unit(photometric_jitter(rows.to_unit(images), generator, strength))  # (B, 3, H, W)
+
+    @torch.no_grad()
+    def single_camera_views(
+        self,
+        reference: Tensor,
+        synthetic: Tensor,
+        reference_key: str,
+        generator: torch.Generator,
+        repeats: int = 1,
+    ) -> tuple[Tensor, Tensor]:
+        """One-camera mode: the rows of ``reference`` (R, 3, H, W) where ``synthetic`` (R,) is true become random
+        homography views of themselves (``global_view_augment_turn_deg``; ``repeats`` consecutive rows, one
+        sample's observation steps, share a view) with photometric jitter (``single_camera_jitter``, in the
+        normalisation of ``reference_key``); the others stay the reference. Returns the inputs (R, 3, H, W) and
+        the corners (R, 4, 2) that rectify each onto its reference image (exact; the identity for the
+        reference)."""
+        cfg = self.config
+        inputs = reference.clone()
+        corners = hg.canonical(reference.device).expand(reference.shape[0], 4, 2).clone()
+        rows = synthetic.nonzero().flatten().to(reference.device)
+        if len(rows):
+            views, moved = random_view(
+                reference[rows], generator, cfg.global_view_augment_turn_deg, repeats=repeats
+            )
+            if cfg.single_camera_jitter > 0:
+                views = self.jitter(views, [reference_key] * len(rows), generator, cfg.single_camera_jitter)
+            inputs[rows], corners[rows] = views, moved
+        return inputs, corners
+
+    @torch.no_grad()
+    def augment(
+        self,
+        images: Tensor,
+        row_keys: Sequence[str],
+        corners: Tensor | None,
+        generator: torch.Generator,
+        info: dict[str, float],
+        repeats: int = 1,
+    ) -> tuple[Tensor, Tensor | None] | None:
+        """The augmentation of the global input images (R, 3, H, W) of a training step (never the wrist cameras,
+        never the reference target): a random homography view of a ``global_view_augment`` share of the samples
+        (``repeats`` consecutive rows per sample share the draw and the view; their ``corners`` (R, 4, 2), when
+        given, moved with them), then photometric jitter of every row at strength ``photometric_augment``, row
+        ``i`` in the normalisation of stream ``row_keys[i]``. None when both are off."""
+        cfg = self.config
+        if cfg.global_view_augment <= 0 and cfg.photometric_augment <= 0:
+            return None
+        images = images.clone()
+        if cfg.global_view_augment > 0:
+            chosen = torch.rand(images.shape[0] // repeats, generator=generator) < cfg.global_view_augment
+            info["global_view_augment_share"] = float(chosen.float().mean())
+            if repeats > 1:
+                chosen = chosen.repeat_interleave(repeats)  # (R,)
+            rows = chosen.nonzero().flatten().to(images.device)
+            if len(rows):
+                targets = None if corners is None else corners[rows]
+                images[rows], moved = random_view(
+                    images[rows], generator, cfg.global_view_augment_turn_deg, targets, repeats=repeats
+                )
+                if corners is not None:
+                    corners = corners.clone()
+                    corners[rows] = moved
+        if cfg.photometric_augment > 0:
+            images = self.jitter(images, row_keys, generator, cfg.photometric_augment)
+        return images, corners

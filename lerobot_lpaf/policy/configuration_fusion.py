@@ -1,5 +1,5 @@
-"""The config fields of the fusion module and of the multi-view stages, shared by ``lpaf`` (:class:`LpafConfig`)
-and ``lpaf_adapter`` (:class:`LpafAdapterConfig`).
+"""The config fields of the fusion module, of the multi-view stages and of the global camera's augmentation, shared
+by ``lpaf`` (:class:`LpafConfig`) and ``lpaf_adapter`` (:class:`LpafAdapterConfig`).
 
 Both configs inherit this dataclass, so a field has one home, one default and one comment, and stays a flat
 ``--policy.<field>`` option of either policy type; draccus shows the comment above each field in
@@ -32,8 +32,9 @@ def check_choice(name: str, value: str, allowed: tuple[str, ...]) -> None:
 
 @dataclass
 class FusionFields:
-    """The fusion module's settings (see :mod:`lerobot_lpaf.policy.fusion`) and how the auxiliary views enter
-    stages fusion and joint (:mod:`lerobot_lpaf.multiview`).
+    """The fusion module's settings (see :mod:`lerobot_lpaf.policy.fusion`), how the auxiliary views enter
+    stages fusion and joint (:mod:`lerobot_lpaf.multiview`), and the global camera's training-time augmentation
+    and one-camera mode (:mod:`lerobot_lpaf.policy.augmentation`).
 
     One class, not two: draccus looks a field's comment up in the first base class only, so a second mixin's
     fields would lose their ``--help`` text.
@@ -156,4 +157,52 @@ class FusionFields:
         if self.curriculum_steps_per_view < 1:
             raise ValueError(
                 f"`curriculum_steps_per_view` must be >= 1, found {self.curriculum_steps_per_view}."
+            )
+
+    # --- the global camera's training-time augmentation and the one-camera mode (lerobot_lpaf.policy.augmentation)
+    # Training forward only (never at inference), the global (reference) camera only, never the wrist/extra
+    # cameras: applied to the global image the stage feeds the policy (lpaf's stage action: the reference view, or
+    # the mixed views with view_mixing; stages fusion/joint of lpaf and lpaf_adapter: the input view of each pair,
+    # not the reference view it is aligned with).
+    # Probability that a training sample's global image is replaced by a random homography view of it, from the
+    # family of the rectify fusion's synthetic views (turned by up to global_view_augment_turn_deg, scaled
+    # 0.6-1.6, shifted, skewed; with the rectify fusion in stages fusion/joint its corner target moves with it).
+    # 0: off (the default).
+    global_view_augment: float = 0.0
+    # Largest turn (deg) of the random homography views of global_view_augment and of single_camera's synthetic
+    # views (180: the full circle of camera azimuths).
+    global_view_augment_turn_deg: float = 180.0
+    # Strength of the photometric jitter of every training global image, on the [0, 1] image (per sample: at 1,
+    # up to 3 random-colour distractor blobs, contrast and brightness x[0.7, 1.3], colour gain x[0.9, 1.1] per
+    # channel, bias +-0.08, gaussian noise of std up to 0.03; the ranges scale with the strength). Needs the image
+    # statistics of the normalizer (lerobot-train passes them). 0: off (the default).
+    photometric_augment: float = 0.0
+    # Stages fusion/joint: one-camera mode. The pairs are the reference image and a synthetic view of it (a random
+    # homography view, see global_view_augment_turn_deg, plus single_camera_jitter), with reference_pair_prob
+    # reference/reference pairs; the synthetic view's exact homography is the rectify fusion's corner target (no
+    # alignment). Auxiliary cameras are not used, and a dataset without any is accepted. Not with fusion warp.
+    single_camera: bool = False
+    # single_camera: strength of the photometric jitter of the synthetic views (as photometric_augment; 0: purely
+    # geometric views).
+    single_camera_jitter: float = 1.0
+
+    def check_augmentation_fields(self, fusion_type: str) -> None:
+        """Raise ValueError for a value of the augmentation block that is not allowed (``fusion_type``: the
+        config's, which the one-camera mode depends on)."""
+        if not 0.0 <= self.global_view_augment <= 1.0:
+            raise ValueError(f"`global_view_augment` must be in [0, 1], found {self.global_view_augment}.")
+        if not 0.0 <= self.global_view_augment_turn_deg <= 180.0:
+            raise ValueError(
+                f"`global_view_augment_turn_deg` must be in [0, 180], found {self.global_view_augment_turn_deg}."
+            )
+        if self.photometric_augment < 0 or self.single_camera_jitter < 0:
+            raise ValueError(
+                "`photometric_augment` and `single_camera_jitter` must be >= 0, found "
+                f"{self.photometric_augment} and {self.single_camera_jitter}."
+            )
+        if self.single_camera and fusion_type == "warp":
+            raise ValueError(
+                "`single_camera` makes a random view change per sample, but the warp fusion's turn search needs "
+                "the samples of a stream to share one camera pose: use --policy.fusion_type=rectify (its corner "
+                "regressor learns the synthetic views' exact homographies) or turn single_camera off."
             )

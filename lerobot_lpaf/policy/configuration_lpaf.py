@@ -137,31 +137,8 @@ class LpafConfig(FusionFields, PreTrainedConfig):
     # Stage action: train on a random global stream (reference or auxiliary) per sample instead of the
     # reference view (the DiffusionVLA multi-view data-mixing baseline).
     view_mixing: bool = False
-    # [Augmentation block: global_view_augment .. single_camera_jitter, see lerobot_lpaf.policy.augmentation.]
-    # Global-camera augmentation, training forward only (never at inference), never the wrist/extra cameras:
-    # applied to the global stream the stage feeds (stage action: the reference view, or the mixed views with
-    # view_mixing; stages fusion/joint: the input view of each pair, not the reference view it is aligned with).
-    # Probability that a training sample's global image is replaced by a random homography view of it, from the
-    # family of the rectify fusion's synthetic views (turned by up to global_view_augment_turn_deg, scaled
-    # 0.6-1.6, shifted, skewed; with the rectify fusion in stages fusion/joint its corner target moves with it).
-    # 0: off (the default).
-    global_view_augment: float = 0.0
-    # Largest turn (deg) of the random homography views of global_view_augment and of single_camera's synthetic
-    # views (180: the full circle of camera azimuths).
-    global_view_augment_turn_deg: float = 180.0
-    # Strength of the photometric jitter of every training global image, on the [0, 1] image (per sample: at 1,
-    # up to 3 random-colour distractor blobs, contrast and brightness x[0.7, 1.3], colour gain x[0.9, 1.1] per
-    # channel, bias +-0.08, gaussian noise of std up to 0.03; the ranges scale with the strength). Needs the image
-    # statistics of the normalizer (lerobot-train passes them). 0: off (the default).
-    photometric_augment: float = 0.0
-    # Stages fusion/joint: one-camera mode. The pairs are the reference image and a synthetic view of it (a random
-    # homography view, see global_view_augment_turn_deg, plus single_camera_jitter), with reference_pair_prob
-    # reference/reference pairs; the synthetic view's exact homography is the rectify fusion's corner target (no
-    # alignment). Auxiliary cameras are not used, and a dataset without any is accepted. Not with fusion warp.
-    single_camera: bool = False
-    # single_camera: strength of the photometric jitter of the synthetic views (as photometric_augment; 0: purely
-    # geometric views).
-    single_camera_jitter: float = 1.0
+    # The global-camera augmentation and the one-camera mode (global_view_augment .. single_camera_jitter) are
+    # fields of FusionFields, shared with lpaf_adapter.
 
     # Image feature of the reference global camera. None: lpaf_cameras.json, else the first image feature.
     reference_image_key: str | None = None
@@ -234,7 +211,7 @@ class LpafConfig(FusionFields, PreTrainedConfig):
             )
         if self.fusion_rectify_jitter < 0:
             raise ValueError(f"`fusion_rectify_jitter` must be >= 0, found {self.fusion_rectify_jitter}.")
-        self._check_augmentation_fields()
+        self.check_augmentation_fields(self.fusion_type)
         if self.view_mixing and self.training_stage != "action":
             raise ValueError(
                 "`view_mixing` is the stage-1 data-mixing baseline and needs training_stage='action', "
@@ -251,26 +228,6 @@ class LpafConfig(FusionFields, PreTrainedConfig):
                 f"{self.auxiliary_view_angles}. Pass --policy.auxiliary_view_angles='[<azimuth deg>, ...]' "
                 "with one azimuth per key, or --policy.auxiliary_view_angles=null to take them from the "
                 "dataset's meta/lpaf_cameras.json (views without a known angle form the last curriculum group)."
-            )
-
-    def _check_augmentation_fields(self) -> None:
-        """Raise ValueError for a value of the augmentation block that is not allowed."""
-        if not 0.0 <= self.global_view_augment <= 1.0:
-            raise ValueError(f"`global_view_augment` must be in [0, 1], found {self.global_view_augment}.")
-        if not 0.0 <= self.global_view_augment_turn_deg <= 180.0:
-            raise ValueError(
-                f"`global_view_augment_turn_deg` must be in [0, 180], found {self.global_view_augment_turn_deg}."
-            )
-        if self.photometric_augment < 0 or self.single_camera_jitter < 0:
-            raise ValueError(
-                "`photometric_augment` and `single_camera_jitter` must be >= 0, found "
-                f"{self.photometric_augment} and {self.single_camera_jitter}."
-            )
-        if self.single_camera and self.fusion_type == "warp":
-            raise ValueError(
-                "`single_camera` makes a random view change per sample, but the warp fusion's turn search needs "
-                "the samples of a stream to share one camera pose: use --policy.fusion_type=rectify (its corner "
-                "regressor learns the synthetic views' exact homographies) or turn single_camera off."
             )
 
     @property

@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from lerobot.configs import FeatureType, PreTrainedConfig
+from lerobot.configs import PreTrainedConfig
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.policies.utils import log_model_loading_keys
 from lerobot.utils.constants import ACTION, OBS_LANGUAGE_ATTENTION_MASK, OBS_LANGUAGE_TOKENS, OBS_STATE
@@ -64,8 +64,7 @@ from lerobot_lpaf.multiview.transform import (
 )
 from lerobot_lpaf.paths import require_checkpoint_dir
 
-from . import homography as hg
-from .augmentation import ImageRange, photometric_jitter, random_view
+from .augmentation import GlobalCameraAugment, ImageRange
 from .configuration_lpaf import FUSION_TYPES, TRAINING_STAGES, LpafConfig
 from .distributed import process_rank_and_count
 from .encoders import LanguageEncoder, TimmEncoder, ViTEncoder
@@ -237,8 +236,8 @@ class LpafPolicy(PreTrainedPolicy):
                 logging.info(f"lpaf: trained on {scene_name(trained)} ({source})")
         self._warned_task: str | None = None  # the first unseen task warned about at inference
         # Normalisation statistics for the photometric jitter (not saved: the processor pipeline holds them).
-        self._image_stats = dataset_stats if dataset_stats is not None else getattr(meta, "stats", None)
-        self._image_ranges: dict[str, ImageRange] = {}
+        image_stats = dataset_stats if dataset_stats is not None else getattr(meta, "stats", None)
+        self.augment = GlobalCameraAugment(config, image_stats, ("lpaf", "LpafPolicy"))
         self._warned_extra_images = False
 
         # --- vision encoder, one for every camera --------------------------------------------------------
@@ -682,83 +681,38 @@ class LpafPolicy(PreTrainedPolicy):
     # ------------------------------------------------------------------------------------------------------
     def _stream_range(self, key: str) -> ImageRange:
         """The map between the normalised images of stream ``key`` and [0, 1], from the normalizer's stats."""
-        if key not in self._image_ranges:
-            mapping = self.config.normalization_mapping
-            mode = mapping.get("VISUAL", mapping.get(FeatureType.VISUAL, "IDENTITY"))
-            stats = self._image_stats
-            try:
-                self._image_ranges[key] = ImageRange.from_stats(
-                    None if stats is None else stats.get(key), mode
-                )
-            except KeyError as err:
-                found = "no dataset statistics" if stats is None else f"statistics of {sorted(stats)}"
-                raise ValueError(
-                    f"lpaf: the photometric jitter (photometric_augment, single_camera_jitter) works on [0, 1] "
-                    f"images and needs the normalisation statistics of {key} (its {mode} normalisation needs "
-                    f"{err}); found {found}. lerobot-train passes them; building LpafPolicy yourself, pass "
-                    "dataset_stats=<the stats of the preprocessor> (or dataset_meta), or set "
-                    "photometric_augment=0 and single_camera_jitter=0."
-                ) from None
-        return self._image_ranges[key]
+        return self.augment.stream_range(key)
 
     def _jitter(
         self, images: Tensor, row_keys: list[str], generator: torch.Generator, strength: float
     ) -> Tensor:
         """Photometric jitter of normalised images (B, 3, H, W), row ``i`` of stream ``row_keys[i]``: mapped to
         [0, 1], jittered, normalised again."""
-        ranges = [self._stream_range(k) for k in row_keys]
-        rows = ImageRange(torch.stack([r.scale for r in ranges]), torch.stack([r.offset for r in ranges]))
-        return rows.from_unit(photometric_jitter(rows.to_unit(images), generator, strength))  # (B, 3, H, W)
+        return self.augment.jitter(images, row_keys, generator, strength)
 
-    @torch.no_grad()
     def _single_camera_views(self, sel: ViewSelection, generator: torch.Generator) -> tuple[Tensor, Tensor]:
         """One-camera mode: the rows of ``sel`` whose view is :data:`SYNTHETIC_VIEWS` (``view_index`` 1) become
         random homography views of their reference image (``global_view_augment_turn_deg``) with photometric
         jitter (``single_camera_jitter``); the others stay the reference. Returns the inputs (B, 3, H, W) and the
-        corners (B, 4, 2) that rectify each onto its reference image (exact; the identity for the reference)."""
-        cfg = self.config
-        reference = sel.reference
-        inputs = reference.clone()
-        corners = hg.canonical(reference.device).expand(reference.shape[0], 4, 2).clone()
-        rows = (sel.view_index != 0).nonzero().flatten().to(reference.device)
-        if len(rows):
-            views, moved = random_view(reference[rows], generator, cfg.global_view_augment_turn_deg)
-            if cfg.single_camera_jitter > 0:
-                views = self._jitter(
-                    views, [self.roles.reference] * len(rows), generator, cfg.single_camera_jitter
-                )
-            inputs[rows], corners[rows] = views, moved
-        return inputs, corners
+        corners (B, 4, 2) that rectify each onto its reference image (exact; the identity for the reference).
+        :meth:`GlobalCameraAugment.single_camera_views`, shared with ``lpaf_adapter``."""
+        return self.augment.single_camera_views(
+            sel.reference, sel.view_index != 0, self.roles.reference, generator
+        )
 
-    @torch.no_grad()
     def _augment_global(
         self, sel: ViewSelection, corners: Tensor | None, generator: torch.Generator, info: dict[str, float]
     ) -> tuple[Tensor, Tensor | None] | None:
         """The training augmentation of the global input images ``sel.inputs`` (never the wrist cameras, never the
         reference target): a random homography view of a ``global_view_augment`` share of the rows (their
         ``corners`` (B, 4, 2), when given, moved with them), then photometric jitter of every row at strength
-        ``photometric_augment``. None when both are off or the policy is not in training mode."""
-        cfg = self.config
-        if not self.training or (cfg.global_view_augment <= 0 and cfg.photometric_augment <= 0):
+        ``photometric_augment`` (:meth:`GlobalCameraAugment.augment`, shared with ``lpaf_adapter``). None when
+        both are off or the policy is not in training mode."""
+        if not self.training:
             return None
-        images = sel.inputs.clone()
-        if cfg.global_view_augment > 0:
-            chosen = torch.rand(images.shape[0], generator=generator) < cfg.global_view_augment  # (B,)
-            info["global_view_augment_share"] = float(chosen.float().mean())
-            rows = chosen.nonzero().flatten().to(images.device)
-            if len(rows):
-                targets = None if corners is None else corners[rows]
-                images[rows], moved = random_view(
-                    images[rows], generator, cfg.global_view_augment_turn_deg, targets
-                )
-                if corners is not None:
-                    corners = corners.clone()
-                    corners[rows] = moved
-        if cfg.photometric_augment > 0:
-            streams = [self.roles.reference if k == SYNTHETIC_VIEWS else k for k in sel.keys]
-            row_keys = [streams[i] for i in sel.view_index.tolist()]
-            images = self._jitter(images, row_keys, generator, cfg.photometric_augment)
-        return images, corners
+        streams = [self.roles.reference if k == SYNTHETIC_VIEWS else k for k in sel.keys]
+        row_keys = [streams[i] for i in sel.view_index.tolist()]
+        return self.augment.augment(sel.inputs, row_keys, corners, generator, info)
 
     # ------------------------------------------------------------------------------------------------------
     # Checkpoints and Hub
