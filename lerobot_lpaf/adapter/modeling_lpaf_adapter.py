@@ -29,6 +29,14 @@ It starts as the identity, so the adapter acts exactly as the base until it is t
   recipe trains them (its ``get_optim_params`` and ``requires_grad``), unless ``freeze_base``. ``rectify``: the
   selected view is rectified at the (refined) prediction, as at inference, and the corner loss is added.
 
+The one-camera mode (``single_camera``: the pairs' "auxiliary" views are random homography views of the reference
+image, their exact corners rectify's targets, no auxiliary camera needed) and the augmentation of the reference
+key's training images (``global_view_augment``, ``photometric_augment``; never the base's other cameras) are
+``lpaf``'s, the same code (:class:`~lerobot_lpaf.policy.augmentation.GlobalCameraAugment`), run on the images of
+the batch before the base's forward; with ``fusion_type=none``, ``reference_pair_prob=1`` and the augmentation in
+stage joint, the adapter trains the base on its own loss with the augmentation alone (the ``act_reference_aug``
+control of ``lpaf-reproduce --base act``).
+
 Checkpoints hold the base's config (``config.base_config``) and weights (``base.*``) next to the fusion's
 (``fusion.*``) and lpaf's persistent state (``fusion_type_id``, ``curriculum_position``).
 """
@@ -50,12 +58,14 @@ from torch import Tensor
 from lerobot_lpaf.multiview.camera_meta import read_camera_meta
 from lerobot_lpaf.multiview.curriculum import ViewCurriculum
 from lerobot_lpaf.multiview.transform import (
+    SINGLE_CAMERA_FLAG,
     CameraRoles,
     MultiviewTransform,
     resolve_camera_roles,
     view_generator,
 )
 from lerobot_lpaf.paths import require_checkpoint_dir
+from lerobot_lpaf.policy.augmentation import GlobalCameraAugment
 from lerobot_lpaf.policy.configuration_fusion import FUSION_TYPES
 from lerobot_lpaf.policy.configuration_lpaf import TRAINING_STAGES
 from lerobot_lpaf.policy.distributed import process_rank_and_count
@@ -86,6 +96,8 @@ OFFLINE_NEEDS = {
     ),
 }
 OFFLINE_NEEDS["pi05"] = OFFLINE_NEEDS["pi0"].replace("pi0 ", "pi0.5 ")
+# The bases whose vision tower reads the images resized with padding (not the dataset's own frame).
+VLM_BASE_TYPES = ("smolvla", "pi0", "pi05")
 
 
 def base_build_error(base_type: str, err: Exception) -> RuntimeError:
@@ -125,7 +137,9 @@ class LpafAdapterPolicy(PreTrainedPolicy):
         config: The adapter's config; on the first wrap its ``base_policy_path`` names the base checkpoint and
             ``input_features`` are the dataset's (after ``--rename_map``), else it comes from an adapter
             checkpoint (``base_config`` set).
-        dataset_stats: Unused (normalisation is done by the processors); accepted for lerobot.
+        dataset_stats: The statistics the processors normalise with (lerobot-train passes them; else
+            ``dataset_meta.stats``). Read only by the training-time photometric jitter (``photometric_augment``,
+            ``single_camera_jitter``), which maps the normalised reference images back to [0, 1].
         dataset_meta: Dataset metadata; its ``root`` is read for ``meta/lpaf_cameras.json`` (camera roles).
     """
 
@@ -187,7 +201,21 @@ class LpafAdapterPolicy(PreTrainedPolicy):
             config.curriculum_steps_per_view,
         )
         self.multiview = MultiviewTransform(
-            self.roles, config.training_stage, self.curriculum, False, config.reference_pair_prob
+            self.roles,
+            config.training_stage,
+            self.curriculum,
+            False,
+            config.reference_pair_prob,
+            single_camera=config.single_camera,
+        )
+        self._check_corner_frames(base_cfg, ref_shape)
+        # The augmentation and the one-camera mode, lpaf's code; normalisation statistics for their jitter (not
+        # saved: the processors hold them).
+        stats = dataset_stats if dataset_stats is not None else getattr(meta, "stats", None)
+        self.augment = GlobalCameraAugment(
+            config,
+            _reference_stats(stats, self.roles.reference, getattr(meta, "root", None)),
+            ("lpaf_adapter", "LpafAdapterPolicy"),
         )
         self._apply_stage_freezing()
 
@@ -242,11 +270,14 @@ class LpafAdapterPolicy(PreTrainedPolicy):
             auxiliary_angles=config.auxiliary_view_angles,
             reference_angle=reference_angle,
         )
-        if not roles.auxiliary:
+        if not roles.auxiliary and not config.single_camera:
             unnamed = [k for k in image_keys if k not in base_images]
             raise ValueError(
                 f"lpaf_adapter trains on reference/auxiliary view pairs but no auxiliary camera is known (camera "
-                f"roles: {roles.describe()}). Name them with --policy.auxiliary_image_keys (among {unnamed}) and "
+                f"roles: {roles.describe()}). To train on synthetic views of the reference camera alone (random "
+                "homography views, no auxiliary camera needed; with the rectify fusion their exact homographies "
+                f"are the regressor's targets), pass {SINGLE_CAMERA_FLAG} (one-camera mode). Or name the "
+                f"auxiliary cameras with --policy.auxiliary_image_keys (among {unnamed}) and "
                 "--policy.auxiliary_view_angles='[<azimuth deg>, ...]', or record the dataset with lpaf-record "
                 "(it writes meta/lpaf_cameras.json)."
             )
@@ -268,6 +299,21 @@ class LpafAdapterPolicy(PreTrainedPolicy):
             config.auxiliary_view_angles = [float(a) for a in roles.auxiliary_angles]
         config.reference_view_angle = roles.reference_angle
         return roles
+
+    def _check_corner_frames(self, base_cfg: PreTrainedConfig, ref_shape: tuple[int, ...]) -> None:
+        """rectify with views made on the batch's images (``single_camera``, ``global_view_augment``): their
+        corners are exact in the encoder's input when the base's preprocessing keeps normalised image
+        coordinates, which the VLM bases' resize with padding does for square images only."""
+        makes_views = self.config.single_camera or self.config.global_view_augment > 0
+        if not (self.rectifies and makes_views and base_cfg.type in VLM_BASE_TYPES):
+            return
+        if ref_shape[-1] != ref_shape[-2]:
+            raise ValueError(
+                f"single_camera / global_view_augment with fusion_type=rectify make their views of the "
+                f"{self.roles.reference} images as the dataset gives them, but the {base_cfg.type} base resizes "
+                f"its {ref_shape[-2]}x{ref_shape[-1]} images with padding, so the views' corners would not be "
+                "exact in what its vision tower reads: use square images, or another fusion_type."
+            )
 
     @property
     def stage_id(self) -> int:
@@ -410,41 +456,91 @@ class LpafAdapterPolicy(PreTrainedPolicy):
         self._run_to_encoder(batch, "images")
         return torch.cat(self.hook.images)
 
-    def _alignment_targets(
-        self, batch: dict[str, Any], substituted: dict[str, Any], sel: Any
-    ) -> tuple[Tensor, Tensor, Tensor | None]:
-        """rectify: the encoder-input images of the selected views (R, 3, H, W), each row's aligned corners
-        (R, 4, 2) (``RectifyFusion.alignment_targets`` against the reference rows; the template is updated with
-        them) and, in stage fusion, the reference rows' un-fused features (R, N, D) (else None)."""
-        target = None
+    def _reference_encoding(self, batch: dict[str, Any]) -> tuple[Tensor, Tensor | None]:
+        """rectify: the encoder-input images of the reference rows (R, 3, H, W) and, in stage fusion, their
+        un-fused features (R, N, D) (else None)."""
         if self.config.training_stage == "fusion":
             target, reference = self.encoder_tokens(batch, keep_images=True)
-        else:
-            reference = self.encoder_images(batch)
-        same = bool((sel.view_index == 0).all())
-        images = reference if same else self.encoder_images(substituted)
-        view_index = self._row_views(sel.view_index, reference)
-        corners = self.fusion.alignment_targets(images, reference, view_index, sel.keys)
-        self.fusion.update_template(reference)
-        return images, corners, target
+            return reference, target
+        return self.encoder_images(batch), None
+
+    @staticmethod
+    def _as_rows(images: Tensor) -> Tensor:
+        """The images of the reference key, (B, 3, H, W) or (B, S, 3, H, W) with S observation steps, as the
+        rows (B x S, 3, H, W) the base's encoder sees them in (sample-major, then the observation steps)."""
+        return images.reshape(-1, *images.shape[-3:])
+
+    def _single_camera_views(self, sel: Any, generator: torch.Generator) -> tuple[Tensor, Tensor]:
+        """One-camera mode, as ``lpaf``'s (:meth:`~lerobot_lpaf.policy.augmentation.GlobalCameraAugment.
+        single_camera_views`, the same code): the samples whose view is the synthetic one become a random
+        homography view of their reference image (one view for all their observation steps), photometrically
+        jittered. Returns the inputs (the reference key's shape) and the corners (R, 4, 2) that rectify each row
+        onto its reference image (exact; the identity for the reference rows)."""
+        rows = self._as_rows(sel.reference)
+        repeats = rows.shape[0] // sel.reference.shape[0]
+        synthetic = (sel.view_index != 0).repeat_interleave(repeats)
+        inputs, corners = self.augment.single_camera_views(
+            rows, synthetic, self.roles.reference, generator, repeats
+        )
+        return inputs.reshape(sel.reference.shape), corners
+
+    def _augment_global(
+        self, sel: Any, corners: Tensor | None, generator: torch.Generator, info: dict[str, float]
+    ) -> tuple[Tensor, Tensor | None] | None:
+        """The augmentation of the reference key's training input images (``global_view_augment``,
+        ``photometric_augment``; :meth:`~lerobot_lpaf.policy.augmentation.GlobalCameraAugment.augment`, as
+        ``lpaf``'s): never the wrist cameras (nor any other camera of the base), never the reference target,
+        never at inference; every stream in the reference's normalisation (the adapter's processors normalise the
+        auxiliary streams with it). ``corners`` (R, 4, 2) move with the views. None when off or not training."""
+        if not self.training:
+            return None
+        rows = self._as_rows(sel.inputs)
+        repeats = rows.shape[0] // sel.inputs.shape[0]
+        keys = [self.roles.reference] * rows.shape[0]
+        augmented = self.augment.augment(rows, keys, corners, generator, info, repeats)
+        if augmented is None:
+            return None
+        images, corners = augmented
+        return images.reshape(sel.inputs.shape), corners
 
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, float]]:
-        """Training loss of the current stage on a normalised batch (see module docstring)."""
+        """Training loss of the current stage on a normalised batch (see module docstring).
+
+        Before the losses, as in ``lpaf``: the one-camera mode (``single_camera``) makes the pairs' synthetic
+        views of the reference image (their exact corners: rectify's targets, no alignment), and the
+        augmentation (``global_view_augment``, ``photometric_augment``) changes the selected view of the
+        reference key (never the base's other cameras, never the reference target; rectify: after the aligned
+        corners are found, which move with the views)."""
         cfg = self.config
         step = self.curriculum_step
-        rank = process_rank_and_count()[0]  # under DDP each process draws its own views
-        sel = self.multiview.select(
-            batch, step, view_generator(cfg.multiview_seed, cfg.training_stage, step, rank)
-        )
+        rank = process_rank_and_count()[0]  # under DDP each process draws its own views and augmentations
+        generator = view_generator(cfg.multiview_seed, cfg.training_stage, step, rank)
+        sel = self.multiview.select(batch, step, generator)
         info: dict[str, float] = {
             "curriculum_step": float(step),
             "active_views": float(len(sel.keys)),
             "reference_share": float((sel.view_index == 0).float().mean()),
         }
+        corners = images = target = None
+        if self.multiview.single_camera:  # synthetic views of the reference, their exact corners as targets
+            sel.inputs, corners = self._single_camera_views(sel, generator)
         substituted = dict(batch, **{self.roles.reference: sel.inputs})
         if self.rectifies:  # as lpaf's stages 2 and 3, on the images the base's encoder receives
             with torch.no_grad():
-                images, corners, target = self._alignment_targets(batch, substituted, sel)
+                reference, target = self._reference_encoding(batch)
+                if corners is None:  # where each stream's view lands in the reference view
+                    same = bool((sel.view_index == 0).all())
+                    images = reference if same else self.encoder_images(substituted)
+                    view_index = self._row_views(sel.view_index, reference)
+                    corners = self.fusion.alignment_targets(images, reference, view_index, sel.keys)
+                self.fusion.update_template(reference)
+        augmented = self._augment_global(sel, corners, generator, info)
+        if augmented is not None:
+            sel.inputs, corners = augmented
+            substituted = dict(batch, **{self.roles.reference: sel.inputs})
+        if self.rectifies and (images is None or augmented is not None):
+            with torch.no_grad():  # the encoder-input images of the views the regressor learns from
+                images = self.encoder_images(substituted)
         if cfg.training_stage == "fusion" and self.rectifies:
             with torch.no_grad():  # teacher forcing: the selected view rectified at its aligned corners
                 inputs = self.encoder_tokens(substituted, corners=corners)
@@ -456,7 +552,7 @@ class LpafAdapterPolicy(PreTrainedPolicy):
         if cfg.training_stage == "fusion":
             with torch.no_grad():
                 target = self.encoder_tokens(batch)  # (R, N, D)
-                same = bool((sel.view_index == 0).all())
+                same = bool((sel.view_index == 0).all()) and augmented is None
                 inputs = target if same else self.encoder_tokens(substituted)
             view_index = self._row_views(sel.view_index, target)
             warp = isinstance(self.fusion, WarpFusion)
@@ -571,6 +667,16 @@ class LpafAdapterPolicy(PreTrainedPolicy):
             )
         log_model_loading_keys(missing, unexpected)
         return model
+
+
+def _reference_stats(stats: dict | None, reference: str, dataset_root: str | Path | None) -> dict | None:
+    """The normalisation statistics the adapter's jitter reads: ``stats`` (per dataset feature), with the
+    base's reference key given the statistics of the dataset's reference camera (``lpaf_cameras.json``) when
+    ``--rename_map`` names it otherwise (lerobot gives the policy the dataset's own names)."""
+    if stats is None or reference in stats:
+        return stats
+    named = [k for k, m in read_camera_meta(dataset_root).items() if m.role == "reference" and k in stats]
+    return {**stats, reference: stats[named[0]]} if len(named) == 1 else stats
 
 
 def _renamed_reference(base_images: list[str], camera_meta: dict, features: dict) -> list[str]:

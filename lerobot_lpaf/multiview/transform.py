@@ -115,14 +115,14 @@ def stage1_auxiliary_advice(roles: CameraRoles) -> str:
     )
 
 
-# The flag of the lpaf policy's one-camera mode, named by the missing-auxiliary message.
+# The flag of the one-camera mode (lpaf's and lpaf_adapter's), named by the missing-auxiliary messages.
 SINGLE_CAMERA_FLAG = "--policy.single_camera=true"
 
 
 def missing_auxiliary_message(roles: CameraRoles, stage: str, single_camera_option: bool = False) -> str:
     """What to do when stage ``stage`` (fusion/joint) finds no auxiliary camera, given the roles it has;
-    ``single_camera_option``: the policy has the one-camera mode (``lpaf``'s ``single_camera``), so the message
-    names it too."""
+    ``single_camera_option``: the policy has the one-camera mode (``single_camera``), so the message names it
+    too."""
     msg = (
         f"stage {stage!r} trains on reference/auxiliary view pairs but no auxiliary global camera is known "
         f"(camera roles: {roles.describe()})."
