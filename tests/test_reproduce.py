@@ -679,7 +679,13 @@ def test_base_act_compares_act_with_and_without_the_adapter_at_equal_steps(tmp_p
 
     b = BUDGETS["small"]
     runs, evaluate = plan_adapter_runs(b, "act", base_lr=3e-4)
-    assert set(evaluate) == {"act_reference", "act_mixing_cont", "act_lpaf_rect"}
+    assert list(evaluate) == [
+        "act_reference",
+        "act_mixing_cont",
+        "act_lpaf_rect",
+        "act_reference_aug",
+        "act_lpaf_rect_1cam",
+    ]
     by_name = {r.name: r for r in runs}
     s1 = round(b.steps * b.stage_split[0])
     for label, final in evaluate.items():
@@ -689,13 +695,24 @@ def test_base_act_compares_act_with_and_without_the_adapter_at_equal_steps(tmp_p
         assert sum(by_name[n].steps for n in chain[1:]) + (starts[0] if starts else first.steps) == b.steps, (
             label
         )
-    for name in ("act_mixing_cont", "act_lpaf_rect_s2"):
+    for name in ("act_mixing_cont", "act_lpaf_rect_s2", "act_reference_aug", "act_lpaf_rect_1cam_s2"):
         run = by_name[name]
         assert (run.init, run.init_step, run.init_flag) == ("act_reference", s1, "policy.base_policy_path")
-    assert by_name["act_mixing_cont"].overrides["policy.fusion_type"] == "none"
-    assert by_name["act_mixing_cont"].overrides["policy.optimizer_lr"] == "0.0003"  # the base_lr given
+    for name in ("act_mixing_cont", "act_reference_aug"):
+        assert by_name[name].overrides["policy.fusion_type"] == "none"
+        assert by_name[name].overrides["policy.training_stage"] == "joint"
+        assert by_name[name].overrides["policy.optimizer_lr"] == "0.0003"  # the base_lr given
+    # The augmentation control: the reference view alone, with lpaf's augmentation (AUGMENTATION).
+    aug = by_name["act_reference_aug"].overrides
+    assert aug["policy.reference_pair_prob"] == "1.0" and "policy.view_mixing" not in aug
+    assert (aug["policy.global_view_augment"], aug["policy.photometric_augment"]) == ("0.5", "1.0")
     assert by_name["act_lpaf_rect_s2"].overrides["policy.fusion_type"] == "rectify"
-    assert by_name["act_lpaf_rect_s3"].init_flag == "policy.path"
+    assert by_name["act_lpaf_rect_1cam_s2"].overrides["policy.fusion_type"] == "rectify"
+    for name in ("act_lpaf_rect_1cam_s2", "act_lpaf_rect_1cam_s3"):
+        assert by_name[name].overrides["policy.single_camera"] == "true"
+    assert "policy.single_camera" not in by_name["act_lpaf_rect_s2"].overrides
+    for name in ("act_lpaf_rect_s3", "act_lpaf_rect_1cam_s3"):
+        assert by_name[name].init_flag == "policy.path"
     with pytest.raises(ValueError, match="expected one of"):
         plan_adapter_runs(b, "vqbet", base_lr=1e-4)
 
@@ -725,10 +742,7 @@ def test_base_act_compares_act_with_and_without_the_adapter_at_equal_steps(tmp_p
     calls.clear()
     reproduce.main([*argv, "--parts=sweep"])
     (sweep_cmd,) = calls
-    assert (
-        "--env.target_color=red" in sweep_cmd
-        and "--labels=act_reference,act_mixing_cont,act_lpaf_rect" in sweep_cmd
-    )
+    assert "--env.target_color=red" in sweep_cmd and f"--labels={','.join(evaluate)}" in sweep_cmd
     assert json.loads((out / "sweep" / "LPAF_DONE.json").read_text())["settings"]["target_color"] == "red"
     # --steps sets every policy's total (stage 1 still ends at one of the reference run's checkpoints).
     b = reproduce.budget_of(reproduce.parse_args(["--budget=full", "--steps=12000", "--batch-size=16"]))

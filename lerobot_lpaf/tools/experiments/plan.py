@@ -203,9 +203,11 @@ class _Plan:
         self.add(label, s2, s3, about=about, kind=kind)
 
 
-# The augmentation of reference_aug and mixing_aug (LpafConfig.global_view_augment, photometric_augment): half
-# of the samples' global images replaced by a random homography view, every one photometrically jittered (the
-# jitter is also in the buttons3d stage configs, so there only the homography views tell the controls apart).
+# The augmentation of reference_aug and mixing_aug, and of --base's <base>_reference_aug (the FusionFields
+# global_view_augment and photometric_augment of lpaf and lpaf_adapter): half of the samples' global images
+# replaced by a random homography view, every one photometrically jittered (the jitter is also in the buttons3d
+# stage configs of lpaf, so there only the homography views tell the controls apart; ACT's and the adapter's
+# configs have none, so <base>_reference_aug differs from <base>_reference by both).
 AUGMENTATION = {"policy.global_view_augment": "0.5", "policy.photometric_augment": "1.0"}
 
 
@@ -455,10 +457,13 @@ def plan_adapter_runs(b: Budget, base: str, base_lr: float) -> tuple[list[Run], 
     """The comparison of a LeRobot policy type ``base`` (e.g. ACT) with and without ``lpaf_adapter``.
 
     ``<base>_reference`` trains on the reference view for the whole budget; ``<base>_lpaf_rect`` wraps its
-    checkpoint at the end of stage 1 in ``lpaf_adapter`` (rectify fusion) for stages 2 and 3;
-    ``<base>_mixing_cont`` goes on from the same checkpoint for the same remaining steps with multi-view data
-    mixing (the adapter's joint stage with fusion ``none``: a random global stream per sample, at the base's
-    stage-1 learning rate ``base_lr``). Every policy gets the budget's total steps.
+    checkpoint at the end of stage 1 in ``lpaf_adapter`` (rectify fusion) for stages 2 and 3, and
+    ``<base>_lpaf_rect_1cam`` does so in the one-camera mode (synthetic views of the reference camera, no
+    auxiliary camera); ``<base>_mixing_cont`` goes on from the same checkpoint for the same remaining steps with
+    multi-view data mixing (the adapter's joint stage with fusion ``none``: a random global stream per sample, at
+    the base's stage-1 learning rate ``base_lr``), and ``<base>_reference_aug`` on the reference view alone with
+    :data:`AUGMENTATION` (the same joint stage, reference pairs only). Every policy gets the budget's total
+    steps.
 
     Returns:
         The training runs in dependency order, and {policy label: final run name}.
@@ -503,6 +508,30 @@ def _adapter_plan(b: Budget, base: str, base_lr: float) -> _Plan:
     s3 = Run(f"{base}_lpaf_rect_s3", "adapter_stage3_joint", s.s3, init=s2.name)
     about = f"{ref}'s stage-1 checkpoint wrapped in lpaf_adapter with the rectify fusion, stages 2-3"
     plan.add(f"{base}_lpaf_rect", s2, s3, about=about)
+    # The augmentation control: the same remaining steps on the reference view alone (reference pairs only, no
+    # fusion) with lpaf's augmentation of the global image (random homography views of rectify's family and
+    # photometric jitter; the wrist camera untouched), at the base's own learning rate.
+    augmented = {**mixing, "policy.reference_pair_prob": "1.0", **AUGMENTATION}
+    plan.add(
+        f"{base}_reference_aug",
+        Run(f"{base}_reference_aug", "adapter_stage2_fusion", s.s2 + s.s3, overrides=augmented, **wrap),
+        about=f"{ref}'s stage-1 checkpoint continued on the reference view for the remaining steps with random "
+        "homography views and photometric jitter of the global image (lpaf_adapter, fusion none: the "
+        "augmentation control of rectify's synthetic views)",
+        kind="control",
+    )
+    # One-camera mode: stages 2 and 3 learn from synthetic views of the reference stream alone.
+    one_cam = {"policy.single_camera": "true"}
+    s2 = Run(
+        f"{base}_lpaf_rect_1cam_s2",
+        "adapter_stage2_fusion",
+        s.s2,
+        overrides={"policy.fusion_type": "rectify", **one_cam},
+        **wrap,
+    )
+    s3 = Run(f"{base}_lpaf_rect_1cam_s3", "adapter_stage3_joint", s.s3, init=s2.name, overrides=dict(one_cam))
+    about = f"{base}_lpaf_rect in one-camera mode: stages 2-3 learn from synthetic views of the reference camera alone"
+    plan.add(f"{base}_lpaf_rect_1cam", s2, s3, about=about)
     return plan
 
 
