@@ -21,7 +21,9 @@ ROOT = Path(__file__).resolve().parents[1]
 # to 0.035, and lies 0.011 from the chunk at the exact homography where the shipped one lies 0.046. Until the
 # checkpoint is shipped again, rectify allows 0.05.
 TOLERANCE = {"rectify": 5e-2}
-SHIPPED = sorted(p.parent for p in (ROOT / "examples" / "checkpoints").glob(f"*/*/{SAMPLE_FILE}"))
+CHECKPOINTS = ROOT / "examples" / "checkpoints"
+# <run>/<policy>/ (the first headline's) and <run>/seed<N>/<policy>/
+SHIPPED = sorted(p.parent for p in CHECKPOINTS.rglob(SAMPLE_FILE))
 
 
 def test_checkpoints_are_shipped():
@@ -29,7 +31,7 @@ def test_checkpoints_are_shipped():
     assert {"reference", "mixing"} <= names and len(names) >= 3, names
 
 
-@pytest.mark.parametrize("ckpt", SHIPPED, ids=[f"{p.parent.name}/{p.name}" for p in SHIPPED])
+@pytest.mark.parametrize("ckpt", SHIPPED, ids=[str(p.relative_to(CHECKPOINTS)) for p in SHIPPED])
 def test_shipped_checkpoint_matches_the_model_code(ckpt):
     card = (ckpt / "README.md").read_text()
     assert "Trained by `lpaf-reproduce" in card and "shipped by `lpaf-reproduce" in card
