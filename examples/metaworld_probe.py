@@ -12,7 +12,7 @@ each weld's `eq_data` row (what metaworld 3.1.2 does), so metaworld 3.0.0 constr
 `mjNEQDATA` is 12. Nothing in metaworld is patched: only the subclasses built here carry the override.
 With it the LeRobot wrapper is not tried (it builds metaworld's own classes through `metaworld.MT1`).
 
-    MUJOCO_GL=egl python examples/metaworld_probe.py --episodes 3 --json-out /tmp/mw.json
+    MUJOCO_GL=egl python examples/metaworld_probe.py --episodes 3 --json-out mw.json
 """
 
 from __future__ import annotations

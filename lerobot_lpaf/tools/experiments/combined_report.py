@@ -33,7 +33,7 @@ HEADLINE_MD = "headline.md"  # the README's table (publish_combined)
 PLOT_ALL_PNG = (
     "success_vs_azimuth_all.png"  # every policy; PLOT_PNG has only HEADLINE_POLICIES when it differs
 )
-HEADLINE_POLICIES = ("reference", "mixing", "mixing_cont", "lpaf_mlp", "lpaf_rect")
+HEADLINE_POLICIES = ("reference", "mixing", "reference_aug", "mixing_aug", "lpaf_mlp", "lpaf_rect")
 
 
 def _block(entry: dict[str, Any] | None, metric: str) -> dict[str, Any] | None:
