@@ -4,6 +4,8 @@ Per frame: agent_pos (2,), block pose (x, y, angle) (3,), the expert's action (2
 Per episode: seed, success, steps, max coverage, start coverage. Prints the expert's success rate and coverage.
 
     python examples/pusht3d_diag/collect_state.py --episodes 20 --out runs/pusht3d_diag/expert20.npz
+
+--travel-cost / --switch-margin: the consistent PushTExpert options (0, 0: the default expert, lpaf-record's).
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ import numpy as np
 
 import lerobot_lpaf  # noqa: F401  (registers the envs)
 from lerobot_lpaf.envs import PUSHT3D_ID
-from lerobot_lpaf.envs.experts import make_expert
+from lerobot_lpaf.envs.experts import PushTExpert
 from lerobot_lpaf.envs.pusht3d import initial_coverage
 
 
@@ -27,11 +29,15 @@ def main() -> None:
     p.add_argument("--seed-start", type=int, default=0)
     p.add_argument("--max-steps", type=int, default=300)
     p.add_argument("--env-kwargs", default="{}", help="JSON kwargs for the env (e.g. an easier start)")
+    p.add_argument("--travel-cost", type=float, default=0.0, help="PushTExpert travel_cost (0: default)")
+    p.add_argument(
+        "--switch-margin", type=float, default=0.0, help="PushTExpert switch_margin_px (0: default)"
+    )
     p.add_argument("--out", required=True)
     args = p.parse_args()
     env = gym.make(PUSHT3D_ID, obs_type="state", episode_length=args.max_steps, **json.loads(args.env_kwargs))
     base = env.unwrapped
-    expert = make_expert(env)
+    expert = PushTExpert(travel_cost=args.travel_cost, switch_margin_px=args.switch_margin)
     frames = {k: [] for k in ("agent", "block", "action", "coverage", "episode")}
     eps = {k: [] for k in ("seed", "success", "steps", "max_coverage", "start_coverage")}
     t0 = time.perf_counter()
@@ -61,6 +67,8 @@ def main() -> None:
         args.out,
         **{f"frame_{k}": np.asarray(v) for k, v in frames.items()},
         **{f"ep_{k}": np.asarray(v) for k, v in eps.items()},
+        expert_travel_cost=args.travel_cost,
+        expert_switch_margin_px=args.switch_margin,
     )
     s = np.asarray(eps["success"])
     print(

@@ -7,7 +7,10 @@ PushT-3D expert: a greedy push planner. Each plan scores ~200 candidate pushes (
 outline, a push direction within +-0.4 rad of the inward normal, a push length) by simulating all of them in
 one batched ``mujoco.rollout`` call from the current state, keeps the one that brings the T's outline
 keypoints closest to the goal, then walks the pusher there around the block (visibility graph over the
-buffered T, shapely) and executes the push. It replans after every push.
+buffered T, shapely) and executes the push. It replans after every push. By default the choice is the plain
+argmin, which flips between contacts on opposite sides of the T for nearly identical states (a multimodal
+target for a regression policy); ``travel_cost`` and ``switch_margin_px`` make it more consistent (see
+:class:`PushTExpert`).
 
 Buttons-3D expert: walks to the named button at a bounded speed, going round the other buttons (tangent
 to a safety circle) so it never presses a wrong one.
@@ -107,6 +110,14 @@ class PushTExpert:
         nav_step_px: pusher target advance per control step while walking around the block.
         approach_gap_px: gap between the pusher surface and the block at the start of a push.
         clearance_px: pusher-surface-to-block clearance kept while walking around the block.
+        travel_cost: goal cost (px of mean keypoint distance) charged per px of straight-line distance from the
+            pusher to a push's start: a deterministic tie-break towards the pushes nearest the pusher, so
+            nearly equal pushes on opposite sides of the T do not flip with tiny state changes. 0 (the
+            default, the expert of the recorded datasets): the plain argmin over pushes.
+        switch_margin_px: commitment (hysteresis). After a push, the planner also considers continuing it from
+            where the pusher stands (same direction on the T, no walk); while that continuation lowers the
+            cost, any other push must score better by this margin to be chosen. 0 (the default): every plan
+            starts afresh (a continuation is then never a candidate).
     """
 
     def __init__(
@@ -116,15 +127,24 @@ class PushTExpert:
         nav_step_px: float = 22.0,
         approach_gap_px: float = 4.0,
         clearance_px: float = 10.0,
+        travel_cost: float = 0.0,
+        switch_margin_px: float = 0.0,
     ) -> None:
+        if travel_cost < 0 or switch_margin_px < 0:
+            raise ValueError(
+                f"travel_cost and switch_margin_px must be >= 0, got {travel_cost}, {switch_margin_px}"
+            )
         self.directions_rad = directions_rad
         self.push_step_px = push_step_px
         self.nav_step_px = nav_step_px
         self.approach_gap_px = approach_gap_px
         self.clearance_px = clearance_px
+        self.travel_cost = travel_cost
+        self.switch_margin_px = switch_margin_px
         self._queue: list[np.ndarray] = []
         self._scratch: mujoco.MjData | None = None
         self._rng = np.random.default_rng(0)
+        self._last_dir_block: np.ndarray | None = None  # previous push's direction, block coordinates
         self.n_plans = 0
 
     def reset(self, env: gym.Env) -> None:
@@ -132,6 +152,7 @@ class PushTExpert:
         self._queue = []
         self._scratch = mujoco.MjData(base.sim.model)
         self._rng = np.random.default_rng(base.episode_seed)
+        self._last_dir_block = None
         self.n_plans = 0
 
     def act(self, env: gym.Env) -> np.ndarray:
@@ -150,14 +171,18 @@ class PushTExpert:
         kp = np.einsum("nij,kj->nki", rot, T_OUTLINE_PX) + poses[:, None, :2]  # (N, 8, 2)
         return np.linalg.norm(kp - goal_kp[None], axis=-1).mean(axis=-1)
 
+    @staticmethod
+    def _push_lengths(cost_now: float) -> tuple[float, float]:
+        """Candidate push lengths (px): shorter as the T nears the goal."""
+        if cost_now > 40:
+            return (30.0, 60.0)
+        if cost_now > 12:
+            return (14.0, 30.0)
+        return (7.0, 14.0)
+
     def _candidates(self, pose: np.ndarray, cost_now: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(starts (N, 2), directions (N, 2), lengths (N,)) of candidate pushes, world px."""
-        if cost_now > 40:
-            lengths = (30.0, 60.0)
-        elif cost_now > 12:
-            lengths = (14.0, 30.0)
-        else:
-            lengths = (7.0, 14.0)
+        lengths = self._push_lengths(cost_now)
         rot = rotation_px(pose[2])
         contacts = T_CONTACTS_PX @ rot.T + pose[:2]
         inward = -(T_NORMALS_PX @ rot.T)
@@ -221,21 +246,56 @@ class PushTExpert:
         legs = shapely.linestrings(np.stack([entries, starts], axis=1))
         ok &= ~shapely.intersects(touch, legs)
         starts, dirs, lens = starts[ok], dirs[ok], lens[ok]
+        n_fresh = len(starts)
+        cont = self._continuation(pose, pusher, block, cost_now)
+        if cont is not None:
+            starts, dirs, lens = (
+                np.concatenate([a, b]) for a, b in zip((starts, dirs, lens), cont, strict=True)
+            )
         if len(starts) == 0:
             return [np.clip(pusher + self._rng.normal(0, 20, 2), REACH_LO, REACH_HI)]
         costs = self._cost(self._simulate(base, starts, dirs, lens), goal_kp)
+        is_cont = np.arange(len(starts)) >= n_fresh
+        scores = self._scores(costs, cost_now, pusher, starts, is_cont)
         # Slight noise breaks ties and loops at a local minimum.
-        order = np.argsort(costs + self._rng.uniform(0, 0.3, len(costs)) * (costs >= cost_now - 0.5))
+        order = np.argsort(scores + self._rng.uniform(0, 0.3, len(costs)) * (costs >= cost_now - 0.5))
+        rot_inv = rotation_px(pose[2]).T
         for i in order[:40]:
-            path = self._walk(pusher, starts[i], dirs[i], block, keep_out)
+            path = [] if is_cont[i] else self._walk(pusher, starts[i], dirs[i], block, keep_out)
             if path is None:
                 continue
             k = np.minimum(
                 np.arange(1, math.ceil(lens[i] / self.push_step_px) + 2) * self.push_step_px, lens[i]
             )
             push = [starts[i] + step * dirs[i] for step in k]
+            self._last_dir_block = rot_inv @ dirs[i]
             return path + push
         return [np.clip(pusher + self._rng.normal(0, 20, 2), REACH_LO, REACH_HI)]
+
+    def _continuation(
+        self, pose: np.ndarray, pusher: np.ndarray, block: Polygon, cost_now: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """Candidates (starts, directions, lengths) that continue the previous push from the pusher's place, or
+        None: without ``switch_margin_px``, before the first push, or when the pusher is off the block."""
+        if self.switch_margin_px <= 0 or self._last_dir_block is None:
+            return None
+        if block.distance(Point(pusher)) > PUSHER_RADIUS_PX + self.approach_gap_px + 2.0:
+            return None
+        direction = rotation_px(pose[2]) @ self._last_dir_block
+        lengths = np.array(self._push_lengths(cost_now))
+        n = len(lengths)
+        return np.repeat(pusher[None], n, axis=0), np.repeat(direction[None], n, axis=0), lengths
+
+    def _scores(
+        self, costs: np.ndarray, cost_now: float, pusher: np.ndarray, starts: np.ndarray, is_cont: np.ndarray
+    ) -> np.ndarray:
+        """What the planner minimises over candidates: the simulated cost, plus ``travel_cost`` per px from the
+        pusher to the push's start, plus ``switch_margin_px`` for every fresh push while a continuation
+        (``is_cont``) lowers the cost. With both options 0 (the default): the cost itself."""
+        scores = costs + self.travel_cost * np.linalg.norm(starts - pusher, axis=1)
+        if np.any(is_cont & (costs < cost_now - 0.5)):
+            scores = scores + self.switch_margin_px * ~is_cont
+        return scores
 
     def _walk(self, pusher: np.ndarray, start: np.ndarray, direction: np.ndarray, block: Polygon, keep_out):
         """Targets that bring the pusher from ``pusher`` to ``start`` without touching the block, or None.
