@@ -1,6 +1,7 @@
 """Run the pusht3d scripted expert without rendering and save every frame's state and action (pusht3d diagnosis).
 
-Per frame: agent_pos (2,), block pose (x, y, angle) (3,), the expert's action (2,), coverage, episode index.
+Per frame: agent_pos (2,), block pose (x, y, angle) (3,), the expert's action (2,), coverage, episode index, the
+expert's plan count (a new value: the frame where it planned a new push).
 Per episode: seed, success, steps, max coverage, start coverage. Prints the expert's success rate and coverage.
 
     python examples/pusht3d_diag/collect_state.py --episodes 20 --out runs/pusht3d_diag/expert20.npz
@@ -38,7 +39,7 @@ def main() -> None:
     env = gym.make(PUSHT3D_ID, obs_type="state", episode_length=args.max_steps, **json.loads(args.env_kwargs))
     base = env.unwrapped
     expert = PushTExpert(travel_cost=args.travel_cost, switch_margin_px=args.switch_margin)
-    frames = {k: [] for k in ("agent", "block", "action", "coverage", "episode")}
+    frames = {k: [] for k in ("agent", "block", "action", "coverage", "episode", "plan")}
     eps = {k: [] for k in ("seed", "success", "steps", "max_coverage", "start_coverage")}
     t0 = time.perf_counter()
     for i, seed in enumerate(range(args.seed_start, args.seed_start + args.episodes)):
@@ -53,6 +54,7 @@ def main() -> None:
             frames["action"].append(action.copy())
             frames["coverage"].append(info["coverage"])
             frames["episode"].append(i)
+            frames["plan"].append(expert.n_plans)
             obs, _, term, trunc, info = env.step(action)
             steps += 1
             max_cov = max(max_cov, info["coverage"])
