@@ -8,9 +8,9 @@ outline, a push direction within +-0.4 rad of the inward normal, a push length) 
 one batched ``mujoco.rollout`` call from the current state, keeps the one that brings the T's outline
 keypoints closest to the goal, then walks the pusher there around the block (visibility graph over the
 buffered T, shapely) and executes the push. It replans after every push. By default the choice is the plain
-argmin, which flips between contacts on opposite sides of the T for nearly identical states (a multimodal
+argmin, which can flip between pushes on opposite sides of the T for nearly identical states (a multimodal
 target for a regression policy); ``travel_cost`` and ``switch_margin_px`` make it more consistent (see
-:class:`PushTExpert`).
+:class:`PushTExpert`; measured in examples/docs/pusht3d_diagnosis.md, section 7).
 
 Buttons-3D expert: walks to the named button at a bounded speed, going round the other buttons (tangent
 to a safety circle) so it never presses a wrong one.
@@ -112,7 +112,7 @@ class PushTExpert:
         clearance_px: pusher-surface-to-block clearance kept while walking around the block.
         travel_cost: goal cost (px of mean keypoint distance) charged per px of straight-line distance from the
             pusher to a push's start: a deterministic tie-break towards the pushes nearest the pusher, so
-            nearly equal pushes on opposite sides of the T do not flip with tiny state changes. 0 (the
+            nearly equal pushes on opposite sides of the T swap less with tiny state changes. 0 (the
             default, the expert of the recorded datasets): the plain argmin over pushes.
         switch_margin_px: commitment (hysteresis). After a push, the planner also considers continuing it from
             where the pusher stands (same direction on the T, no walk); while that continuation lowers the
