@@ -55,7 +55,9 @@ BUDGETS = {
         episodes=2000,
         probe_episodes=20,
         steps=1200,
-        stage_split=(0.5, 0.2, 0.3),
+        # stage 1 trains with photometric jitter: its policy reaches 95% at the reference view between steps 600
+        # and 900, so the fusion chain starts at 900 (examples/results/buttons3d_appearance_seed0_s600)
+        stage_split=(0.75, 0.2, 0.05),
         batch_size=64,
         sweep_step_deg=10,
         sweep_episodes=50,
@@ -195,7 +197,9 @@ class _Plan:
             init_step=s.s1,
             overrides={
                 "policy.fusion_type": fusion,
-                "policy.curriculum_steps_per_view": str(max(1, s.s2 // 2)),
+                # every auxiliary group active from a quarter of stage 2 on: the farthest views (the regressor's
+                # hardest) get most of stages 2 and 3 (examples/results/buttons3d_appearance_seed0_s600)
+                "policy.curriculum_steps_per_view": str(max(1, s.s2 // 4)),
                 **(s2_over or {}),
             },
         )
