@@ -164,3 +164,35 @@ def test_rectify_targets_of_a_per_episode_stream_are_aligned_per_episode():
     alone = RectifyFusion(8, 8, 32, 8, 8, align_starts=8, synthetic_turn=0.0)
     alone.alignment_targets(aux[:2], ref[:2], view_index[:2], keys, None, {"orbit"})
     assert alone._targets == {}
+
+
+def test_rectify_target_follows_the_solution_later_frames_agree_on():
+    """A nearly symmetric scene (2-fold here, like a square table seen from a side): on a stream's first frames
+    the identity wins the alignment by a little (a faint mark), on its later frames, seen half a turn away from
+    the reference, a clear landmark that only the half turn aligns. The target follows the later frames: the
+    first alignment's runner-up is weighed on the next sightings instead of the first winner being cached (and
+    then only refined, which cannot leave the identity's basin)."""
+    import torch.nn.functional as F
+
+    from lerobot_lpaf.policy.fusion import RectifyFusion
+
+    def half_turn(images):
+        return torch.rot90(images, 2, dims=(-2, -1))
+
+    noise = torch.rand(4, 3, 12, 12, generator=torch.Generator().manual_seed(0))
+    noise = F.interpolate(noise, (48, 48), mode="bilinear", align_corners=False)
+    symmetric = noise + half_turn(noise)  # (4, 3, 48, 48), the same half a turn away
+    faint, clear = symmetric.clone(), symmetric.clone()
+    faint[..., 4:16, 4:16] += 0.3
+    clear[..., 4:16, 4:16] += 2.0
+    view_index, keys = torch.ones(4, dtype=torch.long), ("ref", "aux")
+    starts = hg.turned_canonical(torch.arange(8) * (math.pi / 4))
+    fusion = RectifyFusion(8, 8, 48, 8, 8, align_starts=8, synthetic_turn=0.0)
+
+    first = fusion.alignment_targets(faint, faint, view_index, keys)[0]
+    torch.testing.assert_close(first, hg.canonical(), atol=0.02, rtol=0)  # the first frames: the identity
+    truth, _ = hg.align_shared(half_turn(clear), clear, starts)
+    assert (truth - hg.canonical()).norm(dim=-1).mean() > 1.0  # the later frames alone: the half turn
+    for _ in range(4):
+        later = fusion.alignment_targets(half_turn(clear), clear, view_index, keys)[0]
+    assert (later - truth).norm(dim=-1).mean().item() * 24 < 0.5, (later, truth)

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Collection
+from typing import NamedTuple
 
 import torch
 import torch.nn.functional as F  # noqa: N812
@@ -349,6 +350,14 @@ class CornerRegressor(nn.Module):
         return hg.canonical(images.device, offsets.dtype) + offsets
 
 
+class AlignmentPool(NamedTuple):
+    """The solutions a stream's alignment weighs (:meth:`RectifyFusion._weigh_rivals`): the leader first."""
+
+    corners: Tensor  # (K, 4, 2)
+    totals: Tensor  # (K,) the sum of each one's mean score over the sightings (float64)
+    sightings: int
+
+
 class RectifyFusion(nn.Module):
     """Rectification of the global image onto the reference view, then the paper's per-token MLP.
 
@@ -361,7 +370,9 @@ class RectifyFusion(nn.Module):
     Training (the policy's ``forward``): :meth:`alignment_targets` finds, for every auxiliary stream, the corners
     that align its images with the reference images of the same frames (zero-mean normalised
     cross-correlation, multi-start, cached per stream, or per stream and episode for a stream whose pose is
-    drawn per episode, and refined at every step); the reference stream's target is the identity.
+    drawn per episode, and refined at every step; the first alignment's runners-up are weighed on the next
+    ``align_sightings`` sightings, so that the target is the solution the most frames agree on); the reference
+    stream's target is the identity.
     The regressor regresses onto those targets and onto synthetic views (:meth:`pose_loss`), reading
     photometrically jittered copies of them (the policy's ``fusion_rectify_jitter``) with each channel's mean
     and std matched to the template's (:meth:`match_photometry`). Stage 2 rectifies with the targets (teacher
@@ -376,7 +387,7 @@ class RectifyFusion(nn.Module):
     and its own ``_targets``: each rank aligns and caches the streams (and episodes) of its own batches, so a
     stream's target may differ slightly between ranks and the regressor learns from their mean. Saved (rank 0's
     ``model.safetensors``, as in a single process): the parameters, ``template`` and ``template_count``; not
-    saved: ``_targets`` (realigned from ``align_starts`` turns by the next run, resumed or next stage),
+    saved: ``_targets`` and ``_rivals`` (realigned from ``align_starts`` turns by the next run, resumed or next stage),
     ``_tracked`` and ``fixed_corners``.
 
     Args:
@@ -397,6 +408,12 @@ class RectifyFusion(nn.Module):
     """
 
     align_samples = 8  # frames per stream and step the alignment uses (the stream's pose is shared)
+    # A stream's first alignment keeps up to this many runners-up (distinct solutions of the multi-start fit)
+    # and scores them on the stream's next ``align_sightings - 1`` sightings: the target is the solution with
+    # the best mean score over them, not the first batch's winner. A nearly symmetric scene (buttons3d's
+    # square table seen from -90 degrees) has a wrong solution that wins on some batches.
+    align_rivals = 2
+    align_sightings = 32
     synthetic_per_image = 2  # synthetic views per training image in the corner loss
 
     def __init__(
@@ -440,6 +457,8 @@ class RectifyFusion(nn.Module):
         # Stream key, or (stream key, episode index) for a per-episode stream -> its aligned corners (4, 2), this
         # process only.
         self._targets: dict[str | tuple[str, int], Tensor] = {}
+        # ... and, for its first ``align_sightings`` sightings, the runners-up of its first alignment.
+        self._rivals: dict[str | tuple[str, int], AlignmentPool] = {}
         # Corners (4, 2) used instead of the prediction when set: the oracle evaluation gives the exact
         # homography of a known camera pose here (``lerobot_lpaf.tools.evaluate.rollout.set_oracle``). Not saved.
         self.fixed_corners: Tensor | None = None
@@ -663,16 +682,54 @@ class RectifyFusion(nn.Module):
         """The corners (4, 2) shared by the samples ``members`` (one camera pose), refined from the target cached
         under ``cache_key`` or aligned from ``align_starts`` turns; cached again unless ``cache_key`` is None."""
         members = members[: self.align_samples]
+        src, dst = images[members], reference[members]
         cached = None if cache_key is None else self._targets.get(cache_key)
         if cached is None:
             turns = torch.arange(self.align_starts, device=images.device) * (2 * math.pi / self.align_starts)
-            starts, iters, sizes = hg.turned_canonical(turns), (25, 25), (24, 48)
+            found, scores = hg.align_candidates(
+                src, dst, hg.turned_canonical(turns), (25, 25), (24, 48), max_candidates=1 + self.align_rivals
+            )
+            corners = found[0]
+            if cache_key is not None:
+                self._targets[cache_key] = corners
+                if len(found) > 1 and self.align_sightings > 1:
+                    self._rivals[cache_key] = AlignmentPool(found, scores.double(), 1)
+            return corners
+        corners, _ = hg.align_shared(src, dst, cached[None], (10,), (48,))
+        self._targets[cache_key] = self._weigh_rivals(cache_key, corners, src, dst)
+        return self._targets[cache_key]
+
+    def _weigh_rivals(
+        self, cache_key: str | tuple[str, int], corners: Tensor, src: Tensor, dst: Tensor
+    ) -> Tensor:
+        """The target of ``cache_key`` after one more sighting of its stream: ``corners`` (4, 2), the cached
+        target refined on these frames ``src`` / ``dst`` (M, 3, H, W), unless a runner-up of the first
+        alignment (:attr:`_rivals`) now has the better mean score over all sightings so far. The runners-up
+        are scored as they are (cheap); after ``align_sightings`` sightings the leader is final."""
+        pool = self._rivals.get(cache_key)
+        if pool is None:
+            return corners
+        candidates = torch.cat([corners[None], pool.corners[1:]])  # (K, 4, 2), the leader first
+        scores = (
+            hg.ncc_score(
+                src.repeat(len(candidates), 1, 1, 1),
+                dst.repeat(len(candidates), 1, 1, 1),
+                candidates.repeat_interleave(len(src), 0),
+                48,
+            )
+            .view(len(candidates), len(src))
+            .mean(1)
+        )
+        pool = AlignmentPool(candidates, pool.totals + scores.double(), pool.sightings + 1)
+        best = int(pool.totals.argmax())
+        if best != 0:  # a runner-up leads: it becomes the target (refined from the next sighting on)
+            order = [best] + [i for i in range(len(candidates)) if i != best]
+            pool = AlignmentPool(pool.corners[order], pool.totals[order], pool.sightings)
+        if pool.sightings >= self.align_sightings:
+            del self._rivals[cache_key]
         else:
-            starts, iters, sizes = cached[None], (10,), (48,)
-        corners, _ = hg.align_shared(images[members], reference[members], starts, iters, sizes)
-        if cache_key is not None:
-            self._targets[cache_key] = corners
-        return corners
+            self._rivals[cache_key] = pool
+        return pool.corners[0]
 
     def pose_loss(
         self, images: Tensor, targets: Tensor, jitter: Callable[[Tensor], Tensor] | None = None

@@ -448,10 +448,38 @@ def align_shared(
         corners (4, 2) of the best-scoring start after the fit, and its alignment cost, 1 - its mean ZNCC
         (scalar; see :func:`alignment_cost`).
     """
+    corners, scores = align_candidates(images, targets, starts, iters, sizes, max_candidates=1)
+    return corners[0], 1.0 - scores[0]
+
+
+def align_candidates(
+    images: Tensor,
+    targets: Tensor,
+    starts: Tensor,
+    iters: tuple[int, ...] = (25, 25),
+    sizes: tuple[int, ...] = (24, 48),
+    max_candidates: int = 3,
+    min_distance: float = 0.1,
+) -> tuple[Tensor, Tensor]:
+    """:func:`align_shared`'s multi-start fit, keeping the distinct solutions it converged to: the corners of
+    up to ``max_candidates`` starts, best score first, each at least ``min_distance`` (mean corner distance,
+    normalised units) from every better one. A nearly symmetric scene (a square table seen from 90 degrees
+    away) has a wrong solution that scores almost as well as the right one on a few frames; the caller keeps
+    the runners-up and lets later frames decide between them.
+
+    Returns:
+        corners (K', 4, 2) and their mean ZNCC scores (K',), K' <= ``max_candidates``, best first.
+    """
     m, k = images.shape[0], starts.shape[0]
     corners, _, score = _fit(images.repeat(k, 1, 1, 1), targets.repeat(k, 1, 1, 1), starts, iters, sizes, m)
-    best = int(score.argmax())
-    return corners[best].to(starts.dtype), 1.0 - score[best]
+    kept: list[int] = []
+    for i in score.argsort(descending=True, stable=True).tolist():  # ties: the first start
+        if len(kept) == max_candidates:
+            break
+        if all(float((corners[i] - corners[j]).norm(dim=-1).mean()) >= min_distance for j in kept):
+            kept.append(i)
+    index = torch.tensor(kept, device=corners.device)
+    return corners[index].to(starts.dtype), score[index]
 
 
 def refine_scored(
