@@ -402,3 +402,38 @@ def test_seeds_on_the_same_layouts_share_the_bootstrap_draw(tmp_path):
         "Each seed's layouts are resampled on their own in the sweep (3 of them shared by every seed)" in md
     )
     assert "same --eval-seed" in md and "shared by every seed, since" not in md
+
+
+def test_pusht3d_coverage_is_carried_per_seed_per_azimuth_and_across_seeds(tmp_path):
+    """pusht3d: lpaf-combine's summary holds each seed's mean max goal coverage (max reward x 0.95 averaged over
+    the sweep's episodes), its per-azimuth and across-seed means, and results.md a coverage table; buttons3d's
+    has none (its reward is no coverage)."""
+    from lerobot_lpaf.tools.experiments.combined_report import headline_markdown, results_markdown
+
+    folders = two_seeds(tmp_path)
+    rewards = {0: {"reference": 0.2, "mixing": 0.4, "lpaf_warp": 0.8}, 1: {"reference": 0.6, "mixing": 0.0}}
+    for seed, folder in enumerate(folders):
+        summary = json.loads((folder / "summary.json").read_text())
+        summary["task"] = "pusht3d"
+        for e in summary["sweep"]["entries"]:  # azimuth 0 gets twice the policy's reward elsewhere
+            r = rewards[seed][e["label"]] * (2.0 if e["azimuth_deg"] == 0.0 else 1.0)
+            e["max_rewards"] = [min(r, 1.0)] * len(e["seeds"])
+        (folder / "summary.json").write_text(json.dumps(summary))
+    combined = combine([read_seed(f) for f in folders], n_resamples=50)
+
+    def mean_over_azimuths(r):  # four azimuths, one of them at 2 r (capped at 1)
+        return 0.95 * (3 * r + min(2 * r, 1.0)) / 4
+
+    assert combined["per_seed"]["0"]["reference"]["mean_coverage"] == pytest.approx(mean_over_azimuths(0.2))
+    assert combined["per_seed"]["0"]["lpaf_warp"]["mean_coverage"] == pytest.approx(mean_over_azimuths(0.8))
+    assert combined["across_seeds"]["reference"]["mean_coverage"] == pytest.approx(
+        (mean_over_azimuths(0.2) + mean_over_azimuths(0.6)) / 2
+    )
+    at_zero = {r["azimuth_deg"]: r for r in combined["per_azimuth"]["mixing"]}[0.0]
+    assert at_zero["mean_coverage"] == pytest.approx(0.95 * (0.8 + 0.0) / 2)
+    assert "Mean max goal coverage" in results_markdown(combined)
+    assert "mean max coverage" in headline_markdown(combined)
+
+    buttons = combine([read_seed(f) for f in two_seeds(tmp_path / "buttons")], n_resamples=50)
+    assert "mean_coverage" not in buttons["per_seed"]["0"]["reference"]
+    assert "Mean max goal coverage" not in results_markdown(buttons)

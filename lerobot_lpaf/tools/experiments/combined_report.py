@@ -13,6 +13,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from lerobot_lpaf.envs.pusht3d import SUCCESS_COVERAGE
 from lerobot_lpaf.tools.common.io import atomic_write_json, atomic_write_text
 from lerobot_lpaf.tools.evaluate.plots import PLOT_PNG, plot_success
 from lerobot_lpaf.tools.experiments.plan import MOVE_TITLES
@@ -135,6 +136,42 @@ def _azimuth_table(combined: dict[str, Any]) -> list[str]:
     return md
 
 
+def _coverage_table(combined: dict[str, Any]) -> list[str]:
+    """pusht3d: the mean max goal coverage per policy over the orbit (each seed's, their mean) and per azimuth
+    (mean over the seeds); nothing for another task."""
+    rows_of = combined["per_azimuth"]
+    if not any("mean_coverage" in r for rows in rows_of.values() for r in rows):
+        return []
+    seeds = [str(s) for s in combined["seeds"]]
+    azimuths = list(dict.fromkeys(r["azimuth_deg"] for rows in rows_of.values() for r in rows))
+    md = [
+        "",
+        f"### Mean max goal coverage (max reward x {SUCCESS_COVERAGE}; a success counts as {SUCCESS_COVERAGE})",
+        "",
+        "| policy | mean over the seeds | "
+        + " | ".join(f"seed {s}" for s in seeds)
+        + " | "
+        + " | ".join(f"{a:+.0f}" for a in azimuths)
+        + " |",
+        "|---" * (2 + len(seeds) + len(azimuths)) + "|",
+    ]
+
+    def cell(value: float | None) -> str:
+        return "-" if value is None else f"{value:.3f}"
+
+    for policy, rows in rows_of.items():
+        by_az = {r["azimuth_deg"]: r.get("mean_coverage") for r in rows}
+        own = [(combined["per_seed"].get(s) or {}).get(policy, {}).get("mean_coverage") for s in seeds]
+        md.append(
+            f"| {policy} | {cell(combined['across_seeds'][policy].get('mean_coverage'))} | "
+            + " | ".join(map(cell, own))
+            + " | "
+            + " | ".join(cell(by_az.get(a)) for a in azimuths)
+            + " |"
+        )
+    return md
+
+
 def _provenance(combined: dict[str, Any]) -> list[str]:
     md = [
         "",
@@ -230,6 +267,7 @@ def results_markdown(combined: dict[str, Any]) -> str:
         md += _metric_table(combined, metric)
     md += _difference_table(combined)
     md += _azimuth_table(combined)
+    md += _coverage_table(combined)
     md += _provenance(combined)
     return "\n".join(md) + "\n"
 
@@ -244,12 +282,19 @@ def _summary_table(combined: dict[str, Any]) -> list[str]:
         "(60,90]": "orbit, abs(azimuth) > 60",
         **{kind: heading for kind, (heading, _) in MOVE_TITLES.items()},
     }
+    coverage = any("mean_coverage" in e for e in combined["across_seeds"].values())  # pusht3d
     return [
         "",
-        "| policy | " + " | ".join(heads.get(m, m) for m in metrics) + " |",
-        "|---" * (len(metrics) + 1) + "|",
+        "| policy | "
+        + " | ".join(heads.get(m, m) for m in metrics)
+        + (" | orbit, mean max coverage" if coverage else "")
+        + " |",
+        "|---" * (len(metrics) + 1 + coverage) + "|",
         *(
-            f"| {policy} | " + " | ".join(_pct(_block(entry, m)) for m in metrics) + " |"
+            f"| {policy} | "
+            + " | ".join(_pct(_block(entry, m)) for m in metrics)
+            + (f" | {entry['mean_coverage']:.3f}" if "mean_coverage" in entry else " | -" if coverage else "")
+            + " |"
             for policy, entry in combined["across_seeds"].items()
         ),
     ]

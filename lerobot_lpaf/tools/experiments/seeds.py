@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from lerobot_lpaf.envs.pusht3d import SUCCESS_COVERAGE
 from lerobot_lpaf.tools.common.stats import DEFAULT_RESAMPLES, Interval, seeds_layout_bootstrap
 from lerobot_lpaf.tools.evaluate.grid import ENTRY_DIMS, entry_value
 from lerobot_lpaf.tools.evaluate.report import REMOUNT_EPISODES_CSV, wrap_azimuth
@@ -89,6 +90,9 @@ class SeedOutcomes:
     sweep: dict[str, np.ndarray]
     move_layouts: dict[str, list[int]] = field(default_factory=dict)
     moves: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
+    # ``max_rewards[policy]``: the episodes' highest rewards, (n_cells, n_layouts) like ``sweep`` (empty where
+    # the sweep entries do not hold them).
+    max_rewards: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property
     def policies(self) -> list[str]:
@@ -99,9 +103,13 @@ def _unusable(folder: Path, what: str, fix: str) -> SeedMismatchError:
     return SeedMismatchError(f"{folder}: {what}; {fix}")
 
 
-def _sweep_outcomes(folder: Path, entries: Sequence[dict]) -> tuple[list[tuple], list[dict], list[int], dict]:
-    """(cells, their pose fields, layouts, {policy: (cells, layouts) bool array}) of the sweep entries."""
+def _sweep_outcomes(
+    folder: Path, entries: Sequence[dict]
+) -> tuple[list[tuple], list[dict], list[int], dict, dict]:
+    """(cells, their pose fields, layouts, {policy: (cells, layouts) bool array}, {policy: (cells, layouts)
+    highest rewards}) of the sweep entries (the rewards empty unless every entry holds ``max_rewards``)."""
     by_policy: dict[str, dict[tuple, dict[int, bool]]] = {}
+    rewards: dict[str, dict[tuple, dict[int, float]]] | None = {}
     poses: dict[tuple, dict] = {}
     layouts: set[int] | None = None
     for e in entries:
@@ -127,6 +135,12 @@ def _sweep_outcomes(folder: Path, entries: Sequence[dict]) -> tuple[list[tuple],
                 "rerun the sweep with the same --seed and --sweep-episodes for every policy",
             )
         own[cell] = outcomes
+        if rewards is not None and len(e.get("max_rewards") or []) == len(e["seeds"]):
+            rewards.setdefault(e["label"], {})[cell] = dict(
+                zip((int(x) for x in e["seeds"]), map(float, e["max_rewards"]), strict=True)
+            )
+        else:
+            rewards = None
         poses.setdefault(cell, {k: e[k] for k in POSE_FIELDS if k in e})
     if layouts is None:
         raise _unusable(
@@ -144,7 +158,11 @@ def _sweep_outcomes(folder: Path, entries: Sequence[dict]) -> tuple[list[tuple],
                 "finish its sweep (rerun lpaf-reproduce with the same settings)",
             )
         sweep[label] = np.array([[own[c][s] for s in order] for c in cells], dtype=bool)
-    return cells, [poses[c] for c in cells], order, sweep
+    highest = {
+        label: np.array([[own[c][s] for s in order] for c in cells], dtype=float)
+        for label, own in (rewards or {}).items()
+    }
+    return cells, [poses[c] for c in cells], order, sweep, highest
 
 
 def _episodes_csv(folder: Path, kind: str) -> Path | None:
@@ -195,8 +213,9 @@ def read_seed(folder: str | Path) -> SeedOutcomes:
         return evaluated is None or label in evaluated
 
     entries = [e for e in (summary.get("sweep") or {}).get("entries", []) if kept(e["label"])]
-    cells, cell_poses, layouts, sweep = _sweep_outcomes(folder, entries)
+    cells, cell_poses, layouts, sweep, max_rewards = _sweep_outcomes(folder, entries)
     outcomes = SeedOutcomes(int(summary["seed"]), folder, summary, cells, cell_poses, layouts, sweep)
+    outcomes.max_rewards = max_rewards
     for kind in MOVE_KINDS:
         csv_path = _episodes_csv(folder, kind)
         if csv_path is not None:
@@ -403,8 +422,25 @@ def _pair(boot: _Boot, seeds: Sequence[SeedOutcomes], policy: str, baseline: str
     return _nest(blocks)
 
 
+def mean_coverage(s: SeedOutcomes, policy: str, cell: int | None = None) -> float | None:
+    """pusht3d: the mean over the sweep's episodes (of one ``cell``, or all) of each episode's highest goal
+    coverage (its highest reward x ``SUCCESS_COVERAGE``: the reward is coverage / 0.95 capped at 1, so a success
+    counts as 0.95); None for another task or where the seed's sweep holds no per-episode rewards."""
+    rewards = s.max_rewards.get(policy)
+    if s.summary.get("task") != "pusht3d" or rewards is None:
+        return None
+    return float(SUCCESS_COVERAGE * (rewards if cell is None else rewards[cell]).mean())
+
+
+def _coverage_across(values: Sequence[float | None]) -> dict[str, Any]:
+    """``{"mean_coverage": mean of the seeds' values}`` (over the seeds that have one), or {} when none has."""
+    have = [v for v in values if v is not None]
+    return {"mean_coverage": float(np.mean(have))} if have else {}
+
+
 def _per_azimuth(boot: _Boot, seeds: Sequence[SeedOutcomes], policy: str) -> list[dict[str, Any]]:
-    """One row per sweep cell: its pose, the across-seed mean success, interval and each seed's rate."""
+    """One row per sweep cell: its pose, the across-seed mean success, interval and each seed's rate (and on
+    pusht3d the across-seed ``mean_coverage``)."""
     rows = []
     for i, pose in enumerate(seeds[0].cell_poses):
         have = [(s, s.sweep[policy][i]) for s in seeds if policy in s.sweep]
@@ -414,6 +450,7 @@ def _per_azimuth(boot: _Boot, seeds: Sequence[SeedOutcomes], policy: str) -> lis
                 **_interval(boot([a for _, a in have], None, [s.layouts for s, _ in have]), "mean_success"),
                 "per_seed": {str(s.seed): float(a.mean()) for s, a in have},
                 "seeds": [s.seed for s, _ in have],
+                **_coverage_across([mean_coverage(s, policy, i) for s, _ in have]),
             }
         )
     return rows
@@ -501,7 +538,18 @@ def combine(
     }
     baselines = [b for b in BASELINES if b in policies]
     per_seed = {str(s.seed): {p: _per_seed(boot, s, p) for p in s.policies} for s in seeds}
-    across = {p: {**_pair(boot, seeds, p, None), "complete": p not in incomplete} for p in policies}
+    for s in seeds:
+        for p in s.policies:
+            if (coverage := mean_coverage(s, p)) is not None:
+                per_seed[str(s.seed)][p]["mean_coverage"] = coverage
+    across = {
+        p: {
+            **_pair(boot, seeds, p, None),
+            "complete": p not in incomplete,
+            **_coverage_across([mean_coverage(s, p) for s in seeds if p in s.sweep]),
+        }
+        for p in policies
+    }
     return {
         "format": COMBINED_FORMAT,
         "task": first.get("task"),
