@@ -709,3 +709,53 @@ def test_target_color_option_reaches_the_env_and_is_compared_on_append():
     new = {"settings": {"task": "buttons3d", "landmark": True, "target_color": "red"}, "env_config": {}}
     label = "button named in every episode (--target-color)"
     assert comparable_settings(old)[label] is None and comparable_settings(new)[label] == "red"
+
+
+def test_expert_options_reach_the_expert_are_checked_and_compared_on_append(tmp_path, capsys):
+    """--expert-option NAME=VALUE: the recorded episodes come from the expert built with it (its setting is
+    in meta/lpaf_record.json); a name the task's expert lacks, a value that is no number >= 0 or a malformed
+    item are refused naming what was expected; --append with other expert settings lists the difference."""
+    import json
+
+    from lerobot_lpaf.tools.record.args import build_parser, settings_from_args
+
+    def settings(*extra: str):
+        return settings_from_args(build_parser().parse_args(["--repo-id=local/x", "--task=pusht3d", *extra]))
+
+    assert settings(
+        "--expert-option=travel_cost=2", "--expert-option", "switch_margin_px=5"
+    ).expert_options == {
+        "travel_cost": 2.0,
+        "switch_margin_px": 5.0,
+    }
+    assert settings().expert_options == {}
+    with pytest.raises(
+        ValueError, match=r"PushTExpert has no setting \['travel'\]; its settings: .*travel_cost"
+    ):
+        settings("--expert-option=travel=2")
+    with pytest.raises(ValueError, match="travel_cost: expected a finite number >= 0 .* found '-1'"):
+        settings("--expert-option=travel_cost=-1")
+    with pytest.raises(ValueError, match="expected NAME=VALUE"):
+        settings("--expert-option=travel_cost")
+
+    from lerobot_lpaf.envs import experts
+
+    built, make = [], experts.make_expert
+
+    def spy(env, options=None):
+        built.append(make(env, options))
+        return built[-1]
+
+    root = tmp_path / "ds"
+    argv = [*_argv(root, "pusht3d", 1, "--max-steps=5", "--keep-failed"), "--expert-option=travel_cost=2"]
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(experts, "make_expert", spy)
+        rec.record(argv)
+    assert len(built) == 1 and isinstance(built[0], experts.PushTExpert)
+    assert (built[0].travel_cost, built[0].switch_margin_px) == (2.0, 0.0)
+    log = json.loads((root / "meta" / "lpaf_record.json").read_text())
+    assert log["settings"]["expert_options"] == {"travel_cost": 2.0}
+    with pytest.raises(SystemExit):
+        rec.main([*argv[:-1], "--expert-option=travel_cost=3", "--append"])
+    err = capsys.readouterr().err
+    assert "scripted expert's settings (--expert-option): expected {'travel_cost': 2.0} (as recorded)" in err

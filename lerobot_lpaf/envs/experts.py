@@ -19,8 +19,9 @@ to a safety circle) so it never presses a wrong one.
 from __future__ import annotations
 
 import heapq
+import inspect
 import math
-from typing import Protocol
+from typing import Any, Protocol
 
 import gymnasium as gym
 import numpy as np
@@ -45,14 +46,58 @@ class Expert(Protocol):
     def act(self, env: gym.Env) -> np.ndarray: ...
 
 
-def make_expert(env: gym.Env) -> Expert:
-    """The scripted expert for ``env`` (a PushT-3D or Buttons-3D env, wrapped or not)."""
+def expert_class(env: gym.Env) -> type:
+    """The scripted expert's class for ``env`` (a PushT-3D or Buttons-3D env, wrapped or not)."""
     base = env.unwrapped
     if isinstance(base, PushT3DEnv):
-        return PushTExpert()
+        return PushTExpert
     if isinstance(base, Buttons3DEnv):
-        return ButtonsExpert()
+        return ButtonsExpert
     raise TypeError(f"make_expert expects a PushT3DEnv or Buttons3DEnv, found {type(base).__name__}")
+
+
+def expert_options(cls: type) -> dict[str, float]:
+    """The numeric settings ``cls``'s constructor takes, with their defaults: name -> default."""
+    params = inspect.signature(cls.__init__).parameters.values()
+    return {
+        p.name: p.default
+        for p in params
+        if isinstance(p.default, int | float) and not isinstance(p.default, bool)
+    }
+
+
+def check_expert_options(cls: type, options: dict[str, Any]) -> dict[str, float]:
+    """``options`` (setting name -> value) as floats, checked against ``cls``'s settings.
+
+    Raises:
+        ValueError: a setting ``cls`` does not have (the message lists the ones it has) or a value that is not
+            a finite number >= 0.
+    """
+    known = expert_options(cls)
+    unknown = sorted(set(options) - set(known))
+    if unknown:
+        listed = ", ".join(f"{k} (default {v})" for k, v in known.items()) or "none"
+        raise ValueError(f"--expert-option: {cls.__name__} has no setting {unknown}; its settings: {listed}")
+    checked = {}
+    for name, value in options.items():
+        try:
+            number = float(value)
+        except (TypeError, ValueError):
+            number = math.nan
+        if not math.isfinite(number) or number < 0:
+            raise ValueError(
+                f"--expert-option {name}: expected a finite number >= 0 (default {known[name]}), found {value!r}"
+            )
+        checked[name] = number
+    return checked
+
+
+def make_expert(env: gym.Env, options: dict[str, float] | None = None) -> Expert:
+    """The scripted expert for ``env`` (a PushT-3D or Buttons-3D env, wrapped or not), built with ``options``
+    (setting name -> value, e.g. ``{"travel_cost": 2.0}`` for pusht3d; :func:`expert_options` lists them;
+    checked by :func:`check_expert_options`)."""
+    cls = expert_class(env)
+    return cls(**check_expert_options(cls, options or {}))
 
 
 def _steps_towards(start: np.ndarray, goal: np.ndarray, max_step: float) -> list[np.ndarray]:
@@ -437,3 +482,7 @@ class ButtonsExpert:
             if score < best_score:
                 best, best_score = aim, score
         return best
+
+
+# The scripted expert of each task (lpaf-record --task).
+EXPERTS: dict[str, type] = {"pusht3d": PushTExpert, "buttons3d": ButtonsExpert}

@@ -191,6 +191,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--max-steps", type=int, default=None, help="episode step limit (default: the env's).")
     p.add_argument(
+        "--expert-option",
+        action="append",
+        default=None,
+        metavar="NAME=VALUE",
+        help="a setting of the task's scripted expert, repeatable, e.g. pusht3d's --expert-option travel_cost=2 "
+        "--expert-option switch_margin_px=5 (the settings are its constructor's numeric arguments: "
+        "lerobot_lpaf.envs.experts; a wrong name lists them). Recorded in meta/lpaf_record.json and compared "
+        "on --append (default: the expert's own settings, the recorded datasets' expert).",
+    )
+    p.add_argument(
         "--append",
         "--resume",
         dest="append",
@@ -241,6 +251,7 @@ def settings_from_args(args: argparse.Namespace) -> RecordSettings:
         "fovy_deg": float(fovy),
     }
     appearance = parse_appearance_option(args.appearance)
+    expert = parse_expert_options(args.task, getattr(args, "expert_option", None) or [])
     aux_cameras = parse_aux_cameras(args.aux_camera or [], reference)
     clash = sorted(set(aux_cameras) & {*keys, REFERENCE_KEY, WRIST_KEY})
     if clash:
@@ -260,7 +271,28 @@ def settings_from_args(args: argparse.Namespace) -> RecordSettings:
         aux_cameras=aux_cameras,
         target_color=args.target_color,
         appearance=appearance,
+        expert_options=expert,
     )
+
+
+def parse_expert_options(task: str, items: list[str]) -> dict[str, float]:
+    """``--expert-option NAME=VALUE`` items -> {name: value}, checked against the task's expert.
+
+    Raises:
+        ValueError: an item without ``=``, a name given twice, or what
+            :func:`lerobot_lpaf.envs.experts.check_expert_options` rejects.
+    """
+    from lerobot_lpaf.envs.experts import EXPERTS, check_expert_options
+
+    options: dict[str, str] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or not name.strip():
+            raise ValueError(f"--expert-option: expected NAME=VALUE (e.g. travel_cost=2), found {item!r}")
+        if name.strip() in options:
+            raise ValueError(f"--expert-option: {name.strip()} is given twice")
+        options[name.strip()] = value.strip()
+    return check_expert_options(EXPERTS[task], options)
 
 
 def job_from_args(args: argparse.Namespace, root: Path) -> RecordJob:

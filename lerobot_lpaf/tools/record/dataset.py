@@ -60,6 +60,7 @@ SETTING_LABELS = {
     "aux_cameras": "auxiliary cameras at poses (--aux-camera)",
     "target_color": "button named in every episode (--target-color)",
     "appearance": "appearance (--appearance)",
+    "expert_options": "scripted expert's settings (--expert-option)",
 }
 EPISODE_LENGTH_LABEL = "episode length in steps (--max-steps)"
 STORAGE_LABEL = "storage (--images / --video)"
@@ -99,7 +100,8 @@ def comparable_settings(log: dict[str, Any]) -> dict[str, Any]:
     A log written before ``landmark`` existed recorded the scene without it: its landmark is False
     (:func:`~lerobot_lpaf.multiview.camera_meta.recorded_landmark`), so appending with the landmark (now the
     default) to such a dataset is refused. One written before ``--aux-camera`` existed has no such camera, one
-    written before ``--appearance`` existed today's appearance; the appearance is compared in the option's
+    written before ``--appearance`` existed today's appearance, one without ``--expert-option`` the expert's
+    default settings; the appearance is compared in the option's
     spelling (:func:`~lerobot_lpaf.tools.common.appearance.format_appearance_spec`)."""
     settings, env = log.get("settings", {}), log.get("env_config", {})
     out = {label: settings[key] for key, label in SETTING_LABELS.items() if key in settings}
@@ -108,6 +110,9 @@ def comparable_settings(log: dict[str, Any]) -> dict[str, Any]:
         out[SETTING_LABELS["aux_cameras"]] = settings.get("aux_cameras", {})
         out[SETTING_LABELS["target_color"]] = settings.get("target_color")
         out[SETTING_LABELS["appearance"]] = _recorded_appearance(settings.get("appearance"))
+        out[SETTING_LABELS["expert_options"]] = settings.get(
+            "expert_options", {}
+        )  # {}: the expert's defaults
     if "episode_length" in env:
         out[EPISODE_LENGTH_LABEL] = env["episode_length"]
     for key, value in env.items():
@@ -246,4 +251,6 @@ def _jsonable(settings: RecordSettings) -> dict:
     d = asdict(settings)
     d["image_size"] = list(settings.image_size)
     d["appearance"] = settings.appearance.as_dict()  # {} for today's scene
+    if not settings.expert_options:  # the expert's defaults: a log of the shape from before the option
+        del d["expert_options"]
     return d

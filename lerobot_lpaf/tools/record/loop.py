@@ -277,7 +277,7 @@ def run_recording(settings: RecordSettings, job: RecordJob) -> RecordSummary:
     env = None
     try:
         env, env_cfg = make_env(settings)
-        expert = make_expert(env)
+        expert = make_expert(env, settings.expert_options)
         features = build_features(settings, job.use_videos)
         aux_poses = settings.fixed_aux_poses()
         settings.wrist_fovy_deg = float(env_cfg.wrist_fovy) if settings.wrist else None

@@ -48,6 +48,8 @@ class RecordSettings:
     target_color: str | None = None
     # The scene's appearance (--appearance): fixed, drawn per episode from ranges, drifting; default: today's.
     appearance: AppearanceSpec = field(default_factory=AppearanceSpec)
+    # Settings of the scripted expert (--expert-option NAME=VALUE): name -> value; default: the expert's own.
+    expert_options: dict[str, float] = field(default_factory=dict)
 
     def episode_appearance(self, episode_seed: int) -> Appearance | None:
         """The appearance episode ``episode_seed`` starts with when it is drawn per episode (``--appearance``
