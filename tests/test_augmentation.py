@@ -50,6 +50,29 @@ def test_photometric_jitter_paints_distractor_blobs():
     assert (spread > 0.2).sum() > 10 and (spread < 0.15).sum() > 5
 
 
+def test_photometric_jitter_lighting_varies_across_the_picture_and_between_grey_levels():
+    """``lighting``: a flat grey picture (no blobs: strength where their count rounds to 0) comes out with a gain
+    that varies across it (the shading field), and two materials of other grey levels change by different
+    factors (tone curves and the recoloured band), where the camera-like jitter alone scales the whole
+    picture alike. Without ``lighting`` the jitter is exactly what it was (its draws come first)."""
+    gen = torch.Generator
+    flat = torch.full((32, 3, 32, 32), 0.5)
+    plain = photometric_jitter(flat, gen().manual_seed(0), strength=0.16)  # round(3 * 0.16) = 0 blobs
+    lit = photometric_jitter(flat, gen().manual_seed(0), strength=0.16, lighting=True)
+    assert torch.equal(photometric_jitter(flat, gen().manual_seed(0), strength=0.16, lighting=False), plain)
+
+    def across(x):  # per sample: the spread of the channel-mean over the picture
+        grey = x.mean(1)
+        return (grey.amax((1, 2)) - grey.amin((1, 2))).median()
+
+    assert across(plain) < 0.03 and across(lit) > 2 * across(plain) + 0.02
+    two = torch.cat([torch.full((32, 3, 32, 16), 0.2), torch.full((32, 3, 32, 16), 0.8)], dim=-1)
+    jittered = photometric_jitter(two, gen().manual_seed(1), strength=1.0, lighting=True)
+    dark, light = jittered[..., 4:12].mean((2, 3)) / 0.2, jittered[..., 20:28].mean((2, 3)) / 0.8  # (32, 3)
+    assert ((dark - light).abs() > 0.15).float().mean() > 0.5  # the two materials change unlike each other
+    assert jittered.min() >= 0.0 and jittered.max() <= 1.0
+
+
 def _kept(corners_chain: list[torch.Tensor], like: torch.Tensor) -> torch.Tensor:
     """Pixels that stay inside the picture through a chain of warps (zeros outside), as a bool mask."""
     ones = torch.ones_like(like)

@@ -26,11 +26,13 @@ see the fields ``global_view_augment``, ``photometric_augment`` and ``single_cam
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import torch
+import torch.nn.functional as F  # noqa: N812
 from lerobot.configs import FeatureType
 from torch import Tensor
 
@@ -44,6 +46,12 @@ BIAS = 0.08  # additive offset in [-0.08, 0.08] (all channels)
 NOISE = 0.03  # per-sample gaussian noise standard deviation in [0, 0.03]
 MAX_BLOBS = 3  # distractor blobs per sample: uniform in {0, ..., round(3 * strength)}
 BLOB_SIZE = (0.04, 0.12)  # blob half-extents, a fraction of the image side (not scaled by the strength)
+# ... and of its ``lighting`` part: a light that changes across the picture and between materials.
+SHADING = 0.5  # illumination gain field 1 + g * (linear ramp in a random direction), g in [0, 0.5]
+SHADING_BLOTCH = 0.3  # ... plus a smooth random field (a 4 x 4 grid, upsampled) of amplitude in [0, 0.3]
+LIGHT_COLOUR = 0.25  # per-channel light colour gain in [1 - 0.25, 1]
+GAMMA = 0.6  # per-channel tone curve x ** gamma, log gamma uniform in [-log 1.6, log 1.6]
+RECOLOUR = 0.6  # per-channel gain in [1 - 0.6, 1 + 0.6] of one band of grey levels (a material's new colour)
 
 __all__ = ["GlobalCameraAugment", "ImageRange", "photometric_jitter", "random_view"]
 
@@ -68,7 +76,7 @@ def _blob_masks(n: int, k: int, height: int, width: int, generator: torch.Genera
 
 
 def photometric_jitter(
-    images: Tensor, generator: torch.Generator | None = None, strength: float = 1.0
+    images: Tensor, generator: torch.Generator | None = None, strength: float = 1.0, lighting: bool = False
 ) -> Tensor:
     """Random photometric changes, drawn independently per sample, of images in [0, 1]: (B, 3, H, W) -> same.
 
@@ -82,7 +90,19 @@ def photometric_jitter(
     5. bias: one offset in [-0.08, 0.08] added to every channel;
     6. sensor noise: gaussian per pixel and channel, standard deviation drawn per sample in [0, 0.03];
 
-    then clamped to [0, 1]. ``strength`` <= 0 returns the images unchanged (a copy). The input is not modified.
+    With ``lighting``, after the blobs (a room's light, not a camera's: it changes across the picture and
+    differently for each material):
+
+    a. shading: a gain field ``1 + g * ramp + b * blotch`` (``ramp`` linear in a random direction, in [-1, 1];
+       ``blotch`` a smooth random field in [-1, 1]; ``g`` in [0, 0.5], ``b`` in [0, 0.3]) times a light colour,
+       a gain per channel in [0.75, 1];
+    b. tone curves: ``x ** gamma`` per channel, ``gamma`` in [1 / 1.6, 1.6] (log-uniform);
+    c. recolouring: the pixels of one random band of grey levels (a smooth window, centre in [0.1, 0.9], half
+       width in [0.1, 0.3]) get a gain per channel in [0.4, 1.6]: a wall, a floor or a table of another colour.
+
+    Then clamped to [0, 1]. ``strength`` <= 0 returns the images unchanged (a copy). The input is not modified.
+    The draws of ``lighting`` come after all the others, so the rest of the jitter is the same with or without
+    it for the same generator state.
     Deterministic given ``generator`` (a CPU generator; None: torch's global RNG): the draws are made on the CPU
     in a fixed order and moved to the images' device.
     """
@@ -107,6 +127,19 @@ def photometric_jitter(
     bias = _uniform((b, 1, 1, 1), -BIAS * s, BIAS * s, generator)
     noise_std = _uniform((b, 1, 1, 1), 0.0, NOISE * s, generator)
     noise = torch.randn((b, c, h, w), generator=generator)  # (B, 3, H, W)
+    if lighting:
+        angle = _uniform((b, 1, 1), 0.0, 2 * torch.pi, generator)
+        ramp_gain = _uniform((b, 1, 1, 1), 0.0, SHADING * s, generator)
+        blotch = F.interpolate(_uniform((b, 1, 4, 4), -1.0, 1.0, generator), (h, w), mode="bicubic")
+        blotch_gain = _uniform((b, 1, 1, 1), 0.0, SHADING_BLOTCH * s, generator)
+        light_colour = _uniform((b, c, 1, 1), 1 - LIGHT_COLOUR * s, 1.0, generator)
+        log_gamma = _uniform((b, c, 1, 1), -math.log1p(GAMMA * s), math.log1p(GAMMA * s), generator)
+        band_centre = _uniform((b, 1, 1, 1), 0.1, 0.9, generator)
+        band_half = _uniform((b, 1, 1, 1), 0.1, 0.3, generator)
+        band_gain = _uniform((b, c, 1, 1), 1 - RECOLOUR * s, 1 + RECOLOUR * s, generator)
+        grid = hg.pixel_centres(h, w)  # (H, W, 2)
+        ramp = grid[..., 0] * torch.cos(angle) + grid[..., 1] * torch.sin(angle)  # (B, H, W), in [-1.4, 1.4]
+        field = (1 + ramp_gain * ramp[:, None] / math.sqrt(2) + blotch_gain * blotch) * light_colour
 
     def dev(t: Tensor) -> Tensor:
         return t.to(device=device, dtype=dtype)
@@ -117,6 +150,11 @@ def photometric_jitter(
         for k in range(max_blobs):  # later blobs cover earlier ones
             mask = masks[:, k, None].to(device)  # (B, 1, H, W)
             out = torch.where(mask, dev(colour[:, k, :, None, None]), out)
+    if lighting:
+        grey = out.mean(dim=1, keepdim=True)  # (B, 1, H, W), before the light changes it
+        window = torch.clamp(1 - ((grey - dev(band_centre)) / dev(band_half)).pow(2), min=0.0)  # smooth band
+        out = (out * dev(field)).clamp(0.0, 1.0).pow(dev(log_gamma.exp()))
+        out = out * (1 + window * (dev(band_gain) - 1))
     mean = out.mean(dim=(1, 2, 3), keepdim=True)  # (B, 1, 1, 1) mean grey
     out = (out - mean) * dev(contrast) + mean
     out = out * dev(gain) * dev(colour_gain) + dev(bias)
@@ -254,13 +292,19 @@ class GlobalCameraAugment:
         return self.ranges[key]
 
     def jitter(
-        self, images: Tensor, row_keys: Sequence[str], generator: torch.Generator, strength: float
+        self,
+        images: Tensor,
+        row_keys: Sequence[str],
+        generator: torch.Generator,
+        strength: float,
+        lighting: bool = False,
     ) -> Tensor:
         """Photometric jitter of normalised images (B, 3, H, W), row ``i`` of stream ``row_keys[i]``: mapped to
-        [0, 1], jittered, normalised again."""
+        [0, 1], jittered (:func:`photometric_jitter`, with its ``lighting`` part when asked), normalised again."""
         ranges = [self.stream_range(k) for k in row_keys]
         rows = ImageRange(torch.stack([r.scale for r in ranges]), torch.stack([r.offset for r in ranges]))
-        return rows.from_unit(photometric_jitter(rows.to_unit(images), generator, strength))  # (B, 3, H, W)
+        unit = photometric_jitter(rows.to_unit(images), generator, strength, lighting)
+        return rows.from_unit(unit)  # (B, 3, H, W)
 
     @torch.no_grad()
     def single_camera_views(

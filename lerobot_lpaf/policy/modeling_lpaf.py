@@ -655,8 +655,8 @@ class LpafPolicy(PreTrainedPolicy):
     def _regressor_jitter(self, sel: ViewSelection, generator: torch.Generator) -> Callable | None:
         """The photometric jitter (``fusion_rectify_jitter``) of the images the rectify fusion's corner regressor
         learns from: the rows of ``sel`` and the blocks of synthetic views made of them, each row jittered in its
-        stream's normalisation (:meth:`_jitter`). None when off, and (with a warning, once) when the
-        normalisation statistics it needs are missing."""
+        stream's normalisation (:meth:`GlobalCameraAugment.jitter`, with ``fusion_rectify_lighting``). None when
+        off, and (with a warning, once) when the normalisation statistics it needs are missing."""
         strength = self.config.fusion_rectify_jitter
         if strength <= 0:
             return None
@@ -671,8 +671,11 @@ class LpafPolicy(PreTrainedPolicy):
                 self._warned_regressor_jitter = True
             return None
 
+        lighting = self.config.fusion_rectify_lighting
+
         def jitter(images: Tensor) -> Tensor:  # (k * B, 3, H, W): k blocks in the rows' order
-            return self._jitter(images, row_keys * (images.shape[0] // len(row_keys)), generator, strength)
+            keys = row_keys * (images.shape[0] // len(row_keys))
+            return self.augment.jitter(images, keys, generator, strength, lighting)
 
         return jitter
 
@@ -682,13 +685,6 @@ class LpafPolicy(PreTrainedPolicy):
     def _stream_range(self, key: str) -> ImageRange:
         """The map between the normalised images of stream ``key`` and [0, 1], from the normalizer's stats."""
         return self.augment.stream_range(key)
-
-    def _jitter(
-        self, images: Tensor, row_keys: list[str], generator: torch.Generator, strength: float
-    ) -> Tensor:
-        """Photometric jitter of normalised images (B, 3, H, W), row ``i`` of stream ``row_keys[i]``: mapped to
-        [0, 1], jittered, normalised again."""
-        return self.augment.jitter(images, row_keys, generator, strength)
 
     def _single_camera_views(self, sel: ViewSelection, generator: torch.Generator) -> tuple[Tensor, Tensor]:
         """One-camera mode: the rows of ``sel`` whose view is :data:`SYNTHETIC_VIEWS` (``view_index`` 1) become
