@@ -680,7 +680,8 @@ class RectifyFusion(nn.Module):
         self, images: Tensor, reference: Tensor, members: Tensor, cache_key: str | tuple[str, int] | None
     ) -> Tensor:
         """The corners (4, 2) shared by the samples ``members`` (one camera pose), refined from the target cached
-        under ``cache_key`` or aligned from ``align_starts`` turns; cached again unless ``cache_key`` is None."""
+        under ``cache_key`` (and weighed against the first alignment's runners-up, :meth:`_weigh_rivals`) or
+        aligned from ``align_starts`` turns; cached again unless ``cache_key`` is None."""
         members = members[: self.align_samples]
         src, dst = images[members], reference[members]
         cached = None if cache_key is None else self._targets.get(cache_key)
