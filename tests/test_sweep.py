@@ -745,3 +745,38 @@ def test_remount_cli_errors(tmp_path: Path, capsys):
         "--remount.fovy[1] must be in the open interval (5, 150) degrees, found 170"
         in capsys.readouterr().err
     )
+
+
+def test_current_entries_leave_out_a_retrained_policys_old_checkpoint(tmp_path):
+    """A policy trained again into the same folder: the results store keeps the old checkpoint's entries (for
+    resuming), but what a report pools under its label is the checkpoint on disk now; entries of a path that is
+    gone or of a Hub id are kept."""
+    from lerobot_lpaf.tools.evaluate.rollout import policy_identity
+    from lerobot_lpaf.tools.evaluate.store import current_entries
+
+    ckpt = tmp_path / "train" / "lpaf_rect" / "pretrained_model"
+    ckpt.mkdir(parents=True)
+    (ckpt / "model.safetensors").write_bytes(b"old weights")
+    old = policy_identity(str(ckpt))["weights_sha256"]
+    (ckpt / "model.safetensors").write_bytes(b"new weights")
+    new = policy_identity(str(ckpt))["weights_sha256"]
+    assert old != new
+
+    def entry(digest, path=str(ckpt), azimuth=0.0):
+        return {
+            "label": "lpaf_rect",
+            "policy_path": path,
+            "policy_weights_sha256": digest,
+            "azimuth_deg": azimuth,
+        }
+
+    entries = [
+        entry(old),
+        entry(new),
+        entry(old, azimuth=45.0),
+        entry(new, azimuth=45.0),
+        entry("abc", path=str(tmp_path / "gone")),
+        entry(None, path="user/hub-policy"),
+    ]
+    kept = current_entries(entries)
+    assert kept == [entries[1], entries[3], entries[4], entries[5]]

@@ -10,6 +10,7 @@ import dataclasses
 import hashlib
 import json
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -100,6 +101,27 @@ class ResultStore:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         body = {"format": self.format, "entries": list(self.entries.values())}
         atomic_write_text(self.path, json.dumps(body, indent=2))
+
+
+def current_entries(entries: Sequence[dict]) -> list[dict]:
+    """The ``entries`` of a results store whose policy is still the one on disk: an entry whose
+    ``policy_path`` now holds other weights (the policy was trained again into the same folder) is left out,
+    so that a report never pools the episodes of two checkpoints under one label. Entries whose path no longer
+    exists, or that carry no weights digest (a Hub id), are kept."""
+    from lerobot_lpaf.tools.evaluate.rollout import policy_identity
+
+    digests: dict[str, str | None] = {}
+    kept = []
+    for e in entries:
+        path, digest = e.get("policy_path"), e.get("policy_weights_sha256")
+        if path is None or digest is None or not Path(path).is_dir():
+            kept.append(e)
+            continue
+        if path not in digests:
+            digests[path] = policy_identity(path)["weights_sha256"]
+        if digests[path] in (None, digest):
+            kept.append(e)
+    return kept
 
 
 def _episode_stats(per_episode: list[dict]) -> dict[str, Any]:

@@ -17,6 +17,7 @@ import numpy as np
 from lerobot_lpaf.envs.pusht3d import SUCCESS_COVERAGE, initial_coverage
 from lerobot_lpaf.tools.common.io import atomic_write_json, atomic_write_text
 from lerobot_lpaf.tools.common.stats import wilson_interval
+from lerobot_lpaf.tools.evaluate.store import current_entries
 from lerobot_lpaf.tools.experiments import provenance
 from lerobot_lpaf.tools.experiments.parts import DONE, SHARED_DATA
 from lerobot_lpaf.tools.experiments.plan import (
@@ -203,7 +204,7 @@ def move_results(out: Path, kind: str) -> dict[str, dict] | None:
     path = out / kind / REMOUNTS_JSON
     if not path.exists():
         return None
-    rows = remount_summary(json.loads(path.read_text())["entries"])
+    rows = remount_summary(current_entries(json.loads(path.read_text())["entries"]))
     return {
         r["label"]: {
             "success": r["success_rate"],
@@ -299,6 +300,7 @@ def report(
     sources = {"sweep": out / "sweep" / "results.json", "offline": out / "offline" / "offline_error.json"}
     missing = [part for part, path in sources.items() if not path.exists()]
     sweep_res = json.loads(sources["sweep"].read_text()) if "sweep" not in missing else {"entries": []}
+    sweep_res["entries"] = current_entries(sweep_res["entries"])  # not a retrained policy's old checkpoint
     offline_res = json.loads(sources["offline"].read_text()) if "offline" not in missing else None
     move_res = {kind: move_results(out, kind) for kind in MOVE_SETS}
     missing += [kind for kind, res in move_res.items() if res is None]
