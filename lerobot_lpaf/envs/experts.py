@@ -1,4 +1,5 @@
-"""Scripted experts for PushT-3D and Buttons-3D (they read the simulator through ``env.unwrapped``).
+"""Scripted experts for PushT-3D and Buttons-3D (they read the simulator through ``env.unwrapped``), and
+MetaWorld's scripted policies for ``metaworld_mv`` (:mod:`lerobot_lpaf.envs.metaworld.expert`).
 
 ``make_expert(env)`` returns an object with ``reset(env)`` (call after ``env.reset``) and ``act(env)`` (the
 next action: float32 (2,), absolute pusher target in gym-pusht pixels).
@@ -47,13 +48,20 @@ class Expert(Protocol):
 
 
 def expert_class(env: gym.Env) -> type:
-    """The scripted expert's class for ``env`` (a PushT-3D or Buttons-3D env, wrapped or not)."""
+    """The scripted expert's class for ``env`` (a PushT-3D, Buttons-3D or MetaWorld env, wrapped or not)."""
+    from lerobot_lpaf.envs.metaworld.env import MetaWorldMVEnv  # metaworld itself only when one is built
+    from lerobot_lpaf.envs.metaworld.expert import MetaWorldExpert
+
     base = env.unwrapped
     if isinstance(base, PushT3DEnv):
         return PushTExpert
     if isinstance(base, Buttons3DEnv):
         return ButtonsExpert
-    raise TypeError(f"make_expert expects a PushT3DEnv or Buttons3DEnv, found {type(base).__name__}")
+    if isinstance(base, MetaWorldMVEnv):
+        return MetaWorldExpert
+    raise TypeError(
+        f"make_expert expects a PushT3DEnv, Buttons3DEnv or MetaWorldMVEnv, found {type(base).__name__}"
+    )
 
 
 def expert_options(cls: type) -> dict[str, float]:
