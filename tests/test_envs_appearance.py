@@ -157,7 +157,7 @@ def test_default_xml_and_frames_do_not_depend_on_how_the_default_is_spelled(cls)
     assert plain.sim.xml == explicit.sim.xml == forced.sim.xml
     assert plain.sim.xml == build_scene_xml(
         plain._objects_xml(),
-        plain._base_pose,
+        plain.camera_rig.base_pose,
         plain.sim.wrist,
         offscreen_size=SIZE,
         pusher_rgba=plain.pusher_rgba,

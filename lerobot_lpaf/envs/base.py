@@ -44,15 +44,9 @@ from lerobot_lpaf.envs.camera import (
     DEFAULT_FOVY_DEG,
     CameraDrift,
     CameraPose,
-    PoseRanges,
-    check_camera_drift,
-    check_camera_range,
     check_camera_value,
-    check_target_offset,
-    check_target_offset_radius,
-    drift_pose,
-    drift_rng,
 )
+from lerobot_lpaf.envs.camera_rig import GlobalCameraRig, render_pose_views
 from lerobot_lpaf.envs.scene import (
     CONTROL_HZ,
     DEFAULT_WRIST_FOVY_DEG,
@@ -169,36 +163,9 @@ class TableTopEnv(gym.Env):
         self.image_size = int(image_size)
         self.render_size = int(render_size) if render_size is not None else max(256, self.image_size)
         self.render_mode = render_mode
-        # Validates every value (ValueError naming the field); per-episode ranges are validated alike.
-        pose_args = {
-            "azimuth_deg": ("camera_azimuth", camera_azimuth),
-            "elevation_deg": ("camera_elevation", camera_elevation),
-            "distance_m": ("camera_distance", camera_distance),
-            "fovy_deg": ("camera_fovy", camera_fovy),
-            "roll_deg": ("camera_roll", camera_roll),
-        }
-        pose = {
-            kind: check_camera_value(f"{name}.{arg}", kind, value) for kind, (arg, value) in pose_args.items()
-        }
-        offset = check_target_offset(f"{name}.camera_target_offset", camera_target_offset)
-        self._base_pose = CameraPose(**pose, target_offset_m=offset)
-        self._camera_ranges = PoseRanges(
-            **{
-                kind: check_camera_range(f"{name}.{arg}", kind, bounds)
-                for kind, arg, bounds in (
-                    ("azimuth_deg", "camera_azimuth_range", camera_azimuth_range),
-                    ("elevation_deg", "camera_elevation_range", camera_elevation_range),
-                    ("distance_m", "camera_distance_range", camera_distance_range),
-                    ("fovy_deg", "camera_fovy_range", camera_fovy_range),
-                    ("roll_deg", "camera_roll_range", camera_roll_range),
-                )
-            },
-            target_offset_radius_m=check_target_offset_radius(
-                f"{name}.camera_target_offset_range", camera_target_offset_range, offset
-            ),
-        )
-        self.camera_drift = check_camera_drift(f"{name}.camera_drift", camera_drift)
-        self._drift_rng: np.random.Generator | None = None
+        # The camera_* arguments, validated (ValueError naming the argument, the range and the value found).
+        self.camera_rig = GlobalCameraRig(name, locals())
+        self.camera_drift = self.camera_rig.drift
         self._base_appearance = check_appearance(f"{name}.appearance", appearance)
         self._appearance_ranges = check_appearance_ranges(f"{name}.appearance_ranges", appearance_ranges)
         self.light_drift = check_light_drift(f"{name}.light_drift", light_drift)
@@ -207,7 +174,7 @@ class TableTopEnv(gym.Env):
         self.wrist_enabled = bool(wrist_enabled)
         self.sim = TableScene(
             self._objects_xml(),
-            self._base_pose,
+            self.camera_rig.base_pose,
             WristCameraSpec(
                 fovy_deg=check_camera_value(f"{name}.wrist_fovy", "fovy_deg", wrist_fovy),
                 enabled=self.wrist_enabled,
@@ -268,8 +235,7 @@ class TableTopEnv(gym.Env):
         episode_seed = int(seed) if seed is not None else int(self.np_random.integers(0, 2**31 - 1))
         self.episode_seed = episode_seed
         self._elapsed_steps = 0
-        self.sim.set_global_pose(self._sample_camera_pose(episode_seed))
-        self._drift_rng = drift_rng(episode_seed) if self.camera_drift.active else None
+        self.sim.set_global_pose(self.camera_rig.episode_pose(episode_seed))
         self._reset_task(episode_seed, options or {})
         self._reset_appearance(episode_seed)
         mujoco.mj_forward(self.sim.model, self.sim.data)
@@ -284,8 +250,8 @@ class TableTopEnv(gym.Env):
             )
         self.sim.control_step(action)
         self._elapsed_steps += 1
-        if self.camera_drift.active:  # the camera moves; physics, body frames and rewards are not touched
-            pose = drift_pose(self.sim.global_pose, self.camera_drift, self._drift_rng)
+        pose = self.camera_rig.drifted(self.sim.global_pose)
+        if pose is not None:  # the camera moves; physics, body frames and rewards are not touched
             self.sim.set_global_pose(pose, kinematics=False)
         if self.light_drift.active:  # the lights change; physics, body frames and rewards are not touched
             self.appearance = drift_appearance(self.appearance, self.light_drift, self._light_drift_rng)
@@ -316,19 +282,12 @@ class TableTopEnv(gym.Env):
             name -> RGB uint8 (size, size, 3). The env's own camera pose is restored afterwards.
         """
         size = self.image_size if size is None else int(size)
-        current = self.sim.global_pose
-        views: dict[str, np.ndarray] = {}
-        try:
-            for name, pose in poses.items():
-                if not isinstance(pose, CameraPose):
-                    raise TypeError(
-                        f"render_global_views expects CameraPose values, found {type(pose)} for {name!r}"
-                    )
-                self.sim.set_global_pose(pose)
-                views[name] = self.sim.render(GLOBAL_CAMERA, size)
-        finally:
-            self.sim.set_global_pose(current)
-        return views
+        return render_pose_views(
+            poses,
+            self.sim.global_pose,
+            self.sim.set_global_pose,
+            lambda: self.sim.render(GLOBAL_CAMERA, size),
+        )
 
     def close(self) -> None:
         self.sim.close()
@@ -359,9 +318,6 @@ class TableTopEnv(gym.Env):
     def _distractor_avoid_rgb(self) -> list[tuple[float, ...]]:
         """Colours distractors must not be mistaken for: the pusher and the landmark; tasks add theirs."""
         return [tuple(self.pusher_rgba[:3]), tuple(self.landmark_rgba[:3])]
-
-    def _sample_camera_pose(self, episode_seed: int) -> CameraPose:
-        return self._camera_ranges.sample(self._base_pose, episode_seed)
 
     def _get_obs(self) -> dict[str, Any]:
         obs: dict[str, Any] = {}

@@ -514,16 +514,41 @@ def drift_rng(episode_seed: int) -> np.random.Generator:
     return np.random.default_rng([int(episode_seed), DRIFT_RNG_SALT])
 
 
-def apply_camera_pose(model: Any, data: Any, cam_id: int, pose: CameraPose, kinematics: bool = True) -> None:
-    """Move camera ``cam_id`` (a camera of the world body, mode "fixed") to ``pose`` in place.
+def camera_frame(
+    pose: CameraPose, frame: tuple[np.ndarray, np.ndarray] | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Where ``pose`` puts a camera: position (3,) and MuJoCo quaternion (w, x, y, z) (4,).
+
+    ``frame``: ``(origin, rotation)``, the rig's frame (look-at at its origin, the frame of this module's
+    convention) in the model's world: position ``origin + rotation @ pose.position()``, orientation
+    ``rotation @ pose.rotation_matrix()``. None: the rig's frame is the world (the table tasks)."""
+    if frame is None:
+        return pose.position(), pose.quaternion()
+    from lerobot_lpaf.envs._gl import mujoco
+
+    origin, rotation = frame
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, (rotation @ pose.rotation_matrix()).reshape(-1))
+    return origin + rotation @ pose.position(), quat
+
+
+def apply_camera_pose(
+    model: Any,
+    data: Any,
+    cam_id: int,
+    pose: CameraPose,
+    kinematics: bool = True,
+    frame: tuple[np.ndarray, np.ndarray] | None = None,
+) -> None:
+    """Move camera ``cam_id`` (a camera of the world body, mode "fixed") to ``pose`` in place (``frame``: the
+    rig's frame in the model's world, see :func:`camera_frame`).
 
     Writes ``model.cam_pos`` / ``cam_quat`` / ``cam_fovy`` and recomputes the camera frames in ``data``
     (``mj_kinematics`` + ``mj_camlight``, or with ``kinematics=False`` only ``mj_camlight``, which leaves every
     body frame as the last physics step left it); the physics state (qpos, qvel, ctrl) is not touched."""
     from lerobot_lpaf.envs._gl import mujoco
 
-    model.cam_pos[cam_id] = pose.position()
-    model.cam_quat[cam_id] = pose.quaternion()
+    model.cam_pos[cam_id], model.cam_quat[cam_id] = camera_frame(pose, frame)
     model.cam_fovy[cam_id] = pose.fovy_deg
     if kinematics:
         mujoco.mj_kinematics(model, data)

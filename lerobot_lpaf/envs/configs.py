@@ -45,20 +45,8 @@ from lerobot_lpaf.envs.appearance import (
     check_appearance_ranges,
     check_light_drift,
 )
-from lerobot_lpaf.envs.camera import (
-    DEFAULT_DISTANCE_M,
-    DEFAULT_ELEVATION_DEG,
-    DEFAULT_FOVY_DEG,
-    DEFAULT_WRIST_FOVY_DEG,
-    CameraDrift,
-    CameraPose,
-    PoseRanges,
-    check_camera_drift,
-    check_camera_range,
-    check_camera_value,
-    check_target_offset,
-    check_target_offset_radius,
-)
+from lerobot_lpaf.envs.camera import DEFAULT_WRIST_FOVY_DEG, check_camera_value
+from lerobot_lpaf.envs.camera_rig import GlobalCameraFields
 
 # The appearance fields of the env configs at the value that is the scene from before they existed (their
 # defaults): tools that key stored results or recordings on the env config's fields can leave them out there.
@@ -73,8 +61,14 @@ WRIST_PIXELS = "pixels/wrist"
 
 
 @dataclass
-class TableTopEnvConfig(EnvConfig):
-    """Fields shared by the lerobot-lpaf table tasks (not registered itself)."""
+class TableTopEnvConfig(GlobalCameraFields, EnvConfig):
+    """Fields shared by the lerobot-lpaf table tasks (not registered itself).
+
+    The global camera (``camera_*``, :class:`~lerobot_lpaf.envs.camera_rig.GlobalCameraFields`): azimuth 0 is
+    the reference view, the camera in front of the table (180 = behind it); the look-at point is on the table,
+    ``camera_target_offset`` metres from the table centre (x to the right of the reference view, y away from
+    it); elevation is above the table plane.
+    """
 
     # Gymnasium task name under the ``lerobot_lpaf/`` namespace.
     task: str | None = None
@@ -86,24 +80,6 @@ class TableTopEnvConfig(EnvConfig):
     image_size: int = 96
     # Side of ``render()`` frames (videos written by lerobot-eval), pixels.
     render_size: int = 256
-    # Global camera azimuth around its look-at point, degrees in [-360, 360] (the full circle either way);
-    # 0 = reference view (camera in front of the table), positive = counter-clockwise seen from above,
-    # 180 = behind the table.
-    camera_azimuth: float = 0.0
-    # Global camera elevation above the table plane, degrees, in (0, 90).
-    camera_elevation: float = DEFAULT_ELEVATION_DEG
-    # Distance of the global camera from its look-at point, metres, in (0.4, 5].
-    camera_distance: float = DEFAULT_DISTANCE_M
-    # Vertical field of view of the global camera, degrees, in (5, 150).
-    camera_fovy: float = DEFAULT_FOVY_DEG
-    # Look-at point of the global camera on the table, [x, y] metres from the table centre (x to the right of
-    # the reference view, y away from it), each in [-0.25, 0.25]. The camera orbits this point as it orbits
-    # the centre at [0, 0] (MuJoCo's free-camera convention): an offset moves the whole rig, so the table
-    # shifts in the image.
-    camera_target_offset: tuple[float, float] = (0.0, 0.0)
-    # Roll of the global camera about its line of sight, degrees in [-180, 180]; 0 = image x axis horizontal,
-    # positive turns the camera counter-clockwise as seen from behind it (the picture turns clockwise).
-    camera_roll: float = 0.0
     # Vertical field of view of the wrist camera (rides on the pusher, looks ahead and down), degrees.
     wrist_fovy: float = DEFAULT_WRIST_FOVY_DEG
     # Render the wrist camera (``observation.images.wrist``).
@@ -113,24 +89,6 @@ class TableTopEnvConfig(EnvConfig):
     # false: the 4-fold-symmetric table (four equal walls), which looks the same from azimuths 90 degrees apart
     # (measured by examples/probe_view_symmetry.py; the default before the landmark became it).
     landmark: bool = True
-    # Per-episode azimuth randomisation [lo, hi] in degrees, drawn uniformly from the episode seed; None = fixed.
-    camera_azimuth_range: tuple[float, float] | None = None
-    # Per-episode elevation randomisation [lo, hi] in degrees; None = fixed.
-    camera_elevation_range: tuple[float, float] | None = None
-    # Per-episode distance randomisation [lo, hi] in metres; None = fixed.
-    camera_distance_range: tuple[float, float] | None = None
-    # Per-episode fovy randomisation [lo, hi] in degrees; None = fixed.
-    camera_fovy_range: tuple[float, float] | None = None
-    # Per-episode look-at randomisation: a radius in metres; the look-at point is drawn uniformly over the disc
-    # of that radius around camera_target_offset (which must stay within +-0.25 m); None = fixed.
-    camera_target_offset_range: float | None = None
-    # Per-episode roll randomisation [lo, hi] in degrees; None = fixed.
-    camera_roll_range: tuple[float, float] | None = None
-    # Drift of the global camera during an episode (all zero = none): after every env step each pose
-    # parameter moves by camera_drift.<parameter>, a Gaussian random walk with that standard deviation per
-    # step (kind=random_walk, deterministic given the episode seed) or a steady change (kind=linear). E.g.
-    # --env.camera_drift.azimuth=0.3 drifts the azimuth by about 0.3 * sqrt(steps) degrees.
-    camera_drift: CameraDrift = field(default_factory=CameraDrift)
     # Appearance of the scene (lerobot_lpaf.envs.appearance.Appearance): headlight and directional light
     # (intensity factor, colour, direction), table / floor / wall colours, number of distractor objects.
     # E.g. --env.appearance.light_intensity=0.5 --env.appearance.wall_rgb=[0.2,0.3,0.6]
@@ -162,24 +120,7 @@ class TableTopEnvConfig(EnvConfig):
             or self.episode_length < 1
         ):
             raise ValueError(f"--env.episode_length must be a positive int, found {self.episode_length!r}")
-        # The same checks (and ranges) as CameraPose, with messages naming the --env field.
-        for name, kind in (
-            ("camera_azimuth", "azimuth_deg"),
-            ("camera_elevation", "elevation_deg"),
-            ("camera_distance", "distance_m"),
-            ("camera_fovy", "fovy_deg"),
-            ("camera_roll", "roll_deg"),
-        ):
-            check_camera_value(f"--env.{name}", kind, getattr(self, name))
-            bounds = check_camera_range(f"--env.{name}_range", kind, getattr(self, f"{name}_range"))
-            setattr(self, f"{name}_range", bounds)
-        self.camera_target_offset = check_target_offset(
-            "--env.camera_target_offset", self.camera_target_offset
-        )
-        self.camera_target_offset_range = check_target_offset_radius(
-            "--env.camera_target_offset_range", self.camera_target_offset_range, self.camera_target_offset
-        )
-        self.camera_drift = check_camera_drift("--env.camera_drift", self.camera_drift)
+        self.check_global_camera()
         check_camera_value("--env.wrist_fovy", "fovy_deg", self.wrist_fovy)
         self.appearance = check_appearance("--env.appearance", self.appearance)
         self.appearance_ranges = check_appearance_ranges("--env.appearance_ranges", self.appearance_ranges)
@@ -201,31 +142,6 @@ class TableTopEnvConfig(EnvConfig):
             self.features_map[WRIST_PIXELS] = f"{OBS_IMAGES}.wrist"
 
     @property
-    def camera_pose(self) -> CameraPose:
-        """The (fixed part of the) global camera pose this config asks for."""
-        return CameraPose(
-            self.camera_azimuth,
-            self.camera_elevation,
-            self.camera_distance,
-            self.camera_fovy,
-            target_offset_m=self.camera_target_offset,
-            roll_deg=self.camera_roll,
-        )
-
-    @property
-    def camera_ranges(self) -> PoseRanges:
-        """The per-episode randomisation this config asks for (``PoseRanges.sample(camera_pose, seed)`` is the
-        pose of the episode of seed ``seed``)."""
-        return PoseRanges(
-            azimuth_deg=self.camera_azimuth_range,
-            elevation_deg=self.camera_elevation_range,
-            distance_m=self.camera_distance_range,
-            fovy_deg=self.camera_fovy_range,
-            roll_deg=self.camera_roll_range,
-            target_offset_radius_m=self.camera_target_offset_range,
-        )
-
-    @property
     def package_name(self) -> str:
         return "lerobot_lpaf.envs"
 
@@ -238,22 +154,10 @@ class TableTopEnvConfig(EnvConfig):
         return {
             "image_size": self.image_size,
             "render_size": self.render_size,
-            "camera_azimuth": self.camera_azimuth,
-            "camera_elevation": self.camera_elevation,
-            "camera_distance": self.camera_distance,
-            "camera_fovy": self.camera_fovy,
+            **self.global_camera_kwargs(),
             "wrist_fovy": self.wrist_fovy,
             "wrist_enabled": self.wrist_enabled,
             "landmark": self.landmark,
-            "camera_azimuth_range": self.camera_azimuth_range,
-            "camera_elevation_range": self.camera_elevation_range,
-            "camera_distance_range": self.camera_distance_range,
-            "camera_fovy_range": self.camera_fovy_range,
-            "camera_target_offset": self.camera_target_offset,
-            "camera_roll": self.camera_roll,
-            "camera_target_offset_range": self.camera_target_offset_range,
-            "camera_roll_range": self.camera_roll_range,
-            "camera_drift": self.camera_drift,
             "appearance": self.appearance,
             "appearance_ranges": self.appearance_ranges,
             "light_drift": self.light_drift,

@@ -25,16 +25,7 @@ from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
 from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
 
-from lerobot_lpaf.envs.camera import (
-    CameraDrift,
-    CameraPose,
-    PoseRanges,
-    check_camera_drift,
-    check_camera_range,
-    check_camera_value,
-    check_target_offset,
-    check_target_offset_radius,
-)
+from lerobot_lpaf.envs.camera_rig import GlobalCameraFields
 from lerobot_lpaf.envs.metaworld.spec import (
     ACTION_NAMES,
     CONTROL_HZ,
@@ -53,8 +44,17 @@ WRIST_PIXELS = "pixels/wrist"
 
 @EnvConfig.register_subclass("metaworld_mv")
 @dataclass
-class MetaWorldMVEnvConfig(EnvConfig):
-    """MetaWorld v3 (Sawyer arm, 50 tasks) with our moved global camera; 500 steps at 80 Hz."""
+class MetaWorldMVEnvConfig(GlobalCameraFields, EnvConfig):
+    """MetaWorld v3 (Sawyer arm, 50 tasks) with our moved global camera; 500 steps at 80 Hz.
+
+    The global camera (``camera_*``, :class:`~lerobot_lpaf.envs.camera_rig.GlobalCameraFields`): azimuth 0
+    faces the robot from across the table (the robot at the far side of the picture; 180 = behind the robot);
+    the look-at point is ``camera_target_offset`` metres from (0, 0.7, 0.1), the middle of the Sawyer's
+    workspace in MetaWorld's world frame (10 cm over the table top), x to the right of the azimuth-0 picture
+    (world -x) and y away from its camera (world -y, towards the robot); elevation is above the horizontal
+    plane through the look-at point, and roll 0 keeps the horizon level. The default pose is :mod:`.spec`'s:
+    ``camera_elevation``, ``camera_distance`` and ``camera_fovy`` are redeclared below with its defaults.
+    """
 
     # MetaWorld v3 task name (push-v3, reach-v3, pick-place-v3, door-open-v3, ...; one per env).
     task: str | None = "push-v3"
@@ -67,41 +67,12 @@ class MetaWorldMVEnvConfig(EnvConfig):
     image_size: int = 96
     # Side of ``render()`` frames (videos written by lerobot-eval), pixels.
     render_size: int = 256
-    # Global camera azimuth around its look-at point, degrees in [-360, 360]; 0 = facing the robot from across
-    # the table (the robot at the far side of the picture), positive = counter-clockwise seen from above, 180 =
-    # behind the robot.
-    camera_azimuth: float = 0.0
-    # Global camera elevation above the horizontal plane of the look-at point, degrees, in (0, 90).
+    # Global camera elevation above the horizontal plane through its look-at point, degrees, in (0, 90).
     camera_elevation: float = DEFAULT_ELEVATION_DEG
     # Distance of the global camera from its look-at point, metres, in (0.4, 5].
     camera_distance: float = DEFAULT_DISTANCE_M
     # Vertical field of view of the global camera, degrees, in (5, 150).
     camera_fovy: float = DEFAULT_FOVY_DEG
-    # Look-at point [x, y] in metres from (0, 0.7, 0.1), the middle of the Sawyer's workspace in MetaWorld's
-    # world frame, each in [-0.25, 0.25]: x to the right of the azimuth-0 picture (world -x), y away from its
-    # camera (world -y, towards the robot). The camera orbits this point; an offset moves the whole rig.
-    camera_target_offset: tuple[float, float] = (0.0, 0.0)
-    # Roll of the global camera about its line of sight, degrees in [-180, 180]; 0 = horizon level, positive
-    # turns the camera counter-clockwise as seen from behind it (the picture turns clockwise).
-    camera_roll: float = 0.0
-    # Per-episode azimuth randomisation [lo, hi] in degrees, drawn uniformly from the episode seed; None = fixed.
-    camera_azimuth_range: tuple[float, float] | None = None
-    # Per-episode elevation randomisation [lo, hi] in degrees; None = fixed.
-    camera_elevation_range: tuple[float, float] | None = None
-    # Per-episode distance randomisation [lo, hi] in metres; None = fixed.
-    camera_distance_range: tuple[float, float] | None = None
-    # Per-episode fovy randomisation [lo, hi] in degrees; None = fixed.
-    camera_fovy_range: tuple[float, float] | None = None
-    # Per-episode look-at randomisation: a radius in metres; the look-at point is drawn uniformly over the disc
-    # of that radius around camera_target_offset (which must stay within +-0.25 m); None = fixed.
-    camera_target_offset_range: float | None = None
-    # Per-episode roll randomisation [lo, hi] in degrees; None = fixed.
-    camera_roll_range: tuple[float, float] | None = None
-    # Drift of the global camera during an episode (all zero = none), as for our table tasks: after every env
-    # step each pose parameter moves by camera_drift.<parameter>, a Gaussian random walk with that standard
-    # deviation per step (kind=random_walk, deterministic given the episode seed) or a steady change
-    # (kind=linear). E.g. --env.camera_drift.azimuth=0.3.
-    camera_drift: CameraDrift = field(default_factory=CameraDrift)
     # Render the wrist camera (``observation.images.wrist``: MetaWorld's gripperPOV, not moved).
     wrist_enabled: bool = True
     # Render without shadows, multisampling and reflections (about 10x faster on a CPU); false: MetaWorld's
@@ -116,26 +87,7 @@ class MetaWorldMVEnvConfig(EnvConfig):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
                 raise ValueError(f"--env.{name} must be an int in [{lo}, {hi}], found {value!r}")
-        for name, kind in (
-            ("camera_azimuth", "azimuth_deg"),
-            ("camera_elevation", "elevation_deg"),
-            ("camera_distance", "distance_m"),
-            ("camera_fovy", "fovy_deg"),
-            ("camera_roll", "roll_deg"),
-        ):
-            check_camera_value(f"--env.{name}", kind, getattr(self, name))
-            setattr(
-                self,
-                f"{name}_range",
-                check_camera_range(f"--env.{name}_range", kind, getattr(self, f"{name}_range")),
-            )
-        self.camera_target_offset = check_target_offset(
-            "--env.camera_target_offset", self.camera_target_offset
-        )
-        self.camera_target_offset_range = check_target_offset_radius(
-            "--env.camera_target_offset_range", self.camera_target_offset_range, self.camera_target_offset
-        )
-        self.camera_drift = check_camera_drift("--env.camera_drift", self.camera_drift)
+        self.check_global_camera()
 
         image_shape = (self.image_size, self.image_size, 3)
         self.features = {
@@ -147,30 +99,6 @@ class MetaWorldMVEnvConfig(EnvConfig):
         if self.wrist_enabled:
             self.features[WRIST_PIXELS] = PolicyFeature(type=FeatureType.VISUAL, shape=image_shape)
             self.features_map[WRIST_PIXELS] = f"{OBS_IMAGES}.wrist"
-
-    @property
-    def camera_pose(self) -> CameraPose:
-        """The (fixed part of the) global camera pose this config asks for."""
-        return CameraPose(
-            self.camera_azimuth,
-            self.camera_elevation,
-            self.camera_distance,
-            self.camera_fovy,
-            target_offset_m=self.camera_target_offset,
-            roll_deg=self.camera_roll,
-        )
-
-    @property
-    def camera_ranges(self) -> PoseRanges:
-        """The per-episode randomisation this config asks for."""
-        return PoseRanges(
-            azimuth_deg=self.camera_azimuth_range,
-            elevation_deg=self.camera_elevation_range,
-            distance_m=self.camera_distance_range,
-            fovy_deg=self.camera_fovy_range,
-            roll_deg=self.camera_roll_range,
-            target_offset_radius_m=self.camera_target_offset_range,
-        )
 
     @property
     def package_name(self) -> str:
@@ -186,19 +114,7 @@ class MetaWorldMVEnvConfig(EnvConfig):
             "task": self.task,
             "image_size": self.image_size,
             "render_size": self.render_size,
-            "camera_azimuth": self.camera_azimuth,
-            "camera_elevation": self.camera_elevation,
-            "camera_distance": self.camera_distance,
-            "camera_fovy": self.camera_fovy,
-            "camera_target_offset": self.camera_target_offset,
-            "camera_roll": self.camera_roll,
-            "camera_azimuth_range": self.camera_azimuth_range,
-            "camera_elevation_range": self.camera_elevation_range,
-            "camera_distance_range": self.camera_distance_range,
-            "camera_fovy_range": self.camera_fovy_range,
-            "camera_target_offset_range": self.camera_target_offset_range,
-            "camera_roll_range": self.camera_roll_range,
-            "camera_drift": self.camera_drift,
+            **self.global_camera_kwargs(),
             "wrist_enabled": self.wrist_enabled,
             "fast_render": self.fast_render,
             "episode_length": self.episode_length,

@@ -47,18 +47,8 @@ import numpy as np
 from gymnasium import spaces
 
 from lerobot_lpaf.envs._gl import mujoco, renderer_error_hint
-from lerobot_lpaf.envs.camera import (
-    CameraDrift,
-    CameraPose,
-    PoseRanges,
-    check_camera_drift,
-    check_camera_range,
-    check_camera_value,
-    check_target_offset,
-    check_target_offset_radius,
-    drift_pose,
-    drift_rng,
-)
+from lerobot_lpaf.envs.camera import CameraDrift, CameraPose, apply_camera_pose, camera_frame
+from lerobot_lpaf.envs.camera_rig import GlobalCameraRig, render_pose_views
 from lerobot_lpaf.envs.metaworld.spec import (
     CONTROL_HZ,
     DEFAULT_DISTANCE_M,
@@ -76,16 +66,16 @@ from lerobot_lpaf.envs.metaworld.tasks import build_task_env, check_task, task_i
 GLOBAL_CAMERA_NAME = "corner"
 WRIST_CAMERA_NAME = "gripperPOV"
 OBS_TYPES = ("pixels_agent_pos", "pixels", "state")
+# The rig's frame in MetaWorld's world (see camera.camera_frame): its look-at point at LOOKAT_M, turned a half
+# turn about z so that azimuth 0 faces the robot.
+RIG_FRAME = (LOOKAT_M, RIG_TO_WORLD)
 
 
 def world_camera_frame(pose: CameraPose) -> tuple[np.ndarray, np.ndarray]:
     """Where ``pose`` puts the global camera in MetaWorld's world: position (3,) and MuJoCo quaternion
     (w, x, y, z) (4,). The rig's frame (look-at at its origin) is turned a half turn about z and moved to
     :data:`LOOKAT_M`."""
-    position = LOOKAT_M + RIG_TO_WORLD @ pose.position()
-    quat = np.zeros(4)
-    mujoco.mju_mat2Quat(quat, (RIG_TO_WORLD @ pose.rotation_matrix()).reshape(-1))
-    return position, quat
+    return camera_frame(pose, RIG_FRAME)
 
 
 class MetaWorldMVEnv(gym.Env):
@@ -155,36 +145,9 @@ class MetaWorldMVEnv(gym.Env):
         self.obs_type = obs_type
         self._max_episode_steps = int(episode_length)  # read by LeRobot's vector env
         self._elapsed_steps = 0
-        # Validates every value (ValueError naming the field, the range and the value).
-        pose = {
-            kind: check_camera_value(f"{name}.{arg}", kind, value)
-            for kind, arg, value in (
-                ("azimuth_deg", "camera_azimuth", camera_azimuth),
-                ("elevation_deg", "camera_elevation", camera_elevation),
-                ("distance_m", "camera_distance", camera_distance),
-                ("fovy_deg", "camera_fovy", camera_fovy),
-                ("roll_deg", "camera_roll", camera_roll),
-            )
-        }
-        offset = check_target_offset(f"{name}.camera_target_offset", camera_target_offset)
-        self._base_pose = CameraPose(**pose, target_offset_m=offset)
-        self._camera_ranges = PoseRanges(
-            **{
-                kind: check_camera_range(f"{name}.{arg}", kind, bounds)
-                for kind, arg, bounds in (
-                    ("azimuth_deg", "camera_azimuth_range", camera_azimuth_range),
-                    ("elevation_deg", "camera_elevation_range", camera_elevation_range),
-                    ("distance_m", "camera_distance_range", camera_distance_range),
-                    ("fovy_deg", "camera_fovy_range", camera_fovy_range),
-                    ("roll_deg", "camera_roll_range", camera_roll_range),
-                )
-            },
-            target_offset_radius_m=check_target_offset_radius(
-                f"{name}.camera_target_offset_range", camera_target_offset_range, offset
-            ),
-        )
-        self.camera_drift = check_camera_drift(f"{name}.camera_drift", camera_drift)
-        self._drift_rng: np.random.Generator | None = None
+        # The camera_* arguments, validated (ValueError naming the argument, the range and the value found).
+        self.camera_rig = GlobalCameraRig(name, locals())
+        self.camera_drift = self.camera_rig.drift
         self.wrist_enabled = bool(wrist_enabled)
         self.fast_render = bool(fast_render)
         self.task_description = task_instructions()[self.task_name]
@@ -207,7 +170,7 @@ class MetaWorldMVEnv(gym.Env):
         model.vis.global_.offwidth = max(int(model.vis.global_.offwidth), largest)
         model.vis.global_.offheight = max(int(model.vis.global_.offheight), largest)
         self._renderers: dict[int, Any] = {}
-        self.camera_pose = self._base_pose
+        self.camera_pose = self.camera_rig.base_pose
         self._raw_obs: np.ndarray | None = None
         self.episode_seed: int | None = None
 
@@ -245,8 +208,7 @@ class MetaWorldMVEnv(gym.Env):
         self._elapsed_steps = 0
         self.metaworld_env.seed(episode_seed)
         self._raw_obs, _ = self.metaworld_env.reset()
-        self._set_camera(self._camera_ranges.sample(self._base_pose, episode_seed))
-        self._drift_rng = drift_rng(episode_seed) if self.camera_drift.active else None
+        self._set_camera(self.camera_rig.episode_pose(episode_seed))
         return self._get_obs(), {"is_success": False, "task": self.task_description}
 
     def step(self, action: np.ndarray):
@@ -259,8 +221,9 @@ class MetaWorldMVEnv(gym.Env):
             raise RuntimeError("call reset() before step()")
         self._raw_obs, reward, _, _, mw_info = self.metaworld_env.step(np.clip(action, -1.0, 1.0))
         self._elapsed_steps += 1
-        if self.camera_drift.active:  # the camera moves; the physics is not touched
-            self._set_camera(drift_pose(self.camera_pose, self.camera_drift, self._drift_rng))
+        pose = self.camera_rig.drifted(self.camera_pose)
+        if pose is not None:  # the camera moves; the physics is not touched
+            self._set_camera(pose)
         success = bool(mw_info.get("success", 0.0))
         info = {k: float(v) for k, v in mw_info.items() if k != "success"}
         info.update(is_success=success, task=self.task_description)
@@ -277,19 +240,9 @@ class MetaWorldMVEnv(gym.Env):
         """The current state seen from extra global camera poses (name -> RGB uint8 (size, size, 3); size
         defaults to ``image_size``). The env's own camera pose is restored afterwards."""
         size = self.image_size if size is None else int(size)
-        current = self.camera_pose
-        views: dict[str, np.ndarray] = {}
-        try:
-            for name, pose in poses.items():
-                if not isinstance(pose, CameraPose):
-                    raise TypeError(
-                        f"render_global_views expects CameraPose values, found {type(pose)} for {name!r}"
-                    )
-                self._set_camera(pose)
-                views[name] = self._render(self.global_cam_id, size)
-        finally:
-            self._set_camera(current)
-        return views
+        return render_pose_views(
+            poses, self.camera_pose, self._set_camera, lambda: self._render(self.global_cam_id, size)
+        )
 
     def close(self) -> None:
         for renderer in self._renderers.values():
@@ -307,11 +260,7 @@ class MetaWorldMVEnv(gym.Env):
     def _set_camera(self, pose: CameraPose) -> None:
         """Move the global camera to ``pose`` (world camera: ``mj_camlight`` recomputes its frame)."""
         model, data = self.metaworld_env.model, self.metaworld_env.data
-        position, quat = world_camera_frame(pose)
-        model.cam_pos[self.global_cam_id] = position
-        model.cam_quat[self.global_cam_id] = quat
-        model.cam_fovy[self.global_cam_id] = pose.fovy_deg
-        mujoco.mj_camlight(model, data)
+        apply_camera_pose(model, data, self.global_cam_id, pose, kinematics=False, frame=RIG_FRAME)
         self.camera_pose = pose
 
     def _render(self, cam_id: int, size: int) -> np.ndarray:
