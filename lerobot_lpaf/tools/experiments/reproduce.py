@@ -278,8 +278,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     )
     p.add_argument(
         "--ship-policies",
-        default="reference,mixing,lpaf_warp",
-        help="comma list of the policies --ship copies (default: reference,mixing,lpaf_warp)",
+        default="reference,mixing,lpaf_rect",
+        help="comma list of the policies --ship copies: the headline's reference, mixing and best fusion",
     )
     p.add_argument(
         "--readme",
