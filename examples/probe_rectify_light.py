@@ -4,7 +4,7 @@ headlight's diffuse and ambient) scaled by x0.6 and x1.4, and two random distrac
 light; mean corner error in pixels of the 96 px image over ``--seeds`` scenes, at an episode's first call and at
 its second (the same frame again: the tracked corners re-fitted). Usage::
 
-    python examples/probe_rectify_light.py [--checkpoint examples/checkpoints/buttons3d_appearance/seed0/lpaf_rect]
+    python examples/probe_rectify_light.py [--checkpoint examples/checkpoints/buttons3d_appearance_3seeds/seed0/lpaf_rect]
         [--azimuths 0,45] [--seeds 6]
 """
 
@@ -33,7 +33,7 @@ def distract(image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
-        "--checkpoint", default=str(ROOT / "examples/checkpoints/buttons3d_appearance/seed0/lpaf_rect")
+        "--checkpoint", default=str(ROOT / "examples/checkpoints/buttons3d_appearance_3seeds/seed0/lpaf_rect")
     )
     parser.add_argument("--azimuths", default="0,45")
     parser.add_argument("--seeds", type=int, default=6)
