@@ -60,6 +60,26 @@ GLOBAL_PIXELS = "pixels/global"
 WRIST_PIXELS = "pixels/wrist"
 
 
+def observation_features(
+    image_size: int, wrist_enabled: bool, action_dim: int, state_dim: int
+) -> tuple[dict[str, PolicyFeature], dict[str, str]]:
+    """An env config's ``features`` and ``features_map`` (what LeRobot's ``make_env`` and processors read): the
+    action (``action_dim``), the state ``agent_pos`` (``state_dim``, -> ``observation.state``), the global
+    camera's pixels and, with ``wrist_enabled``, the wrist camera's (square images of side ``image_size``, ->
+    ``observation.images.global`` / ``.wrist``)."""
+    shape = (image_size, image_size, 3)
+    features = {
+        ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(action_dim,)),
+        "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(state_dim,)),
+        GLOBAL_PIXELS: PolicyFeature(type=FeatureType.VISUAL, shape=shape),
+    }
+    features_map = {ACTION: ACTION, "agent_pos": OBS_STATE, GLOBAL_PIXELS: f"{OBS_IMAGES}.global"}
+    if wrist_enabled:
+        features[WRIST_PIXELS] = PolicyFeature(type=FeatureType.VISUAL, shape=shape)
+        features_map[WRIST_PIXELS] = f"{OBS_IMAGES}.wrist"
+    return features, features_map
+
+
 @dataclass
 class TableTopEnvConfig(GlobalCameraFields, EnvConfig):
     """Fields shared by the lerobot-lpaf table tasks (not registered itself).
@@ -126,20 +146,7 @@ class TableTopEnvConfig(GlobalCameraFields, EnvConfig):
         self.appearance_ranges = check_appearance_ranges("--env.appearance_ranges", self.appearance_ranges)
         self.light_drift = check_light_drift("--env.light_drift", self.light_drift)
 
-        image_shape = (self.image_size, self.image_size, 3)
-        self.features = {
-            ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(2,)),
-            "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(2,)),
-            GLOBAL_PIXELS: PolicyFeature(type=FeatureType.VISUAL, shape=image_shape),
-        }
-        self.features_map = {
-            ACTION: ACTION,
-            "agent_pos": OBS_STATE,
-            GLOBAL_PIXELS: f"{OBS_IMAGES}.global",
-        }
-        if self.wrist_enabled:
-            self.features[WRIST_PIXELS] = PolicyFeature(type=FeatureType.VISUAL, shape=image_shape)
-            self.features_map[WRIST_PIXELS] = f"{OBS_IMAGES}.wrist"
+        self.features, self.features_map = observation_features(self.image_size, self.wrist_enabled, 2, 2)
 
     @property
     def package_name(self) -> str:

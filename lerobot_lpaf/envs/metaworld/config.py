@@ -21,11 +21,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from lerobot.configs import FeatureType, PolicyFeature
+from lerobot.configs import PolicyFeature
 from lerobot.envs.configs import EnvConfig
-from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
 
+from lerobot_lpaf.envs import METAWORLD_MV_ID  # defined before the package imports this module
 from lerobot_lpaf.envs.camera_rig import GlobalCameraFields
+from lerobot_lpaf.envs.configs import observation_features
 from lerobot_lpaf.envs.metaworld.spec import (
     ACTION_NAMES,
     CONTROL_HZ,
@@ -36,10 +37,6 @@ from lerobot_lpaf.envs.metaworld.spec import (
     STATE_NAMES,
 )
 from lerobot_lpaf.envs.metaworld.tasks import check_task
-
-METAWORLD_MV_ID = "lerobot_lpaf/MetaWorldMV-v0"
-GLOBAL_PIXELS = "pixels/global"
-WRIST_PIXELS = "pixels/wrist"
 
 
 @EnvConfig.register_subclass("metaworld_mv")
@@ -89,16 +86,9 @@ class MetaWorldMVEnvConfig(GlobalCameraFields, EnvConfig):
                 raise ValueError(f"--env.{name} must be an int in [{lo}, {hi}], found {value!r}")
         self.check_global_camera()
 
-        image_shape = (self.image_size, self.image_size, 3)
-        self.features = {
-            ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(len(ACTION_NAMES),)),
-            "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(len(STATE_NAMES),)),
-            GLOBAL_PIXELS: PolicyFeature(type=FeatureType.VISUAL, shape=image_shape),
-        }
-        self.features_map = {ACTION: ACTION, "agent_pos": OBS_STATE, GLOBAL_PIXELS: f"{OBS_IMAGES}.global"}
-        if self.wrist_enabled:
-            self.features[WRIST_PIXELS] = PolicyFeature(type=FeatureType.VISUAL, shape=image_shape)
-            self.features_map[WRIST_PIXELS] = f"{OBS_IMAGES}.wrist"
+        self.features, self.features_map = observation_features(
+            self.image_size, self.wrist_enabled, len(ACTION_NAMES), len(STATE_NAMES)
+        )
 
     @property
     def package_name(self) -> str:

@@ -251,7 +251,7 @@ def settings_from_args(args: argparse.Namespace) -> RecordSettings:
         "fovy_deg": float(fovy),
     }
     appearance = parse_appearance_option(args.appearance)
-    expert = parse_expert_options(args.task, getattr(args, "expert_option", None) or [])
+    expert = parse_expert_options(args.task, args.expert_option or [])
     aux_cameras = parse_aux_cameras(args.aux_camera or [], reference)
     clash = sorted(set(aux_cameras) & {*keys, REFERENCE_KEY, WRIST_KEY})
     if clash:
