@@ -12,7 +12,10 @@ Medians over episodes and rounds, by the wall clock and by the process's CPU tim
 processes share). Usage::
 
     python examples/bench_rectify_cost.py [--checkpoint examples/checkpoints/buttons3d_appearance_3seeds/seed0/lpaf_rect]
-        [--azimuth 45] [--episodes 8] [--calls 10] [--rounds 3] [--threads 1] [--no-landmark]
+        [--azimuth 45] [--episodes 8] [--calls 10] [--rounds 3] [--threads 1] [--no-landmark] [--starts 1,5]
+
+``--starts`` times the rectify policy once per value of its ``fusion_refine_starts`` (the starts of an
+episode's first fit), each as its own row of the same run.
 """
 
 from __future__ import annotations
@@ -85,6 +88,11 @@ def main() -> None:
     parser.add_argument(
         "--landmark", action=argparse.BooleanOptionalAction, default=True, help="the scene with the landmark"
     )
+    parser.add_argument(
+        "--starts",
+        default=None,
+        help="comma list of fusion_refine_starts to time, each its own row (default: 1 and the checkpoint's)",
+    )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
 
@@ -100,11 +108,14 @@ def main() -> None:
     none.config = copy.deepcopy(rect.config)
     none.config.fusion_type = "none"
     cfg = rect.config
+    starts = (
+        [int(v) for v in args.starts.split(",")] if args.starts else sorted({1, cfg.fusion_refine_starts})
+    )
     print(
         f"torch {torch.__version__}, {args.threads} thread(s), checkpoint {args.checkpoint} (shipped weights; "
         f"none: the same weights, fusion replaced by the identity), rectify settings: refine_iters "
         f"{cfg.fusion_refine_iters}, track_iters {cfg.fusion_track_iters}, track_every "
-        f"{getattr(cfg, 'fusion_track_every', '-')}, min_score {getattr(cfg, 'fusion_min_score', '-')}"
+        f"{cfg.fusion_track_every}, min_score {cfg.fusion_min_score}, refine_starts as in each row's name"
     )
     frames = render_episodes(BUTTONS3D_ID, args.azimuth, args.episodes, args.calls, args.landmark)
     batches = [[pre(copy.deepcopy(f)) for f in episode] for episode in frames]
@@ -115,9 +126,12 @@ def main() -> None:
     # (clock, policy) -> first-call times and within-episode times per call (ms): wall clock, and the process's
     # CPU time, which other processes on a shared machine disturb less.
     clocks = {"wall": time.perf_counter, "cpu": time.process_time}
-    first = {(c, p): [] for c in clocks for p in ("none", "rectify")}
-    within = {(c, p): [] for c in clocks for p in ("none", "rectify")}
-    policies = {"none": none, "rectify": rect}
+    policies = {"none": none}
+    for k in starts:
+        policies[f"rectify s{k}"] = copy.deepcopy(rect)
+        policies[f"rectify s{k}"].fusion.refine_starts = k
+    first = {(c, p): [] for c in clocks for p in policies}
+    within = {(c, p): [] for c in clocks for p in policies}
 
     def timed(fn) -> dict[str, float]:
         start = {c: clock() for c, clock in clocks.items()}
@@ -150,7 +164,7 @@ def main() -> None:
         )
         for name in policies:
             f_ms, w_ms = statistics.median(first[c, name]), statistics.median(within[c, name])
-            print(f"{name:12s} {f_ms:14.2f} {f_ms / base_first:7.2f} {w_ms:18.2f} {w_ms / base_within:7.2f}")
+            print(f"{name:13s} {f_ms:13.2f} {f_ms / base_first:7.2f} {w_ms:18.2f} {w_ms / base_within:7.2f}")
     print(
         "\n(medians over episodes and rounds of predict_action_chunk, batch 1, CPU; wall: elapsed time, cpu: this "
         "process's CPU time; targets: within <= 1.5x, first <= 3x)"

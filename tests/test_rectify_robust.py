@@ -242,3 +242,99 @@ def test_the_regressor_learns_from_jittered_images(mv_meta, mv_root):
 
     policy.eval()
     policy.fusion.pose_loss(batch[policy.roles.reference], hg.canonical().expand(4, 4, 2), refuse)
+
+
+def test_local_contrast_ignores_a_gain_and_a_bias_and_sees_a_light_ramp_less():
+    """``local_contrast`` of a frame with a gain and bias per channel is the frame's own (no floor); with a gain
+    ramp across the picture (a lamp at one side) the ZNCC of the two stays near 1 in local contrast, where the
+    raw pixels' drops."""
+    views = torch.rand(2, 3, 48, 48)
+    relit = views * GAIN + BIAS
+    torch.testing.assert_close(
+        hg.local_contrast(relit, floor=0.0), hg.local_contrast(views, floor=0.0), atol=1e-3, rtol=1e-3
+    )
+    ramp = torch.linspace(0.4, 1.6, 48).view(1, 1, 1, 48)
+    lit = (views * ramp).clamp(0, 1)
+    ident = hg.canonical().expand(2, 4, 2)
+    raw = hg.ncc_score(lit, views, ident)
+    contrast = hg.ncc_score(hg.local_contrast(lit), hg.local_contrast(views), ident)
+    assert bool((contrast > 0.9).all()) and bool((contrast > raw + 0.05).all()), (raw, contrast)
+
+
+def test_local_starts_turn_and_scale_an_estimate_about_its_centre():
+    """The first start is the estimate; the others keep its centre and scale its corners' spread by 0.8 / 1.25
+    or turn it by 0.3 rad."""
+    corners = hg.canonical()[None] * 0.7 + torch.tensor([0.1, -0.2])
+    starts = hg.local_starts(corners, 5)  # (1, 5, 4, 2)
+    assert starts.shape == (1, 5, 4, 2)
+    torch.testing.assert_close(starts[:, 0], corners)
+    torch.testing.assert_close(starts[0].mean(1), corners.mean(1).expand(5, 2))
+    spread = (starts[0] - corners.mean(1)).norm(dim=-1).mean(-1) / (corners[0] - corners.mean(1)).norm(
+        dim=-1
+    ).mean()
+    torch.testing.assert_close(spread, torch.tensor([1.0, 0.8, 1.25, 1.0, 1.0]))
+    with pytest.raises(ValueError, match=r"count must be in \[1, 9\], found 10"):
+        hg.local_starts(corners, 10)
+
+
+@pytest.mark.parametrize("value", [0, 10])
+def test_a_bad_number_of_refine_starts_is_refused(value):
+    from lerobot_lpaf.policy.configuration_lpaf import LpafConfig
+
+    with pytest.raises(ValueError, match=rf"fusion_refine_starts in \[1, 9\].*{value}\."):
+        LpafConfig(fusion_type="rectify", fusion_refine_starts=value)
+
+
+SHIPPED_V3 = ROOT / "examples" / "checkpoints" / "buttons3d_appearance_3seeds" / "seed0" / "lpaf_rect"
+
+
+@pytest.mark.parametrize(
+    ("move", "seed"),
+    [("appearance", 5000000), ("appearance", 5000006), ("remount", 5000006), ("remount", 5000014)],
+)
+def test_the_rescue_finds_the_table_plane_where_one_start_lands_in_a_wrong_fit(move, seed):
+    """Frames (episode seeds no evaluation uses) where the shipped seed-0 lpaf_rect's fit from its regressor's
+    corners alone lands 6-36 px off the exact table-plane homography, under an appearance draw of the
+    evaluation's ranges or a random remount: with the rescue (``fusion_refine_starts`` 5, the default) the
+    estimate is within 2 px."""
+    import gymnasium as gym
+    from lerobot.envs.configs import EnvConfig
+
+    import lerobot_lpaf.envs  # noqa: F401
+    from lerobot_lpaf.envs.camera import CameraPose, table_plane_corners
+    from lerobot_lpaf.tools.common.appearance import parse_appearance_option, with_appearance
+    from lerobot_lpaf.tools.common.loading import load_policy
+    from lerobot_lpaf.tools.experiments.plan import APPEARANCE_SET
+
+    policy, pre, _ = load_policy(str(SHIPPED_V3), "cpu", required_type="lpaf")
+    assert policy.config.fusion_refine_starts == 5  # the checkpoint predates the field: the default
+    kwargs = {"landmark": True, "image_size": 96}
+    if move == "remount":
+        kwargs.update(
+            camera_azimuth_range=(-90.0, 90.0),
+            camera_elevation_range=(35.0, 75.0),
+            camera_distance_range=(0.8, 1.05),
+            camera_fovy_range=(35.0, 60.0),
+            camera_target_offset_range=0.05,
+            camera_roll_range=(-10.0, 10.0),
+        )
+    cfg = EnvConfig.get_choice_class("buttons3d")(**kwargs)
+    if move == "appearance":
+        cfg = with_appearance(cfg, parse_appearance_option([APPEARANCE_SET]))
+    env = gym.make(cfg.gym_id, disable_env_checker=True, **cfg.gym_kwargs)
+    try:
+        obs, _ = env.reset(seed=seed)
+        truth = torch.tensor(table_plane_corners(CameraPose(0.0), env.unwrapped.camera_pose, 96))
+    finally:
+        env.close()
+    image = pre(
+        {"observation.images.global": _tensor([obs["pixels"]["global"]]), "task": ["Press a button."]}
+    )
+    fusion = policy.fusion
+    errors = {}
+    for starts in (1, 5):
+        fusion.refine_starts = starts
+        with torch.inference_mode():
+            corners, _ = fusion._estimate(fusion._small(image["observation.images.global"]))
+        errors[starts] = pixels(corners[0], truth.float())
+    assert errors[1] > 6.0 and errors[5] < 2.0, errors

@@ -74,6 +74,13 @@ class FusionFields:
     # the regressor's corners: zero-mean normalised cross-correlation, blind to the light's gain and bias (0: the
     # regressor alone, unchecked).
     fusion_refine_iters: int = 30
+    # rectify fusion: starts of the rescue of a doubtful refinement. A fit whose rectified image matches the mean
+    # reference view poorly in local contrast (edges and texture, blind to a light that changes across the
+    # picture) is fitted again from this many starts around the regressor's corners (scaled by 0.8 / 1.25,
+    # turned by +-17 degrees, then both; at most 9), 10 iterations each; the best in local contrast goes on and
+    # replaces the first fit if it matches better. 1: no rescue. Checkpoints saved without it load with this
+    # default.
+    fusion_refine_starts: int = 5
     # rectify fusion, inference: iterations (at most) of a re-fit of each episode's kept corners from themselves,
     # at fusion_rectify_size: at the episode's second prediction, then as fusion_track_every and
     # fusion_track_drop say (the camera stays put or drifts within an episode; reset() forgets them). 0:
@@ -118,13 +125,15 @@ class FusionFields:
             or not 0 <= self.fusion_rectify_turn_deg <= 180
             or self.fusion_refine_iters < 0
             or self.fusion_track_iters < 0
+            or not 1 <= self.fusion_refine_starts <= 9
         ):
             raise ValueError(
                 "rectify fusion settings: fusion_rectify_size must be >= 16, fusion_rectify_width >= 1, "
-                "fusion_align_starts >= 1, fusion_rectify_turn_deg in [0, 180], fusion_refine_iters >= 0 and "
-                f"fusion_track_iters >= 0, found {self.fusion_rectify_size}, {self.fusion_rectify_width}, "
-                f"{self.fusion_align_starts}, {self.fusion_rectify_turn_deg}, {self.fusion_refine_iters} and "
-                f"{self.fusion_track_iters}."
+                "fusion_align_starts >= 1, fusion_rectify_turn_deg in [0, 180], fusion_refine_iters >= 0, "
+                "fusion_track_iters >= 0 and fusion_refine_starts in [1, 9], found "
+                f"{self.fusion_rectify_size}, {self.fusion_rectify_width}, {self.fusion_align_starts}, "
+                f"{self.fusion_rectify_turn_deg}, {self.fusion_refine_iters}, {self.fusion_track_iters} and "
+                f"{self.fusion_refine_starts}."
             )
         if (
             not -1.0 <= self.fusion_min_score <= 1.0

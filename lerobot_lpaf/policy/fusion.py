@@ -405,6 +405,11 @@ class RectifyFusion(nn.Module):
         min_score: The confidence check's least score (ZNCC against the template, in [-1, 1]).
         track_every: Calls between two re-fits of the tracked corners (0: only when their score drops).
         track_drop: Fall of the tracked corners' score that triggers a re-fit.
+        refine_starts: Starts of the rescue of a doubtful estimate from one frame: when the fit from the
+            regressor's corners matches the template poorly in local contrast (below ``rescue_below``), the
+            :func:`.homography.local_starts` around those corners are fitted too (``start_iters`` iterations
+            each), the best in local contrast goes on, and it replaces the first fit if it matches better.
+            1: no rescue.
     """
 
     align_samples = 8  # frames per stream and step the alignment uses (the stream's pose is shared)
@@ -415,6 +420,13 @@ class RectifyFusion(nn.Module):
     align_rivals = 2
     align_sightings = 32
     synthetic_per_image = 2  # synthetic views per training image in the corner loss
+    # The rescue (refine_starts > 1): the local-contrast ZNCC below which a fit is doubtful (right fits score
+    # about 0.45-0.75 on buttons3d under the appearance draws, wrong ones mostly below 0.4), the iterations of
+    # every start before one is picked (of refine_iters in all), and the window (pixels at the regressor's
+    # size) of the local contrast.
+    rescue_below = 0.45
+    start_iters = 10
+    contrast_window = 9
 
     def __init__(
         self,
@@ -430,11 +442,14 @@ class RectifyFusion(nn.Module):
         min_score: float = 0.5,
         track_every: int = 20,
         track_drop: float = 0.03,
+        refine_starts: int = 1,
     ):
         super().__init__()
         self.regressor = CornerRegressor(regressor_size, regressor_width, regressor_hidden_dim)
         self.refine_iters, self.track_iters = refine_iters, track_iters
         self.min_score, self.track_every, self.track_drop = min_score, track_every, track_drop
+        hg.local_starts(torch.zeros(1, 4, 2), refine_starts)  # checks the count
+        self.refine_starts = refine_starts
         # The mean reference view the prediction is refined against (normalised images, regressor size): a
         # running mean over the reference images of stages 2 and 3, saved with the checkpoint. The alignment
         # compares by zero-mean normalised cross-correlation, so its gain and bias (the light of the training
@@ -452,6 +467,7 @@ class RectifyFusion(nn.Module):
         self._check: hg.ScoreCheck | None = None
         self._grids: dict[tuple[int, ...], Tensor] = {}
         self._stats: tuple[tuple[int | None, float], tuple[Tensor, Tensor]] | None = None  # _template_stats
+        self._contrast: tuple[tuple[int | None, float], Tensor] | None = None  # _template_contrast
         self.mlp = MLPFusion(dim, hidden_dim)
         self.align_starts, self.synthetic_turn = align_starts, synthetic_turn
         # Stream key, or (stream key, episode index) for a per-episode stream -> its aligned corners (4, 2), this
@@ -538,7 +554,7 @@ class RectifyFusion(nn.Module):
         """The template's per-channel standard deviation and mean (1, 3, 1, 1) each; 1 and 0 before a template
         exists. Cached until the template changes."""
         # (An inference tensor, a module built in inference mode, has no version counter: not cached.)
-        key = (None if self.template.is_inference() else self.template._version, float(self.template_count))
+        key = self._template_key()
         if self._stats is None or self._stats[0] != key or key[0] is None:
             if key[1] == 0:
                 stats = (
@@ -550,6 +566,55 @@ class RectifyFusion(nn.Module):
             self._stats = (key, stats)
         return self._stats[1]
 
+    def _template_key(self) -> tuple[int | None, float]:
+        """What identifies the template's current content (None for an inference tensor, which has no version
+        counter: then nothing derived from it is cached)."""
+        return (None if self.template.is_inference() else self.template._version, float(self.template_count))
+
+    def _template_contrast(self) -> Tensor:
+        """The template's :func:`.homography.local_contrast` (1, 3, s, s), cached until the template changes."""
+        key = self._template_key()
+        if self._contrast is None or self._contrast[0] != key or key[0] is None:
+            self._contrast = (key, hg.local_contrast(self.template.float(), self.contrast_window))
+        return self._contrast[1]
+
+    def _contrast_score(self, contrast: Tensor, corners: Tensor) -> Tensor:
+        """ZNCC of rectified local-contrast images ``contrast`` (B, 3, s, s) with the template's, at half the
+        regressor's size (where the fits are made): (B, 4, 2) -> (B,)."""
+        return hg.ncc_score(contrast, self._template_contrast(), corners, self.regressor.size // 2)
+
+    def _rescue(self, small: Tensor, raw: Tensor, refined: Tensor, score: Tensor) -> tuple[Tensor, Tensor]:
+        """The rescue of doubtful fits (see ``refine_starts``): ``small`` (B, 3, s, s), the regressor's corners
+        ``raw`` and their fit ``refined`` (B, 4, 2) with its ZNCC ``score`` (B,) -> the same two, with the rows
+        whose fit matches the template poorly in local contrast (plain ZNCC ranks a wrong fit higher under
+        a room's light more often) fitted again from the local starts, when that matches better."""
+        k, side = self.refine_starts, self.regressor.size // 2
+        if k == 1 or self.refine_iters <= self.start_iters:
+            return refined, score
+        contrast = hg.local_contrast(small, self.contrast_window)
+        first = self._contrast_score(contrast, refined)  # (B,)
+        rows = (first < self.rescue_below).nonzero().flatten()
+        if not len(rows):
+            return refined, score
+        n = len(rows)
+        starts = hg.local_starts(raw[rows], k).flatten(0, 1)  # (n * K, 4, 2)
+        fitted, _ = hg.refine_scored(
+            small[rows].repeat_interleave(k, 0), self.template, starts, (self.start_iters,), (side,)
+        )
+        pick = self._contrast_score(contrast[rows].repeat_interleave(k, 0), fitted).view(n, k).argmax(1)
+        found, found_score = hg.refine_scored(
+            small[rows],
+            self.template,
+            fitted.view(n, k, 4, 2)[torch.arange(n), pick],
+            (self.refine_iters - self.start_iters,),
+            (side,),
+        )
+        better = self._contrast_score(contrast[rows], found) > first[rows]
+        refined, score = refined.clone(), score.clone()
+        refined[rows] = torch.where(better[:, None, None], found.to(refined.dtype), refined[rows])
+        score[rows] = torch.where(better, found_score.to(score.dtype), score[rows])
+        return refined, score
+
     def _estimate(self, small: Tensor) -> tuple[Tensor, Tensor]:
         """An estimate from this frame alone (an episode's first call, training), with its fallbacks: the
         images at the regressor's size (B, 3, s, s) -> corners (B, 4, 2) and whether they passed the check (B,)
@@ -559,6 +624,7 @@ class RectifyFusion(nn.Module):
         # The fit at half the regressor's size: cheap, and a wide basin (the re-fits within an episode refine
         # it at the full size). Its score is that of the fit's last evaluation (at most half a pixel before).
         refined, score = hg.refine_scored(small, self.template, raw, (self.refine_iters,), (side,))
+        refined, score = self._rescue(small, raw, refined, score)
         ok = self._accept(refined, score)
         if bool(ok.all()):
             return refined, ok
@@ -836,6 +902,7 @@ def make_fusion(
             config.fusion_min_score,
             config.fusion_track_every,
             config.fusion_track_drop,
+            config.fusion_refine_starts,
         )
     if config.fusion_type == "affine":
         return AffineFusion(dim)

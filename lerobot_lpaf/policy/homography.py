@@ -113,6 +113,50 @@ def turned_canonical(angles: Tensor) -> Tensor:
     return torch.einsum("kij,pj->kpi", rot, canonical(angles.device))
 
 
+# The starts of a multi-start refinement around an estimate (:func:`local_starts`): (scale, turn in radians)
+# about the estimate's centre, the estimate itself first. A fit from a regressor's corners a little too far
+# off converges to a nearby wrong optimum; these starts put one of them inside the right basin without
+# reaching the far solutions of a nearly symmetric scene (a square table turned by 90 degrees).
+LOCAL_STARTS = (
+    (1.0, 0.0),
+    (0.8, 0.0),
+    (1.25, 0.0),
+    (1.0, 0.3),
+    (1.0, -0.3),
+    (0.8, 0.3),
+    (0.8, -0.3),
+    (1.25, 0.3),
+    (1.25, -0.3),
+)
+
+
+def local_starts(corners: Tensor, count: int) -> Tensor:
+    """The first ``count`` of :data:`LOCAL_STARTS` applied to each estimate: (B, 4, 2) -> (B, count, 4, 2),
+    ``[:, 0]`` the estimates themselves."""
+    if not 1 <= count <= len(LOCAL_STARTS):
+        raise ValueError(f"local_starts: count must be in [1, {len(LOCAL_STARTS)}], found {count}")
+    factors = torch.tensor(LOCAL_STARTS[:count], dtype=corners.dtype, device=corners.device)  # (K, 2)
+    c, s = torch.cos(factors[:, 1]), torch.sin(factors[:, 1])
+    rot = (
+        torch.stack([torch.stack([c, -s], -1), torch.stack([s, c], -1)], -2) * factors[:, :1, None]
+    )  # (K, 2, 2)
+    centre = corners.mean(1, keepdim=True)  # (B, 1, 2)
+    return centre[:, None] + torch.einsum("kij,bpj->bkpi", rot, corners - centre)
+
+
+def local_contrast(images: Tensor, window: int = 9, floor: float = 0.05) -> Tensor:
+    """Each pixel's difference from the mean of its ``window`` x ``window`` neighbourhood, divided by the
+    neighbourhood's standard deviation (plus ``floor``): (B, C, H, W) -> same. What stays of a picture when a
+    room's light changes across it (a gain field, shading, a table or wall of another colour): edges and
+    texture. Scoring rectified images in it (:func:`ncc_score` of both images and template through it) tells a
+    right fit from a wrong one that plain ZNCC ranks higher under such light."""
+    pad = window // 2
+    mean = F.avg_pool2d(F.pad(images, (pad,) * 4, mode="replicate"), window, 1)
+    diff = images - mean
+    var = F.avg_pool2d(F.pad(diff * diff, (pad,) * 4, mode="replicate"), window, 1)
+    return diff / (var.sqrt() + floor)
+
+
 def random_corners(
     n: int,
     generator: torch.Generator | None = None,
