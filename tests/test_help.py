@@ -133,9 +133,16 @@ def test_sweep_help_lists_every_grid_dimension_remount_range_and_task(wide):
 
 
 def test_record_help_lists_every_task(wide):
-    from lerobot_lpaf.tools.record.args import build_parser
-    from lerobot_lpaf.tools.record.settings import TASKS
+    from lerobot_lpaf.tools.record.args import TASK_OPTIONS, build_parser, option_tasks
+    from lerobot_lpaf.tools.record.settings import record_tasks
 
     text = build_parser().format_help()
-    for name, about in TASKS.items():
+    assert list(record_tasks()) == ["pusht3d", "buttons3d", "metaworld_mv"]
+    for name, about in record_tasks().items():
         _listed(text, name, about)
+    # Which tasks take each task-specific option (derived from the env configs' fields).
+    assert option_tasks("--landmark / --no-landmark") == ["pusht3d", "buttons3d"]
+    assert option_tasks("--target-color") == ["buttons3d"]
+    assert option_tasks("--metaworld-task") == ["metaworld_mv"]
+    for option in TASK_OPTIONS:
+        _listed(text, option, ", ".join(option_tasks(option)))

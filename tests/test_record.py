@@ -22,6 +22,7 @@ from lerobot_lpaf.tools.record import cli as rec
 
 IMAGE = 32
 REPO = "lpaf_tests/record"
+TABLE_FPS = 10  # the table tasks' control rate, the fps of their recordings
 # The reference camera's pose by default, the base of every --aux-camera.
 REFERENCE_POSE = {"azimuth_deg": 0.0, "elevation_deg": 55.0, "distance_m": 0.9, "fovy_deg": 45.0}
 
@@ -93,7 +94,7 @@ def test_recorded_dataset(recorded, task):
     n = 2 if task == "pusht3d" else 3
     assert (summary.saved, summary.total_episodes, summary.interrupted) == (n, n, False)
     ds = _load(root)
-    assert ds.num_episodes == n and ds.num_frames == summary.frames and ds.fps == rec.FPS
+    assert ds.num_episodes == n and ds.num_frames == summary.frames and ds.fps == TABLE_FPS
     expected = EXPECTED_STREAMS[task]
     assert sorted(ds.meta.camera_keys) == sorted(expected)
     assert ds.meta.video_keys == []  # image storage by default
@@ -147,7 +148,7 @@ def test_recorded_dataset(recorded, task):
 def test_action_chunks_with_delta_timestamps(recorded):
     root, _ = recorded["pusht3d"]
     plain = _load(root)
-    ds = _load(root, delta_timestamps={"action": [i / rec.FPS for i in range(6)]})
+    ds = _load(root, delta_timestamps={"action": [i / TABLE_FPS for i in range(6)]})
     last = plain.meta.episodes[0]["length"] - 1
     chunk = ds[0]["action"]
     assert chunk.shape == (6, 2)
@@ -567,7 +568,7 @@ def test_append_checks_env_settings_that_are_no_flags(buttons_root, tmp_path):
 @pytest.mark.parametrize(
     ("extra", "message"),
     [
-        (["--task=pushT"], "--task: expected one of pusht3d, buttons3d, found 'pushT'"),
+        (["--task=pushT"], "--task: expected one of pusht3d, buttons3d, metaworld_mv, found 'pushT'"),
         (["--aux-azimuths=45,abc"], "--aux-azimuths: expected a comma list of angles in degrees"),
         (["--aux-azimuths=45,45"], "repeated angle"),
         (["--aux-azimuths=0,45"], "is the reference azimuth already"),
@@ -697,8 +698,9 @@ def test_target_color_option_reaches_the_env_and_is_compared_on_append():
     red = settings("--task=buttons3d", "--target-color=red")
     assert env_config_kwargs(red)["target_color"] == "red"
     assert "target_color" not in env_config_kwargs(settings("--task=buttons3d"))
-    with pytest.raises(ValueError, match="--target-color: only buttons3d has buttons"):
+    with pytest.raises(ValueError, match="--target-color: --task=pusht3d does not take it") as err:
         settings("--task=pusht3d", "--target-color=red")
+    assert "the tasks that take it: buttons3d)" in str(err.value)
     env, cfg = make_env(red)
     try:
         env.reset(seed=3)

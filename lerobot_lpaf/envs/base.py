@@ -230,6 +230,11 @@ class TableTopEnv(gym.Env):
         """The current global camera pose."""
         return self.sim.global_pose
 
+    @property
+    def wrist_fovy(self) -> float:
+        """Vertical field of view of the wrist camera, degrees (``wrist_fovy``; recorded in lpaf_cameras.json)."""
+        return float(self.sim.wrist.fovy_deg)
+
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         episode_seed = int(seed) if seed is not None else int(self.np_random.integers(0, 2**31 - 1))

@@ -32,6 +32,7 @@ At their defaults the scene is today's, byte for byte.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
@@ -57,6 +58,10 @@ APPEARANCE_NEUTRAL_ENV_VALUES = {
 }
 
 GLOBAL_PIXELS = "pixels/global"
+# observation.state and action of the table tasks (2 each): the pusher position and its absolute target, gym-pusht
+# pixels.
+TABLE_STATE_NAMES = ("x", "y")
+TABLE_ACTION_NAMES = ("x", "y")
 WRIST_PIXELS = "pixels/wrist"
 
 
@@ -124,6 +129,9 @@ class TableTopEnvConfig(GlobalCameraFields, EnvConfig):
     light_drift: LightDrift = field(default_factory=LightDrift)
     features: dict[str, PolicyFeature] = field(default_factory=dict)
     features_map: dict[str, str] = field(default_factory=dict)
+    # The components of observation.state and action (their sizes are the features'; lpaf-record names them).
+    state_names: ClassVar[tuple[str, ...]] = TABLE_STATE_NAMES
+    action_names: ClassVar[tuple[str, ...]] = TABLE_ACTION_NAMES
 
     def __post_init__(self) -> None:
         if (
@@ -146,7 +154,9 @@ class TableTopEnvConfig(GlobalCameraFields, EnvConfig):
         self.appearance_ranges = check_appearance_ranges("--env.appearance_ranges", self.appearance_ranges)
         self.light_drift = check_light_drift("--env.light_drift", self.light_drift)
 
-        self.features, self.features_map = observation_features(self.image_size, self.wrist_enabled, 2, 2)
+        self.features, self.features_map = observation_features(
+            self.image_size, self.wrist_enabled, len(self.action_names), len(self.state_names)
+        )
 
     @property
     def package_name(self) -> str:
@@ -221,14 +231,16 @@ class Buttons3DEnvConfig(TableTopEnvConfig):
         return kwargs
 
 
-def _first_line(text: str | None) -> str:
-    return (text or "").strip().splitlines()[0] if (text or "").strip() else ""
+def first_doc_line(cls: type) -> str:
+    """What an env config is: the first line of its docstring ("" without one)."""
+    text = (cls.__doc__ or "").strip()
+    return text.splitlines()[0] if text else ""
 
 
 # The env types of lerobot_lpaf (``--env.type``, ``lpaf-record --task``, ``lpaf-reproduce --task``) -> what each
 # task is: the first line of its config's docstring, so that a task registered above is listed with it.
 TASKS: dict[str, str] = {
-    name: _first_line(cls.__doc__)
+    name: first_doc_line(cls)
     for name, cls in EnvConfig.get_known_choices().items()
     if issubclass(cls, TableTopEnvConfig)
 }

@@ -2,7 +2,8 @@
 MetaWorld's scripted policies for ``metaworld_mv`` (:mod:`lerobot_lpaf.envs.metaworld.expert`).
 
 ``make_expert(env)`` returns an object with ``reset(env)`` (call after ``env.reset``) and ``act(env)`` (the
-next action: float32 (2,), absolute pusher target in gym-pusht pixels).
+next action: float32 (2,), absolute pusher target in gym-pusht pixels, for the table tasks; MetaWorld's (4,)
+hand displacement and gripper effort for ``metaworld_mv``).
 
 PushT-3D expert: a greedy push planner. Each plan scores ~200 candidate pushes (a contact point on the T's
 outline, a push direction within +-0.4 rad of the inward normal, a push length) by simulating all of them in
@@ -32,6 +33,7 @@ from shapely.ops import nearest_points
 
 from lerobot_lpaf.envs._gl import mujoco, mujoco_rollout
 from lerobot_lpaf.envs.buttons3d import BUTTON_RADIUS_PX, Buttons3DEnv
+from lerobot_lpaf.envs.metaworld.expert import MetaWorldExpert  # imports no metaworld (only when used)
 from lerobot_lpaf.envs.pusht3d import PushT3DEnv, rotation_px
 from lerobot_lpaf.envs.scene import PUSHER_RADIUS_M, PX_PER_M, SUBSTEPS, WALL_INNER_M, px_to_qpos
 
@@ -50,7 +52,6 @@ class Expert(Protocol):
 def expert_class(env: gym.Env) -> type:
     """The scripted expert's class for ``env`` (a PushT-3D, Buttons-3D or MetaWorld env, wrapped or not)."""
     from lerobot_lpaf.envs.metaworld.env import MetaWorldMVEnv  # metaworld itself only when one is built
-    from lerobot_lpaf.envs.metaworld.expert import MetaWorldExpert
 
     base = env.unwrapped
     if isinstance(base, PushT3DEnv):
@@ -101,7 +102,7 @@ def check_expert_options(cls: type, options: dict[str, Any]) -> dict[str, float]
 
 
 def make_expert(env: gym.Env, options: dict[str, float] | None = None) -> Expert:
-    """The scripted expert for ``env`` (a PushT-3D or Buttons-3D env, wrapped or not), built with ``options``
+    """The scripted expert for ``env`` (a PushT-3D, Buttons-3D or MetaWorld env, wrapped or not), built with ``options``
     (setting name -> value, e.g. ``{"travel_cost": 2.0}`` for pusht3d; :func:`expert_options` lists them;
     checked by :func:`check_expert_options`)."""
     cls = expert_class(env)
@@ -492,5 +493,9 @@ class ButtonsExpert:
         return best
 
 
-# The scripted expert of each task (lpaf-record --task).
-EXPERTS: dict[str, type] = {"pusht3d": PushTExpert, "buttons3d": ButtonsExpert}
+# The scripted expert of each env type: the tasks lpaf-record records (its --task).
+EXPERTS: dict[str, type] = {
+    "pusht3d": PushTExpert,
+    "buttons3d": ButtonsExpert,
+    "metaworld_mv": MetaWorldExpert,
+}

@@ -160,9 +160,11 @@ def _per_episode(root: str | Path | None, key: str) -> dict[int, dict[str, Any]]
 def recorded_landmark(log: dict[str, Any]) -> bool | None:
     """Whether a recording log (``meta/lpaf_record.json``) shows the scene with the landmark: its
     ``settings.landmark``; False for a log written before the flag existed (the scene had no landmark then);
-    None for a log without settings."""
+    None for a log without settings or of a task without a landmark (``landmark: null``: metaworld_mv)."""
     settings = log.get("settings")
     if not isinstance(settings, dict):
+        return None
+    if "landmark" in settings and settings["landmark"] is None:
         return None
     return bool(settings.get("landmark", False))
 

@@ -19,7 +19,7 @@ plugin without metaworld changes nothing, and the missing package is named when 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 from lerobot.configs import PolicyFeature
 from lerobot.envs.configs import EnvConfig
@@ -77,6 +77,9 @@ class MetaWorldMVEnvConfig(GlobalCameraFields, EnvConfig):
     fast_render: bool = True
     features: dict[str, PolicyFeature] = field(default_factory=dict)
     features_map: dict[str, str] = field(default_factory=dict)
+    # The components of observation.state and action (4 each; named in sim_settings and by lpaf-record).
+    state_names: ClassVar[tuple[str, ...]] = STATE_NAMES
+    action_names: ClassVar[tuple[str, ...]] = ACTION_NAMES
 
     def __post_init__(self) -> None:
         self.task = check_task("--env.task", self.task)
@@ -87,7 +90,7 @@ class MetaWorldMVEnvConfig(GlobalCameraFields, EnvConfig):
         self.check_global_camera()
 
         self.features, self.features_map = observation_features(
-            self.image_size, self.wrist_enabled, len(ACTION_NAMES), len(STATE_NAMES)
+            self.image_size, self.wrist_enabled, len(self.action_names), len(self.state_names)
         )
 
     @property
@@ -114,5 +117,5 @@ class MetaWorldMVEnvConfig(GlobalCameraFields, EnvConfig):
         """LeRobot's gym settings (``gym.make(gym_id, **gym_kwargs)``, delta actions: MetaWorld's are hand
         displacements) with the state and action components named."""
         settings = super().sim_settings()
-        settings.update(state_names=STATE_NAMES, action_names=ACTION_NAMES)
+        settings.update(state_names=self.state_names, action_names=self.action_names)
         return settings

@@ -193,6 +193,11 @@ class MetaWorldMVEnv(gym.Env):
         return self.task_description
 
     @property
+    def wrist_fovy(self) -> float:
+        """Vertical field of view of the wrist camera (MetaWorld's ``gripperPOV``, as compiled), degrees."""
+        return float(self.metaworld_env.model.cam_fovy[self.wrist_cam_id])
+
+    @property
     def raw_observation(self) -> np.ndarray:
         """MetaWorld's own observation of the current step, float64 (39,): hand xyz, gripper opening, object
         positions and quaternions (14), the same 18 of the previous step, the goal (3). What its scripted

@@ -4,16 +4,67 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 from pathlib import Path
 
 from lerobot_lpaf.tools.common.appearance import add_appearance_option, parse_appearance_option
 from lerobot_lpaf.tools.common.cli import ChoicesHelpFormatter, add_scene_flags, choices_block
 from lerobot_lpaf.tools.record.cameras import parse_aux_cameras
 from lerobot_lpaf.tools.record.loop import RecordJob
-from lerobot_lpaf.tools.record.settings import REFERENCE_KEY, TASKS, WRIST_KEY, RecordSettings, aux_stream_key
+from lerobot_lpaf.tools.record.settings import (
+    ENV_FIELD_OPTIONS,
+    REFERENCE_KEY,
+    WRIST_KEY,
+    RecordSettings,
+    aux_stream_key,
+    env_config_class,
+    env_config_fields,
+    make_env_config,
+    record_tasks,
+)
 
 # --aux-azimuths when neither it nor --aux-camera is given.
 DEFAULT_AUX_AZIMUTHS = "-90,-45,45,90"
+METAWORLD_TASK_OPTION = "--metaworld-task"
+# The options only some tasks take, as --help spells them -> their argparse dest (None when not given).
+TASK_OPTIONS: dict[str, str] = {
+    METAWORLD_TASK_OPTION: "metaworld_task",
+    "--wrist-fovy": "wrist_fovy",
+    "--landmark / --no-landmark": "landmark",
+    "--target-color": "target_color",
+    "--appearance": "appearance",
+}
+
+
+def option_tasks(option: str) -> list[str]:
+    """The tasks (``--task``) that take ``option`` (a key of :data:`TASK_OPTIONS`): metaworld_mv for
+    ``--metaworld-task`` (a table task's env type is its task), else those whose env config has every field the
+    option sets (:data:`~lerobot_lpaf.tools.record.settings.ENV_FIELD_OPTIONS`)."""
+    if option == METAWORLD_TASK_OPTION:
+        return ["metaworld_mv"]
+    fields = {f for f, o in ENV_FIELD_OPTIONS.items() if o == option}
+    return [task for task in record_tasks() if fields <= env_config_fields(task)]
+
+
+def check_task_options(args: argparse.Namespace) -> None:
+    """Refuse an option given (not None) that ``args.task`` does not take.
+
+    Raises:
+        ValueError: naming the option, the task, the tasks that take it and what to do.
+    """
+    for option, dest in TASK_OPTIONS.items():
+        tasks = option_tasks(option)
+        if getattr(args, dest) is None or args.task in tasks:
+            continue
+        if option == METAWORLD_TASK_OPTION:
+            why = "it names a MetaWorld task; a table task's env type is its task"
+        else:
+            fields = "/".join(sorted(f for f, o in ENV_FIELD_OPTIONS.items() if o == option))
+            why = f"it sets the env config field {fields}, which {args.task}'s config does not have"
+        raise ValueError(
+            f"{option}: --task={args.task} does not take it ({why}; the tasks that take it: {', '.join(tasks)}); "
+            f"leave {option} out for --task={args.task}"
+        )
 
 
 def parse_azimuths(text: str, option: str = "--aux-azimuths") -> list[float]:
@@ -46,13 +97,27 @@ def build_parser() -> argparse.ArgumentParser:
             "camera, auxiliary global cameras rendered at the same instant, a wrist camera, state and action. "
             "Any kill, SIGKILL included, keeps every finished episode; an existing dataset is never overwritten."
         ),
-        epilog=choices_block("Tasks (--task):", TASKS),
+        epilog=choices_block("Tasks (--task):", record_tasks())
+        + "\n\n"
+        + choices_block(
+            "Options only some tasks take (every other option applies to every task):",
+            {option: ", ".join(option_tasks(option)) for option in TASK_OPTIONS},
+        ),
         formatter_class=ChoicesHelpFormatter,
     )
     p.add_argument(
         "--task",
         required=True,
-        help=f"env type to record: one of {', '.join(TASKS)} (each listed at the end with what it is).",
+        help=f"env type to record: one of {', '.join(record_tasks())} (each listed at the end with what it is, "
+        "then the options only some tasks take).",
+    )
+    p.add_argument(
+        METAWORLD_TASK_OPTION,
+        default=None,
+        metavar="NAME",
+        help="metaworld_mv: the MetaWorld v3 task to record (the env config's task, --env.task in lerobot-eval), "
+        "e.g. reach-v3, push-v3, pick-place-v3, door-open-v3 (default: push-v3, the env config's). Each episode's "
+        "task in the dataset is the task's instruction, e.g. 'Push the puck to a goal'.",
     )
     p.add_argument(
         "--repo-id", required=True, help="dataset repo id stored in the metadata, e.g. local/pusht3d_mv."
@@ -131,7 +196,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--wrist-fovy",
         type=float,
         default=None,
-        help="field of view (deg) of the wrist camera (default: the env's).",
+        help="field of view (deg) of the wrist camera, pusht3d and buttons3d (default: the env's; metaworld_mv's "
+        "is MetaWorld's gripperPOV, recorded in meta/lpaf_cameras.json).",
     )
     p.add_argument("--no-wrist", action="store_true", help="record without the wrist camera stream.")
     add_scene_flags(
@@ -141,6 +207,7 @@ def build_parser() -> argparse.ArgumentParser:
         no_landmark_help="record the 4-fold-symmetric table without the landmark (--env.landmark=false; the default before "
         "the landmark became it), e.g. for the symmetry study; evaluate with --env.landmark=false.",
     )
+    p.set_defaults(landmark=None)  # not given: the landmark for the table tasks, nothing for metaworld_mv
     p.add_argument(
         "--target-color",
         default=None,
@@ -213,8 +280,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def settings_from_args(args: argparse.Namespace) -> RecordSettings:
-    if args.task not in TASKS:
-        raise ValueError(f"--task: expected one of {', '.join(TASKS)}, found {args.task!r}")
+    """The recording settings the parsed options ask for, checked (the env config built from them too).
+
+    Raises:
+        ValueError: naming the option, what was expected and what was found.
+    """
+    tasks = record_tasks()
+    if args.task not in tasks:
+        raise ValueError(f"--task: expected one of {', '.join(tasks)}, found {args.task!r}")
+    check_task_options(args)
     if args.aux_azimuths is not None:
         aux_text = args.aux_azimuths
     else:
@@ -231,14 +305,16 @@ def settings_from_args(args: argparse.Namespace) -> RecordSettings:
         raise ValueError(f"--until-episodes: expected an integer >= 1, found {args.until_episodes}")
     if args.max_steps is not None and args.max_steps < 1:
         raise ValueError(f"--max-steps: expected an integer >= 1, found {args.max_steps}")
-    if args.target_color is not None and args.task != "buttons3d":
-        raise ValueError(f"--target-color: only buttons3d has buttons, found --task {args.task}")
-    from lerobot.envs.configs import EnvConfig
-
-    import lerobot_lpaf.envs  # noqa: F401  (registers the env configs)
     from lerobot_lpaf.envs.camera import CameraPose
+    from lerobot_lpaf.envs.metaworld.tasks import check_task
 
-    defaults = EnvConfig.get_choice_class(args.task)
+    defaults = env_config_class(args.task)
+    metaworld_task = None
+    if "metaworld_task" in option_task_dests(args.task):  # the MetaWorld task, named in the log
+        metaworld_task = check_task(METAWORLD_TASK_OPTION, args.metaworld_task or defaults.task)
+    landmark = None
+    if "landmark" in option_task_dests(args.task):
+        landmark = True if args.landmark is None else args.landmark
     distance = args.distance if args.distance is not None else defaults.camera_distance
     elevation = args.elevation if args.elevation is not None else defaults.camera_elevation
     fovy = args.fovy if args.fovy is not None else defaults.camera_fovy
@@ -256,7 +332,7 @@ def settings_from_args(args: argparse.Namespace) -> RecordSettings:
     clash = sorted(set(aux_cameras) & {*keys, REFERENCE_KEY, WRIST_KEY})
     if clash:
         raise ValueError(f"--aux-camera: {clash} is already the name of another stream; choose another NAME")
-    return RecordSettings(
+    settings = RecordSettings(
         task=args.task,
         image_size=(args.image_size, args.image_size),
         reference_azimuth_deg=float(args.reference_azimuth),
@@ -265,14 +341,30 @@ def settings_from_args(args: argparse.Namespace) -> RecordSettings:
         distance_m=float(distance),
         fovy_deg=float(fovy),
         wrist=not args.no_wrist,
-        landmark=args.landmark,
+        landmark=landmark,
         wrist_fovy_deg=args.wrist_fovy,
         max_steps=args.max_steps,
         aux_cameras=aux_cameras,
         target_color=args.target_color,
         appearance=appearance,
         expert_options=expert,
+        metaworld_task=metaworld_task,
     )
+    try:  # the env config checks what it is given: a bad value fails here, before anything is written
+        make_env_config(settings)
+    except ValueError as err:
+        # The config names its --env.<field>: say which of this command's options set it.
+        named = [f for f in re.findall(r"--env\.(\w+)", str(err)) if f in ENV_FIELD_OPTIONS]
+        given = f" (set by {', '.join(dict.fromkeys(ENV_FIELD_OPTIONS[f] for f in named))})" if named else ""
+        raise ValueError(
+            f"--task={args.task}: the env config refuses this command's settings{given}: {err}"
+        ) from None
+    return settings
+
+
+def option_task_dests(task: str) -> set[str]:
+    """The argparse dests of the :data:`TASK_OPTIONS` that ``task`` takes."""
+    return {dest for option, dest in TASK_OPTIONS.items() if task in option_tasks(option)}
 
 
 def parse_expert_options(task: str, items: list[str]) -> dict[str, float]:

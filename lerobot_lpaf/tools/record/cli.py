@@ -6,9 +6,11 @@ Each frame holds, rendered at the same simulation instant:
     observation.images.global_NAME   auxiliary global cameras at any pose, fixed or drawn per episode from ranges
                                      (``--aux-camera NAME:az=..,el=..``, :mod:`lerobot_lpaf.tools.record.cameras`)
     observation.images.wrist         the wrist camera (unless ``--no-wrist``)
-    observation.state                the pusher position (2,), gym-pusht pixels
-    action                           the expert's absolute target (2,), gym-pusht pixels
-    task                             the env's language instruction
+    observation.state                the pusher position (2,), gym-pusht pixels; metaworld_mv: the hand
+                                     position and gripper opening (4,)
+    action                           the expert's absolute target (2,), gym-pusht pixels; metaworld_mv:
+                                     MetaWorld's hand displacement and gripper effort (4,)
+    task                             the env's language instruction (metaworld_mv: the MetaWorld task's)
 and ``meta/lpaf_cameras.json`` records each stream's role and camera pose (or its ranges), the recording log
 ``meta/lpaf_record.json`` each episode's drawn poses (committed with the episode). The scene is the one with the landmark
 behind the far wall (``--landmark``, the default) or the 4-fold-symmetric table (``--no-landmark``), recorded in
@@ -26,9 +28,17 @@ recorder refuses, or appends with ``--append`` after checking that every recorde
 poses or ranges, image size, wrist, landmark, appearance, storage, fps, the env's own settings such as the number of buttons)
 is this command's.
 
+The tasks are the env types with a scripted expert (``pusht3d``, ``buttons3d``, ``metaworld_mv``: MetaWorld v3's
+scripted policies, the MetaWorld task chosen with ``--metaworld-task``); the dataset's fps is the env's control
+rate (10 Hz for the table tasks, 80 Hz for MetaWorld). Options that set env config fields a task does not have
+(``--landmark``, ``--appearance``, ... for metaworld_mv) are refused naming the tasks that take them (``--help``
+lists them).
+
 Example::
 
     lpaf-record --task=pusht3d --repo-id=local/pusht3d_mv --root=data/pusht3d_mv --num-episodes=100
+    lpaf-record --task=metaworld_mv --metaworld-task=pick-place-v3 --repo-id=local/mw_pick_place \
+        --root=data/mw_pick_place --num-episodes=50 --aux-azimuths=-45,45
 """
 
 
@@ -72,9 +82,7 @@ from lerobot_lpaf.tools.record.loop import (
     seed_range,
 )
 from lerobot_lpaf.tools.record.settings import (
-    FPS,
     REFERENCE_KEY,
-    TASKS,
     WRIST_KEY,
     RecordSettings,
     aux_stream_key,
@@ -82,6 +90,7 @@ from lerobot_lpaf.tools.record.settings import (
     camera_streams,
     env_config_kwargs,
     make_env,
+    record_tasks,
 )
 from lerobot_lpaf.tools.record.store import check_root
 
@@ -89,7 +98,6 @@ __all__ = [
     "APPEND_ADVICE",
     "ENV_ADVICE",
     "EPISODE_LENGTH_LABEL",
-    "FPS",
     "FPS_LABEL",
     "KEPT_LABEL",
     "RECORD_LOG_FILE",
@@ -97,7 +105,6 @@ __all__ = [
     "REFERENCE_KEY",
     "SETTING_LABELS",
     "STORAGE_LABEL",
-    "TASKS",
     "WRIST_KEY",
     "Episode",
     "RecordJob",
@@ -121,6 +128,7 @@ __all__ = [
     "read_log",
     "record",
     "record_episodes",
+    "record_tasks",
     "run_episode",
     "run_recording",
     "seed_range",

@@ -20,7 +20,7 @@ from lerobot_lpaf.multiview.camera_meta import (
 )
 from lerobot_lpaf.tools.common.appearance import describe_appearance, spec_from_dict
 from lerobot_lpaf.tools.common.io import atomic_write_json
-from lerobot_lpaf.tools.record.settings import FPS, RecordSettings
+from lerobot_lpaf.tools.record.settings import ENV_FIELD_OPTIONS, RecordSettings
 from lerobot_lpaf.tools.record.store import (
     AppendMismatchError,
     EpisodeStore,
@@ -61,28 +61,15 @@ SETTING_LABELS = {
     "target_color": "button named in every episode (--target-color)",
     "appearance": "appearance (--appearance)",
     "expert_options": "scripted expert's settings (--expert-option)",
+    "metaworld_task": "MetaWorld task (--metaworld-task)",
 }
 EPISODE_LENGTH_LABEL = "episode length in steps (--max-steps)"
 STORAGE_LABEL = "storage (--images / --video)"
 KEPT_LABEL = "only successful episodes (--only-successful / --keep-failed)"
-FPS_LABEL = "fps (fixed by lpaf-record)"
-# Env config fields set by the flags above (compared through them), and the one --max-steps sets.
-_ENV_FIELDS_OF_FLAGS = {
-    "type",
-    "task",
-    "image_size",
-    "camera_azimuth",
-    "camera_elevation",
-    "camera_distance",
-    "camera_fovy",
-    "wrist_fovy",
-    "wrist_enabled",
-    "landmark",
-    "episode_length",
-    "target_color",
-    # --appearance (compared as the recorder's setting; left out of new logs' env_config at their neutral value)
-    *APPEARANCE_NEUTRAL_ENV_VALUES,
-}
+FPS_LABEL = "fps (the env's control rate)"
+# Env config fields set by the flags above (compared through them), and the one --max-steps sets. The appearance
+# fields are compared as the recorder's setting, and left out of new logs' env_config at their neutral value.
+_ENV_FIELDS_OF_FLAGS = set(ENV_FIELD_OPTIONS)
 APPEND_ADVICE = (
     "Run the command with the flags the dataset was recorded with (its meta/lpaf_record.json lists them), or "
     "record into a new --root."
@@ -113,6 +100,7 @@ def comparable_settings(log: dict[str, Any]) -> dict[str, Any]:
         out[SETTING_LABELS["expert_options"]] = settings.get(
             "expert_options", {}
         )  # {}: the expert's defaults
+        out[SETTING_LABELS["metaworld_task"]] = settings.get("metaworld_task")  # None: a table task
     if "episode_length" in env:
         out[EPISODE_LENGTH_LABEL] = env["episode_length"]
     for key, value in env.items():
@@ -157,10 +145,10 @@ def new_log(
 
 
 def check_append(
-    root: Path, requested: dict[str, Any], features: dict, streams: dict[str, CameraStreamMeta]
+    root: Path, requested: dict[str, Any], features: dict, streams: dict[str, CameraStreamMeta], fps: int
 ) -> None:
-    """Refuse to append this recording (its log ``requested``, LeRobot ``features`` and camera ``streams``) to
-    the dataset at ``root`` unless every recorded setting is the same. Reads only.
+    """Refuse to append this recording (its log ``requested``, LeRobot ``features``, camera ``streams`` and the
+    env's ``fps``) to the dataset at ``root`` unless every recorded setting is the same. Reads only.
 
     Raises:
         AppendMismatchError: listing every differing setting, expected (recorded) vs found (this command).
@@ -172,7 +160,7 @@ def check_append(
         STORAGE_LABEL: storage,
         FPS_LABEL: info.get("fps"),
     }
-    this = {**comparable_settings(requested), FPS_LABEL: FPS}
+    this = {**comparable_settings(requested), FPS_LABEL: fps}
     differences = setting_differences(recorded, this)
     if not differences:  # no (or an edited) recording log: LeRobot's features and the camera metadata
         old, new = _comparable(info["features"]), _comparable(features)
@@ -200,14 +188,16 @@ def open_store(
     streams: dict[str, CameraStreamMeta],
     requested_log: dict[str, Any],
     append: bool,
+    fps: int,
 ) -> tuple[EpisodeStore, dict[str, Any], bool]:
-    """Create a new dataset at ``root``, or, for an existing one (``append``), check that it is readable and
-    recorded with this command's settings (both read only), then repair what a killed recording left.
+    """Create a new dataset at ``root`` at ``fps`` frames per second (the env's control rate), or, for an
+    existing one (``append``), check that it is readable and recorded with this command's settings (both read
+    only), then repair what a killed recording left.
 
     Returns (store, recording log, appended)."""
     if check_root(root, append):
         check_appendable(root)
-        check_append(root, requested_log, features, streams)
+        check_append(root, requested_log, features, streams, fps)
         message = repair(root)
         if message:
             logger.warning(message)
@@ -216,7 +206,7 @@ def open_store(
     store = EpisodeStore.create(
         repo_id,
         root,
-        fps=FPS,
+        fps=fps,
         features=features,
         robot_type=settings.task,
         use_videos=requested_log["storage"] == "video",

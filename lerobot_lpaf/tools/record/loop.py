@@ -98,7 +98,7 @@ def run_episode(env, expert, seed: int, aux_poses: dict[str, Any], wrist: bool) 
     frames: list[dict] = []
     success = bool(info.get("is_success", False))
     while True:
-        action = np.asarray(expert.act(env), dtype=np.float32)  # (2,)
+        action = np.asarray(expert.act(env), dtype=np.float32)  # (action_dim,): 2 table tasks, 4 MetaWorld
         frame = {REFERENCE_KEY: obs["pixels"]["global"]}
         if aux_poses:
             views = env.unwrapped.render_global_views(aux_poses)
@@ -278,14 +278,22 @@ def run_recording(settings: RecordSettings, job: RecordJob) -> RecordSummary:
     try:
         env, env_cfg = make_env(settings)
         expert = make_expert(env, settings.expert_options)
-        features = build_features(settings, job.use_videos)
+        features = build_features(settings, env_cfg, job.use_videos)
         aux_poses = settings.fixed_aux_poses()
-        settings.wrist_fovy_deg = float(env_cfg.wrist_fovy) if settings.wrist else None
+        # The wrist camera's field of view as the env built it (--wrist-fovy, or the env's own: MetaWorld's).
+        settings.wrist_fovy_deg = float(env.unwrapped.wrist_fovy) if settings.wrist else None
         streams = camera_streams(settings, settings.wrist_fovy_deg)
         requested_log = new_log(settings, env_cfg, job.use_videos, job.only_successful)
         with guard.deferred():
             store, log, appended = open_store(
-                job.repo_id, job.root, settings, features, streams, requested_log, job.append
+                job.repo_id,
+                job.root,
+                settings,
+                features,
+                streams,
+                requested_log,
+                job.append,
+                int(env_cfg.fps),
             )
             created = not appended
             summary.appended = appended
