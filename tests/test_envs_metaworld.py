@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -70,12 +71,16 @@ def test_expert_solves_push_within_the_episode_limit(push_env, seed):
     push_env.reset(seed=seed)
     expert.reset(push_env)
     success = False
-    for _ in range(150):
-        _, _, terminated, truncated, info = push_env.step(expert.act(push_env))
-        if terminated or truncated:
-            success = info["is_success"]
-            break
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        for _ in range(150):
+            _, _, terminated, truncated, info = push_env.step(expert.act(push_env))
+            if terminated or truncated:
+                success = info["is_success"]
+                break
     assert success and terminated, f"seed {seed}: no success in 150 steps"
+    # metaworld's per-step "Constant(s) may be too high" warning stays out of a recording's output.
+    assert not [w for w in caught if "may be too high" in str(w.message)]
 
 
 def test_azimuth_moves_the_global_image_not_the_wrist_image():

@@ -7,6 +7,8 @@ not the images: a privileged expert, as our other experts are."""
 
 from __future__ import annotations
 
+import warnings
+
 import gymnasium as gym
 import numpy as np
 
@@ -34,5 +36,9 @@ class MetaWorldExpert:
     def act(self, env: gym.Env) -> np.ndarray:
         if self._policy is None or self._task != env.unwrapped.task_name:
             self.reset(env)
-        action = self._policy.get_action(env.unwrapped.raw_observation)
+        with warnings.catch_warnings():
+            # metaworld's policies warn on every step whose raw response leaves [-1, 1]; the env clips it
+            # (as below), so the warning says nothing a recording needs to show.
+            warnings.filterwarnings("ignore", message=r"Constant\(s\) may be too high")
+            action = self._policy.get_action(env.unwrapped.raw_observation)
         return np.clip(np.asarray(action, dtype=np.float32), -1.0, 1.0)
