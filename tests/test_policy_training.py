@@ -290,3 +290,57 @@ def test_action_state_skip_needs_a_state(tiny_config):
     cfg.input_features = {k: f for k, f in cfg.input_features.items() if k != "observation.state"}
     with pytest.raises(ValueError, match="action_state_skip"):
         cfg.validate_features()
+
+
+def test_rectify_regressor_steps_train_the_regressor_alone_then_the_fusion(mv_meta, mv_root, monkeypatch):
+    """fusion_regressor_steps=2: stage fusion's first two steps run no encoder, give every sample an auxiliary
+    stream's image (the curriculum at its end) or the reference, and change only the corner regressor; the third
+    step is a normal fusion step (alignment + corner loss) whose curriculum starts at its first view group."""
+    policy = make_policy(
+        mv_meta,
+        "fusion",
+        pretrained_path="unused",
+        fusion_type="rectify",
+        fusion_regressor_steps=2,
+        curriculum="progressive",
+        curriculum_steps_per_view=100,
+    )
+    policy.train()
+    _perturb_fusion(policy)
+    batch = processed_batch(policy.config, mv_meta, mv_root, batch_size=16)
+    optimizer = AdamWConfig(lr=1e-2, weight_decay=0.0).build(policy.get_optim_params())
+    encode = policy.encode_views
+    calls = []
+    monkeypatch.setattr(policy, "encode_views", lambda *a, **k: calls.append(1) or encode(*a, **k))
+    seen = []
+    select = policy.multiview.select
+    monkeypatch.setattr(
+        policy.multiview, "select", lambda b, step, g: seen.append(step) or select(b, step, g)
+    )
+    for step in range(3):
+        before = _snapshot(policy)
+        loss, info = policy.forward(batch)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        policy.update()
+        changed = {n for n, p in policy.named_parameters() if not torch.equal(p.detach(), before[n])}
+        if step < 2:
+            assert info.get("regressor_only") == 1.0 and "alignment_loss" not in info and not calls
+            assert changed and all(n.startswith("fusion.regressor.") for n in changed), changed
+        else:
+            assert "alignment_loss" in info and "regressor_only" not in info and calls
+            assert any(n.startswith("fusion.mlp.") for n in changed)
+    all_views = policy.multiview.candidate_keys(seen[0])
+    assert len(all_views) == len(policy.roles.global_keys)  # every stream during the regressor's steps
+    assert seen[2] == 0  # the curriculum counts the steps after them
+
+
+@pytest.mark.parametrize(
+    "overrides", [{"fusion_regressor_steps": -1}, {"fusion_type": "mlp", "fusion_regressor_steps": 5}]
+)
+def test_regressor_steps_need_rectify_and_a_count(overrides):
+    from lerobot_lpaf.policy.configuration_lpaf import LpafConfig
+
+    with pytest.raises(ValueError, match="fusion_regressor_steps"):
+        LpafConfig(**{"fusion_type": "rectify", **overrides})

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from lerobot_lpaf.tools.experiments.plan import BUDGETS, Budget, plan_runs
+from lerobot_lpaf.tools.experiments.plan import BUDGETS, REGRESSOR_STEPS_PER_S2, Budget, plan_runs
 
 
 @pytest.mark.parametrize("budget", sorted(BUDGETS))
@@ -22,15 +22,23 @@ def test_every_policy_gets_the_same_number_of_gradient_steps(budget):
     by_name = {r.name: r for r in runs}
 
     def total_steps(name: str) -> int:
+        """The run's gradient steps and its ancestors', less a rectify stage 2's regressor-only steps (they
+        train only the corner regressor, which no other policy has)."""
         run = by_name[name]
+        own = run.steps - int(run.overrides.get("policy.fusion_regressor_steps", 0))
         if run.init is None:
-            return run.steps
+            return own
         init_steps = run.init_step if run.init_step is not None else total_steps(run.init)
-        return run.steps + init_steps
+        return own + init_steps
 
     assert {label: total_steps(final) for label, final in evaluate.items()} == dict.fromkeys(
         evaluate, b.steps
     )
+    # Every rectify chain's stage 2 starts with REGRESSOR_STEPS_PER_S2 x its fusion steps of the regressor alone.
+    for name, run in by_name.items():
+        if run.overrides.get("policy.fusion_type") == "rectify" and run.stage == "stage2_fusion":
+            warm = int(run.overrides["policy.fusion_regressor_steps"])
+            assert warm == REGRESSOR_STEPS_PER_S2 * (run.steps - warm) > 0, name
     # Every run starts from a run planned before it, at a step that run saves a checkpoint at.
     order = [r.name for r in runs]
     for r in runs:

@@ -131,6 +131,12 @@ class LpafConfig(FusionFields, PreTrainedConfig):
     # wall does not move the regressor's corners (lerobot_lpaf.policy.augmentation.photometric_jitter's
     # ``lighting``). false: the camera-like jitter alone (the regressor of the checkpoints shipped before it).
     fusion_rectify_lighting: bool = True
+    # Stage fusion with fusion_type=rectify: its first N steps train the corner regressor alone, on every
+    # auxiliary stream at once (no encoder pass: a step costs about a quarter of a fusion step); the fusion
+    # loss and the view curriculum start after them (set stage 2's steps to N + its fusion steps). A regressor
+    # trained a few hundred steps more lands its corners in the refinement's basin far more often (see
+    # examples/results/buttons3d_appearance_rescue_3seeds). 0: off.
+    fusion_regressor_steps: int = 0
     # Weight of the alignment loss in stage joint (loss = action + alignment_weight * alignment).
     alignment_weight: float = 1.0
 
@@ -196,6 +202,11 @@ class LpafConfig(FusionFields, PreTrainedConfig):
         self.check_fusion_fields(self.fusion_type)
         self.check_multiview_fields()
         check_choice("training_stage", self.training_stage, TRAINING_STAGES)
+        if self.fusion_regressor_steps < 0 or (self.fusion_regressor_steps and self.fusion_type != "rectify"):
+            raise ValueError(
+                "fusion_regressor_steps trains the rectify fusion's corner regressor: it must be >= 0, and 0 unless "
+                f"fusion_type='rectify'; found {self.fusion_regressor_steps} with fusion_type={self.fusion_type!r}."
+            )
         check_choice("vision_stem", self.vision_stem, VISION_STEMS)
         if self.vision_stem == "conv" and self.vision_pretrained is None and self.vision_patch_size % 4:
             raise ValueError(

@@ -196,6 +196,10 @@ def alignment_loss(fused: Tensor, target: Tensor, kind: str) -> Tensor:
     return per_sample_alignment(fused, target.detach(), kind).mean()
 
 
+# A curriculum step at which every auxiliary view is a candidate (stage fusion's regressor-only steps).
+ALL_VIEWS_STEP = 10**9
+
+
 class LpafPolicy(PreTrainedPolicy):
     """VLA-LPAF policy (see module docstring).
 
@@ -570,13 +574,17 @@ class LpafPolicy(PreTrainedPolicy):
         step = self.curriculum_step
         rank = process_rank_and_count()[0]  # under DDP each process draws its own views and augmentations
         generator = view_generator(cfg.multiview_seed, cfg.training_stage, step, rank)
-        sel = self.multiview.select(batch, step, generator)
+        rectify = isinstance(self.fusion, RectifyFusion) and cfg.training_stage != "action"
+        # Stage fusion's first fusion_regressor_steps train the rectify regressor alone, on every stream; the
+        # view curriculum counts the steps after them.
+        warmup = cfg.fusion_regressor_steps if rectify and cfg.training_stage == "fusion" else 0
+        regressor_only = step < warmup
+        sel = self.multiview.select(batch, ALL_VIEWS_STEP if regressor_only else step - warmup, generator)
         info: dict[str, float] = {
             "curriculum_step": float(step),
             "active_views": float(len(sel.keys)),
             "reference_share": float((sel.view_index == 0).float().mean()),
         }
-        rectify = isinstance(self.fusion, RectifyFusion) and cfg.training_stage != "action"
         corners = None
         if self.multiview.single_camera:  # synthetic views of the reference, their exact corners as targets
             sel.inputs, corners = self._single_camera_views(sel, generator)
@@ -594,6 +602,11 @@ class LpafPolicy(PreTrainedPolicy):
         augmented = self._augment_global(sel, corners, generator, info)
         if augmented is not None:
             sel.inputs, corners = augmented
+        if regressor_only:
+            info["regressor_only"] = 1.0
+            loss = self._rectify_pose_loss(sel, corners, generator, info)
+            # The fusion's MLP takes part with a zero weight: DDP needs every trained parameter in the graph.
+            return loss + 0.0 * sum(p.sum() for p in self.fusion.mlp.parameters()), info
         if cfg.training_stage == "fusion":
             with torch.no_grad():
                 target = self.encode_views(sel.reference, batch)

@@ -116,6 +116,12 @@ def stage_lr(task: str, stage: str) -> float:
 # ----------------------------------------------------------------------------------------------------------
 
 
+# A rectify chain's stage 2 first trains the corner regressor alone for this many times its fusion steps
+# (cheap steps: no encoder pass; the regressor trained with stages 2-3 alone was under-trained:
+# examples/results/buttons3d_appearance_rescue_3seeds). These steps train nothing the other policies have.
+REGRESSOR_STEPS_PER_S2 = 2
+
+
 @dataclass(frozen=True)
 class StageSteps:
     """Gradient steps of stages 1, 2 and 3 of a fusion policy (``s1 + s2 + s3`` = the budget's steps)."""
@@ -186,17 +192,20 @@ class _Plan:
         kind: str = "comparison",
     ) -> None:
         """Stages 2 and 3 of a fusion policy on ``stage1``'s checkpoint at the end of stage 1 (``about``,
-        ``kind``: as for :meth:`add`)."""
+        ``kind``: as for :meth:`add`). A rectify chain's stage 2 starts with :data:`REGRESSOR_STEPS_PER_S2` x
+        its fusion steps of the corner regressor alone (``fusion_regressor_steps``)."""
         s = self.steps
+        warm = REGRESSOR_STEPS_PER_S2 * s.s2 if fusion == "rectify" else 0
         # Two curriculum groups (+-45, then +-90): the second joins halfway through stage 2.
         s2 = Run(
             f"{label}_s2",
             "stage2_fusion",
-            s.s2,
+            s.s2 + warm,
             init=stage1,
             init_step=s.s1,
             overrides={
                 "policy.fusion_type": fusion,
+                **({"policy.fusion_regressor_steps": str(warm)} if warm else {}),
                 # every auxiliary group active from a quarter of stage 2 on: the farthest views (the regressor's
                 # hardest) get most of stages 2 and 3 (examples/results/buttons3d_appearance_seed0_s600)
                 "policy.curriculum_steps_per_view": str(max(1, s.s2 // 4)),

@@ -13,7 +13,9 @@ interruption continues where it stopped; a training run that was cut off resumes
 (``--ablations``) and the ``--base`` plans are listed at the end of this help, each with what it is.
 
 Stage 1 of the fusion policies is the reference run's checkpoint at step S1, so that stage 1 + 2 + 3 = S steps
-for every fusion policy and the reference run has S steps too.
+for every fusion policy and the reference run has S steps too. A rectify chain's stage 2 adds, before its
+fusion steps, twice as many steps that train its corner regressor alone (no encoder pass, nothing the other
+policies have).
 
 Several training seeds of one experiment (combined by ``lpaf-combine``) can share the recorded data and the
 evaluation layouts, so that only the training seed differs:
