@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # `make demo`: the effect first, then how it is made.
 #
-# 1. Evaluates the policies shipped in examples/checkpoints/buttons3d_appearance_3seeds/seed0 (trained by lpaf-reproduce at the
+# 1. Evaluates the policies shipped in examples/checkpoints/buttons3d_regressor_3seeds/seed0 (trained by lpaf-reproduce at the
 #    full budget; each folder's README.md is its model card: command, commits, measured results) with the global
 #    camera moved to -90, -45, 0, 45 and 90 degrees, 10 episodes each, the same episodes for every policy, with
 #    lerobot-eval's rollout code, on the scene they were trained on: the one with the landmark behind the far wall,
@@ -13,7 +13,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${1:-runs/demo}
-CKPTS=examples/checkpoints/buttons3d_appearance_3seeds/seed0
+CKPTS=examples/checkpoints/buttons3d_regressor_3seeds/seed0
 labels=()
 for name in reference mixing $(ls "$CKPTS" | grep -v -x -e reference -e mixing); do
   [[ -f $CKPTS/$name/config.json ]] && labels+=("$name")
