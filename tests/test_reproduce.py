@@ -290,6 +290,38 @@ def test_landmark_reaches_the_recorder_and_the_sweep_and_guards_the_data(tmp_pat
         parts.check_recorded_scene(plain, True)
 
 
+def test_image_size_reaches_the_recorder_and_the_evaluation_and_guards_the_data(tmp_path, monkeypatch):
+    """--image-size records both datasets at that size (lpaf-record --image-size) and evaluates at it
+    (--env.image_size; the training reads it from the data); data recorded at another size is stale for the
+    record part and refused by --data-from. Without the flag nothing changes (no flag passed, old markers)."""
+    from lerobot_lpaf.tools.experiments import parts as parts
+    from lerobot_lpaf.tools.experiments import reproduce
+
+    calls = _fake_tools(monkeypatch)
+    out = tmp_path / "px64"
+    argv = ["--task=pusht3d", "--budget=smoke", f"--output-dir={out}", "--policies=reference"]
+    reproduce.main([*argv, "--image-size=64", "--parts=record,sweep,small_moves"])
+    records = [c for c in calls if "lpaf-record" in c[0]]
+    evals = [c for c in calls if "lpaf-sweep" in c[0]]
+    assert len(records) == 2 and all("--image-size=64" in c for c in records)  # training and probe data
+    assert len(evals) == 2 and all("--env.image_size=64" in c for c in evals)  # orbit and camera moves
+    for name in parts.RECORDINGS:
+        assert json.loads((out / "data" / name / parts.DONE).read_text())["settings"]["image_size"] == 64
+    # Asked at the default size, the 64-px data is stale, and another folder's 64-px data is refused.
+    with pytest.raises(SystemExit, match="setting .image_size. was 64, now None"):
+        reproduce.main([*argv, "--parts=record"])
+    with pytest.raises(SystemExit, match="data/train image_size: 64 there, None here"):
+        reproduce.main(
+            [*argv[:2], f"--output-dir={tmp_path / 'seed1'}", f"--data-from={out}", "--parts=train"]
+        )
+    # Without --image-size: no flag reaches the tools and the markers hold no size (folders recorded before).
+    calls.clear()
+    plain = tmp_path / "plain"
+    reproduce.main([*argv[:2], f"--output-dir={plain}", "--policies=reference", "--parts=record,sweep"])
+    assert calls and not any(c.startswith(("--image-size", "--env.image_size")) for cmd in calls for c in cmd)
+    assert "image_size" not in json.loads((plain / "data" / "train" / parts.DONE).read_text())["settings"]
+
+
 def test_an_interrupted_recording_is_resumed_with_its_finished_episodes(tmp_path, monkeypatch):
     """A record part killed after two of three episodes keeps them: the next run adds only the missing episode
     (lpaf-record --append --until-episodes, no --seed), at the seed an uninterrupted run would have used, and a

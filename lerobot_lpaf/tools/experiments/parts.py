@@ -142,11 +142,17 @@ def finished(marker: Path, part: str, settings: dict, stale: str) -> bool:
 
 
 def record_plan(
-    task: str, b: Budget, seed: int, landmark: bool = False, target_color: str | None = None
+    task: str,
+    b: Budget,
+    seed: int,
+    landmark: bool = False,
+    target_color: str | None = None,
+    image_size: int | None = None,
 ) -> dict[str, dict]:
     """The recorded settings of the training dataset (``train``, seed ``seed``) and of the held-out probe
     dataset (``probe``, seed ``seed`` + 100000, seen from every sweep azimuth), as their markers hold them
-    (``target_color`` only when set, so that the folders recorded before it existed stay current)."""
+    (``target_color`` and ``image_size`` only when set, so that the folders recorded before them, at the
+    recorder's default image size, stay current)."""
     plan = {
         "train": {
             "task": task,
@@ -163,9 +169,10 @@ def record_plan(
             "landmark": landmark,
         },
     }
-    if target_color is not None:
-        for settings in plan.values():
-            settings["target_color"] = target_color
+    for key, value in (("target_color", target_color), ("image_size", image_size)):
+        if value is not None:
+            for settings in plan.values():
+                settings[key] = value
     return plan
 
 
@@ -178,15 +185,18 @@ def record(
     landmark: bool = True,
     stale: str = "refuse",
     target_color: str | None = None,
+    image_size: int | None = None,
 ) -> tuple[Path, Path]:
     """The training and probe datasets (``lpaf-record``), on the scene with the landmark or (``landmark=False``)
     the symmetric table; the scene is passed to the recorder explicitly either way. ``target_color``: buttons3d
-    names that button in every episode (``lpaf-record --target-color``). An interrupted recording (a dataset
+    names that button in every episode (``lpaf-record --target-color``). ``image_size``: the side of every camera
+    image (``lpaf-record --image-size``; None: the recorder's default, 96 px); the training reads it from the
+    dataset, the evaluation parts need the same ``EvalScene.image_size``. An interrupted recording (a dataset
     without its marker) is resumed: its finished episodes stay and the recorder adds the missing ones, at the
     seeds an uninterrupted run would have used (``--append --until-episodes``); a stale one is recorded anew."""
     data, probe = out / "data" / "train", out / "data" / "probe"
     t0 = time.perf_counter()
-    for name, settings in record_plan(task, b, seed, landmark, target_color).items():
+    for name, settings in record_plan(task, b, seed, landmark, target_color, image_size).items():
         root, n, s, aux = (
             out / "data" / name,
             settings["episodes"],
@@ -220,6 +230,7 @@ def record(
                 f"--aux-azimuths={aux}",
                 "--landmark" if landmark else "--no-landmark",
                 *([f"--target-color={target_color}"] if target_color else []),
+                *([f"--image-size={image_size}"] if image_size is not None else []),
             ],
             out / "logs" / f"record_{root.name}.log",
         )
@@ -251,6 +262,7 @@ def shared_data(
     landmark: bool = False,
     stale: str = "refuse",
     target_color: str | None = None,
+    image_size: int | None = None,
 ) -> tuple[Path, Path]:
     """``--data-from``: the finished training and probe datasets of another lpaf-reproduce output folder
     ``src``, used read-only instead of recording them (any seed; the rest of their recorded settings must be
@@ -271,7 +283,7 @@ def shared_data(
         raise _refuse_shared(
             src, "that is this run's own output folder", "Name another lpaf-reproduce folder"
         )
-    expected = record_plan(task, b, 0, landmark, target_color)
+    expected = record_plan(task, b, 0, landmark, target_color, image_size)
     markers: dict[str, dict] = {}
     differences = []
     for name, settings in expected.items():
@@ -308,7 +320,7 @@ def shared_data(
             f"--data-from {src}: its recorded data is not what this run would record (the seed may "
             "differ):\n  "
             + "\n  ".join(differences)
-            + "\nName a folder recorded with this run's --task, --budget, --landmark and --sweep-step (the "
+            + "\nName a folder recorded with this run's --task, --budget, --landmark, --image-size and --sweep-step (the "
             "probe's azimuths follow the sweep step), pass the ones it was recorded with, or drop --data-from "
             "to record this run's own data."
         )
@@ -480,6 +492,8 @@ class EvalScene:
         stale: ``--stale`` (refuse, rerun or keep).
         eval_seed: ``--eval-seed`` (None: training ``seed`` + 200000).
         target_color: the button every episode names (``--env.target_color``), for policies with no instruction.
+        image_size: the side of the env's camera images (``--env.image_size``), that of the recorded data
+            (None: the env's default, 96 px, the recorder's default).
     """
 
     task: str
@@ -488,6 +502,7 @@ class EvalScene:
     stale: str = "refuse"
     eval_seed: int | None = None
     target_color: str | None = None
+    image_size: int | None = None
 
     def first_seed(self, part: str) -> int:
         """The episode seed of the first episode of evaluation ``part``."""
@@ -496,7 +511,8 @@ class EvalScene:
     def env_args(self) -> list[str]:
         """The ``--env.*`` flags of the scene (the landmark passed either way)."""
         flags = [f"--env.type={self.task}", f"--env.landmark={str(self.landmark).lower()}"]
-        return flags + ([f"--env.target_color={self.target_color}"] if self.target_color else [])
+        flags += [f"--env.target_color={self.target_color}"] if self.target_color else []
+        return flags + ([f"--env.image_size={self.image_size}"] if self.image_size is not None else [])
 
 
 def run_sweep(
@@ -509,11 +525,13 @@ def run_sweep(
     timer: Timer,
 ) -> None:
     """One ``lpaf-sweep`` of ``paths`` into ``out / name`` over the cameras of ``grid_args`` in ``scene``,
-    skipped when it finished with ``plan`` (its ``seed`` the first episode's; ``target_color`` is added to it
-    only when set, so that parts finished before it existed stay current); an interrupted one skips the cells
-    it evaluated."""
+    skipped when it finished with ``plan`` (its ``seed`` the first episode's; ``target_color`` and ``image_size``
+    are added to it only when set, so that parts finished before them existed stay current); an interrupted one
+    skips the cells it evaluated."""
     if scene.target_color:
         plan = {**plan, "target_color": scene.target_color}
+    if scene.image_size is not None:
+        plan = {**plan, "image_size": scene.image_size}
     done = out / name / DONE
     old = (json.loads(done.read_text()).get("settings") or {}) if done.exists() else None
     if old is not None and only_policies_added(old, plan):

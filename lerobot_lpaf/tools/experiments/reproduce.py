@@ -210,6 +210,15 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "--env.target_color): the task for a policy without an instruction input, which --base act needs",
     )
     p.add_argument(
+        "--image-size",
+        type=int,
+        default=None,
+        metavar="PX",
+        help="side of every camera image in pixels, recorded (lpaf-record --image-size) and evaluated "
+        "(--env.image_size); the training takes it from the data. Default: the recorder's and the env's, 96. "
+        "A folder recorded at another size is stale (see --stale), and --data-from needs the same size",
+    )
+    p.add_argument(
         "--steps",
         type=int,
         default=None,
@@ -348,7 +357,14 @@ def data_roots(
         if "record" in parts:
             print(f"record: using the recorded data of {args.data_from} (--data-from)", flush=True)
         return shared_data(
-            Path(args.data_from), args.task, b, out, args.landmark, args.stale, args.target_color
+            Path(args.data_from),
+            args.task,
+            b,
+            out,
+            args.landmark,
+            args.stale,
+            args.target_color,
+            args.image_size,
         )
     pointer = out / "data" / SHARED_DATA
     if pointer.exists() and {"record", "train", "offline", "heatmap"} & set(parts):
@@ -358,7 +374,17 @@ def data_roots(
             "data"
         )
     if "record" in parts:
-        return record(args.task, b, out, args.seed, timer, args.landmark, args.stale, args.target_color)
+        return record(
+            args.task,
+            b,
+            out,
+            args.seed,
+            timer,
+            args.landmark,
+            args.stale,
+            args.target_color,
+            args.image_size,
+        )
     check_recorded_scene(out, args.landmark)
     return out / "data" / "train", out / "data" / "probe"
 
@@ -384,7 +410,9 @@ def run_parts(
     elif "heatmap" in parts:
         heatmaps(b, paths, probe, out, timer)
     # the scene and the evaluation layouts, the same for the orbit and the camera moves
-    scene = EvalScene(args.task, args.seed, args.landmark, args.stale, args.eval_seed, args.target_color)
+    scene = EvalScene(
+        args.task, args.seed, args.landmark, args.stale, args.eval_seed, args.target_color, args.image_size
+    )
     if "sweep" in parts:
         sweep(scene, b, paths, out, timer)
     for kind in MOVE_SETS:
@@ -402,6 +430,7 @@ def run_parts(
                 ("target-color", args.target_color),
                 ("batch-size", args.batch_size),
                 ("steps", args.steps),
+                ("image-size", args.image_size),
             )
             if value
         ) + "".join(
@@ -449,6 +478,7 @@ def ship_policies(
         policy_paths(out, {x: evaluate[x] for x in labels}),
         {x: run_chain(runs, evaluate[x]) for x in labels},
         command,
+        **({"image_size": args.image_size} if args.image_size is not None else {}),
     )
     print("shipped " + ", ".join(str(p) for p in shipped))
 
