@@ -1,6 +1,9 @@
 """Coverage vs training step of one lpaf run's checkpoint evaluations (eval_ckpt.sh outputs) -> one figure.
 
 python examples/pusht3d_diag/plot_eval.py runs/pusht3d_diag/img/skip64/eval --na 2 --out fig.png
+    [--label "this run"] [--baseline examples/docs/pusht3d_diagnosis/image_skip64.json --baseline-label "..."]
+
+``--baseline``: the JSON this script printed for an earlier run, drawn beside it.
 """
 
 from __future__ import annotations
@@ -23,6 +26,9 @@ def main() -> None:
     p.add_argument("eval_dir")
     p.add_argument("--na", type=int, default=2)
     p.add_argument("--out", required=True)
+    p.add_argument("--label", default="policy")
+    p.add_argument("--baseline", default=None, help="JSON printed by this script for an earlier run")
+    p.add_argument("--baseline-label", default="earlier run")
     args = p.parse_args()
     rows = []
     for d in sorted(Path(args.eval_dir).glob(f"*_na{args.na}")):
@@ -33,7 +39,11 @@ def main() -> None:
                      int((cov > start + 0.05).sum()), len(cov)))  # fmt: skip
     steps, mean, se, start, pushed, n = map(np.array, zip(*rows, strict=True))
     fig, ax = plt.subplots(figsize=(6, 4))
-    ax.errorbar(steps, mean, yerr=se, fmt="o-", label="policy (mean max coverage, +-1 s.e.)")
+    ax.errorbar(steps, mean, yerr=se, fmt="o-", label=f"{args.label} (mean max coverage, +-1 s.e.)")
+    if args.baseline:
+        base = json.loads(Path(args.baseline).read_text())
+        ax.errorbar([r["step"] for r in base], [r["coverage"] for r in base], yerr=[r["se"] for r in base],
+                    fmt="s--", color="grey", alpha=0.8, label=f"{args.baseline_label} (+-1 s.e.)")  # fmt: skip
     ax.plot(steps, start, "k:", label="block untouched, same episodes")
     for s, m, k, total in zip(steps, mean, pushed, n, strict=True):
         ax.annotate(
