@@ -239,7 +239,8 @@ def results_markdown(combined: dict[str, Any]) -> str:
         f"## {combined['task']}, budget `{combined['budget']}`, {len(seeds)} training seeds "
         f"({', '.join(map(str, seeds))}), combined",
         "",
-        f"{b.get('steps')} gradient steps per policy, {b.get('sweep_episodes')} episodes per viewpoint and seed. "
+        f"{b.get('steps')} gradient steps per policy (a rectify chain's regressor-only steps apart), "
+        f"{b.get('sweep_episodes')} episodes per viewpoint and seed. "
         "Each seed's number is the mean success over the sweep's azimuths (or a band of them, or the "
         "camera-move episodes) and its layouts (episode seeds, the same at every azimuth and for every policy); "
         "the across-seed number is the mean of the seeds' numbers. Intervals: 95% "
@@ -322,7 +323,8 @@ def headline_markdown(combined: dict[str, Any]) -> str:
         "[95% CI]",
         *_summary_table(combined),
         "",
-        f"{b.get('steps')} gradient steps per policy; {b.get('sweep_episodes')} episodes per azimuth and seed on the "
+        f"{b.get('steps')} gradient steps per policy (a rectify chain's regressor-only steps apart); "
+        f"{b.get('sweep_episodes')} episodes per azimuth and seed on the "
         "orbit"
         + (", the camera-move episodes as in results.md" if any(combined.get(k) for k in MOVE_KINDS) else "")
         + "; intervals: a bootstrap over the evaluation layouts. "
