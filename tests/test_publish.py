@@ -131,3 +131,17 @@ def test_nothing_under_examples_names_an_absolute_path():
     assert any("checkpoints" in str(f) for f in files) and any("results" in str(f) for f in files)
     found = {str(f.relative_to(REPO_ROOT)): absolute_paths(f.read_text()) for f in files}
     assert {f: p for f, p in found.items() if p} == {}
+
+
+@pytest.mark.parametrize(("image_size", "flag"), [(96, None), (64, "--env.image_size=64")])
+def test_model_card_evaluates_at_the_runs_image_size(image_size, flag):
+    """A checkpoint shipped from a run at another image size (lpaf-reproduce --image-size) gets a card whose
+    lerobot-eval command renders at that size; at the envs' default the flag is left out."""
+    from lerobot_lpaf.tools.experiments.ship import model_card
+
+    summary = {"task": "pusht3d", "command": "lpaf-reproduce --task pusht3d", "landmark": True}
+    card = model_card("reference", summary, {}, {}, "lpaf-reproduce --parts report", image_size)
+    use = next(
+        line for line in card.splitlines() if line.startswith("lerobot-eval --policy.path=<this folder>")
+    )
+    assert (flag in use) if flag else ("--env.image_size" not in use), use

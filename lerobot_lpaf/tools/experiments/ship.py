@@ -104,8 +104,11 @@ def _results_rows(sweep: dict, label: str) -> list[str]:
     return lines
 
 
-def model_card(label: str, summary: dict, chain: dict[str, dict], sweep: dict, ship_command: str) -> str:
-    """README.md of one shipped policy (no number that the run's own outputs did not produce)."""
+def model_card(
+    label: str, summary: dict, chain: dict[str, dict], sweep: dict, ship_command: str, image_size: int = 96
+) -> str:
+    """README.md of one shipped policy (no number that the run's own outputs did not produce); its ``Use:``
+    command evaluates at the run's ``image_size`` (named when it is not the envs' default, 96)."""
     code = summary.get("code", {})
     lines = [
         "---",
@@ -147,6 +150,7 @@ def model_card(label: str, summary: dict, chain: dict[str, dict], sweep: dict, s
         "```bash",
         f"lerobot-eval --policy.path=<this folder> --env.type={summary['task']}"
         + f" --env.landmark={'true' if trained_landmark(summary) else 'false'}"
+        + (f" --env.image_size={image_size}" if image_size != 96 else "")
         + " --env.camera_azimuth=45 --eval.n_episodes=10",
         "```",
         "",
@@ -181,7 +185,7 @@ def ship(
                 copy_portable(f, target / f.name, out)
         save_sample(target / SAMPLE_FILE, sample, predict_sample(target, sample))
         chain = {name: summary.get("runs", {}).get(f"train/{name}", {}) for name in chains[label]}
-        card = model_card(label, summary, chain, sweep, ship_command)
+        card = model_card(label, summary, chain, sweep, ship_command, image_size)
         (target / "README.md").write_text(portable_text(card, out))
         shipped.append(target)
     return shipped
