@@ -112,15 +112,7 @@ for cond in a.conds.split(","):
             local2, _ = hg.refine_scored(small, f.template, best, (f.track_iters,), (f.regressor.size,))
 
             def lcn0(x, k=a.lcn_k):
-                pad = k // 2
-                m = torch.nn.functional.avg_pool2d(
-                    torch.nn.functional.pad(x, (pad,) * 4, mode="replicate"), k, 1
-                )
-                d = x - m
-                v = torch.nn.functional.avg_pool2d(
-                    torch.nn.functional.pad(d * d, (pad,) * 4, mode="replicate"), k, 1
-                )
-                return d / (v.sqrt() + 0.05)
+                return hg.local_contrast(x, k)
 
             L, LT = lcn0(small), lcn0(f.template)
             lsc = hg.ncc_score(L.expand(len(rs), -1, -1, -1), LT, rs, f.regressor.size)
@@ -131,15 +123,7 @@ for cond in a.conds.split(","):
             truth_l = hg.ncc_score(L, LT, truth[None], f.regressor.size)
 
             def lcn(x, k=a.lcn_k):
-                pad = k // 2
-                m = torch.nn.functional.avg_pool2d(
-                    torch.nn.functional.pad(x, (pad,) * 4, mode="replicate"), k, 1
-                )
-                d = x - m
-                v = torch.nn.functional.avg_pool2d(
-                    torch.nn.functional.pad(d * d, (pad,) * 4, mode="replicate"), k, 1
-                )
-                return d / (v.sqrt() + 0.05)
+                return hg.local_contrast(x, k)
 
             ls_, lt_ = lcn(small), lcn(f.template)
             rs, ss = hg.refine_scored(ls_.expand(len(st), -1, -1, -1), lt_, st, (f.refine_iters,), (side,))

@@ -14,7 +14,6 @@ import argparse
 import gymnasium as gym
 import numpy as np
 import torch
-import torch.nn.functional as F
 from lerobot.envs.configs import EnvConfig
 
 import lerobot_lpaf.envs  # noqa
@@ -52,11 +51,7 @@ def tens(im):
 
 
 def lcn(x, k=a.lcn_k):
-    pad = k // 2
-    m = F.avg_pool2d(F.pad(x, (pad,) * 4, mode="replicate"), k, 1)
-    d = x - m
-    v = F.avg_pool2d(F.pad(d * d, (pad,) * 4, mode="replicate"), k, 1)
-    return d / (v.sqrt() + 0.05)
+    return hg.local_contrast(x, k)
 
 
 def local_starts(raw):
