@@ -14,17 +14,15 @@ regressor and from the identity). Usage::
 import argparse
 import json
 
-import gymnasium as gym
 import numpy as np
 import torch
+from conditions import condition_env, image_tensor
 from lerobot.envs.configs import EnvConfig
 
 import lerobot_lpaf.envs  # noqa
 from lerobot_lpaf.envs.camera import CameraPose, table_plane_corners
 from lerobot_lpaf.policy import homography as hg
-from lerobot_lpaf.tools.common.appearance import parse_appearance_option, with_appearance
 from lerobot_lpaf.tools.common.loading import load_policy
-from lerobot_lpaf.tools.experiments.plan import APPEARANCE_SET, MOVE_SETS
 
 p = argparse.ArgumentParser()
 p.add_argument("--checkpoint", default="examples/checkpoints/buttons3d_appearance_3seeds/seed0/lpaf_rect")
@@ -39,43 +37,18 @@ f = policy.fusion
 cls = EnvConfig.get_choice_class("buttons3d")
 
 
-def rng_pair(t):
-    lo, hi = (float(x) for x in t.split(","))
-    return (lo, hi)
-
-
-def tens(im):
-    return torch.from_numpy(im.copy()).permute(2, 0, 1).float().div(255)[None]
-
-
 ref = CameraPose(0.0)
 out = {}
 for cond in a.conds.split(","):
-    kw = dict(landmark=True, image_size=96)
-    if cond.startswith("az"):
-        kw["camera_azimuth"] = float(cond[2:])
-    if "remount" in cond:
-        m = MOVE_SETS["remount"]
-        kw.update(
-            camera_azimuth_range=rng_pair(m["azimuth"]),
-            camera_elevation_range=rng_pair(m["elevation"]),
-            camera_distance_range=rng_pair(m["distance"]),
-            camera_fovy_range=rng_pair(m["fovy"]),
-            camera_target_offset_range=float(m["target_offset"]),
-            camera_roll_range=(-float(m["roll"]), float(m["roll"])),
-        )
-    cfg = cls(**kw)
-    if "appearance" in cond:
-        cfg = with_appearance(cfg, parse_appearance_option([APPEARANCE_SET]))
-    env = gym.make(cfg.gym_id, disable_env_checker=True, **cfg.gym_kwargs)
+    env = condition_env(cond)
     rows = []
     for s in range(a.seed, a.seed + a.n):
         obs, _ = env.reset(seed=s)
         pose = env.unwrapped.camera_pose
         truth = torch.tensor(table_plane_corners(ref, pose, 96), dtype=torch.float32)
         batch = {
-            "observation.images.global": tens(obs["pixels"]["global"]),
-            "observation.images.wrist": tens(obs["pixels"]["wrist"]),
+            "observation.images.global": image_tensor(obs["pixels"]["global"]),
+            "observation.images.wrist": image_tensor(obs["pixels"]["wrist"]),
             "observation.state": torch.from_numpy(obs["agent_pos"].copy())[None],
             "task": [env.unwrapped.task],
         }

@@ -1,0 +1,45 @@
+"""The probes' conditions as buttons3d envs: ``remount`` (the evaluation's random remounts), ``appearance`` (its
+appearance draws, camera at the reference pose), ``appearance_remount`` (both), ``az<deg>`` (a fixed azimuth,
+e.g. ``az-90``); the landmark scene at 96 px. Shared by ``probe_estimate.py`` and ``probe_rescue.py``."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import torch
+from lerobot.envs.configs import EnvConfig
+
+import lerobot_lpaf.envs  # noqa: F401  (registers the env configs)
+from lerobot_lpaf.tools.common.appearance import parse_appearance_option, with_appearance
+from lerobot_lpaf.tools.experiments.plan import APPEARANCE_SET, MOVE_SETS
+
+
+def _bounds(text: str) -> tuple[float, float]:
+    lo, hi = (float(x) for x in text.split(","))
+    return lo, hi
+
+
+def condition_env(cond: str) -> gym.Env:
+    """The env of condition ``cond`` (see the module docstring); each reset draws the episode's camera and look."""
+    kw: dict = {"landmark": True, "image_size": 96}
+    if cond.startswith("az"):
+        kw["camera_azimuth"] = float(cond[2:])
+    if "remount" in cond:
+        m = MOVE_SETS["remount"]
+        kw.update(
+            camera_azimuth_range=_bounds(m["azimuth"]),
+            camera_elevation_range=_bounds(m["elevation"]),
+            camera_distance_range=_bounds(m["distance"]),
+            camera_fovy_range=_bounds(m["fovy"]),
+            camera_target_offset_range=float(m["target_offset"]),
+            camera_roll_range=(-float(m["roll"]), float(m["roll"])),
+        )
+    cfg = EnvConfig.get_choice_class("buttons3d")(**kw)
+    if "appearance" in cond:
+        cfg = with_appearance(cfg, parse_appearance_option([APPEARANCE_SET]))
+    return gym.make(cfg.gym_id, disable_env_checker=True, **cfg.gym_kwargs)
+
+
+def image_tensor(image: np.ndarray) -> torch.Tensor:
+    """An env image (H, W, 3) uint8 as a (1, 3, H, W) float tensor in [0, 1]."""
+    return torch.from_numpy(image.copy()).permute(2, 0, 1).float().div(255)[None]
