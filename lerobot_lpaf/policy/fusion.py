@@ -448,7 +448,10 @@ class RectifyFusion(nn.Module):
         self.regressor = CornerRegressor(regressor_size, regressor_width, regressor_hidden_dim)
         self.refine_iters, self.track_iters = refine_iters, track_iters
         self.min_score, self.track_every, self.track_drop = min_score, track_every, track_drop
-        hg.local_starts(torch.zeros(1, 4, 2), refine_starts)  # checks the count
+        if not 1 <= refine_starts <= len(hg.LOCAL_STARTS):
+            raise ValueError(
+                f"RectifyFusion: refine_starts must be in [1, {len(hg.LOCAL_STARTS)}], found {refine_starts}"
+            )
         self.refine_starts = refine_starts
         # The mean reference view the prediction is refined against (normalised images, regressor size): a
         # running mean over the reference images of stages 2 and 3, saved with the checkpoint. The alignment

@@ -106,11 +106,15 @@ def warp_images(
     return warp_with_grid(images, grid, padding)
 
 
+def _rotations(angles: Tensor) -> Tensor:
+    """2-D rotation matrices by ``angles`` (radians, (K,)): (K, 2, 2)."""
+    c, s = torch.cos(angles), torch.sin(angles)
+    return torch.stack([torch.stack([c, -s], -1), torch.stack([s, c], -1)], -2)
+
+
 def turned_canonical(angles: Tensor) -> Tensor:
     """The canonical points turned about the image centre by ``angles`` (radians, (K,)): (K, 4, 2)."""
-    c, s = torch.cos(angles), torch.sin(angles)
-    rot = torch.stack([torch.stack([c, -s], -1), torch.stack([s, c], -1)], -2)  # (K, 2, 2)
-    return torch.einsum("kij,pj->kpi", rot, canonical(angles.device))
+    return torch.einsum("kij,pj->kpi", _rotations(angles), canonical(angles.device))
 
 
 # The starts of a multi-start refinement around an estimate (:func:`local_starts`): (scale, turn in radians)
@@ -136,10 +140,7 @@ def local_starts(corners: Tensor, count: int) -> Tensor:
     if not 1 <= count <= len(LOCAL_STARTS):
         raise ValueError(f"local_starts: count must be in [1, {len(LOCAL_STARTS)}], found {count}")
     factors = torch.tensor(LOCAL_STARTS[:count], dtype=corners.dtype, device=corners.device)  # (K, 2)
-    c, s = torch.cos(factors[:, 1]), torch.sin(factors[:, 1])
-    rot = (
-        torch.stack([torch.stack([c, -s], -1), torch.stack([s, c], -1)], -2) * factors[:, :1, None]
-    )  # (K, 2, 2)
+    rot = _rotations(factors[:, 1]) * factors[:, :1, None]  # (K, 2, 2): turn, then scale
     centre = corners.mean(1, keepdim=True)  # (B, 1, 2)
     return centre[:, None] + torch.einsum("kij,bpj->bkpi", rot, corners - centre)
 
