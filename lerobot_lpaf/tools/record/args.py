@@ -309,11 +309,12 @@ def settings_from_args(args: argparse.Namespace) -> RecordSettings:
     from lerobot_lpaf.envs.metaworld.tasks import check_task
 
     defaults = env_config_class(args.task)
+    taken = option_task_dests(args.task)
     metaworld_task = None
-    if "metaworld_task" in option_task_dests(args.task):  # the MetaWorld task, named in the log
+    if "metaworld_task" in taken:  # the MetaWorld task, named in the log
         metaworld_task = check_task(METAWORLD_TASK_OPTION, args.metaworld_task or defaults.task)
     landmark = None
-    if "landmark" in option_task_dests(args.task):
+    if "landmark" in taken:
         landmark = True if args.landmark is None else args.landmark
     distance = args.distance if args.distance is not None else defaults.camera_distance
     elevation = args.elevation if args.elevation is not None else defaults.camera_elevation
