@@ -10,6 +10,7 @@ import torch
 from lerobot.envs.configs import EnvConfig
 
 import lerobot_lpaf.envs  # noqa: F401  (registers the env configs)
+from lerobot_lpaf.envs.camera import CameraPose, table_plane_corners
 from lerobot_lpaf.tools.common.appearance import parse_appearance_option, with_appearance
 from lerobot_lpaf.tools.experiments.plan import APPEARANCE_SET, MOVE_SETS
 
@@ -43,3 +44,22 @@ def condition_env(cond: str) -> gym.Env:
 def image_tensor(image: np.ndarray) -> torch.Tensor:
     """An env image (H, W, 3) uint8 as a (1, 3, H, W) float tensor in [0, 1]."""
     return torch.from_numpy(image.copy()).permute(2, 0, 1).float().div(255)[None]
+
+
+def first_frame(env: gym.Env, seed: int, pre) -> tuple[torch.Tensor, torch.Tensor]:
+    """Episode ``seed``'s first frame: its global image through the checkpoint's preprocessor ``pre`` (1, 3, H, W)
+    and the exact table-plane corners (4, 2) that map it onto the reference camera's view."""
+    obs, _ = env.reset(seed=seed)
+    truth = table_plane_corners(CameraPose(0.0), env.unwrapped.camera_pose, 96)
+    batch = {
+        "observation.images.global": image_tensor(obs["pixels"]["global"]),
+        "observation.images.wrist": image_tensor(obs["pixels"]["wrist"]),
+        "observation.state": torch.from_numpy(obs["agent_pos"].copy())[None],
+        "task": [env.unwrapped.task],
+    }
+    return pre(batch)["observation.images.global"], torch.tensor(truth, dtype=torch.float32)
+
+
+def corner_error_px(corners: torch.Tensor, truth: torch.Tensor) -> float:
+    """Mean corner distance of ``corners`` (4, 2 or 1, 4, 2) from ``truth`` (4, 2), in pixels of a 96 px image."""
+    return float((corners.reshape(4, 2) - truth).norm(dim=-1).mean() * 48)

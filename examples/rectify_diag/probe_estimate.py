@@ -16,11 +16,10 @@ import json
 
 import numpy as np
 import torch
-from conditions import condition_env, image_tensor
+from conditions import condition_env, corner_error_px, first_frame
 from lerobot.envs.configs import EnvConfig
 
 import lerobot_lpaf.envs  # noqa
-from lerobot_lpaf.envs.camera import CameraPose, table_plane_corners
 from lerobot_lpaf.policy import homography as hg
 from lerobot_lpaf.tools.common.loading import load_policy
 
@@ -37,22 +36,13 @@ f = policy.fusion
 cls = EnvConfig.get_choice_class("buttons3d")
 
 
-ref = CameraPose(0.0)
 out = {}
 for cond in a.conds.split(","):
     env = condition_env(cond)
     rows = []
     for s in range(a.seed, a.seed + a.n):
-        obs, _ = env.reset(seed=s)
+        g, truth = first_frame(env, s, pre)
         pose = env.unwrapped.camera_pose
-        truth = torch.tensor(table_plane_corners(ref, pose, 96), dtype=torch.float32)
-        batch = {
-            "observation.images.global": image_tensor(obs["pixels"]["global"]),
-            "observation.images.wrist": image_tensor(obs["pixels"]["wrist"]),
-            "observation.state": torch.from_numpy(obs["agent_pos"].copy())[None],
-            "task": [env.unwrapped.task],
-        }
-        g = pre(batch)["observation.images.global"]
         policy.reset()
         with torch.inference_mode():
             small = f._small(g)
@@ -105,7 +95,7 @@ for cond in a.conds.split(","):
             lcn_truth = hg.ncc_score(ls_, lt_, truth[None], side)
 
         def err(c, truth=truth):
-            return float((c.reshape(4, 2) - truth).norm(dim=-1).mean() * 48)
+            return corner_error_px(c, truth)
 
         rows.append(
             dict(

@@ -13,11 +13,10 @@ import argparse
 
 import numpy as np
 import torch
-from conditions import condition_env, image_tensor
+from conditions import condition_env, corner_error_px, first_frame
 from lerobot.envs.configs import EnvConfig
 
 import lerobot_lpaf.envs  # noqa
-from lerobot_lpaf.envs.camera import CameraPose, table_plane_corners
 from lerobot_lpaf.policy import homography as hg
 from lerobot_lpaf.tools.common.loading import load_policy
 
@@ -54,7 +53,6 @@ def local_starts(raw):
     return torch.cat(starts)
 
 
-ref = CameraPose(0.0)
 trig = [0]
 orig = f._rescue
 S, side = f.regressor.size, f.regressor.size // 2
@@ -73,19 +71,11 @@ for cond in a.conds.split(","):
 
     f._rescue = counting if a.count else orig
     for s in range(a.seed, a.seed + a.n):
-        obs, _ = env.reset(seed=s)
-        truth = torch.tensor(table_plane_corners(ref, env.unwrapped.camera_pose, 96), dtype=torch.float32)
-        batch = {
-            "observation.images.global": image_tensor(obs["pixels"]["global"]),
-            "observation.images.wrist": image_tensor(obs["pixels"]["wrist"]),
-            "observation.state": torch.from_numpy(obs["agent_pos"].copy())[None],
-            "task": [env.unwrapped.task],
-        }
-        g = pre(batch)["observation.images.global"]
+        g, truth = first_frame(env, s, pre)
         policy.reset()
 
         def err(c):
-            return float((c.reshape(4, 2) - truth).norm(dim=-1).mean() * 48)
+            return corner_error_px(c, truth)
 
         with torch.inference_mode():
             f.predict_corners(g)
