@@ -11,7 +11,7 @@ cost; the two policies alternate episode by episode, under ``torch.inference_mod
 Medians over episodes and rounds, by the wall clock and by the process's CPU time (steadier on a machine other
 processes share). Usage::
 
-    python examples/bench_rectify_cost.py [--checkpoint examples/checkpoints/buttons3d_appearance_3seeds/seed0/lpaf_rect]
+    python examples/bench_rectify_cost.py [--checkpoint examples/checkpoints/buttons3d_regressor_3seeds/seed0/lpaf_rect]
         [--azimuth 45] [--episodes 8] [--calls 10] [--rounds 3] [--threads 1] [--no-landmark] [--starts 1,5]
 
 ``--starts`` times the rectify policy once per value of its ``fusion_refine_starts`` (the starts of an
@@ -78,7 +78,7 @@ def render_episodes(
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
-        "--checkpoint", default=str(ROOT / "examples/checkpoints/buttons3d_appearance_3seeds/seed0/lpaf_rect")
+        "--checkpoint", default=str(ROOT / "examples/checkpoints/buttons3d_regressor_3seeds/seed0/lpaf_rect")
     )
     parser.add_argument("--azimuth", type=float, default=45.0, help="global camera azimuth (deg)")
     parser.add_argument("--episodes", type=int, default=8)

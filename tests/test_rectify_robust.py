@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F
 
 from lerobot_lpaf.policy import homography as hg
 from lerobot_lpaf.policy.fusion import RectifyFusion
@@ -259,6 +260,18 @@ def test_local_contrast_ignores_a_gain_and_a_bias_and_sees_a_light_ramp_less():
     raw = hg.ncc_score(lit, views, ident)
     contrast = hg.ncc_score(hg.local_contrast(lit), hg.local_contrast(views), ident)
     assert bool((contrast > 0.9).all()) and bool((contrast > raw + 0.05).all()), (raw, contrast)
+
+
+def test_box_mean_is_the_replicate_padded_average_pooling():
+    """``box_mean`` (an integral image) equals a stride-1 average pooling of the replicate-padded images, for
+    windows that fit the image and one wider than it."""
+    images = torch.rand(2, 3, 20, 17) * 4 - 1
+    for window in (1, 3, 9, 21):
+        pad = window // 2
+        pooled = F.avg_pool2d(F.pad(images, (pad,) * 4, mode="replicate"), window, 1)
+        torch.testing.assert_close(hg.box_mean(images, window), pooled, atol=1e-5, rtol=1e-5)
+    with pytest.raises(ValueError, match="odd"):
+        hg.box_mean(images, 4)
 
 
 def test_local_starts_turn_and_scale_an_estimate_about_its_centre():

@@ -575,10 +575,13 @@ class RectifyFusion(nn.Module):
         return (None if self.template.is_inference() else self.template._version, float(self.template_count))
 
     def _template_contrast(self) -> Tensor:
-        """The template's :func:`.homography.local_contrast` (1, 3, s, s), cached until the template changes."""
+        """The template's :func:`.homography.local_contrast` at half the regressor's size (where the fits are
+        scored), (1, 3, s / 2, s / 2); cached until the template changes."""
         key = self._template_key()
         if self._contrast is None or self._contrast[0] != key or key[0] is None:
-            self._contrast = (key, hg.local_contrast(self.template.float(), self.contrast_window))
+            side = self.regressor.size // 2
+            contrast = hg.local_contrast(self.template.float(), self.contrast_window)
+            self._contrast = (key, F.interpolate(contrast, (side, side), mode="area"))
         return self._contrast[1]
 
     def _contrast_score(self, contrast: Tensor, corners: Tensor) -> Tensor:

@@ -151,11 +151,22 @@ def local_contrast(images: Tensor, window: int = 9, floor: float = 0.05) -> Tens
     room's light changes across it (a gain field, shading, a table or wall of another colour): edges and
     texture. Scoring rectified images in it (:func:`ncc_score` of both images and template through it) tells a
     right fit from a wrong one that plain ZNCC ranks higher under such light."""
+    diff = images - box_mean(images, window)
+    return diff / (box_mean(diff * diff, window).sqrt() + floor)
+
+
+def box_mean(images: Tensor, window: int) -> Tensor:
+    """The mean of each pixel's ``window`` x ``window`` neighbourhood (odd ``window``; the border replicated):
+    (B, C, H, W) -> same. By an integral image (two cumulative sums), a few times cheaper on a CPU than a
+    stride-1 average pooling of the same window, and equal to it up to float rounding."""
+    if window < 1 or window % 2 == 0:
+        raise ValueError(f"box_mean: window must be an odd number of pixels >= 1, found {window}")
     pad = window // 2
-    mean = F.avg_pool2d(F.pad(images, (pad,) * 4, mode="replicate"), window, 1)
-    diff = images - mean
-    var = F.avg_pool2d(F.pad(diff * diff, (pad,) * 4, mode="replicate"), window, 1)
-    return diff / (var.sqrt() + floor)
+    x = F.pad(images, (pad,) * 4, mode="replicate")
+    x = F.pad(x.cumsum(-1), (1, 0))
+    x = x[..., window:] - x[..., :-window]  # (B, C, H + 2 pad, W): sums over rows of the window
+    x = F.pad(x.cumsum(-2), (0, 0, 1, 0))
+    return (x[..., window:, :] - x[..., :-window, :]) / (window * window)
 
 
 def random_corners(
@@ -427,9 +438,9 @@ def ncc_score(images: Tensor, template: Tensor, corners: Tensor, size: int | Non
     channels, in [-1, 1]; 0 when the input covers less than a quarter of the rectified image or is flat.
     (B, C, H, W), (B or 1, C, h, w), (B, 4, 2) -> (B,); the images are area-resized to the template's size,
     and both to ``size`` x ``size`` when given."""
-    if size is not None:
-        template = _level(template, size)[0]  # the tensor as given: _level caches by its identity
     template, images = template.detach().float(), images.detach().float()
+    if size is not None and template.shape[-2:] != (size, size):
+        template = F.interpolate(template, (size, size), mode="area")
     if images.shape[-2:] != template.shape[-2:]:
         images = F.interpolate(images, template.shape[-2:], mode="area")
     return _score_terms(images, template, _h_of(corners.detach()))[-1]
