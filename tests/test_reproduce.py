@@ -12,12 +12,21 @@ from pathlib import Path
 import pytest
 import torch
 
-from lerobot_lpaf.tools.experiments.plan import BUDGETS, REGRESSOR_STEPS_PER_S2, Budget, plan_runs
+from lerobot_lpaf.tools.experiments.plan import (
+    BUDGETS,
+    REGRESSOR_STEPS_PER_S2,
+    TASK_BUDGETS,
+    Budget,
+    plan_runs,
+)
+
+# Every budget lpaf-reproduce can run: the shared ones and the tasks' own.
+EVERY_BUDGET = {**BUDGETS, **{f"{task}_{name}": b for (task, name), b in TASK_BUDGETS.items()}}
 
 
-@pytest.mark.parametrize("budget", sorted(BUDGETS))
+@pytest.mark.parametrize("budget", sorted(EVERY_BUDGET))
 def test_every_policy_gets_the_same_number_of_gradient_steps(budget):
-    b = BUDGETS[budget]
+    b = EVERY_BUDGET[budget]
     runs, evaluate = plan_runs(b, ablations=True)
     by_name = {r.name: r for r in runs}
 
@@ -328,6 +337,42 @@ def test_image_size_reaches_the_recorder_and_the_evaluation_and_guards_the_data(
     reproduce.main([*argv[:2], f"--output-dir={plain}", "--policies=reference", "--parts=record,sweep"])
     assert calls and not any(c.startswith(("--image-size", "--env.image_size")) for cmd in calls for c in cmd)
     assert "image_size" not in json.loads((plain / "data" / "train" / parts.DONE).read_text())["settings"]
+
+
+def test_pusht3d_gets_its_recipe_and_buttons3d_keeps_the_shared_budget(tmp_path, monkeypatch):
+    """``--task pusht3d``: the full budget is pusht3d's own (600 demonstrations, 25000 steps of batch 32, the
+    fusion chains from the reference's 20000-step checkpoint), the images 64 px unless --image-size says
+    otherwise, and both datasets recorded with the consistent expert (its options in the recording markers
+    and on lpaf-record's command line). buttons3d is unchanged."""
+    from lerobot_lpaf.tools.experiments import parts as parts
+    from lerobot_lpaf.tools.experiments import reproduce
+    from lerobot_lpaf.tools.experiments.plan import budget_for, stage_steps
+
+    pusht = reproduce.parse_args(["--task", "pusht3d", "--budget", "full"])
+    assert (
+        pusht.image_size == 64
+        and reproduce.parse_args(["--task", "pusht3d", "--image-size", "96"]).image_size == 96
+    )
+    assert reproduce.parse_args(["--budget", "full"]).image_size is None
+    b = reproduce.budget_of(pusht)
+    assert (b.episodes, b.steps, b.batch_size, stage_steps(b).s1) == (600, 25000, 32, 20000)
+    assert (
+        budget_for("buttons3d", "full") is BUDGETS["full"]
+        and budget_for("pusht3d", "small") is BUDGETS["small"]
+    )
+
+    expert = {"travel_cost": 0.03, "switch_margin_px": 15.0}
+    plan = parts.record_plan("pusht3d", b, 0, image_size=64)
+    assert all(settings["expert_options"] == expert for settings in plan.values())
+    assert all("expert_options" not in s for s in parts.record_plan("buttons3d", b, 0).values())
+    calls = []
+    monkeypatch.setattr(parts, "run_cmd", lambda cmd, log: calls.append(cmd))
+    parts.record(
+        "pusht3d", replace(b, episodes=2, probe_episodes=1), tmp_path, 0, parts.Timer(tmp_path / "t.json")
+    )
+    assert len(calls) == 2
+    for cmd in calls:
+        assert "--expert-option=travel_cost=0.03" in cmd and "--expert-option=switch_margin_px=15" in cmd
 
 
 def test_an_interrupted_recording_is_resumed_with_its_finished_episodes(tmp_path, monkeypatch):

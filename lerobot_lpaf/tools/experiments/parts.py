@@ -29,6 +29,7 @@ from lerobot_lpaf.tools.experiments.plan import (
     Budget,
     Run,
     first_episode_seed,
+    recording_recipe,
     sweep_azimuths,
 )
 from lerobot_lpaf.tools.record.settings import aux_stream_key
@@ -151,8 +152,8 @@ def record_plan(
 ) -> dict[str, dict]:
     """The recorded settings of the training dataset (``train``, seed ``seed``) and of the held-out probe
     dataset (``probe``, seed ``seed`` + 100000, seen from every sweep azimuth), as their markers hold them
-    (``target_color`` and ``image_size`` only when set, so that the folders recorded before them, at the
-    recorder's default image size, stay current)."""
+    (``target_color``, ``image_size`` and the task's ``expert_options`` (:func:`.plan.recording_recipe`) only
+    when set, so that the folders recorded before them, at the recorder's defaults, stay current)."""
     plan = {
         "train": {
             "task": task,
@@ -169,7 +170,12 @@ def record_plan(
             "landmark": landmark,
         },
     }
-    for key, value in (("target_color", target_color), ("image_size", image_size)):
+    expert = dict(recording_recipe(task).expert_options) or None
+    for key, value in (
+        ("target_color", target_color),
+        ("image_size", image_size),
+        ("expert_options", expert),
+    ):
         if value is not None:
             for settings in plan.values():
                 settings[key] = value
@@ -231,6 +237,7 @@ def record(
                 "--landmark" if landmark else "--no-landmark",
                 *([f"--target-color={target_color}"] if target_color else []),
                 *([f"--image-size={image_size}"] if image_size is not None else []),
+                *(f"--expert-option={k}={v:g}" for k, v in settings.get("expert_options", {}).items()),
             ],
             out / "logs" / f"record_{root.name}.log",
         )

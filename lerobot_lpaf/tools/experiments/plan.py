@@ -68,8 +68,51 @@ BUDGETS = {
 BUDGET_ABOUT = {
     "smoke": "minutes, for CI",
     "small": "about 45 minutes on 2 CPU cores",
-    "full": "the README numbers",
+    "full": "the README numbers (pusht3d: its own recipe, about 2.5 hours per seed on one CPU core)",
 }
+# A task's own budgets where the shared one does not fit it. pusht3d needs many more, smaller steps and more
+# demonstrations than buttons3d's one press: its recipe (examples/docs/pusht3d_diagnosis.md, section 9) is 600
+# demonstrations and 25000 steps of batch 32 for the reference policy; the fusion chains start from its
+# checkpoint at 20000 steps (the step split must end stage 1 at a checkpoint).
+TASK_BUDGETS = {
+    ("pusht3d", "full"): Budget(
+        episodes=600,
+        probe_episodes=20,
+        steps=25000,
+        stage_split=(0.8, 0.1, 0.1),
+        batch_size=32,
+        sweep_step_deg=30,
+        sweep_episodes=20,
+        save_freq=2500,
+    ),
+}
+
+
+def budget_for(task: str, name: str) -> Budget:
+    """Budget ``name`` of ``task``: the task's own (:data:`TASK_BUDGETS`) where it has one, else the shared one."""
+    return TASK_BUDGETS.get((task, name), BUDGETS[name])
+
+
+@dataclass(frozen=True)
+class RecordingRecipe:
+    """How a task's datasets are recorded by ``lpaf-reproduce`` where the recorder's defaults are not its recipe."""
+
+    image_size: int | None = None  # side of every camera image (None: the recorder's and the env's, 96 px)
+    expert_options: tuple[tuple[str, float], ...] = ()  # lpaf-record --expert-option NAME=VALUE
+
+
+# pusht3d: 64 px (the T is read as well per step as at 96 px, at half the cost) and the more consistent expert
+# (a travel-cost tie-break and commitment to the current push, section 7 of examples/docs/pusht3d_diagnosis.md).
+RECORDING_RECIPES = {
+    "pusht3d": RecordingRecipe(
+        image_size=64, expert_options=(("travel_cost", 0.03), ("switch_margin_px", 15.0))
+    ),
+}
+
+
+def recording_recipe(task: str) -> RecordingRecipe:
+    """:data:`RECORDING_RECIPES`' entry of ``task`` (the recorder's defaults when it has none)."""
+    return RECORDING_RECIPES.get(task, RecordingRecipe())
 
 
 @dataclass

@@ -23,11 +23,11 @@ from lerobot_lpaf.tools.experiments.parts import DONE, SHARED_DATA
 from lerobot_lpaf.tools.experiments.plan import (
     APPEARANCE_MOVES,
     APPEARANCE_SET,
-    BUDGETS,
     EVAL_SEED_OFFSET,
     MOVE_SETS,
     MOVE_TITLES,
     Budget,
+    budget_for,
     eval_seed_of,
     first_episode_seed,
 )
@@ -307,7 +307,7 @@ def report(
     timings = json.loads((out / "timings.json").read_text())
     code = provenance.code_state()
     commit = code["commit"][:7]
-    b = budget_used or BUDGETS[budget]
+    b = budget_used or budget_for(task, budget)
     first_eval = eval_seed_of(seed, eval_seed)
     evaluated = evaluated_seeds(out)  # what the finished parts used, whatever this run's --eval-seed
     shared = shared_data_of(out)

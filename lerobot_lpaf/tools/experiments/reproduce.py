@@ -66,10 +66,12 @@ from lerobot_lpaf.tools.experiments.plan import (
     NO_INSTRUCTION_BASES,
     Budget,
     Run,
+    budget_for,
     describe_adapter_policies,
     describe_policies,
     plan_adapter_runs,
     plan_runs,
+    recording_recipe,
     run_chain,
     select_policies,
     stage_lr,
@@ -217,15 +219,17 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         default=None,
         metavar="PX",
         help="side of every camera image in pixels, recorded (lpaf-record --image-size) and evaluated "
-        "(--env.image_size); the training takes it from the data. Default: the recorder's and the env's, 96. "
-        "A folder recorded at another size is stale (see --stale), and --data-from needs the same size",
+        "(--env.image_size); the training takes it from the data. Default: the task's recipe (pusht3d: 64), "
+        "else the recorder's and the env's, 96. A folder recorded at another size is stale (see --stale), and "
+        "--data-from needs the same size",
     )
     p.add_argument(
         "--steps",
         type=int,
         default=None,
-        help="total gradient steps of every policy (default: the budget's); half of them, stage 1, must be a "
-        "multiple of the budget's checkpoint period (full: 300, small: 200), e.g. --steps 12000 on a GPU",
+        help="total gradient steps of every policy (default: the budget's); stage 1 (its share of the budget's "
+        "step split) must be a multiple of the budget's checkpoint period (full: 300, small: 200; pusht3d's "
+        "full: 2500), e.g. --steps 12000 on a GPU",
     )
     p.add_argument(
         "--batch-size",
@@ -298,7 +302,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="with --publish: replace this README's <!-- RESULTS:<publish folder name>:START/END --> block by "
         "the report",
     )
-    return p.parse_args(argv)
+    args = p.parse_args(argv)
+    if args.image_size is None:
+        args.image_size = recording_recipe(args.task).image_size
+    return args
 
 
 def default_output_dir(task: str, budget: str, landmark: bool, base: str | None = None) -> str:
@@ -310,7 +317,7 @@ def default_output_dir(task: str, budget: str, landmark: bool, base: str | None 
 
 def budget_of(args: argparse.Namespace) -> Budget:
     """The ``--budget``, with the sweep's step and episodes from ``--sweep-step`` / ``--sweep-episodes``."""
-    b = BUDGETS[args.budget]
+    b = budget_for(args.task, args.budget)
     if args.sweep_step or args.sweep_episodes or args.batch_size or args.steps:
         b = replace(
             b,
