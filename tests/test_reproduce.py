@@ -316,7 +316,7 @@ def test_image_size_reaches_the_recorder_and_the_evaluation_and_guards_the_data(
 
     calls = _fake_tools(monkeypatch)
     out = tmp_path / "px64"
-    argv = ["--task=pusht3d", "--budget=smoke", f"--output-dir={out}", "--policies=reference"]
+    argv = ["--task=buttons3d", "--budget=smoke", f"--output-dir={out}", "--policies=reference"]
     reproduce.main([*argv, "--image-size=64", "--parts=record,sweep,small_moves"])
     records = [c for c in calls if "lpaf-record" in c[0]]
     evals = [c for c in calls if "lpaf-sweep" in c[0]]

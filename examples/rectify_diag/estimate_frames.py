@@ -1,8 +1,8 @@
 """The first-frame estimate of a rectify checkpoint (``RectifyFusion._estimate``, what an episode's first call
 fits) on the probes' conditions, saved to compare two versions of the estimator frame by frame::
 
-    python examples/rectify_diag/estimate_frames.py --out /tmp/before.pt   # at one commit
-    python examples/rectify_diag/estimate_frames.py --out /tmp/after.pt --compare /tmp/before.pt   # at another
+    python examples/rectify_diag/estimate_frames.py --out runs/estimates_before.pt   # at one commit
+    python examples/rectify_diag/estimate_frames.py --out runs/estimates_after.pt --compare runs/estimates_before.pt   # at another
 
 ``--compare`` prints, per condition, how many frames' corners moved by more than ``--tol`` px (of 96) and the
 largest move, and which frames changed whether they passed the confidence check."""
