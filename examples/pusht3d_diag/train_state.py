@@ -7,6 +7,10 @@ of expert actions; trained on collect_state.py's frames, evaluated closed loop i
 --action abs: the absolute pusher target (normalised by the data's mean/std, like the lpaf policy);
 --action delta: the target minus the pusher position at the chunk's first frame.
 --no-block: agent position only (what the lpaf policy gets as state; a floor for "ignores the image").
+--head l1: the MLP regresses the chunk with an L1 loss (lpaf's loss); --head flow: a conditional flow-matching
+head (rectified flow: the MLP is fed the state, a noisy chunk and the time and predicts the velocity; inference
+integrates --flow-steps Euler steps from Gaussian noise), which samples one mode of a multimodal expert instead
+of averaging them.
 Writes metrics.json (training loss, evaluation per --eval-every) to --out.
 """
 
@@ -58,6 +62,38 @@ class MLP(nn.Module):
         return self.net(x)
 
 
+def time_embedding(t: torch.Tensor, dim: int = 16) -> torch.Tensor:
+    """(B,) flow times in [0, 1] -> (B, dim) sinusoidal features."""
+    freqs = torch.exp(torch.linspace(0.0, np.log(100.0), dim // 2))  # (dim/2,)
+    ang = t[:, None] * freqs[None] * np.pi
+    return torch.cat([ang.sin(), ang.cos()], dim=1)
+
+
+class FlowHead(nn.Module):
+    """Velocity field v(y_t, t | x) of a rectified flow from N(0, I) to the normalised chunk."""
+
+    def __init__(self, n_in: int, n_out: int, width: int, depth: int) -> None:
+        super().__init__()
+        self.n_out = n_out
+        self.net = MLP(n_in + n_out + 16, n_out, width, depth)
+
+    def velocity(self, x: torch.Tensor, y_t: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+        return self.net(torch.cat([x, y_t, time_embedding(t)], dim=1))
+
+    def loss(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        noise = torch.randn_like(y)
+        t = torch.rand(len(y))
+        y_t = (1 - t[:, None]) * noise + t[:, None] * y
+        return (self.velocity(x, y_t, t) - (y - noise)).pow(2).mean()
+
+    def forward(self, x: torch.Tensor, steps: int = 10) -> torch.Tensor:
+        y = torch.randn(len(x), self.n_out)
+        for k in range(steps):
+            t = torch.full((len(x),), k / steps)
+            y = y + self.velocity(x, y, t) / steps
+        return y
+
+
 def evaluate(model, norm, args, seeds) -> dict:
     env = gym.make(PUSHT3D_ID, obs_type="state", episode_length=300, **json.loads(args.env_kwargs))
     base = env.unwrapped
@@ -71,7 +107,9 @@ def evaluate(model, norm, args, seeds) -> dict:
                 agent = obs["agent_pos"][None].astype(np.float64)
                 x = torch.from_numpy(features(agent, base.block_pose()[None], not args.no_block))
                 with torch.no_grad():
-                    y = model(x).numpy().reshape(args.chunk, 2) * norm["std"] + norm["mean"]
+                    y = (model(x, args.flow_steps) if args.head == "flow" else model(x)).numpy().reshape(
+                        args.chunk, 2
+                    ) * norm["std"] + norm["mean"]
                 if args.action == "delta":
                     y = y + agent
                 queue = list(y[: args.exec])
@@ -102,6 +140,8 @@ def main() -> None:
     p.add_argument("--eval-episodes", type=int, default=50)
     p.add_argument("--eval-seed", type=int, default=900000)
     p.add_argument("--env-kwargs", default="{}")
+    p.add_argument("--head", choices=["l1", "flow"], default="l1")
+    p.add_argument("--flow-steps", type=int, default=10, help="Euler steps of the flow head at inference")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True)
     args = p.parse_args()
@@ -119,7 +159,10 @@ def main() -> None:
     norm = {"mean": y.reshape(-1, 2).mean(0), "std": y.reshape(-1, 2).std(0) + 1e-6}
     yn = ((y - norm["mean"]) / norm["std"]).reshape(len(y), -1).astype(np.float32)
     xt, yt = torch.from_numpy(x), torch.from_numpy(yn)
-    model = MLP(x.shape[1], yn.shape[1], args.width, args.depth)
+    if args.head == "flow":
+        model = FlowHead(x.shape[1], yn.shape[1], args.width, args.depth)
+    else:
+        model = MLP(x.shape[1], yn.shape[1], args.width, args.depth)
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=1e-4)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, args.steps)
     out = Path(args.out)
@@ -131,7 +174,10 @@ def main() -> None:
     running = 0.0
     for step in range(1, args.steps + 1):
         idx = torch.randint(0, len(xt), (args.batch,), generator=g)
-        loss = (model(xt[idx]) - yt[idx]).abs().mean()  # L1, as the lpaf policy's action loss
+        if args.head == "flow":
+            loss = model.loss(xt[idx], yt[idx])
+        else:
+            loss = (model(xt[idx]) - yt[idx]).abs().mean()  # L1, as the lpaf policy's action loss
         opt.zero_grad()
         loss.backward()
         opt.step()

@@ -34,10 +34,19 @@ from lerobot_lpaf.policy.configuration_fusion import (
     check_choice,
 )
 
-__all__ = ["ALIGNMENT_LOSSES", "CURRICULA", "FUSION_TYPES", "TRAINING_STAGES", "VISION_STEMS", "LpafConfig"]
+__all__ = [
+    "ACTION_HEADS",
+    "ALIGNMENT_LOSSES",
+    "CURRICULA",
+    "FUSION_TYPES",
+    "TRAINING_STAGES",
+    "VISION_STEMS",
+    "LpafConfig",
+]
 
 TRAINING_STAGES = ("action", "fusion", "joint")
 VISION_STEMS = ("patch", "conv")
+ACTION_HEADS = ("l1", "flow")
 
 
 @PreTrainedConfig.register_subclass("lpaf")
@@ -107,6 +116,13 @@ class LpafConfig(FusionFields, PreTrainedConfig):
     # that the head starts by predicting the move from where the pusher is, as a delta action would, instead of
     # the absolute target (examples/docs/pusht3d_diagnosis.md). Needs observation.state.
     action_state_skip: bool = False
+    # Action head: `l1` regresses the chunk (ACT's L1 loss without the VAE; where demonstrations are multimodal it
+    # predicts the average of the modes), `flow` samples it from a conditional rectified flow (flow matching, as
+    # pi0), which keeps the modes apart at flow_steps decoder passes per model call
+    # (examples/docs/pusht3d_diagnosis.md, section 12).
+    action_head: str = "l1"
+    # Euler steps of the flow head at inference (action_head='flow'): one decoder pass each.
+    flow_steps: int = 10
     # Size of the hashed word vocabulary of the task tokenizer (id 0 is padding).
     language_vocab_size: int = 1024
     # Words of the task kept by the tokenizer (padded / truncated).
@@ -208,6 +224,11 @@ class LpafConfig(FusionFields, PreTrainedConfig):
                 f"fusion_type='rectify'; found {self.fusion_regressor_steps} with fusion_type={self.fusion_type!r}."
             )
         check_choice("vision_stem", self.vision_stem, VISION_STEMS)
+        check_choice("action_head", self.action_head, ACTION_HEADS)
+        if self.flow_steps < 1:
+            raise ValueError(
+                f"`flow_steps` (the flow head's Euler steps) must be >= 1, found {self.flow_steps}."
+            )
         if self.vision_stem == "conv" and self.vision_pretrained is None and self.vision_patch_size % 4:
             raise ValueError(
                 "the conv stem (vision_stem='conv') starts with a 4x4 patchify convolution: the conv stem needs a "

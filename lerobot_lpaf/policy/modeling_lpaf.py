@@ -69,7 +69,7 @@ from .configuration_lpaf import FUSION_TYPES, TRAINING_STAGES, LpafConfig
 from .distributed import process_rank_and_count
 from .encoders import LanguageEncoder, TimmEncoder, ViTEncoder
 from .fusion import RectifyFusion, WarpFusion, make_fusion, per_sample_alignment, weighted_pose_loss
-from .head import ActionChunkHead, l1_chunk_loss
+from .head import make_action_head
 from .processor_lpaf import task_words
 
 STAGE_CHECKPOINT_HINT = {
@@ -287,14 +287,16 @@ class LpafPolicy(PreTrainedPolicy):
             nn.init.zeros_(self.state_skip.bias)
             with torch.no_grad():
                 self.state_skip.weight.copy_(torch.eye(action_dim, config.state_feature_dim))
-        self.head = ActionChunkHead(
-            dim,
-            config.n_heads,
-            config.dim_feedforward,
-            config.n_decoder_layers,
-            config.chunk_size,
-            config.action_feature.shape[0],
-            config.dropout,
+        self.head = make_action_head(
+            config.action_head,
+            config.flow_steps,
+            dim=dim,
+            heads=config.n_heads,
+            ff_dim=config.dim_feedforward,
+            layers=config.n_decoder_layers,
+            chunk_size=config.chunk_size,
+            action_dim=config.action_feature.shape[0],
+            dropout=config.dropout,
         )
 
         # --- persistent training state -------------------------------------------------------------------
@@ -430,11 +432,13 @@ class LpafPolicy(PreTrainedPolicy):
             return self.fusion.rectify(images, corners)
         return images
 
-    def decode_actions(self, fused: Tensor, batch: dict[str, Tensor]) -> Tensor:
-        """Fused tokens (B, N, Dv) + language/state of the batch -> normalised action chunk (B, T, A).
+    def decoder_memory(self, fused: Tensor, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
+        """Fused tokens (B, N, Dv) + language/state of the batch -> the head's memory (B, M, D) and context
+        (B, 1, D).
 
         Memory: [projected visual tokens + position, language token, state token]; the queries are conditioned
-        on the sum of the language and state tokens."""
+        on the sum of the language and state tokens, so that already the first cross-attention can look for the
+        named object instead of a task-independent pattern."""
         bsize = fused.shape[0]
         memory = [self.visual_proj(fused) + self.visual_pos]  # (B, N, D)
         if OBS_LANGUAGE_TOKENS in batch:
@@ -444,12 +448,32 @@ class LpafPolicy(PreTrainedPolicy):
             memory.append(fused.new_zeros(bsize, 1, self.config.dim_model))
         if self.state_proj is not None:
             memory.append(self.state_proj(batch[OBS_STATE]).unsqueeze(1))  # (B, 1, D)
-        # The language and state tokens also condition the queries, so that already the first cross-attention
-        # can look for the named object instead of a task-independent pattern.
-        actions = self.head(torch.cat(memory, dim=1), context=sum(memory[1:]))  # (B, T, A)
-        if self.state_skip is not None:
-            actions = actions + self.state_skip(batch[OBS_STATE]).unsqueeze(1)
-        return actions
+        return torch.cat(memory, dim=1), sum(memory[1:])
+
+    def state_offset(self, batch: dict[str, Tensor]) -> Tensor | None:
+        """The (B, 1, A) linear map of the state added to every action (``action_state_skip``), else None. The
+        flow head learns the residual to a fixed offset (the map stays the identity it starts as): a target
+        that depends on trained weights would let the flow loss shrink the target instead of fitting it."""
+        if self.state_skip is None:
+            return None
+        offset = self.state_skip(batch[OBS_STATE]).unsqueeze(1)  # (B, 1, A)
+        return offset.detach() if self.config.action_head == "flow" else offset
+
+    def decode_actions(self, fused: Tensor, batch: dict[str, Tensor]) -> Tensor:
+        """Fused tokens (B, N, Dv) + language/state of the batch -> normalised action chunk (B, T, A): the head's
+        prediction (regressed, or sampled by the flow head) plus the state offset."""
+        actions = self.head.predict(*self.decoder_memory(fused, batch))  # (B, T, A)
+        offset = self.state_offset(batch)
+        return actions if offset is None else actions + offset
+
+    def action_loss(self, fused: Tensor, batch: dict[str, Tensor]) -> Tensor:
+        """The head's loss (L1, or flow matching) of the batch's normalised action chunk, over its unpadded
+        steps, from fused tokens (B, N, Dv)."""
+        target = batch[ACTION]  # (B, T, A)
+        offset = self.state_offset(batch)
+        if offset is not None:
+            target = target - offset
+        return self.head.loss(*self.decoder_memory(fused, batch), target, batch.get("action_is_pad"))
 
     # ------------------------------------------------------------------------------------------------------
     # Inference path
@@ -561,7 +585,8 @@ class LpafPolicy(PreTrainedPolicy):
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, float]]:
         """Training loss of the current stage on a normalised batch.
 
-        ``action``: L1 action loss (reference view, or a random global view with ``view_mixing``);
+        ``action``: the head's action loss, L1 or flow matching (reference view, or a random global view with
+        ``view_mixing``);
         ``fusion``: alignment loss only; ``joint``: action loss through the fusion on reference/auxiliary
         inputs + ``alignment_weight`` x alignment loss. Returns (loss, dict of python floats).
 
@@ -636,8 +661,7 @@ class LpafPolicy(PreTrainedPolicy):
         else:
             inputs = self.encode_views(sel.inputs, batch)
         fused = self.fusion(inputs)
-        pred = self.decode_actions(fused, batch)
-        action_loss = l1_chunk_loss(pred, batch[ACTION], batch.get("action_is_pad"))
+        action_loss = self.action_loss(fused, batch)
         info["action_loss"] = action_loss.item()
         loss = action_loss
         if cfg.training_stage == "joint":
