@@ -1,5 +1,5 @@
 """The shipped stage-1 configs (configs/<sim>/stage1_action.json) name only real lpaf fields, with allowed values,
-and pusht3d's carries its recipe (examples/docs/pusht3d_diagnosis.md, section 9)."""
+and pusht3d's carries its recipe (examples/docs/pusht3d_diagnosis.md, sections 9 and 12)."""
 
 import json
 from pathlib import Path
@@ -24,5 +24,6 @@ def test_stage1_config_builds_an_lpaf_config(sim):
 def test_pusht3d_stage1_carries_the_recipe():
     cfg = json.loads((CONFIGS / "pusht3d" / "stage1_action.json").read_text())
     assert cfg["policy"]["action_state_skip"] is True and cfg["policy"]["n_action_steps"] == 2
+    assert cfg["policy"]["action_head"] == "flow"  # section 12: the L1 head averages the expert's modes
     assert (cfg["steps"], cfg["batch_size"], cfg["save_freq"]) == (25000, 32, 2500)
     assert "device" not in cfg["policy"]  # no pinned device in a shipped config

@@ -57,6 +57,8 @@ def test_help_lists_lpaf_fields():
         "--policy.photometric_augment",
         "--policy.single_camera",
         "--policy.single_camera_jitter",
+        "--policy.action_head",
+        "--policy.flow_steps",
     ):
         assert flag in out, flag
 
