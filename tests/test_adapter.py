@@ -335,6 +335,33 @@ def test_act_rectify_end_to_end(mv_root, mv_meta, tmp_path):
     assert stage3.select_action(_inference_only(batch)).shape == (4, 2)
 
 
+def test_act_rectify_regressor_learns_from_jittered_encoder_images(mv_root, mv_meta, tmp_path):
+    """fusion_rectify_jitter for the adapter, as for lpaf: in stage 2 the corner regressor reads the base's
+    encoder-input images (and their synthetic views) photometrically jittered, mapped to [0, 1] by a black and
+    a white frame sent through the base's preprocessing (for ACT: the processor's own normalisation); 0 leaves
+    them as they are."""
+    base_dir = train_tiny_base(act_config(mv_meta), mv_meta, mv_root, tmp_path / "base", steps=1)
+    seen: list[torch.Tensor] = []
+    for strength in (0.0, 1.0):
+        policy = wrap(base_dir, mv_meta, fusion_rectify_jitter=strength, **FAST_RECTIFY)
+        pre, _ = processors(policy, mv_meta)
+        batch = pre(training_batch(policy.config, mv_meta, mv_root))
+        regress = policy.fusion.regress
+        policy.fusion.regress = lambda images, regress=regress: (
+            seen.append(images.detach().clone()) or regress(images)
+        )
+        policy.train()
+        policy.forward(batch)
+    plain, jittered = seen
+    assert plain.shape == jittered.shape and not torch.allclose(plain, jittered, atol=1e-3)
+
+    # The probe's map is the normaliser's: ACT's backbone reads the processor's images unchanged.
+    black, scale = policy._encoder_unit_probes[tuple(batch[REF].shape[1:])]  # (1, 3, H, W) each
+    expected = policy.augment.stream_range(REF)  # from the dataset statistics, (3, 1, 1)
+    torch.testing.assert_close(black[0], expected.offset.expand_as(black[0]), atol=1e-4, rtol=1e-4)
+    torch.testing.assert_close(scale[0], expected.scale.expand_as(scale[0]), atol=1e-3, rtol=1e-3)
+
+
 def test_diffusion_base_end_to_end(mv_root, mv_meta, tmp_path):
     """Diffusion Policy, one encoder for all cameras ((b s n) rows) and a crop: the default rectify fusion
     rectifies the reference rows of the encoder's input, before its crop."""

@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import copy
 import logging
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -65,7 +66,7 @@ from lerobot_lpaf.multiview.transform import (
     view_generator,
 )
 from lerobot_lpaf.paths import require_checkpoint_dir
-from lerobot_lpaf.policy.augmentation import GlobalCameraAugment
+from lerobot_lpaf.policy.augmentation import GlobalCameraAugment, photometric_jitter
 from lerobot_lpaf.policy.configuration_fusion import FUSION_TYPES
 from lerobot_lpaf.policy.configuration_lpaf import TRAINING_STAGES
 from lerobot_lpaf.policy.distributed import process_rank_and_count
@@ -503,6 +504,46 @@ class LpafAdapterPolicy(PreTrainedPolicy):
         images, corners = augmented
         return images.reshape(sel.inputs.shape), corners
 
+    def _regressor_jitter(self, batch: dict[str, Any], generator: torch.Generator) -> Callable | None:
+        """The photometric jitter (``fusion_rectify_jitter``, with ``fusion_rectify_lighting``) of the images the
+        rectify fusion's corner regressor learns from, as ``lpaf``'s: those images are the base's encoder-input
+        images (R, 3, H, W), in the base's own normalisation after its preprocessing (resize, crop, padding).
+        Their map to [0, 1] is probed once per image shape: a black and a white reference frame (in the
+        processor's normalisation, from the dataset's statistics) go through the base's preprocessing, and each
+        pixel's ``unit = (image - black) / (white - black)``; pixels the preprocessing does not take from the
+        image (padding: white = black) are left as they are. None when off, and (with a warning, once) when the
+        statistics the probe needs are missing."""
+        strength = self.config.fusion_rectify_jitter
+        if strength <= 0:
+            return None
+        key = self.roles.reference
+        try:
+            unit_range = self.augment.stream_range(key)
+        except ValueError as err:
+            if not getattr(self, "_warned_regressor_jitter", False):
+                logging.warning(f"lpaf_adapter: no photometric jitter for the rectify regressor: {err}")
+                self._warned_regressor_jitter = True
+            return None
+        shape = tuple(batch[key].shape[1:])
+        probes = getattr(self, "_encoder_unit_probes", {})
+        if shape not in probes:
+            frames = [unit_range.from_unit(torch.full_like(batch[key], v)) for v in (0.0, 1.0)]
+            with torch.no_grad():
+                black, white = (self.encoder_images(dict(batch, **{key: f}))[:1] for f in frames)
+            probes[shape] = (black, white - black)  # (1, 3, H, W) each
+            self._encoder_unit_probes = probes
+        black, scale = probes[shape]
+        taken = scale.abs() > 1e-6  # (1, 3, H, W): pixels that come from the image
+        safe = torch.where(taken, scale, torch.ones_like(scale))
+        lighting = self.config.fusion_rectify_lighting
+
+        def jitter(images: Tensor) -> Tensor:  # (k * R, 3, H, W) encoder-input images
+            unit = ((images - black) / safe).clamp(0.0, 1.0)
+            jittered = photometric_jitter(unit, generator, strength, lighting) * safe + black
+            return torch.where(taken, jittered, images)
+
+        return jitter
+
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, float]]:
         """Training loss of the current stage on a normalised batch (see module docstring).
 
@@ -546,8 +587,9 @@ class LpafAdapterPolicy(PreTrainedPolicy):
                 inputs = self.encoder_tokens(substituted, corners=corners)
             loss = alignment_loss(self.fusion(inputs), target, cfg.alignment_loss)
             info["alignment_loss"] = loss.item()
+            jitter = self._regressor_jitter(batch, generator)
             return loss + weighted_pose_loss(
-                self.fusion, images, corners, self.config.fusion_pose_weight, info
+                self.fusion, images, corners, self.config.fusion_pose_weight, info, jitter
             ), info
         if cfg.training_stage == "fusion":
             with torch.no_grad():
@@ -590,8 +632,9 @@ class LpafAdapterPolicy(PreTrainedPolicy):
                     self.fusion, inputs.detach(), angle, self.config.fusion_pose_weight, info
                 )
         if self.rectifies:
+            jitter = self._regressor_jitter(batch, generator)
             loss = loss + weighted_pose_loss(
-                self.fusion, images, corners, self.config.fusion_pose_weight, info
+                self.fusion, images, corners, self.config.fusion_pose_weight, info, jitter
             )
         return loss, info
 

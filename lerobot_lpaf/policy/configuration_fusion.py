@@ -81,6 +81,18 @@ class FusionFields:
     # replaces the first fit if it matches better. 1: no rescue. Checkpoints saved without it load with this
     # default.
     fusion_refine_starts: int = 5
+    # Stages fusion and joint: strength of the photometric jitter (lerobot_lpaf.policy.augmentation:
+    # brightness, contrast, colour, bias, noise, distractor blobs) of every image the rectify fusion's corner
+    # regressor learns from, real and synthetic views (their targets stay the geometric ones), so that it does not
+    # take the light of the training data for granted; needs the dataset's image statistics (lerobot-train
+    # passes them). lpaf_adapter jitters the images its base's encoder receives, mapped to [0, 1] by probing the
+    # base's preprocessing with a black and a white frame. 0: off.
+    fusion_rectify_jitter: float = 1.0
+    # ... with a room's light as well: a gain field across the picture, tone curves and one band of grey levels
+    # recoloured (a wall, floor or table of another colour), so that a light from another side or a repainted
+    # wall does not move the regressor's corners (lerobot_lpaf.policy.augmentation.photometric_jitter's
+    # ``lighting``). false: the camera-like jitter alone (the regressor of the checkpoints shipped before it).
+    fusion_rectify_lighting: bool = True
     # rectify fusion, inference: iterations (at most) of a re-fit of each episode's kept corners from themselves,
     # at fusion_rectify_size: at the episode's second prediction, then as fusion_track_every and
     # fusion_track_drop say (the camera stays put or drifts within an episode; reset() forgets them). 0:
@@ -106,6 +118,8 @@ class FusionFields:
         """Raise ValueError naming the fusion settings that are not allowed (``fusion_type`` included)."""
         check_choice("fusion_type", fusion_type, FUSION_TYPES)
         check_choice("alignment_loss", self.alignment_loss, ALIGNMENT_LOSSES)
+        if self.fusion_rectify_jitter < 0:
+            raise ValueError(f"`fusion_rectify_jitter` must be >= 0, found {self.fusion_rectify_jitter}.")
         if (
             self.fusion_search_angles < 2
             or self.fusion_pose_hidden_dim < 1

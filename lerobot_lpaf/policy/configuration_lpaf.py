@@ -136,17 +136,6 @@ class LpafConfig(FusionFields, PreTrainedConfig):
     # homography that maps the global image onto the reference view, resamples the image with it before the
     # encoder, then the per-token MLP), affine (per-channel scale+shift, FTM baseline), none.
     fusion_type: str = "mlp"
-    # Stages fusion and joint: strength of the photometric jitter (lerobot_lpaf.policy.augmentation:
-    # brightness, contrast, colour, bias, noise, distractor blobs) of every image the rectify fusion's corner
-    # regressor learns from, real and synthetic views (their targets stay the geometric ones), so that it does not
-    # take the light of the training data for granted; needs the dataset's image statistics (lerobot-train
-    # passes them). 0: off.
-    fusion_rectify_jitter: float = 1.0
-    # ... with a room's light as well: a gain field across the picture, tone curves and one band of grey levels
-    # recoloured (a wall, floor or table of another colour), so that a light from another side or a repainted
-    # wall does not move the regressor's corners (lerobot_lpaf.policy.augmentation.photometric_jitter's
-    # ``lighting``). false: the camera-like jitter alone (the regressor of the checkpoints shipped before it).
-    fusion_rectify_lighting: bool = True
     # Stage fusion with fusion_type=rectify: its first N steps train the corner regressor alone, on every
     # auxiliary stream at once (no encoder pass: a step costs about a quarter of a fusion step); the fusion
     # loss and the view curriculum start after them (set stage 2's steps to N + its fusion steps). A regressor
@@ -246,8 +235,6 @@ class LpafConfig(FusionFields, PreTrainedConfig):
                 f"widths must be divisible by the head counts: vision_width={self.vision_width} / "
                 f"vision_heads={self.vision_heads}, dim_model={self.dim_model} / n_heads={self.n_heads}."
             )
-        if self.fusion_rectify_jitter < 0:
-            raise ValueError(f"`fusion_rectify_jitter` must be >= 0, found {self.fusion_rectify_jitter}.")
         self.check_augmentation_fields(self.fusion_type)
         if self.view_mixing and self.training_stage != "action":
             raise ValueError(
