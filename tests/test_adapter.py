@@ -362,6 +362,32 @@ def test_act_rectify_regressor_learns_from_jittered_encoder_images(mv_root, mv_m
     torch.testing.assert_close(scale[0], expected.scale.expand_as(scale[0]), atol=1e-3, rtol=1e-3)
 
 
+def test_act_rectify_regressor_steps_train_the_regressor_alone_then_the_fusion(mv_root, mv_meta, tmp_path):
+    """fusion_regressor_steps=2 for the adapter, as for lpaf: stage 2's first two steps run no encoder pass,
+    draw from every stream and change only the corner regressor (and the template); the third is a normal
+    fusion step whose curriculum starts at its first view group."""
+    base_dir = train_tiny_base(act_config(mv_meta), mv_meta, mv_root, tmp_path / "base", steps=1)
+    policy = wrap(base_dir, mv_meta, fusion_regressor_steps=2, curriculum_steps_per_view=100, **FAST_RECTIFY)
+    pre, _ = processors(policy, mv_meta)
+    encode, calls, seen = policy.encoder_tokens, [], []
+    policy.encoder_tokens = lambda *a, **k: calls.append(1) or encode(*a, **k)
+    select = policy.multiview.select
+    policy.multiview.select = lambda b, step, g: seen.append(step) or select(b, step, g)
+    before = _state(policy)
+    infos = run_steps(policy, pre, mv_meta, mv_root, steps=2, batch_size=8)
+    assert all(i.get("regressor_only") == 1.0 and "alignment_loss" not in i for i in infos) and not calls
+    changed = _changed(before, _state(policy))
+    assert any(k.startswith("fusion.regressor.") for k in changed)
+    assert not any(k.startswith("base.") for k in changed)
+    after = _state(policy)
+    for k in (k for k in changed if k.startswith("fusion.mlp.")):  # only AdamW's decay (wd 0.01, lr 1e-2)
+        torch.testing.assert_close(after[k], before[k] * (1 - 1e-2 * 1e-2) ** 2)
+    assert len(policy.multiview.candidate_keys(seen[0])) == len(policy.roles.global_keys)
+    (info,) = run_steps(policy, pre, mv_meta, mv_root, steps=1, batch_size=8)
+    assert "alignment_loss" in info and "regressor_only" not in info and calls
+    assert seen[2] == 0  # the curriculum counts the steps after them
+
+
 def test_diffusion_base_end_to_end(mv_root, mv_meta, tmp_path):
     """Diffusion Policy, one encoder for all cameras ((b s n) rows) and a crop: the default rectify fusion
     rectifies the reference rows of the encoder's input, before its crop."""

@@ -71,7 +71,7 @@ from lerobot_lpaf.policy.configuration_fusion import FUSION_TYPES
 from lerobot_lpaf.policy.configuration_lpaf import TRAINING_STAGES
 from lerobot_lpaf.policy.distributed import process_rank_and_count
 from lerobot_lpaf.policy.fusion import RectifyFusion, WarpFusion, make_fusion, weighted_pose_loss
-from lerobot_lpaf.policy.modeling_lpaf import alignment_loss, read_weights
+from lerobot_lpaf.policy.modeling_lpaf import ALL_VIEWS_STEP, alignment_loss, read_weights
 
 from .configuration_lpaf_adapter import (
     NO_DOWNLOAD_OVERRIDES,
@@ -556,7 +556,11 @@ class LpafAdapterPolicy(PreTrainedPolicy):
         step = self.curriculum_step
         rank = process_rank_and_count()[0]  # under DDP each process draws its own views and augmentations
         generator = view_generator(cfg.multiview_seed, cfg.training_stage, step, rank)
-        sel = self.multiview.select(batch, step, generator)
+        # Stage fusion's first fusion_regressor_steps train the rectify regressor alone, on every stream (no
+        # encoder pass), as lpaf's; the view curriculum counts the steps after them.
+        warmup = cfg.fusion_regressor_steps if self.rectifies and cfg.training_stage == "fusion" else 0
+        regressor_only = step < warmup
+        sel = self.multiview.select(batch, ALL_VIEWS_STEP if regressor_only else step - warmup, generator)
         info: dict[str, float] = {
             "curriculum_step": float(step),
             "active_views": float(len(sel.keys)),
@@ -568,7 +572,10 @@ class LpafAdapterPolicy(PreTrainedPolicy):
         substituted = dict(batch, **{self.roles.reference: sel.inputs})
         if self.rectifies:  # as lpaf's stages 2 and 3, on the images the base's encoder receives
             with torch.no_grad():
-                reference, target = self._reference_encoding(batch)
+                if regressor_only:  # the reference's encoder-input images, no encoder pass
+                    reference, target = self.encoder_images(batch), None
+                else:
+                    reference, target = self._reference_encoding(batch)
                 if corners is None:  # where each stream's view lands in the reference view
                     same = bool((sel.view_index == 0).all())
                     images = reference if same else self.encoder_images(substituted)
@@ -582,6 +589,12 @@ class LpafAdapterPolicy(PreTrainedPolicy):
         if self.rectifies and (images is None or augmented is not None):
             with torch.no_grad():  # the encoder-input images of the views the regressor learns from
                 images = self.encoder_images(substituted)
+        if regressor_only:
+            info["regressor_only"] = 1.0
+            jitter = self._regressor_jitter(batch, generator)
+            loss = weighted_pose_loss(self.fusion, images, corners, cfg.fusion_pose_weight, info, jitter)
+            # The fusion's MLP takes part with a zero weight: DDP needs every trained parameter in the graph.
+            return loss + 0.0 * sum(p.sum() for p in self.fusion.mlp.parameters()), info
         if cfg.training_stage == "fusion" and self.rectifies:
             with torch.no_grad():  # teacher forcing: the selected view rectified at its aligned corners
                 inputs = self.encoder_tokens(substituted, corners=corners)

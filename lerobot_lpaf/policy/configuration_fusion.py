@@ -93,6 +93,12 @@ class FusionFields:
     # wall does not move the regressor's corners (lerobot_lpaf.policy.augmentation.photometric_jitter's
     # ``lighting``). false: the camera-like jitter alone (the regressor of the checkpoints shipped before it).
     fusion_rectify_lighting: bool = True
+    # Stage fusion with fusion_type=rectify: its first N steps train the corner regressor alone, on every
+    # auxiliary stream at once (no encoder pass: a step costs about a quarter of a fusion step); the fusion
+    # loss and the view curriculum start after them (set stage 2's steps to N + its fusion steps). A regressor
+    # trained a few hundred steps more lands its corners in the refinement's basin far more often (see
+    # examples/results/buttons3d_appearance_rescue_3seeds). 0: off.
+    fusion_regressor_steps: int = 0
     # rectify fusion, inference: iterations (at most) of a re-fit of each episode's kept corners from themselves,
     # at fusion_rectify_size: at the episode's second prediction, then as fusion_track_every and
     # fusion_track_drop say (the camera stays put or drifts within an episode; reset() forgets them). 0:
@@ -118,6 +124,11 @@ class FusionFields:
         """Raise ValueError naming the fusion settings that are not allowed (``fusion_type`` included)."""
         check_choice("fusion_type", fusion_type, FUSION_TYPES)
         check_choice("alignment_loss", self.alignment_loss, ALIGNMENT_LOSSES)
+        if self.fusion_regressor_steps < 0 or (self.fusion_regressor_steps and fusion_type != "rectify"):
+            raise ValueError(
+                "fusion_regressor_steps trains the rectify fusion's corner regressor: it must be >= 0, and 0 unless "
+                f"fusion_type='rectify'; found {self.fusion_regressor_steps} with fusion_type={fusion_type!r}."
+            )
         if self.fusion_rectify_jitter < 0:
             raise ValueError(f"`fusion_rectify_jitter` must be >= 0, found {self.fusion_rectify_jitter}.")
         if (

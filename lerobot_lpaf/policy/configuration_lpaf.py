@@ -136,12 +136,6 @@ class LpafConfig(FusionFields, PreTrainedConfig):
     # homography that maps the global image onto the reference view, resamples the image with it before the
     # encoder, then the per-token MLP), affine (per-channel scale+shift, FTM baseline), none.
     fusion_type: str = "mlp"
-    # Stage fusion with fusion_type=rectify: its first N steps train the corner regressor alone, on every
-    # auxiliary stream at once (no encoder pass: a step costs about a quarter of a fusion step); the fusion
-    # loss and the view curriculum start after them (set stage 2's steps to N + its fusion steps). A regressor
-    # trained a few hundred steps more lands its corners in the refinement's basin far more often (see
-    # examples/results/buttons3d_appearance_rescue_3seeds). 0: off.
-    fusion_regressor_steps: int = 0
     # Weight of the alignment loss in stage joint (loss = action + alignment_weight * alignment).
     alignment_weight: float = 1.0
 
@@ -207,11 +201,6 @@ class LpafConfig(FusionFields, PreTrainedConfig):
         self.check_fusion_fields(self.fusion_type)
         self.check_multiview_fields()
         check_choice("training_stage", self.training_stage, TRAINING_STAGES)
-        if self.fusion_regressor_steps < 0 or (self.fusion_regressor_steps and self.fusion_type != "rectify"):
-            raise ValueError(
-                "fusion_regressor_steps trains the rectify fusion's corner regressor: it must be >= 0, and 0 unless "
-                f"fusion_type='rectify'; found {self.fusion_regressor_steps} with fusion_type={self.fusion_type!r}."
-            )
         check_choice("vision_stem", self.vision_stem, VISION_STEMS)
         check_choice("action_head", self.action_head, ACTION_HEADS)
         if self.flow_steps < 1:
