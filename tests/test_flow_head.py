@@ -64,7 +64,10 @@ def test_lpaf_with_the_flow_head_trains_samples_and_reloads(mv_meta, mv_root, tm
 
 @pytest.mark.parametrize(
     "overrides,match",
-    [({"action_head": "diffusion"}, "action_head.*'l1', 'flow'.*diffusion"), ({"flow_steps": 0}, "flow_steps")],
+    [
+        ({"action_head": "diffusion"}, "action_head.*'l1', 'flow'.*diffusion"),
+        ({"flow_steps": 0}, "flow_steps"),
+    ],
 )
 def test_bad_action_head_fields_are_named(tiny_config, overrides, match):
     with pytest.raises(ValueError, match=match):
