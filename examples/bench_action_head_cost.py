@@ -1,6 +1,7 @@
 """Cost of the flow action head at inference: ``predict_action_chunk`` of an lpaf policy with
 ``action_head=flow`` (at each of ``--flow-steps``) against the same policy with the L1 head, batch 1, global +
-wrist camera, ``fusion_type=none`` (the pusht3d stage-1 sizes: the config defaults, ``action_state_skip``).
+wrist camera, the config's default fusion (``mlp``, as in the cost figures published with it) and sizes,
+``action_state_skip`` (the pusht3d stage-1 settings; the fusion adds the same cost to both heads).
 
 The cost does not depend on the weights, so both are freshly built (seeded) and read the same random
 observation. Interleaved blocks of ``--iters`` calls per variant, under ``torch.inference_mode()``; medians of
@@ -18,24 +19,7 @@ import sys
 import time
 
 import torch
-from lerobot.configs import FeatureType, PolicyFeature
-from lerobot.utils.constants import ACTION, OBS_LANGUAGE_ATTENTION_MASK, OBS_LANGUAGE_TOKENS, OBS_STATE
-
-from lerobot_lpaf.policy import LpafConfig, LpafPolicy
-
-
-def build(size: int, head: str, flow_steps: int = 10) -> LpafPolicy:
-    cfg = LpafConfig(
-        action_head=head, flow_steps=flow_steps, action_state_skip=True, device="cpu", push_to_hub=False
-    )
-    cfg.input_features = {
-        "observation.images.global": PolicyFeature(FeatureType.VISUAL, (3, size, size)),
-        "observation.images.wrist": PolicyFeature(FeatureType.VISUAL, (3, size, size)),
-        OBS_STATE: PolicyFeature(FeatureType.STATE, (2,)),
-    }
-    cfg.output_features = {ACTION: PolicyFeature(FeatureType.ACTION, (2,))}
-    torch.manual_seed(0)
-    return LpafPolicy(cfg).eval()
+from bench_fusion_cost import build, observation  # the sibling script: the same policy sizes and observation
 
 
 def main() -> None:
@@ -52,16 +36,12 @@ def main() -> None:
         f"torch {torch.__version__}, {args.threads} threads, image {args.size}x{args.size}, global + wrist, batch 1"
     )
 
-    obs = {
-        "observation.images.global": torch.rand(1, 3, args.size, args.size),
-        "observation.images.wrist": torch.rand(1, 3, args.size, args.size),
-        OBS_STATE: torch.rand(1, 2),
-        OBS_LANGUAGE_TOKENS: torch.randint(1, 1024, (1, 16)),
-        OBS_LANGUAGE_ATTENTION_MASK: torch.ones(1, 16, dtype=torch.bool),
-    }
-    variants = {"l1": build(args.size, "l1")}
+    obs = observation(args.size)
+    variants = {"l1": build("mlp", args.size, action_head="l1", action_state_skip=True)}
     for steps in (int(s) for s in args.flow_steps.split(",")):
-        variants[f"flow, {steps} steps"] = build(args.size, "flow", steps)
+        variants[f"flow, {steps} steps"] = build(
+            "mlp", args.size, action_head="flow", flow_steps=steps, action_state_skip=True
+        )
     cpu: dict[str, list[float]] = {v: [] for v in variants}
     wall: dict[str, list[float]] = {v: [] for v in variants}
     with torch.inference_mode():

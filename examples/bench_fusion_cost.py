@@ -28,8 +28,12 @@ from lerobot_lpaf.policy import LpafConfig, LpafPolicy
 FUSIONS = ("none", "mlp", "mixer", "attention", "warp", "rectify", "affine")
 
 
-def build(fusion: str, size: int, hidden_dim: int = 64) -> LpafPolicy:
-    cfg = LpafConfig(fusion_type=fusion, fusion_hidden_dim=hidden_dim, device="cpu", push_to_hub=False)
+def build(fusion: str, size: int, hidden_dim: int = 64, **overrides) -> LpafPolicy:
+    """A seeded lpaf policy in eval mode (global + wrist camera at ``size``, 2-d state and action), with
+    ``fusion_type=fusion`` and any other LpafConfig ``overrides``."""
+    cfg = LpafConfig(
+        fusion_type=fusion, fusion_hidden_dim=hidden_dim, device="cpu", push_to_hub=False, **overrides
+    )
     cfg.input_features = {
         "observation.images.global": PolicyFeature(FeatureType.VISUAL, (3, size, size)),
         "observation.images.wrist": PolicyFeature(FeatureType.VISUAL, (3, size, size)),
@@ -41,6 +45,17 @@ def build(fusion: str, size: int, hidden_dim: int = 64) -> LpafPolicy:
     if fusion == "rectify":  # a trained rectify fusion refines against its template: give it one
         policy.fusion.update_template(torch.rand(1, 3, size, size))
     return policy
+
+
+def observation(size: int) -> dict[str, torch.Tensor]:
+    """One random normalised observation (batch 1) of :func:`build`'s policies, with a 16-token task."""
+    return {
+        "observation.images.global": torch.rand(1, 3, size, size),
+        "observation.images.wrist": torch.rand(1, 3, size, size),
+        OBS_STATE: torch.rand(1, 2),
+        OBS_LANGUAGE_TOKENS: torch.randint(1, 1024, (1, 16)),
+        OBS_LANGUAGE_ATTENTION_MASK: torch.ones(1, 16, dtype=torch.bool),
+    }
 
 
 def main() -> None:
@@ -59,13 +74,7 @@ def main() -> None:
         f"torch {torch.__version__}, {args.threads} threads, image {args.size}x{args.size}, global + wrist, batch 1"
     )
 
-    obs = {
-        "observation.images.global": torch.rand(1, 3, args.size, args.size),
-        "observation.images.wrist": torch.rand(1, 3, args.size, args.size),
-        OBS_STATE: torch.rand(1, 2),
-        OBS_LANGUAGE_TOKENS: torch.randint(1, 1024, (1, 16)),
-        OBS_LANGUAGE_ATTENTION_MASK: torch.ones(1, 16, dtype=torch.bool),
-    }
+    obs = observation(args.size)
     print(f"fusion_hidden_dim {args.fusion_hidden_dim}")
     policies = {f: build(f, args.size, args.fusion_hidden_dim) for f in FUSIONS}
     params = {

@@ -71,9 +71,9 @@ BUDGET_ABOUT = {
     "full": "the README numbers (pusht3d: its own recipe, about 2.5 hours per seed on one CPU core)",
 }
 # A task's own budgets where the shared one does not fit it. pusht3d needs many more, smaller steps and more
-# demonstrations than buttons3d's one press: its best recipe so far (examples/docs/pusht3d_diagnosis.md, sections
-# 9-10: 0.33-0.43 coverage at three seeds) is 600 demonstrations and 25000 steps of batch 32 for the reference
-# policy; the fusion chains start from its checkpoint at 20000 steps (the step split must end stage 1 at a
+# demonstrations than buttons3d's one press: its recipe (examples/docs/pusht3d_diagnosis.md, section 12: the flow
+# head of configs/pusht3d, 0.43-0.56 coverage at three seeds) is 600 demonstrations and 25000 steps of batch 32
+# for the reference policy; the fusion chains start from its checkpoint at 20000 steps (the step split must end stage 1 at a
 # checkpoint).
 TASK_BUDGETS = {
     ("pusht3d", "full"): Budget(
