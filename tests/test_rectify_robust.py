@@ -351,3 +351,50 @@ def test_the_rescue_finds_the_table_plane_where_one_start_lands_in_a_wrong_fit(m
             corners, _ = fusion._estimate(fusion._small(image["observation.images.global"]))
         errors[starts] = pixels(corners[0], truth.float())
     assert errors[1] > 6.0 and errors[5] < 2.0, errors
+
+
+def test_a_floor_of_another_colour_leaves_the_regressors_view_of_the_table_alone():
+    """The regressor reads its input matched to the template by one gain and bias for the three channels
+    (``grey_photometry``): a red floor around a white table leaves the table's pixels nearly as they were, where
+    matching each channel on its own (the older checkpoints') stretches the red channel and tints the table
+    cyan. A white table (0.9) with a brown border on a grey floor (0.33), against the same table on a red floor
+    (0.7, 0.2, 0.2)."""
+
+    def scene(floor: tuple[float, float, float]) -> torch.Tensor:
+        image = torch.tensor(floor).view(1, 3, 1, 1).expand(1, 3, 48, 48).clone()
+        image[..., 10:38, 10:38] = torch.tensor([0.45, 0.3, 0.2]).view(1, 3, 1, 1)  # the border
+        image[..., 12:36, 12:36] = 0.9
+        return image
+
+    grey, red = scene((0.33, 0.33, 0.33)), scene((0.7, 0.2, 0.2))
+    fusion = _fusion(grey, hg.canonical())
+
+    def table_change() -> float:  # largest change of a table pixel's matched value, any channel
+        with torch.no_grad():
+            a, b = fusion.match_photometry(grey), fusion.match_photometry(red)
+        return (a - b)[..., 14:34, 14:34].abs().max().item()
+
+    assert bool(fusion.grey_photometry)
+    kept = table_change()
+    fusion.grey_photometry.fill_(False)
+    tinted = table_change()
+    assert kept < 0.2 * tinted, (kept, tinted)
+
+
+def test_checkpoints_saved_before_grey_photometry_keep_their_per_channel_matching(tmp_path):
+    """A state dict without ``grey_photometry`` (a checkpoint saved before it existed) loads with it off, so its
+    regressor reads what it was trained on; a new fusion saves it on and loads it back on (safetensors, strict,
+    as LeRobot loads a policy)."""
+    from safetensors.torch import load_model, save_model
+
+    fusion = RectifyFusion(8, 8, 48, 8, 8, align_starts=2, synthetic_turn=0.0)
+    assert bool(fusion.grey_photometry)
+    save_model(fusion, str(tmp_path / "new.safetensors"))
+    old_state = {k: v for k, v in fusion.state_dict().items() if k != "grey_photometry"}
+    from safetensors.torch import save_file
+
+    save_file(old_state, str(tmp_path / "old.safetensors"))
+    for name, expected in (("new", True), ("old", False)):
+        loaded = RectifyFusion(8, 8, 48, 8, 8, align_starts=2, synthetic_turn=0.0)
+        load_model(loaded, str(tmp_path / f"{name}.safetensors"), strict=True)
+        assert bool(loaded.grey_photometry) is expected, name

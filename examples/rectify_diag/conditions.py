@@ -1,6 +1,9 @@
 """The probes' conditions as buttons3d envs: ``remount`` (the evaluation's random remounts), ``appearance`` (its
 appearance draws, camera at the reference pose), ``appearance_remount`` (both), ``az<deg>`` (a fixed azimuth,
-e.g. ``az-90``); the landmark scene at 96 px. Shared by ``probe_estimate.py`` and ``probe_rescue.py``."""
+e.g. ``az-90``); the landmark scene at 96 px. A condition may add ``+<part>``: only the evaluation's appearance
+draws of one part (``light``, ``table``, ``floor``, ``wall``, ``distractors``), or one ``--appearance`` entry
+(``+floor_rgb=0.7/0.2/0.2``), e.g. ``remount+floor``. Shared by ``probe_estimate.py``, ``probe_rescue.py`` and
+``probe_conditions.py``."""
 
 from __future__ import annotations
 
@@ -20,8 +23,32 @@ def _bounds(text: str) -> tuple[float, float]:
     return lo, hi
 
 
+# The parts of the evaluation's appearance draws (APPEARANCE_SET's entries by the field they set).
+APPEARANCE_PARTS = {
+    "light": ("headlight_", "light_"),
+    "table": ("table_rgb",),
+    "floor": ("floor_rgb",),
+    "wall": ("wall_rgb",),
+    "distractors": ("n_distractors",),
+}
+
+
+def appearance_part(part: str) -> str:
+    """The ``--appearance`` option of one part of APPEARANCE_SET (a name of APPEARANCE_PARTS), or ``part``
+    itself when it is an entry (``floor_rgb=...``)."""
+    if "=" in part:
+        return part
+    if part not in APPEARANCE_PARTS:
+        raise ValueError(
+            f"appearance part: expected one of {sorted(APPEARANCE_PARTS)} or field=value, found {part!r}"
+        )
+    entries = [e for e in APPEARANCE_SET.split(",") if e.startswith(APPEARANCE_PARTS[part])]
+    return ",".join(entries)
+
+
 def condition_env(cond: str) -> gym.Env:
     """The env of condition ``cond`` (see the module docstring); each reset draws the episode's camera and look."""
+    cond, _, part = cond.partition("+")
     kw: dict = {"landmark": True, "image_size": 96}
     if cond.startswith("az"):
         kw["camera_azimuth"] = float(cond[2:])
@@ -38,6 +65,8 @@ def condition_env(cond: str) -> gym.Env:
     cfg = EnvConfig.get_choice_class("buttons3d")(**kw)
     if "appearance" in cond:
         cfg = with_appearance(cfg, parse_appearance_option([APPEARANCE_SET]))
+    elif part:
+        cfg = with_appearance(cfg, parse_appearance_option([appearance_part(part)]))
     return gym.make(cfg.gym_id, disable_env_checker=True, **cfg.gym_kwargs)
 
 
