@@ -382,9 +382,9 @@ def test_a_floor_of_another_colour_leaves_the_regressors_view_of_the_table_alone
 
 
 def test_checkpoints_saved_before_grey_photometry_keep_their_per_channel_matching(tmp_path):
-    """A state dict without ``grey_photometry`` (a checkpoint saved before it existed) loads with it off, so its
-    regressor reads what it was trained on; a new fusion saves it on and loads it back on (safetensors, strict,
-    as LeRobot loads a policy)."""
+    """A state dict of a rectify fusion without ``grey_photometry`` (a checkpoint saved before it existed) loads
+    with it off, so its regressor reads what it was trained on; a new fusion saves it on and loads it back on
+    (safetensors, strict, as LeRobot loads a policy); a state dict without the fusion (stage 1's) leaves it on."""
     from safetensors.torch import load_model, save_model
 
     fusion = RectifyFusion(8, 8, 48, 8, 8, align_starts=2, synthetic_turn=0.0)
@@ -398,3 +398,7 @@ def test_checkpoints_saved_before_grey_photometry_keep_their_per_channel_matchin
         loaded = RectifyFusion(8, 8, 48, 8, 8, align_starts=2, synthetic_turn=0.0)
         load_model(loaded, str(tmp_path / f"{name}.safetensors"), strict=True)
         assert bool(loaded.grey_photometry) is expected, name
+    # A checkpoint without this module at all (stage 1's, whose fusion starts fresh) leaves it on.
+    holder = torch.nn.ModuleDict({"fusion": RectifyFusion(8, 8, 48, 8, 8, align_starts=2, synthetic_turn=0.0)})
+    holder.load_state_dict({}, strict=False)
+    assert bool(holder["fusion"].grey_photometry)

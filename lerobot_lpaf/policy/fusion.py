@@ -569,8 +569,10 @@ class RectifyFusion(nn.Module):
         return (small - mean) * scale + t_mean.to(small.dtype)
 
     def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
-        # A checkpoint saved before grey_photometry existed matched each channel: keep its regressor's input.
-        state_dict.setdefault(prefix + "grey_photometry", torch.tensor(False))
+        # A rectify checkpoint saved before grey_photometry existed matched each channel: keep its regressor's
+        # input. (A checkpoint without this module at all, stage 1's, leaves the new module's value.)
+        if prefix + "template" in state_dict:
+            state_dict.setdefault(prefix + "grey_photometry", torch.tensor(False))
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
     def _template_stats(self) -> tuple[Tensor, Tensor]:
