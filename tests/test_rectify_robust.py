@@ -399,6 +399,8 @@ def test_checkpoints_saved_before_grey_photometry_keep_their_per_channel_matchin
         load_model(loaded, str(tmp_path / f"{name}.safetensors"), strict=True)
         assert bool(loaded.grey_photometry) is expected, name
     # A checkpoint without this module at all (stage 1's, whose fusion starts fresh) leaves it on.
-    holder = torch.nn.ModuleDict({"fusion": RectifyFusion(8, 8, 48, 8, 8, align_starts=2, synthetic_turn=0.0)})
+    holder = torch.nn.ModuleDict(
+        {"fusion": RectifyFusion(8, 8, 48, 8, 8, align_starts=2, synthetic_turn=0.0)}
+    )
     holder.load_state_dict({}, strict=False)
     assert bool(holder["fusion"].grey_photometry)
