@@ -73,21 +73,6 @@ def test_photometric_jitter_lighting_varies_across_the_picture_and_between_grey_
     assert jittered.min() >= 0.0 and jittered.max() <= 1.0
 
 
-def test_photometric_jitter_lighting_recolours_a_material_past_its_neighbours():
-    """The recoloured band moves a material towards any colour, so a dark floor can come out lighter than the
-    table beside it (what a gain of its colour, the band's former change, cannot do): with ``lighting`` the
-    dark half of a picture ends up brighter than the light half in some samples; without it (blobs, contrast,
-    brightness, colour balance, noise), never. Measured: 4 of 256 and 0 of 256 for this generator."""
-    two = torch.cat([torch.full((256, 3, 32, 16), 0.2), torch.full((256, 3, 32, 16), 0.8)], dim=-1)
-
-    def reversed_count(lighting: bool) -> int:
-        out = photometric_jitter(two, torch.Generator().manual_seed(1), strength=1.0, lighting=lighting)
-        return int((out[..., 4:12].mean((1, 2, 3)) > out[..., 20:28].mean((1, 2, 3)) + 0.05).sum())
-
-    assert reversed_count(False) == 0
-    assert reversed_count(True) >= 3
-
-
 def _kept(corners_chain: list[torch.Tensor], like: torch.Tensor) -> torch.Tensor:
     """Pixels that stay inside the picture through a chain of warps (zeros outside), as a bool mask."""
     ones = torch.ones_like(like)

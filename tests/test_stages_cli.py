@@ -173,7 +173,6 @@ def test_three_stage_configs_chain_resume_and_eval(mv_root, tmp_path):
     outside = [k for k in w1 if not k.startswith("fusion") and k != "curriculum_position"]
     assert outside and all((w1[k] == w2[k]).all() for k in outside)
     assert s2_cfg["fusion_type"] == "rectify" and any(k.startswith("fusion.regressor.") for k in w2)
-    assert bool(w2["fusion.grey_photometry"])  # a new regressor reads the grey-matched input
 
     s3 = tmp_path / "stage3"
     log = _run(

@@ -3,8 +3,7 @@
 selection of stage joint, the streams' alignment targets, synthetic views, the regressor's photometric and
 lighting jitter); save copies at ``--save-at`` steps and the last (``<out>_<step>``), then compare them with
 ``probe_estimate.py --checkpoint <out>_<step>``. ``--reinit`` starts from a new regressor (its training from
-scratch, the rest of the checkpoint kept); ``--grey-photometry`` makes it read the grey-matched input (the
-fusion's ``grey_photometry``, on for a new fusion, off for a checkpoint saved before it). Usage::
+scratch, the rest of the checkpoint kept). Usage::
 
     python examples/rectify_diag/train_regressor_only.py --checkpoint examples/checkpoints/buttons3d_appearance_3seeds/seed0/lpaf_rect \
         --data runs/buttons3d_appearance_seed0/data/train --steps 1000 --save-at 300 --out runs/diag21/ft
@@ -31,7 +30,6 @@ p.add_argument("--lr", type=float, default=1e-3)
 p.add_argument("--out", required=True)
 p.add_argument("--save-at", default="")
 p.add_argument("--reinit", action="store_true", help="train a new regressor from scratch")
-p.add_argument("--grey-photometry", action="store_true", help="the regressor reads the grey-matched input")
 a = p.parse_args()
 torch.manual_seed(0)
 policy, pre, _ = load_policy(a.checkpoint, "cpu", required_type="lpaf")
@@ -43,8 +41,6 @@ if a.reinit:
     r = f.regressor
     torch.manual_seed(0)
     f.regressor = CornerRegressor(r.size, r.features[2].out_channels, r.head[0].out_features)
-if a.grey_photometry:
-    f.grey_photometry.fill_(True)
 ds = LeRobotDataset("local/train", root=a.data)
 policy.augment.image_stats = {
     k: {s: torch.as_tensor(v) for s, v in st.items()} for k, st in ds.meta.stats.items()

@@ -51,9 +51,7 @@ SHADING = 0.5  # illumination gain field 1 + g * (linear ramp in a random direct
 SHADING_BLOTCH = 0.3  # ... plus a smooth random field (a 4 x 4 grid, upsampled) of amplitude in [0, 0.3]
 LIGHT_COLOUR = 0.25  # per-channel light colour gain in [1 - 0.25, 1]
 GAMMA = 0.6  # per-channel tone curve x ** gamma, log gamma uniform in [-log 1.6, log 1.6]
-RECOLOUR = (
-    1.0  # one band of grey levels moves this fraction of the way to a random colour (a material's new colour)
-)
+RECOLOUR = 0.6  # per-channel gain in [1 - 0.6, 1 + 0.6] of one band of grey levels (a material's new colour)
 
 __all__ = ["GlobalCameraAugment", "ImageRange", "photometric_jitter", "random_view"]
 
@@ -99,10 +97,8 @@ def photometric_jitter(
        ``blotch`` a smooth random field in [-1, 1]; ``g`` in [0, 0.5], ``b`` in [0, 0.3]) times a light colour,
        a gain per channel in [0.75, 1];
     b. tone curves: ``x ** gamma`` per channel, ``gamma`` in [1 / 1.6, 1.6] (log-uniform);
-    c. recolouring: the pixels of one random band of grey levels (a smooth window ``w``, centre ``m`` in
-       [0.1, 0.9], half width in [0.1, 0.3]) move towards a random colour ``t`` in [0, 1]^3, ``x + w * (t - m)``,
-       their texture kept: a wall, a floor or a table of any other colour, brighter or darker than its
-       neighbours (what a gain cannot reach: a dark floor made lighter than the table).
+    c. recolouring: the pixels of one random band of grey levels (a smooth window, centre in [0.1, 0.9], half
+       width in [0.1, 0.3]) get a gain per channel in [0.4, 1.6]: a wall, a floor or a table of another colour.
 
     Then clamped to [0, 1]. ``strength`` <= 0 returns the images unchanged (a copy). The input is not modified.
     The draws of ``lighting`` come after all the others, so the rest of the jitter is the same with or without
@@ -140,7 +136,7 @@ def photometric_jitter(
         log_gamma = _uniform((b, c, 1, 1), -math.log1p(GAMMA * s), math.log1p(GAMMA * s), generator)
         band_centre = _uniform((b, 1, 1, 1), 0.1, 0.9, generator)
         band_half = _uniform((b, 1, 1, 1), 0.1, 0.3, generator)
-        band_colour = torch.rand((b, c, 1, 1), generator=generator)  # (B, 3, 1, 1) the band's new colour
+        band_gain = _uniform((b, c, 1, 1), 1 - RECOLOUR * s, 1 + RECOLOUR * s, generator)
         grid = hg.pixel_centres(h, w)  # (H, W, 2)
         ramp = grid[..., 0] * torch.cos(angle) + grid[..., 1] * torch.sin(angle)  # (B, H, W), in [-1.4, 1.4]
         field = (1 + ramp_gain * ramp[:, None] / math.sqrt(2) + blotch_gain * blotch) * light_colour
@@ -158,7 +154,7 @@ def photometric_jitter(
         grey = out.mean(dim=1, keepdim=True)  # (B, 1, H, W), before the light changes it
         window = torch.clamp(1 - ((grey - dev(band_centre)) / dev(band_half)).pow(2), min=0.0)  # smooth band
         out = (out * dev(field)).clamp(0.0, 1.0).pow(dev(log_gamma.exp()))
-        out = out + window * (RECOLOUR * s) * (dev(band_colour) - dev(band_centre))
+        out = out * (1 + window * (dev(band_gain) - 1))
     mean = out.mean(dim=(1, 2, 3), keepdim=True)  # (B, 1, 1, 1) mean grey
     out = (out - mean) * dev(contrast) + mean
     out = out * dev(gain) * dev(colour_gain) + dev(bias)

@@ -89,7 +89,7 @@ class FusionFields:
     # base's preprocessing with a black and a white frame. 0: off.
     fusion_rectify_jitter: float = 1.0
     # ... with a room's light as well: a gain field across the picture, tone curves and one band of grey levels
-    # moved towards a random colour (a wall, floor or table of any other colour), so that a light from another side or a repainted
+    # recoloured (a wall, floor or table of another colour), so that a light from another side or a repainted
     # wall does not move the regressor's corners (lerobot_lpaf.policy.augmentation.photometric_jitter's
     # ``lighting``). false: the camera-like jitter alone (the regressor of the checkpoints shipped before it).
     fusion_rectify_lighting: bool = True

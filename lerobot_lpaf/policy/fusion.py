@@ -374,7 +374,7 @@ class RectifyFusion(nn.Module):
     ``align_sightings`` sightings, so that the target is the solution the most frames agree on); the reference
     stream's target is the identity.
     The regressor regresses onto those targets and onto synthetic views (:meth:`pose_loss`), reading
-    photometrically jittered copies of them (the policy's ``fusion_rectify_jitter``) with their grey's mean
+    photometrically jittered copies of them (the policy's ``fusion_rectify_jitter``) with each channel's mean
     and std matched to the template's (:meth:`match_photometry`). Stage 2 rectifies with the targets (teacher
     forcing); stage 3 and inference with the prediction (:meth:`predict_corners`: refined, checked, with
     fallbacks, tracked within an episode). At init the prediction is the identity and the MLP's output layer
@@ -386,8 +386,7 @@ class RectifyFusion(nn.Module):
     count the number of images all ranks have seen; DDP's buffer broadcast from rank 0 then changes nothing),
     and its own ``_targets``: each rank aligns and caches the streams (and episodes) of its own batches, so a
     stream's target may differ slightly between ranks and the regressor learns from their mean. Saved (rank 0's
-    ``model.safetensors``, as in a single process): the parameters, ``template``, ``template_count`` and
-    ``grey_photometry``; not
+    ``model.safetensors``, as in a single process): the parameters, ``template`` and ``template_count``; not
     saved: ``_targets`` and ``_rivals`` (realigned from ``align_starts`` turns by the next run, resumed or next stage),
     ``_tracked`` and ``fixed_corners``.
 
@@ -460,10 +459,6 @@ class RectifyFusion(nn.Module):
         # data) do not matter.
         self.register_buffer("template", torch.zeros(1, 3, regressor_size, regressor_size))
         self.register_buffer("template_count", torch.zeros(()))
-        # How the regressor's input is matched to the template (match_photometry): True, one gain and bias for
-        # the three channels; False, per channel (the checkpoints saved before this buffer existed, which load
-        # with False: _load_from_state_dict). Saved with the weights it was trained with.
-        self.register_buffer("grey_photometry", torch.tensor(True))
         # Inference (see reset_tracking): per batch row, the corners kept between calls, the score later scores
         # are compared with and whether they passed the confidence check; the calls since they were fitted
         # (-1: estimated at this episode's first call, re-fitted at its second).
@@ -548,32 +543,15 @@ class RectifyFusion(nn.Module):
         )
 
     def match_photometry(self, images: Tensor) -> Tensor:
-        """What the regressor reads, in training and at inference: ``images`` at the regressor's size,
-        (B, 3, H, W) -> (B, 3, size, size), with one gain and one bias for the three channels that give its grey
-        (the channels' mean) the template's grey mean and standard deviation (``grey_photometry``; the template's
-        colour balance kept), so that a dimmer or brighter light or another exposure gives the regressor the
-        same input. Without ``grey_photometry`` (older checkpoints) each channel's mean and standard deviation
-        are set to the template's, which also undoes a white balance but lets a large area of a new colour (a
-        floor, filling the picture around the table) recolour everything else. Before a template exists: zero
-        mean, unit variance."""
+        """What the regressor reads, in training and at inference: ``images`` at the regressor's size with each
+        channel's mean and standard deviation set to the template's, (B, 3, H, W) -> (B, 3, size, size). A
+        dimmer or brighter light, another exposure or white balance (a gain and a bias per channel) give it the
+        same input. Before a template exists: zero mean, unit variance."""
         small = self._small(images)
+        std, mean = torch.std_mean(small, dim=(-2, -1), keepdim=True)
         t_std, t_mean = self._template_stats()
-        if bool(self.grey_photometry):
-            std, mean = torch.std_mean(
-                small.mean(1, keepdim=True), dim=(-2, -1), keepdim=True
-            )  # (B, 1, 1, 1)
-            t_std = t_std.mean(1, keepdim=True)  # (1, 1, 1, 1)
-        else:
-            std, mean = torch.std_mean(small, dim=(-2, -1), keepdim=True)  # (B, 3, 1, 1)
         scale = t_std.to(small.dtype) / (std + 1e-3)
-        return (small - mean) * scale + t_mean.to(small.dtype)
-
-    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
-        # A rectify checkpoint saved before grey_photometry existed matched each channel: keep its regressor's
-        # input. (A checkpoint without this module at all, stage 1's, leaves the new module's value.)
-        if prefix + "template" in state_dict:
-            state_dict.setdefault(prefix + "grey_photometry", torch.tensor(False))
-        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+        return small * scale + (t_mean.to(small.dtype) - mean * scale)
 
     def _template_stats(self) -> tuple[Tensor, Tensor]:
         """The template's per-channel standard deviation and mean (1, 3, 1, 1) each; 1 and 0 before a template
