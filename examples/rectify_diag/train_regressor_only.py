@@ -15,10 +15,9 @@ import time
 from pathlib import Path
 
 import torch
-from lerobot.datasets.lerobot_dataset import LeRobotDataset
+from training import new_regressor, training_batches
 
 from lerobot_lpaf.multiview.transform import view_generator
-from lerobot_lpaf.policy.fusion import CornerRegressor
 from lerobot_lpaf.tools.common.loading import load_policy
 
 p = argparse.ArgumentParser()
@@ -38,25 +37,12 @@ policy.multiview.stage = "joint"
 policy.train()
 f = policy.fusion
 if a.reinit:
-    r = f.regressor
-    torch.manual_seed(0)
-    f.regressor = CornerRegressor(r.size, r.features[2].out_channels, r.head[0].out_features)
-ds = LeRobotDataset("local/train", root=a.data)
-policy.augment.image_stats = {
-    k: {s: torch.as_tensor(v) for s, v in st.items()} for k, st in ds.meta.stats.items()
-}
-policy.augment.ranges = {}
-dl = torch.utils.data.DataLoader(ds, batch_size=a.batch, shuffle=True, num_workers=1, drop_last=True)
+    new_regressor(policy)
+batches = training_batches(policy, pre, a.data, a.batch)
 opt = torch.optim.Adam(f.regressor.parameters(), lr=a.lr)
-step, t0, it = 0, time.time(), iter(dl)
+step, t0 = 0, time.time()
 while step < a.steps:
-    try:
-        raw = next(it)
-    except StopIteration:
-        it = iter(dl)
-        raw = next(it)
-    raw.pop("task", None)
-    batch = pre({**raw, "task": ["x"] * a.batch})
+    batch = next(batches)
     gen = view_generator(policy.config.multiview_seed, "joint", 100000 + step, 0)
     sel = policy.multiview.select(batch, 100000, gen)
     corners = f.alignment_targets(

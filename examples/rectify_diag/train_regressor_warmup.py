@@ -14,9 +14,8 @@ import time
 from pathlib import Path
 
 import torch
-from lerobot.datasets.lerobot_dataset import LeRobotDataset
+from training import new_regressor, training_batches
 
-from lerobot_lpaf.policy.fusion import CornerRegressor
 from lerobot_lpaf.tools.common.loading import load_policy
 
 p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -32,26 +31,14 @@ policy, pre, _ = load_policy(a.checkpoint, "cpu", required_type="lpaf")
 policy.config.training_stage = "fusion"
 policy.multiview.stage = "fusion"
 policy.config.fusion_regressor_steps = 10**9  # every step is a warm-up step
+new_regressor(policy)
 fusion = policy.fusion
-r = fusion.regressor
-fusion.regressor = CornerRegressor(r.size, r.features[2].out_channels, r.head[0].out_features)
-ds = LeRobotDataset("local/train", root=a.data)
-policy.augment.image_stats = {
-    k: {s: torch.as_tensor(v) for s, v in st.items()} for k, st in ds.meta.stats.items()
-}
-policy.augment.ranges = {}
+batches = training_batches(policy, pre, a.data, a.batch)
 policy.train()
-dl = torch.utils.data.DataLoader(ds, batch_size=a.batch, shuffle=True, num_workers=1, drop_last=True)
 opt = torch.optim.Adam(fusion.regressor.parameters(), lr=a.lr)
-step, t0, it = 0, time.time(), iter(dl)
+step, t0 = 0, time.time()
 while step < a.steps:
-    try:
-        raw = next(it)
-    except StopIteration:
-        it = iter(dl)
-        raw = next(it)
-    raw.pop("task", None)
-    batch = pre({**raw, "task": ["x"] * a.batch})
+    batch = next(batches)
     loss, info = policy.forward(batch)
     opt.zero_grad()
     loss.backward()
