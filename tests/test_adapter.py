@@ -356,8 +356,9 @@ def test_act_rectify_regressor_learns_from_jittered_encoder_images(mv_root, mv_m
     assert plain.shape == jittered.shape and not torch.allclose(plain, jittered, atol=1e-3)
 
     # The probe's map is the normaliser's: ACT's backbone reads the processor's images unchanged.
-    black, scale = policy._encoder_unit_probes[tuple(batch[REF].shape[1:])]  # (1, 3, H, W) each
+    black, scale, taken = policy._encoder_unit_probes[tuple(batch[REF].shape[1:])]  # (1, 3, H, W) each
     expected = policy.augment.stream_range(REF)  # from the dataset statistics, (3, 1, 1)
+    assert bool(taken.all())  # no padding: every pixel comes from the image
     torch.testing.assert_close(black[0], expected.offset.expand_as(black[0]), atol=1e-4, rtol=1e-4)
     torch.testing.assert_close(scale[0], expected.scale.expand_as(scale[0]), atol=1e-3, rtol=1e-3)
 

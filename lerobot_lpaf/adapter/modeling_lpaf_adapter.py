@@ -71,7 +71,7 @@ from lerobot_lpaf.policy.configuration_fusion import FUSION_TYPES
 from lerobot_lpaf.policy.configuration_lpaf import TRAINING_STAGES
 from lerobot_lpaf.policy.distributed import process_rank_and_count
 from lerobot_lpaf.policy.fusion import RectifyFusion, WarpFusion, make_fusion, weighted_pose_loss
-from lerobot_lpaf.policy.modeling_lpaf import ALL_VIEWS_STEP, alignment_loss, read_weights
+from lerobot_lpaf.policy.modeling_lpaf import alignment_loss, read_weights, regressor_warmup
 
 from .configuration_lpaf_adapter import (
     NO_DOWNLOAD_OVERRIDES,
@@ -530,11 +530,12 @@ class LpafAdapterPolicy(PreTrainedPolicy):
             frames = [unit_range.from_unit(torch.full_like(batch[key], v)) for v in (0.0, 1.0)]
             with torch.no_grad():
                 black, white = (self.encoder_images(dict(batch, **{key: f}))[:1] for f in frames)
-            probes[shape] = (black, white - black)  # (1, 3, H, W) each
+            scale = white - black  # (1, 3, H, W)
+            taken = scale.abs() > 1e-6  # (1, 3, H, W): pixels that come from the image
+            # (black, the scale with 1 where no pixel is taken, which pixels are taken)
+            probes[shape] = (black, torch.where(taken, scale, torch.ones_like(scale)), taken)
             self._encoder_unit_probes = probes
-        black, scale = probes[shape]
-        taken = scale.abs() > 1e-6  # (1, 3, H, W): pixels that come from the image
-        safe = torch.where(taken, scale, torch.ones_like(scale))
+        black, safe, taken = probes[shape]
         lighting = self.config.fusion_rectify_lighting
 
         def jitter(images: Tensor) -> Tensor:  # (k * R, 3, H, W) encoder-input images
@@ -543,6 +544,19 @@ class LpafAdapterPolicy(PreTrainedPolicy):
             return torch.where(taken, jittered, images)
 
         return jitter
+
+    def _rectify_pose_loss(
+        self,
+        images: Tensor,
+        corners: Tensor,
+        batch: dict[str, Any],
+        generator: torch.Generator,
+        info: dict[str, float],
+    ) -> Tensor:
+        """rectify's weighted corner loss on the encoder-input images (R, 3, H, W) the regressor learns from and
+        their targets (R, 4, 2), read through :meth:`_regressor_jitter` (stages fusion and joint)."""
+        jitter = self._regressor_jitter(batch, generator)
+        return weighted_pose_loss(self.fusion, images, corners, self.config.fusion_pose_weight, info, jitter)
 
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict[str, float]]:
         """Training loss of the current stage on a normalised batch (see module docstring).
@@ -558,9 +572,8 @@ class LpafAdapterPolicy(PreTrainedPolicy):
         generator = view_generator(cfg.multiview_seed, cfg.training_stage, step, rank)
         # Stage fusion's first fusion_regressor_steps train the rectify regressor alone, on every stream (no
         # encoder pass), as lpaf's; the view curriculum counts the steps after them.
-        warmup = cfg.fusion_regressor_steps if self.rectifies and cfg.training_stage == "fusion" else 0
-        regressor_only = step < warmup
-        sel = self.multiview.select(batch, ALL_VIEWS_STEP if regressor_only else step - warmup, generator)
+        regressor_only, view_step = regressor_warmup(cfg, self.rectifies, step)
+        sel = self.multiview.select(batch, view_step, generator)
         info: dict[str, float] = {
             "curriculum_step": float(step),
             "active_views": float(len(sel.keys)),
@@ -591,19 +604,14 @@ class LpafAdapterPolicy(PreTrainedPolicy):
                 images = self.encoder_images(substituted)
         if regressor_only:
             info["regressor_only"] = 1.0
-            jitter = self._regressor_jitter(batch, generator)
-            loss = weighted_pose_loss(self.fusion, images, corners, cfg.fusion_pose_weight, info, jitter)
-            # The fusion's MLP takes part with a zero weight: DDP needs every trained parameter in the graph.
-            return loss + 0.0 * sum(p.sum() for p in self.fusion.mlp.parameters()), info
+            loss = self._rectify_pose_loss(images, corners, batch, generator, info)
+            return loss + self.fusion.idle_mlp_term(), info
         if cfg.training_stage == "fusion" and self.rectifies:
             with torch.no_grad():  # teacher forcing: the selected view rectified at its aligned corners
                 inputs = self.encoder_tokens(substituted, corners=corners)
             loss = alignment_loss(self.fusion(inputs), target, cfg.alignment_loss)
             info["alignment_loss"] = loss.item()
-            jitter = self._regressor_jitter(batch, generator)
-            return loss + weighted_pose_loss(
-                self.fusion, images, corners, self.config.fusion_pose_weight, info, jitter
-            ), info
+            return loss + self._rectify_pose_loss(images, corners, batch, generator, info), info
         if cfg.training_stage == "fusion":
             with torch.no_grad():
                 target = self.encoder_tokens(batch)  # (R, N, D)
@@ -645,10 +653,7 @@ class LpafAdapterPolicy(PreTrainedPolicy):
                     self.fusion, inputs.detach(), angle, self.config.fusion_pose_weight, info
                 )
         if self.rectifies:
-            jitter = self._regressor_jitter(batch, generator)
-            loss = loss + weighted_pose_loss(
-                self.fusion, images, corners, self.config.fusion_pose_weight, info, jitter
-            )
+            loss = loss + self._rectify_pose_loss(images, corners, batch, generator, info)
         return loss, info
 
     @staticmethod

@@ -529,6 +529,11 @@ class RectifyFusion(nn.Module):
         """The confidence check: plausible corners that score at least ``min_score``. (B, 4, 2), (B,) -> (B,)."""
         return hg.plausible_corners(corners) & (score >= self.min_score)
 
+    def idle_mlp_term(self) -> Tensor:
+        """Zero times the per-token MLP's parameters, (): added to the loss of a step that trains the regressor
+        alone, so that every trained parameter is in the graph (DDP needs it)."""
+        return 0.0 * sum(p.sum() for p in self.mlp.parameters())
+
     def regress(self, images: Tensor) -> Tensor:
         """The regressor's corners for ``images`` (B, 3, H, W) -> (B, 4, 2), read after
         :meth:`match_photometry`, so that a gain and a bias of the light do not move them."""

@@ -200,6 +200,14 @@ def alignment_loss(fused: Tensor, target: Tensor, kind: str) -> Tensor:
 ALL_VIEWS_STEP = 10**9
 
 
+def regressor_warmup(config: Any, rectifies: bool, step: int) -> tuple[bool, int]:
+    """Stage fusion's regressor-only warm-up (``fusion_regressor_steps``) of a policy whose fusion rectifies
+    (``lpaf`` and ``lpaf_adapter``): whether optimizer step ``step`` of the stage is a warm-up step, and the
+    step the view curriculum selects at (every view during the warm-up, the steps after it otherwise)."""
+    warmup = config.fusion_regressor_steps if rectifies and config.training_stage == "fusion" else 0
+    return (True, ALL_VIEWS_STEP) if step < warmup else (False, step - warmup)
+
+
 class LpafPolicy(PreTrainedPolicy):
     """VLA-LPAF policy (see module docstring).
 
@@ -602,9 +610,8 @@ class LpafPolicy(PreTrainedPolicy):
         rectify = isinstance(self.fusion, RectifyFusion) and cfg.training_stage != "action"
         # Stage fusion's first fusion_regressor_steps train the rectify regressor alone, on every stream; the
         # view curriculum counts the steps after them.
-        warmup = cfg.fusion_regressor_steps if rectify and cfg.training_stage == "fusion" else 0
-        regressor_only = step < warmup
-        sel = self.multiview.select(batch, ALL_VIEWS_STEP if regressor_only else step - warmup, generator)
+        regressor_only, view_step = regressor_warmup(cfg, rectify, step)
+        sel = self.multiview.select(batch, view_step, generator)
         info: dict[str, float] = {
             "curriculum_step": float(step),
             "active_views": float(len(sel.keys)),
@@ -629,9 +636,7 @@ class LpafPolicy(PreTrainedPolicy):
             sel.inputs, corners = augmented
         if regressor_only:
             info["regressor_only"] = 1.0
-            loss = self._rectify_pose_loss(sel, corners, generator, info)
-            # The fusion's MLP takes part with a zero weight: DDP needs every trained parameter in the graph.
-            return loss + 0.0 * sum(p.sum() for p in self.fusion.mlp.parameters()), info
+            return self._rectify_pose_loss(sel, corners, generator, info) + self.fusion.idle_mlp_term(), info
         if cfg.training_stage == "fusion":
             with torch.no_grad():
                 target = self.encode_views(sel.reference, batch)
