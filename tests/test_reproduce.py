@@ -14,6 +14,7 @@ import torch
 
 from lerobot_lpaf.tools.experiments.plan import (
     BUDGETS,
+    ONE_CAMERA_REGRESSOR_STEPS_PER_S2,
     REGRESSOR_STEPS_PER_S2,
     TASK_BUDGETS,
     Budget,
@@ -43,11 +44,14 @@ def test_every_policy_gets_the_same_number_of_gradient_steps(budget):
     assert {label: total_steps(final) for label, final in evaluate.items()} == dict.fromkeys(
         evaluate, b.steps
     )
-    # Every rectify chain's stage 2 starts with REGRESSOR_STEPS_PER_S2 x its fusion steps of the regressor alone.
+    # Every rectify chain's stage 2 starts with REGRESSOR_STEPS_PER_S2 x its fusion steps of the regressor alone,
+    # ONE_CAMERA_REGRESSOR_STEPS_PER_S2 x in the one-camera mode.
     for name, run in by_name.items():
         if run.overrides.get("policy.fusion_type") == "rectify" and run.stage == "stage2_fusion":
             warm = int(run.overrides["policy.fusion_regressor_steps"])
-            assert warm == REGRESSOR_STEPS_PER_S2 * (run.steps - warm) > 0, name
+            one_cam = run.overrides.get("policy.single_camera") == "true"
+            per_s2 = ONE_CAMERA_REGRESSOR_STEPS_PER_S2 if one_cam else REGRESSOR_STEPS_PER_S2
+            assert warm == per_s2 * (run.steps - warm) > 0, name
     # Every run starts from a run planned before it, at a step that run saves a checkpoint at.
     order = [r.name for r in runs]
     for r in runs:

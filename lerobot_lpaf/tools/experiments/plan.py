@@ -164,6 +164,10 @@ def stage_lr(task: str, stage: str) -> float:
 # (cheap steps: no encoder pass; the regressor trained with stages 2-3 alone was under-trained:
 # examples/results/buttons3d_appearance_rescue_3seeds). These steps train nothing the other policies have.
 REGRESSOR_STEPS_PER_S2 = 2
+# The one-camera mode's regressor learns every turn from synthetic views of one camera, and beyond 60 degrees only
+# the landmark tells a quarter turn of the square table from the reference view: at 2 x it predicts nearly the
+# identity at +-90 degrees; at 1500 steps it starts to find the turn (examples/docs/rectify_diagnosis.md, section 3).
+ONE_CAMERA_REGRESSOR_STEPS_PER_S2 = 12
 
 
 @dataclass(frozen=True)
@@ -234,12 +238,13 @@ class _Plan:
         stage1: str = "reference",
         about: str = "",
         kind: str = "comparison",
+        warmup_per_s2: int = REGRESSOR_STEPS_PER_S2,
     ) -> None:
         """Stages 2 and 3 of a fusion policy on ``stage1``'s checkpoint at the end of stage 1 (``about``,
-        ``kind``: as for :meth:`add`). A rectify chain's stage 2 starts with :data:`REGRESSOR_STEPS_PER_S2` x
-        its fusion steps of the corner regressor alone (``fusion_regressor_steps``)."""
+        ``kind``: as for :meth:`add`). A rectify chain's stage 2 starts with ``warmup_per_s2`` x its fusion steps
+        of the corner regressor alone (``fusion_regressor_steps``)."""
         s = self.steps
-        warm = REGRESSOR_STEPS_PER_S2 * s.s2 if fusion == "rectify" else 0
+        warm = warmup_per_s2 * s.s2 if fusion == "rectify" else 0
         # Two curriculum groups (+-45, then +-90): the second joins halfway through stage 2.
         s2 = Run(
             f"{label}_s2",
@@ -417,7 +422,14 @@ def _warp_policies(plan: _Plan, chosen: set[str]) -> None:
     about = (
         "lpaf_rect in one-camera mode: stages 2-3 learn from synthetic views of the reference camera alone"
     )
-    plan.chain("lpaf_rect_1cam", "rectify", one_cam, one_cam, about=about)
+    plan.chain(
+        "lpaf_rect_1cam",
+        "rectify",
+        one_cam,
+        one_cam,
+        about=about,
+        warmup_per_s2=ONE_CAMERA_REGRESSOR_STEPS_PER_S2,
+    )
     about = "lpaf_rect's stages 2-3 on the mixing run's stage-1 checkpoint (rectify stacked with mixing)"
     plan.chain("lpaf_rect_mix", "rectify", {"policy.view_mixing": "false"}, stage1="mixing", about=about)
     _paper_ablations(plan, chosen, "warp_", "lpaf_warp", "warp")
