@@ -15,6 +15,7 @@ import argparse
 import numpy as np
 import torch
 from conditions import condition_env, corner_error_px, first_frame
+from training import REGRESSOR_INPUTS, set_regressor_input
 
 from lerobot_lpaf.tools.common.loading import load_policy
 
@@ -25,8 +26,15 @@ p.add_argument(
 )
 p.add_argument("--n", type=int, default=40, help="episodes (first frames) per condition")
 p.add_argument("--seed", type=int, default=5000000, help="first episode seed")
+p.add_argument(
+    "--regressor-input",
+    default="matched",
+    choices=REGRESSOR_INPUTS,
+    help="what the regressor reads (as trained)",
+)
 a = p.parse_args()
 policy, pre, _ = load_policy(a.checkpoint, "cpu", required_type="lpaf", tool="probe")
+set_regressor_input(policy, a.regressor_input)
 fusion = policy.fusion
 print(f"# {a.checkpoint}, {a.n} first frames per condition from episode seed {a.seed}")
 for cond in a.conds.split(","):

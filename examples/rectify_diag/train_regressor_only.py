@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 import torch
-from training import new_regressor, training_batches
+from training import REGRESSOR_INPUTS, new_regressor, set_regressor_input, training_batches
 
 from lerobot_lpaf.multiview.transform import view_generator
 from lerobot_lpaf.tools.common.loading import load_policy
@@ -29,6 +29,9 @@ p.add_argument("--lr", type=float, default=1e-3)
 p.add_argument("--out", required=True)
 p.add_argument("--save-at", default="")
 p.add_argument("--reinit", action="store_true", help="train a new regressor from scratch")
+p.add_argument(
+    "--regressor-input", default="matched", choices=REGRESSOR_INPUTS, help="what the regressor reads"
+)
 a = p.parse_args()
 torch.manual_seed(0)
 policy, pre, _ = load_policy(a.checkpoint, "cpu", required_type="lpaf")
@@ -38,6 +41,7 @@ policy.train()
 f = policy.fusion
 if a.reinit:
     new_regressor(policy)
+set_regressor_input(policy, a.regressor_input)
 batches = training_batches(policy, pre, a.data, a.batch)
 opt = torch.optim.Adam(f.regressor.parameters(), lr=a.lr)
 step, t0 = 0, time.time()
