@@ -15,7 +15,7 @@ import argparse
 import numpy as np
 import torch
 from conditions import condition_env, corner_error_px, first_frame
-from training import REGRESSOR_INPUTS, set_regressor_input
+from training import FIT_INPUTS, REGRESSOR_INPUTS, set_fit_input, set_regressor_input
 
 from lerobot_lpaf.tools.common.loading import load_policy
 
@@ -32,9 +32,11 @@ p.add_argument(
     choices=REGRESSOR_INPUTS,
     help="what the regressor reads (as trained)",
 )
+p.add_argument("--fit-on", default="pixels", choices=FIT_INPUTS, help="what the refinement fits on")
 a = p.parse_args()
 policy, pre, _ = load_policy(a.checkpoint, "cpu", required_type="lpaf", tool="probe")
 set_regressor_input(policy, a.regressor_input)
+set_fit_input(a.fit_on)
 fusion = policy.fusion
 print(f"# {a.checkpoint}, {a.n} first frames per condition from episode seed {a.seed}")
 for cond in a.conds.split(","):

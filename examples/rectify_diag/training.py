@@ -34,6 +34,32 @@ def new_regressor(policy) -> None:
     policy.fusion.regressor = CornerRegressor(r.size, r.features[2].out_channels, r.head[0].out_features)
 
 
+# What the refinement fits on (--fit-on of the probes): the pixels (the policy's), each channel's local contrast,
+# or its magnitude (an edge's strength whichever side is brighter: a floor lighter or darker than the template's).
+FIT_INPUTS = ("pixels", "local_contrast", "abs_local_contrast")
+
+
+def set_fit_input(kind: str, window: int = 9) -> None:
+    """Make the rectify refinement (``homography.refine_scored``, in this process) fit the images and the template
+    after ``kind`` (``FIT_INPUTS``); the fit's score stays the pixels' ZNCC, so the confidence check and its
+    threshold are the policy's."""
+    if kind not in FIT_INPUTS:
+        raise ValueError(f"--fit-on must be one of {FIT_INPUTS}, found {kind!r}")
+    if kind == "pixels":
+        return
+    refine_scored = hg.refine_scored
+
+    def transform(x):
+        lcn = hg.local_contrast(x.float(), window)
+        return lcn.abs() if kind == "abs_local_contrast" else lcn
+
+    def fitted(images, template, corners, iters=(8, 4), sizes=(24, 48)):
+        refined, _ = refine_scored(transform(images), transform(template), corners, iters, sizes)
+        return refined, hg.ncc_score(images, template, refined, sizes[-1])
+
+    hg.refine_scored = fitted
+
+
 def training_batches(policy, pre, data: str, batch_size: int) -> Iterator[dict]:
     """Shuffled batches of the LeRobotDataset at ``data`` through the policy's preprocessor ``pre``, without end;
     gives the policy's augmentation the dataset's image statistics (what lerobot-train passes it)."""
