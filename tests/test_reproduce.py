@@ -908,3 +908,23 @@ def test_appearance_parts_draw_the_look_per_episode_on_fresh_layouts(tmp_path, m
     assert len(seeds) == 3 and len(set(EVAL_SEED_OFFSET.values())) == len(EVAL_SEED_OFFSET)
     marker = json.loads((tmp_path / "appearance" / parts.DONE).read_text())
     assert marker["settings"]["appearance"] == APPEARANCE_SET
+
+
+def test_a_finished_part_with_other_policies_evaluates_the_new_ones_only_when_nothing_else_changed():
+    """run_sweep's test of a finished part's settings: policies added, or replaced by others, evaluate the new
+    ones (their cells; the store keeps the rest); a label that now names another checkpoint, another setting, or
+    policies only left out go through the stale check instead."""
+    from lerobot_lpaf.tools.experiments.parts import only_policies_changed
+
+    old = {"policies": {"a": "runs/x/a", "b": "runs/x/b"}, "episodes": 20, "seed": 7}
+    assert only_policies_changed(
+        old, {**old, "policies": {"a": "runs/x/a", "b": "runs/x/b", "c": "runs/x/c"}}
+    )
+    assert only_policies_changed(
+        old, {**old, "policies": {"c": "runs/x/c"}}
+    )  # replaced: the case --stale hid
+    assert only_policies_changed(old, {**old, "policies": {"a": "runs/x/a", "c": "runs/x/c"}})
+    assert not only_policies_changed(old, {**old, "policies": {"a": "runs/y/a", "c": "runs/x/c"}})
+    assert not only_policies_changed(old, {**old, "policies": {"a": "runs/x/a"}})
+    assert not only_policies_changed(old, dict(old))
+    assert not only_policies_changed(old, {**old, "seed": 8, "policies": {"c": "runs/x/c"}})

@@ -475,14 +475,16 @@ def offline(paths: dict[str, Path], probe: Path, out: Path, timer: Timer) -> Non
     timer("offline", time.perf_counter() - t0)
 
 
-def only_policies_added(old: dict, plan: dict) -> bool:
-    """Whether sweep ``plan`` is the finished ``old`` one with more policies and nothing else changed."""
+def only_policies_changed(old: dict, plan: dict) -> bool:
+    """Whether sweep ``plan`` is the finished ``old`` one with other policies (some added, some left out) and
+    nothing else changed: every label in both still names the same checkpoint. Then the part runs for ``plan``'s
+    policies, and the cells already in its store are not evaluated again."""
     rest = {k: v for k, v in plan.items() if k != "policies"}
-    old_policies = old.get("policies") or {}
+    old_policies, new_policies = old.get("policies") or {}, plan["policies"]
     return (
         {k: v for k, v in old.items() if k != "policies"} == rest
-        and all(plan["policies"].get(label) == path for label, path in old_policies.items())
-        and set(plan["policies"]) > set(old_policies)
+        and all(new_policies[label] == old_policies[label] for label in set(old_policies) & set(new_policies))
+        and not set(new_policies) <= set(old_policies)
     )
 
 
@@ -541,8 +543,8 @@ def run_sweep(
         plan = {**plan, "image_size": scene.image_size}
     done = out / name / DONE
     old = (json.loads(done.read_text()).get("settings") or {}) if done.exists() else None
-    if old is not None and only_policies_added(old, plan):
-        # New policies only: evaluate their cells; the finished cells stay unless their code is stale.
+    if old is not None and only_policies_changed(old, plan):
+        # Other policies only: evaluate the new ones' cells; the finished cells stay unless their code is stale.
         force = not finished(done, "sweep", old, scene.stale)
     elif finished(done, "sweep", plan, scene.stale):
         return
