@@ -12,7 +12,6 @@ Usage::
 import argparse
 import math
 
-import numpy as np
 import torch
 from conditions import condition_env, corner_error_px, first_frame
 
@@ -28,10 +27,7 @@ a = p.parse_args()
 policy, pre, _ = load_policy(a.checkpoint, "cpu", required_type="lpaf", tool="probe")
 fusion = policy.fusion
 side = fusion.regressor.size // 2
-turns = [
-    torch.tensor([[math.cos(t), -math.sin(t)], [math.sin(t), math.cos(t)]])
-    for t in np.arange(4) * math.pi / 2
-]
+turns = hg._rotations(torch.arange(4) * (math.pi / 2))  # (4, 2, 2): 0, 90, 180, 270 degrees
 print(f"# {a.checkpoint}, {a.n} first frames per condition from episode seed {a.seed}")
 for cond in a.conds.split(","):
     env = condition_env(cond)
@@ -42,7 +38,7 @@ for cond in a.conds.split(","):
             small = fusion._small(image)
             raw = fusion.regress(small).float()  # (1, 4, 2)
             centre = raw.mean(1, keepdim=True)
-            starts = torch.cat([centre + (raw - centre) @ rot.T for rot in turns])  # (4, 4, 2)
+            starts = centre + torch.einsum("kij,bpj->kpi", turns, raw - centre)  # (4, 4, 2)
             fits, scores = hg.refine_scored(
                 small.expand(4, -1, -1, -1), fusion.template, starts, (fusion.refine_iters,), (side,)
             )

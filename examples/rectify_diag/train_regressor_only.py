@@ -10,12 +10,9 @@ scratch, the rest of the checkpoint kept). Usage::
 """
 
 import argparse
-import shutil
-import time
-from pathlib import Path
 
 import torch
-from training import REGRESSOR_INPUTS, new_regressor, set_regressor_input, training_batches
+from training import REGRESSOR_INPUTS, new_regressor, set_regressor_input, train_regressor, training_batches
 
 from lerobot_lpaf.multiview.transform import view_generator
 from lerobot_lpaf.tools.common.loading import load_policy
@@ -43,9 +40,10 @@ if a.reinit:
     new_regressor(policy)
 set_regressor_input(policy, a.regressor_input)
 batches = training_batches(policy, pre, a.data, a.batch)
-opt = torch.optim.Adam(f.regressor.parameters(), lr=a.lr)
-step, t0 = 0, time.time()
-while step < a.steps:
+
+
+def pose_loss(step: int) -> tuple[torch.Tensor, dict]:
+    """The corner loss of the next batch (stage joint's view selection, the streams' alignment targets)."""
     batch = next(batches)
     gen = view_generator(policy.config.multiview_seed, "joint", 100000 + step, 0)
     sel = policy.multiview.select(batch, 100000, gen)
@@ -59,16 +57,8 @@ while step < a.steps:
     )
     info = {}
     loss = policy._rectify_pose_loss(sel, corners, gen, info) / policy.config.fusion_pose_weight
-    opt.zero_grad()
-    loss.backward()
-    opt.step()
-    step += 1
-    if step % 50 == 0:
-        print(f"step {step} pose_loss {info['pose_loss']:.4f} {time.time() - t0:.0f}s", flush=True)
-    if step in {int(x) for x in a.save_at.split(",") if x} or step == a.steps:
-        out = Path(f"{a.out}_{step}")
-        shutil.copytree(a.checkpoint, out, dirs_exist_ok=True)
-        policy.eval()
-        policy.save_pretrained(out)
-        policy.train()
-        print("saved", out, flush=True)
+    return loss, info
+
+
+save_at = {int(x) for x in a.save_at.split(",") if x}
+train_regressor(policy, a.checkpoint, a.out, a.steps, a.lr, pose_loss, save_at)

@@ -9,12 +9,9 @@ regressor's photometric and lighting jitter), ``--steps`` Adam steps, then save 
 """
 
 import argparse
-import shutil
-import time
-from pathlib import Path
 
 import torch
-from training import new_regressor, training_batches
+from training import new_regressor, train_regressor, training_batches
 
 from lerobot_lpaf.tools.common.loading import load_policy
 
@@ -32,23 +29,8 @@ policy.config.training_stage = "fusion"
 policy.multiview.stage = "fusion"
 policy.config.fusion_regressor_steps = 10**9  # every step is a warm-up step
 new_regressor(policy)
-fusion = policy.fusion
 batches = training_batches(policy, pre, a.data, a.batch)
 policy.train()
-opt = torch.optim.Adam(fusion.regressor.parameters(), lr=a.lr)
-step, t0 = 0, time.time()
-while step < a.steps:
-    batch = next(batches)
-    loss, info = policy.forward(batch)
-    opt.zero_grad()
-    loss.backward()
-    opt.step()
-    policy.update()
-    step += 1
-    if step % 50 == 0:
-        print(f"step {step} pose_loss {info['pose_loss']:.4f} {time.time() - t0:.0f}s", flush=True)
-out = Path(f"{a.out}_{step}")
-shutil.copytree(a.checkpoint, out, dirs_exist_ok=True)
-policy.eval()
-policy.save_pretrained(out)
-print("saved", out, flush=True)
+train_regressor(
+    policy, a.checkpoint, a.out, a.steps, a.lr, lambda step: policy.forward(next(batches)), update=True
+)

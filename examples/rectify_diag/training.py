@@ -1,9 +1,13 @@
 """The regressor experiments' shared setup (``train_regressor_only.py``, ``train_regressor_warmup.py``, the probes): a
-new corner regressor in a loaded policy, what it reads, and an endless stream of preprocessed training batches."""
+new corner regressor in a loaded policy, what it reads, an endless stream of preprocessed training batches, and
+the training loop that saves copies of the checkpoint."""
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+import shutil
+import time
+from collections.abc import Callable, Collection, Iterator
+from pathlib import Path
 
 import torch
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -75,3 +79,37 @@ def training_batches(policy, pre, data: str, batch_size: int) -> Iterator[dict]:
         for raw in loader:
             raw.pop("task", None)
             yield pre({**raw, "task": ["x"] * batch_size})
+
+
+def train_regressor(
+    policy,
+    checkpoint: str,
+    out: str,
+    steps: int,
+    lr: float,
+    loss_of: Callable[[int], tuple[torch.Tensor, dict]],
+    save_at: Collection[int] = (),
+    update: bool = False,
+) -> None:
+    """``steps`` Adam steps (``lr``) on the rectify fusion's regressor of ``policy`` of the loss ``loss_of(step)``
+    gives with its info (``pose_loss`` printed every 50 steps); ``update``: ``policy.update()`` after each, as
+    lerobot-train does. Saves ``<out>_<step>`` (a copy of ``checkpoint`` with the policy's weights) at the steps of
+    ``save_at`` and the last."""
+    opt = torch.optim.Adam(policy.fusion.regressor.parameters(), lr=lr)
+    t0 = time.time()
+    for step in range(1, steps + 1):
+        loss, info = loss_of(step - 1)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        if update:
+            policy.update()
+        if step % 50 == 0:
+            print(f"step {step} pose_loss {info['pose_loss']:.4f} {time.time() - t0:.0f}s", flush=True)
+        if step in save_at or step == steps:
+            dest = Path(f"{out}_{step}")
+            shutil.copytree(checkpoint, dest, dirs_exist_ok=True)
+            policy.eval()
+            policy.save_pretrained(dest)
+            policy.train()
+            print("saved", dest, flush=True)
