@@ -125,6 +125,8 @@ def test_smoke_budget_end_to_end_and_idempotent(tmp_path):
     assert list(summary["policies"]) == labels
     assert summary["landmark"] is True and " --landmark" in summary["command"]  # the default scene, named
     timings = summary["timings_s"]
+    # The smoke budget loads its frames in the training process (no worker process to start per run).
+    assert "--num_workers=0" in (out / "logs" / "train_reference.log").read_text().splitlines()[0]
     assert {"record", "offline", "sweep"} <= set(timings) and all(
         f"train/{r}" in timings for r in ("reference", "lpaf_mlp_s3", "lpaf_rect_s3")
     )

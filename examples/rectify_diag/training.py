@@ -10,6 +10,7 @@ from collections.abc import Callable, Collection, Iterator
 from pathlib import Path
 
 import torch
+import torch.nn.functional as F
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_lpaf.policy import homography as hg
@@ -40,7 +41,9 @@ def new_regressor(policy) -> None:
 
 # What the refinement fits on (--fit-on of the probes): the pixels (the policy's), each channel's local contrast,
 # or its magnitude (an edge's strength whichever side is brighter: a floor lighter or darker than the template's).
-FIT_INPUTS = ("pixels", "local_contrast", "abs_local_contrast")
+# "region_bias": the pixels against a template whose colour regions (k-means of its colours) each take the bias
+# the image shows inside them at the current corners (a floor, a table of another colour), re-estimated once.
+FIT_INPUTS = ("pixels", "local_contrast", "abs_local_contrast", "region_bias")
 
 
 def set_fit_input(kind: str, window: int = 9) -> None:
@@ -52,6 +55,9 @@ def set_fit_input(kind: str, window: int = 9) -> None:
     if kind == "pixels":
         return
     refine_scored = hg.refine_scored
+    if kind == "region_bias":
+        hg.refine_scored = _region_bias_fit(refine_scored)
+        return
 
     def transform(x):
         lcn = hg.local_contrast(x.float(), window)
@@ -62,6 +68,62 @@ def set_fit_input(kind: str, window: int = 9) -> None:
         return refined, hg.ncc_score(images, template, refined, sizes[-1])
 
     hg.refine_scored = fitted
+
+
+def colour_regions(template: torch.Tensor, k: int = 3, iters: int = 10) -> torch.Tensor:
+    """k-means of the pixel colours of ``template`` (1, C, h, w), started at the grey quantiles: one-hot regions
+    (1, k, h, w)."""
+    x = template[0].flatten(1).T.float()  # (P, C)
+    order = x.mean(1).argsort()
+    centres = x[order[((torch.arange(k) + 0.5) / k * len(order)).long()]]
+    for _ in range(iters):
+        labels = torch.cdist(x, centres).argmin(1)
+        centres = torch.stack(
+            [x[labels == j].mean(0) if (labels == j).any() else centres[j] for j in range(k)]
+        )
+    return F.one_hot(labels, k).T.float().view(1, k, *template.shape[-2:])
+
+
+def region_adapted(
+    images: torch.Tensor, template: torch.Tensor, corners: torch.Tensor, regions: torch.Tensor
+):
+    """``template`` (1, C, h, w) with each region of ``regions`` (1, K, h, w) shifted by the median colour the
+    rectified ``images`` (B, C, H, W) show in its interior (eroded by a pixel) minus the template's there: (B, C,
+    h, w). A region that the images cover in fewer than 10 pixels keeps the template's colour."""
+    h, w = template.shape[-2:]
+    mask, grid = hg._project(hg._h_of(corners.float()), h, w)  # (B, 1, P), (B, h, w, 2)
+    sampled = F.grid_sample(images.float(), grid, align_corners=False).flatten(2)  # (B, C, P)
+    inner = -F.max_pool2d(-regions, 3, 1, 1)  # eroded regions (1, K, h, w)
+    t = template.float().flatten(2)[0]  # (C, P)
+    out = template.float().expand(images.shape[0], -1, -1, -1).clone()
+    for j in range(regions.shape[1]):
+        region = regions[0, j].flatten().bool()
+        t_med = t[:, inner[0, j].flatten().bool()].median(1).values if inner[0, j].any() else None
+        for b in range(images.shape[0]):
+            sel = inner[0, j].flatten().bool() & mask[b, 0].bool()
+            if t_med is None or sel.sum() < 10:
+                continue
+            delta = sampled[b][:, sel].median(1).values - t_med  # (C,)
+            out[b].flatten(1)[:, region] += delta[:, None]
+    return out
+
+
+def _region_bias_fit(refine_scored):
+    """``homography.refine_scored`` against :func:`region_adapted` templates: adapted at the starting corners,
+    fitted, adapted again at the fit and fitted from it; scored against the last adapted template."""
+    cache: dict = {}
+
+    def fitted(images, template, corners, iters=(8, 4), sizes=(24, 48)):
+        key = (id(template), template._version if not template.is_inference() else None)
+        if cache.get("key") != key:
+            cache["key"], cache["regions"] = key, colour_regions(template)
+        out = corners
+        for _ in range(2):
+            adapted = region_adapted(images, template, out, cache["regions"])
+            out, score = refine_scored(images, adapted, out, iters, sizes)
+        return out, score
+
+    return fitted
 
 
 def training_batches(policy, pre, data: str, batch_size: int) -> Iterator[dict]:

@@ -411,6 +411,8 @@ def train(
             # the run it starts from, as recorded when it finished (a re-run parent makes this one stale)
             "init_code": json.loads(parent.read_text()).get("code") if parent and parent.exists() else None,
         }
+        if b.num_workers is not None:  # (absent otherwise: runs finished before the field stay current)
+            settings["num_workers"] = b.num_workers
         if finished(run_dir / DONE, "train", settings, stale):
             continue
         if (run_dir / DONE).exists():  # stale: train it again from scratch
@@ -443,6 +445,8 @@ def train(
                 "--policy.push_to_hub=false",
                 "--trackio.enable=false",
             ]
+            if b.num_workers is not None:
+                cmd.append(f"--num_workers={b.num_workers}")
             if run.init is not None:
                 cmd.append(f"--{run.init_flag}={checkpoint_dir(out, run.init, run.init_step)}")
             cmd += [f"--{k}={v}" for k, v in run.overrides.items()]

@@ -28,6 +28,9 @@ class Budget:
     sweep_step_deg: int  # azimuth grid step of the sweep (-90..90)
     sweep_episodes: int  # closed-loop episodes per viewpoint and policy
     save_freq: int  # checkpoint period of each training run (resume granularity)
+    # lerobot-train's --num_workers; None: the stage config's. The smoke budget loads its few frames in the
+    # training process (a worker process costs seconds of start-up per run, more than its 20 steps).
+    num_workers: int | None = None
 
 
 BUDGETS = {
@@ -40,6 +43,7 @@ BUDGETS = {
         sweep_step_deg=90,
         sweep_episodes=2,
         save_freq=10,
+        num_workers=0,
     ),
     "small": Budget(
         episodes=300,
