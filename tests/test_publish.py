@@ -89,7 +89,12 @@ def test_portable_text_names_paths_relative_to_the_repository_or_the_run_folder(
         f'{{"root": "{REPO_ROOT}/runs/x/data/train", "ckpt": "{run}/train/ref/checkpoints/last", '
         f'"cache": "{Path.home()}/.cache/lerobot", "url": "https://huggingface.co/lerobot/act", "log": "/dev/null"}}'
     )
+    # A checkpoint of another run, outside the repository and this run (another worktree's runs/ folder).
+    other = "/srv/other-checkout/runs/seed1/train/ref/checkpoints/last"
+    text = text[:-1] + f', "other": "{other}", "home_run": "{Path.home()}/x/runs/r2/train"}}'
     out = portable_text(text, run)
+    assert '"other": "runs/seed1/train/ref/checkpoints/last"' in out
+    assert '"home_run": "runs/r2/train"' in out
     assert '"root": "runs/x/data/train"' in out
     assert '"ckpt": "exp1/train/ref/checkpoints/last"' in out
     assert '"cache": "~/.cache/lerobot"' in out

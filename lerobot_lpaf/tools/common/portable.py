@@ -4,8 +4,9 @@ A published result (``summary.json``, ``results.md``, ``results.csv``, README bl
 (``config.json``, ``train_config.json``, the model card) are read on other machines: an absolute path of the
 machine that made them (``/home/me/lerobot-lpaf/runs/x/train/...``) tells a reader nothing and leaks the machine.
 :func:`portable_text` rewrites each absolute path to one relative to the repository (``runs/x/train/...``) when
-it lies inside it, else relative to the run folder, named by its folder name (``x/train/...``), else under the
-user's home as ``~/...``. Relative paths and URLs are left alone.
+it lies inside it, else relative to the run folder, named by its folder name (``x/train/...``), else from its
+last ``runs`` folder on (``runs/y/train/...``: another run, in another checkout or worktree, as ``lpaf-reproduce``
+names its output folders), else under the user's home as ``~/...``. Relative paths and URLs are left alone.
 """
 
 from __future__ import annotations
@@ -38,13 +39,23 @@ def anchors_for(run_dir: Path | None = None) -> dict[str, str]:
 
 
 def portable_path(path: str, anchors: Mapping[str, str]) -> str:
-    """``path`` with its longest matching absolute prefix of ``anchors`` replaced (itself when none matches)."""
+    """``path`` with its longest matching absolute prefix of ``anchors`` replaced, else from its last ``runs``
+    folder on (the home folder's anchor comes after that), else itself."""
+    home = {prefix: short for prefix, short in anchors.items() if short == "~"}
     for prefix, short in anchors.items():
+        if short == "~":
+            continue
         if path == prefix:
             return short or "."
         if path.startswith(prefix.rstrip("/") + "/"):
             rest = path[len(prefix.rstrip("/")) + 1 :]
             return f"{short}/{rest}" if short else rest
+    parts = path.split("/")
+    if "runs" in parts[1:-1]:
+        return "/".join(parts[len(parts) - 1 - parts[::-1].index("runs") :])
+    for prefix, short in home.items():
+        if path == prefix or path.startswith(prefix.rstrip("/") + "/"):
+            return short + path[len(prefix.rstrip("/")) :]
     return path
 
 
