@@ -12,7 +12,14 @@ scratch, the rest of the checkpoint kept). Usage::
 import argparse
 
 import torch
-from training import REGRESSOR_INPUTS, new_regressor, set_regressor_input, train_regressor, training_batches
+from training import (
+    REGRESSOR_INPUTS,
+    new_regressor,
+    recolour_floor,
+    set_regressor_input,
+    train_regressor,
+    training_batches,
+)
 
 from lerobot_lpaf.multiview.transform import view_generator
 from lerobot_lpaf.tools.common.loading import load_policy
@@ -28,6 +35,12 @@ p.add_argument("--save-at", default="")
 p.add_argument("--reinit", action="store_true", help="train a new regressor from scratch")
 p.add_argument(
     "--regressor-input", default="matched", choices=REGRESSOR_INPUTS, help="what the regressor reads"
+)
+p.add_argument(
+    "--recolour-floor",
+    type=float,
+    default=0.0,
+    help="probability that the mean view's floor is recoloured per sample (training.recolour_floor)",
 )
 a = p.parse_args()
 torch.manual_seed(0)
@@ -55,6 +68,8 @@ def pose_loss(step: int) -> tuple[torch.Tensor, dict]:
         batch.get("episode_index"),
         policy.roles.per_episode,
     )
+    if a.recolour_floor > 0:
+        sel = recolour_floor(policy, sel, corners, a.recolour_floor, gen)
     info = {}
     loss = policy._rectify_pose_loss(sel, corners, gen, info) / policy.config.fusion_pose_weight
     return loss, info

@@ -4,6 +4,7 @@ the training loop that saves copies of the checkpoint."""
 
 from __future__ import annotations
 
+import dataclasses
 import shutil
 import time
 from collections.abc import Callable, Collection, Iterator
@@ -124,6 +125,44 @@ def _region_bias_fit(refine_scored):
         return out, score
 
     return fitted
+
+
+def floor_region(template: torch.Tensor) -> torch.Tensor:
+    """The mean view's floor: the region of :func:`colour_regions` that covers most of its outer frame (a
+    static camera's surroundings), (1, C, h, w) -> (1, 1, h, w) in {0, 1}."""
+    regions = colour_regions(template)
+    frame = torch.ones_like(regions[:, :1])
+    frame[..., 1:-1, 1:-1] = 0
+    return regions[:, (regions * frame).sum((-2, -1)).argmax(1)]
+
+
+def recolour_floor(policy, sel, corners: torch.Tensor, probability: float, generator: torch.Generator):
+    """``sel.inputs`` (B, 3, H, W) with the mean view's floor (:func:`floor_region`, carried into each input's
+    frame by the inverse of its rectifying ``corners`` (B, 4, 2), extended beyond the mean view's edges)
+    recoloured with ``probability`` per sample: in [0, 1] (the row's stream range), its pixels times the gain
+    that takes its mean colour to a uniform random colour in [0.05, 0.95]^3 (shading kept; the gain clamped to
+    [0.2, 8]). A floor of another colour, drawn per sample from the training data of one room."""
+    from lerobot_lpaf.multiview.transform import SYNTHETIC_VIEWS
+
+    floor = floor_region(policy.fusion.template.float())  # (1, 1, s, s)
+    b, _, h, w = sel.inputs.shape
+    masks = hg.warp_images(floor.expand(b, -1, -1, -1), hg.invert_corners(corners.float()), (h, w), "border")
+    streams = [policy.roles.reference if key == SYNTHETIC_VIEWS else key for key in sel.keys]
+    out = sel.inputs.clone()
+    for i, key in enumerate(streams):
+        rows = (sel.view_index == i).nonzero().flatten()
+        if not len(rows):
+            continue
+        rng = policy._stream_range(key)
+        unit = rng.to_unit(sel.inputs[rows]).float()  # (n, 3, H, W)
+        m = masks[rows]  # (n, 1, H, W)
+        mean = (unit * m).sum((-2, -1)) / m.sum((-2, -1)).clamp_min(1.0)  # (n, 3)
+        new = torch.rand((len(rows), 3), generator=generator) * 0.9 + 0.05
+        on = (torch.rand((len(rows), 1), generator=generator) < probability).float()
+        gain = 1 + on * ((new / mean.clamp_min(1e-3)).clamp(0.2, 8.0) - 1)  # (n, 3)
+        field = 1 + m * (gain[..., None, None] - 1)  # (n, 3, H, W)
+        out[rows] = rng.from_unit((unit * field).clamp(0.0, 1.0)).to(out.dtype)
+    return dataclasses.replace(sel, inputs=out)
 
 
 def training_batches(policy, pre, data: str, batch_size: int) -> Iterator[dict]:
