@@ -780,3 +780,38 @@ def test_current_entries_leave_out_a_retrained_policys_old_checkpoint(tmp_path):
     ]
     kept = current_entries(entries)
     assert kept == [entries[1], entries[3], entries[4], entries[5]]
+
+
+def test_current_entries_count_an_evaluation_once_when_its_folder_moved(tmp_path):
+    """A run folder moved (or copied) and evaluated again under its new path: the store holds the same cells of
+    the same weights under two paths (its keys name the path); a report counts each cell once, the newer
+    entry, and still counts cells that differ in anything but the folder."""
+    from lerobot_lpaf.tools.evaluate.rollout import policy_identity
+    from lerobot_lpaf.tools.evaluate.store import current_entries
+
+    old_dir, new_dir = tmp_path / "old" / "pretrained_model", tmp_path / "new" / "pretrained_model"
+    for d in (old_dir, new_dir):
+        d.mkdir(parents=True)
+        (d / "model.safetensors").write_bytes(b"the same weights")
+    digest = policy_identity(str(new_dir))["weights_sha256"]
+
+    def entry(path, when, seeds=(1, 2), label="lpaf_rect", oracle=None):
+        return {
+            "label": label,
+            "policy_path": str(path),
+            "policy_weights_sha256": digest,
+            "env": {"type": "buttons3d"},
+            "azimuth_deg": 45.0,
+            "seeds": list(seeds),
+            "evaluated_at": when,
+            **({"oracle": oracle} if oracle else {}),
+        }
+
+    entries = [
+        entry(old_dir, "2026-12-01T10:00:00"),
+        entry(new_dir, "2026-12-02T10:00:00"),
+        entry(old_dir, "2026-12-01T10:00:00", seeds=(3, 4)),  # other episodes: kept
+        entry(old_dir, "2026-12-01T10:00:00", label="lpaf_rect_oracle", oracle="exact"),  # another label
+    ]
+    kept = current_entries(entries)
+    assert kept == [entries[1], entries[2], entries[3]]

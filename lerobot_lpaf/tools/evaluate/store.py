@@ -103,11 +103,34 @@ class ResultStore:
         atomic_write_text(self.path, json.dumps(body, indent=2))
 
 
+# What makes two store entries the same evaluation, the policy's folder aside: the same label and weights, the
+# same env and camera cell (or chunk of remount episodes) and the same episode seeds.
+_SAME_EVALUATION = (
+    "label",
+    "policy_weights_sha256",
+    "oracle",
+    "kind",
+    "env",
+    "azimuth_deg",
+    "elevation_deg",
+    "distance_m",
+    "fovy_deg",
+    "target_offset_m",
+    "roll_deg",
+    "start_seed",
+    "seeds",
+)
+
+
 def current_entries(entries: Sequence[dict]) -> list[dict]:
-    """The ``entries`` of a results store whose policy is still the one on disk: an entry whose
-    ``policy_path`` now holds other weights (the policy was trained again into the same folder) is left out,
-    so that a report never pools the episodes of two checkpoints under one label. Entries whose path no longer
-    exists, or that carry no weights digest (a Hub id), are kept."""
+    """The ``entries`` of a results store whose policy is still the one on disk, each evaluation once.
+
+    - An entry whose ``policy_path`` now holds other weights (the policy was trained again into the same folder)
+      is left out, so that a report never pools the episodes of two checkpoints under one label. Entries whose
+      path no longer exists, or that carry no weights digest (a Hub id), are kept.
+    - Of entries that are the same evaluation of the same weights from two folders (a run folder moved or
+      copied, evaluated again under its new path: the store keys cells by path), only the last evaluated is
+      kept, so that its episodes are not counted twice."""
     from lerobot_lpaf.tools.evaluate.rollout import policy_identity
 
     digests: dict[str, str | None] = {}
@@ -121,7 +144,16 @@ def current_entries(entries: Sequence[dict]) -> list[dict]:
             digests[path] = policy_identity(path)["weights_sha256"]
         if digests[path] in (None, digest):
             kept.append(e)
-    return kept
+    last: dict[str, int] = {}
+    for i, e in enumerate(kept):
+        if e.get("policy_weights_sha256") is None:
+            continue
+        same = json.dumps({k: e.get(k) for k in _SAME_EVALUATION}, sort_keys=True, default=str)
+        j = last.get(same)
+        if j is None or str(e.get("evaluated_at", "")) >= str(kept[j].get("evaluated_at", "")):
+            last[same] = i
+    chosen = set(last.values())
+    return [e for i, e in enumerate(kept) if e.get("policy_weights_sha256") is None or i in chosen]
 
 
 def _episode_stats(per_episode: list[dict]) -> dict[str, Any]:
