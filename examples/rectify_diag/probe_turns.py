@@ -31,7 +31,7 @@ turns = hg._rotations(torch.arange(4) * (math.pi / 2))  # (4, 2, 2): 0, 90, 180,
 print(f"# {a.checkpoint}, {a.n} first frames per condition from episode seed {a.seed}")
 for cond in a.conds.split(","):
     env = condition_env(cond)
-    raw_start, best, nearest, first_scores = 0, 0, 0, None
+    raw_start, best, nearest, first_scores, disagree = 0, 0, 0, None, 0
     for seed in range(a.seed, a.seed + a.n):
         image, truth = first_frame(env, seed, pre)
         with torch.inference_mode():
@@ -42,14 +42,26 @@ for cond in a.conds.split(","):
             fits, scores = hg.refine_scored(
                 small.expand(4, -1, -1, -1), fusion.template, starts, (fusion.refine_iters,), (side,)
             )
+            # Where the four fits' rectified images disagree (their variance over the fits, each standardised):
+            # the parts of the scene that break the table's symmetry; the same ZNCC, weighted by it.
+            t = fusion.template.float()
+            views = hg.warp_images(small.expand(4, -1, -1, -1).float(), fits, tuple(t.shape[-2:]))
+            std, mean = torch.std_mean(views, dim=(-2, -1), keepdim=True)
+            z = (views - mean) / (std + 1e-3)  # (4, 3, h, w)
+            weight = z.var(0).mean(0, keepdim=True)  # (1, h, w)
+            t_std, t_mean = torch.std_mean(t, dim=(-2, -1), keepdim=True)
+            tz = (t - t_mean) / (t_std + 1e-3)
+            weighted = ((z * tz).mean(1) * weight).sum((-2, -1)) / weight.sum()  # (4,)
         errors = [corner_error_px(fits[k], truth) for k in range(4)]
         raw_start += errors[0] > 4
         best += errors[int(scores.argmax())] > 4
+        disagree += errors[int(weighted.argmax())] > 4
         nearest += min(errors) > 4
         first_scores = first_scores or [round(float(s), 2) for s in scores]
     env.close()
     print(
-        f"{cond:12s} wrong (> 4 px): raw start {raw_start:2d}, best score {best:2d}, nearest {nearest:2d} (of {a.n}); "
+        f"{cond:12s} wrong (> 4 px): raw start {raw_start:2d}, best score {best:2d}, best score where the fits "
+        f"disagree {disagree:2d}, nearest {nearest:2d} (of {a.n}); "
         f"scores of the 0 / 90 / 180 / 270 degree starts, first frame: {first_scores}",
         flush=True,
     )
