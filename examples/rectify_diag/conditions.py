@@ -7,6 +7,8 @@ draws of one part (``light``, ``table``, ``floor``, ``wall``, ``distractors``), 
 
 from __future__ import annotations
 
+import argparse
+
 import gymnasium as gym
 import numpy as np
 import torch
@@ -92,3 +94,15 @@ def first_frame(env: gym.Env, seed: int, pre) -> tuple[torch.Tensor, torch.Tenso
 def corner_error_px(corners: torch.Tensor, truth: torch.Tensor) -> float:
     """Mean corner distance of ``corners`` (4, 2 or 1, 4, 2) from ``truth`` (4, 2), in pixels of a 96 px image."""
     return float((corners.reshape(4, 2) - truth).norm(dim=-1).mean() * 48)
+
+
+def probe_parser(doc: str, conds: str, n: int) -> argparse.ArgumentParser:
+    """The probes' shared options: ``--checkpoint`` (a rectify checkpoint), ``--conds`` (comma-separated
+    conditions, default ``conds``), ``--n`` first frames per condition (default ``n``) from episode ``--seed``
+    (5000000: seeds no evaluation uses); the description is ``doc``'s first paragraph."""
+    p = argparse.ArgumentParser(description=doc.split("\n\n")[0])
+    p.add_argument("--checkpoint", required=True, help="an lpaf checkpoint with fusion_type=rectify")
+    p.add_argument("--conds", default=conds, help="comma-separated conditions (conditions.py)")
+    p.add_argument("--n", type=int, default=n, help="episodes (first frames) per condition")
+    p.add_argument("--seed", type=int, default=5000000, help="first episode seed")
+    return p

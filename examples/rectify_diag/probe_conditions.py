@@ -10,22 +10,14 @@ Usage::
         --conds remount,remount+light,remount+floor,remount+distractors,appearance_remount [--n 40]
 """
 
-import argparse
-
 import numpy as np
 import torch
-from conditions import condition_env, corner_error_px, first_frame
+from conditions import condition_env, corner_error_px, first_frame, probe_parser
 from training import FIT_INPUTS, REGRESSOR_INPUTS, set_fit_input, set_regressor_input
 
 from lerobot_lpaf.tools.common.loading import load_policy
 
-p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-p.add_argument("--checkpoint", required=True, help="an lpaf checkpoint with fusion_type=rectify")
-p.add_argument(
-    "--conds", default="remount,appearance_remount", help="comma-separated conditions (conditions.py)"
-)
-p.add_argument("--n", type=int, default=40, help="episodes (first frames) per condition")
-p.add_argument("--seed", type=int, default=5000000, help="first episode seed")
+p = probe_parser(__doc__, "remount,appearance_remount", 40)
 p.add_argument(
     "--regressor-input",
     default="matched",

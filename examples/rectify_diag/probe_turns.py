@@ -9,20 +9,15 @@ Usage::
     python examples/rectify_diag/probe_turns.py --checkpoint <lpaf_rect_1cam checkpoint> --conds az90,az-90,remount [--n 20]
 """
 
-import argparse
 import math
 
 import torch
-from conditions import condition_env, corner_error_px, first_frame
+from conditions import condition_env, corner_error_px, first_frame, probe_parser
 
 from lerobot_lpaf.policy import homography as hg
 from lerobot_lpaf.tools.common.loading import load_policy
 
-p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-p.add_argument("--checkpoint", required=True, help="an lpaf checkpoint with fusion_type=rectify")
-p.add_argument("--conds", default="az90,az-90,remount", help="comma-separated conditions (conditions.py)")
-p.add_argument("--n", type=int, default=20, help="episodes (first frames) per condition")
-p.add_argument("--seed", type=int, default=5000000, help="first episode seed")
+p = probe_parser(__doc__, "az90,az-90,remount", 20)
 a = p.parse_args()
 policy, pre, _ = load_policy(a.checkpoint, "cpu", required_type="lpaf", tool="probe")
 fusion = policy.fusion
