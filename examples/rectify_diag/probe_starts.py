@@ -27,9 +27,10 @@ template = f.template.float()
 def matched_to(stats):
     """The regressor's input with ``stats(x) -> (spread, centre)`` of the image set to the template's."""
 
+    t_spread, t_centre = stats(template)
+
     def match(small):
         spread, centre = stats(small)
-        t_spread, t_centre = stats(template)
         scale = t_spread / (spread + 1e-3)
         return small * scale + (t_centre - centre * scale)
 

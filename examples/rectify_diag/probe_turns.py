@@ -23,6 +23,8 @@ policy, pre, _ = load_policy(a.checkpoint, "cpu", required_type="lpaf", tool="pr
 fusion = policy.fusion
 side = fusion.regressor.size // 2
 turns = hg._rotations(torch.arange(4) * (math.pi / 2))  # (4, 2, 2): 0, 90, 180, 270 degrees
+t_std, t_mean = torch.std_mean(fusion.template.float(), dim=(-2, -1), keepdim=True)
+tz = (fusion.template.float() - t_mean) / (t_std + 1e-3)  # the template standardised, (1, 3, h, w)
 print(f"# {a.checkpoint}, {a.n} first frames per condition from episode seed {a.seed}")
 for cond in a.conds.split(","):
     env = condition_env(cond)
@@ -39,13 +41,10 @@ for cond in a.conds.split(","):
             )
             # Where the four fits' rectified images disagree (their variance over the fits, each standardised):
             # the parts of the scene that break the table's symmetry; the same ZNCC, weighted by it.
-            t = fusion.template.float()
-            views = hg.warp_images(small.expand(4, -1, -1, -1).float(), fits, tuple(t.shape[-2:]))
+            views = hg.warp_images(small.expand(4, -1, -1, -1).float(), fits, tuple(tz.shape[-2:]))
             std, mean = torch.std_mean(views, dim=(-2, -1), keepdim=True)
             z = (views - mean) / (std + 1e-3)  # (4, 3, h, w)
             weight = z.var(0).mean(0, keepdim=True)  # (1, h, w)
-            t_std, t_mean = torch.std_mean(t, dim=(-2, -1), keepdim=True)
-            tz = (t - t_mean) / (t_std + 1e-3)
             weighted = ((z * tz).mean(1) * weight).sum((-2, -1)) / weight.sum()  # (4,)
         errors = [corner_error_px(fits[k], truth) for k in range(4)]
         raw_start += errors[0] > 4

@@ -14,6 +14,7 @@ import argparse
 import torch
 from training import (
     REGRESSOR_INPUTS,
+    floor_region,
     new_regressor,
     recolour_floor,
     set_regressor_input,
@@ -53,6 +54,7 @@ if a.reinit:
     new_regressor(policy)
 set_regressor_input(policy, a.regressor_input)
 batches = training_batches(policy, pre, a.data, a.batch)
+floor = floor_region(f.template.float())  # the template is fixed here: the regressor alone trains
 
 
 def pose_loss(step: int) -> tuple[torch.Tensor, dict]:
@@ -69,7 +71,7 @@ def pose_loss(step: int) -> tuple[torch.Tensor, dict]:
         policy.roles.per_episode,
     )
     if a.recolour_floor > 0:
-        sel = recolour_floor(policy, sel, corners, a.recolour_floor, gen)
+        sel = recolour_floor(policy, sel, corners, floor, a.recolour_floor, gen)
     info = {}
     loss = policy._rectify_pose_loss(sel, corners, gen, info) / policy.config.fusion_pose_weight
     return loss, info

@@ -136,15 +136,17 @@ def floor_region(template: torch.Tensor) -> torch.Tensor:
     return regions[:, (regions * frame).sum((-2, -1)).argmax(1)]
 
 
-def recolour_floor(policy, sel, corners: torch.Tensor, probability: float, generator: torch.Generator):
-    """``sel.inputs`` (B, 3, H, W) with the mean view's floor (:func:`floor_region`, carried into each input's
-    frame by the inverse of its rectifying ``corners`` (B, 4, 2), extended beyond the mean view's edges)
+def recolour_floor(
+    policy, sel, corners: torch.Tensor, floor: torch.Tensor, probability: float, generator: torch.Generator
+):
+    """``sel.inputs`` (B, 3, H, W) with the mean view's ``floor`` (1, 1, s, s) (:func:`floor_region` of the
+    policy's template, made once by the caller), carried into each input's frame by the inverse of its rectifying
+    ``corners`` (B, 4, 2) and extended beyond the mean view's edges,
     recoloured with ``probability`` per sample: in [0, 1] (the row's stream range), its pixels times the gain
     that takes its mean colour to a uniform random colour in [0.05, 0.95]^3 (shading kept; the gain clamped to
     [0.2, 8]). A floor of another colour, drawn per sample from the training data of one room."""
     from lerobot_lpaf.multiview.transform import SYNTHETIC_VIEWS
 
-    floor = floor_region(policy.fusion.template.float())  # (1, 1, s, s)
     b, _, h, w = sel.inputs.shape
     masks = hg.warp_images(floor.expand(b, -1, -1, -1), hg.invert_corners(corners.float()), (h, w), "border")
     streams = [policy.roles.reference if key == SYNTHETIC_VIEWS else key for key in sel.keys]
