@@ -144,7 +144,14 @@ def test_per_episode_ranges_draw_per_seed():
         ("camera_target_offset", (0.3, 0.0), ("--env.camera_target_offset[0]", "[-0.25, 0.25]", "0.3")),
         ("episode_length", 600, ("--env.episode_length", "[1, 500]", "600")),
         ("task", "push-v9", ("--env.task", "push-v3", "'push-v9'")),
-        ("task", "metaworld-push-v3", ("--env.task", "without LeRobot's 'metaworld-' prefix", "'push-v3'")),
+        ("task", "metaworld-push-v3", ("--env.task", "without LeRobot's 'metaworld-' prefix", "push-v3")),
+        (
+            "task",
+            "push-v3,reach-v3",
+            ("--env.task", "join the tasks of one multi-task env with '+'", "splits"),
+        ),
+        ("task", "push-v3+push-v3", ("--env.task", "named twice", "'push-v3+push-v3'")),
+        ("task", "push-v3+reach-v9", ("--env.task", "not tasks: 'reach-v9'", "'push-v3+reach-v9'")),
     ],
 )
 def test_bad_values_are_rejected_naming_field_range_and_value(field, value, fragments):
@@ -172,6 +179,74 @@ def test_task_description_is_the_instruction(push_env):
     _, info = push_env.reset(seed=0)
     assert push_env.task_description == push_env.task == "Push the puck to a goal"
     assert info["task"] == "Push the puck to a goal"
+
+
+def test_a_multi_task_env_runs_task_seed_mod_n_with_its_instruction_and_expert():
+    """``task="drawer-open-v3+plate-slide-v3"``: even episode seeds open the drawer, odd ones slide the plate,
+    each with its own instruction (what lerobot-eval gives the policy) and scene, the same seed giving the same
+    first frame again after the other task ran; the scripted expert follows the task and solves both."""
+    env = _env(task=" drawer-open-v3 + plate-slide-v3", episode_length=200)
+    expert = make_expert(env)
+    try:
+        assert env.tasks == ["drawer-open-v3", "plate-slide-v3"]
+        firsts = {}
+        for seed, task, instruction in (
+            (4, "drawer-open-v3", "Open a drawer"),
+            (7, "plate-slide-v3", "Slide a plate into a cabinet"),
+        ):
+            obs, info = env.reset(seed=seed)
+            firsts[seed] = obs["pixels"]["global"]
+            assert (env.task_name, env.task_description, info["task"]) == (task, instruction, instruction)
+            expert.reset(env)
+            for _ in range(200):
+                _, _, terminated, truncated, info = env.step(expert.act(env))
+                if terminated or truncated:
+                    break
+            assert info["is_success"] and info["task"] == instruction, (seed, task)
+        assert not np.array_equal(firsts[4], firsts[7])  # two scenes
+        again, _ = env.reset(seed=4)
+        np.testing.assert_array_equal(again["pixels"]["global"], firsts[4])
+    finally:
+        env.close()
+
+
+def test_table_plane_of_the_oracle_is_the_table_top():
+    """The rectify oracle's corners for metaworld_mv (``table_plane_corners`` at the config's
+    ``table_plane_z_m``, 10 cm below the look-at point) map where a point of the table top appears in the
+    reference image to where MuJoCo's camera of a moved pose sees it; at the look-at height (the table tasks'
+    plane, 0) they do not."""
+    import torch
+
+    from lerobot_lpaf.envs.camera import project_points, table_plane_corners
+    from lerobot_lpaf.envs.metaworld.config import MetaWorldMVEnvConfig
+    from lerobot_lpaf.policy.homography import apply_homography, canonical, homography_from_points
+
+    reference, moved = CameraPose(0.0, 40.0, 0.9, 45.0), CameraPose(50.0, 55.0, 1.0, 40.0, (0.05, 0.0), 5.0)
+    table = np.array([[0.1, 0.6, 0.0], [-0.15, 0.8, 0.0], [0.0, 0.55, 0.0]])  # world points on the table top
+    seen = {}
+    for name, pose in (("reference", reference), ("moved", moved)):
+        env = _env(
+            camera_azimuth=pose.azimuth_deg,
+            camera_elevation=pose.elevation_deg,
+            camera_distance=pose.distance_m,
+            camera_fovy=pose.fovy_deg,
+            camera_target_offset=pose.target_offset_m,
+            camera_roll=pose.roll_deg,
+        )
+        env.reset(seed=0)
+        mw, cam = env.metaworld_env, env.global_cam_id
+        uv, _ = project_points(
+            mw.data.cam_xpos[cam], mw.data.cam_xmat[cam], mw.model.cam_fovy[cam], SIZE, SIZE, table
+        )
+        seen[name] = torch.tensor(uv / SIZE * 2 - 1, dtype=torch.float32)  # normalised image coordinates
+        env.close()
+    errors = {}
+    for plane in (MetaWorldMVEnvConfig.table_plane_z_m, 0.0):
+        corners = torch.tensor(table_plane_corners(reference, moved, SIZE, plane), dtype=torch.float32)
+        h = homography_from_points(canonical()[None], corners[None])  # (1, 3, 3): reference -> moved image
+        errors[plane] = float((apply_homography(h, seen["reference"][None])[0] - seen["moved"]).abs().max())
+    assert MetaWorldMVEnvConfig.table_plane_z_m == pytest.approx(-0.1)
+    assert errors[-0.1] < 1e-3 and errors[0.0] > 0.02, errors
 
 
 def test_lerobot_make_env_gives_canonical_keys_and_shapes():

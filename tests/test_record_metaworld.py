@@ -190,6 +190,38 @@ def test_append_with_the_same_settings_goes_on(recorded, tmp_path):
     assert LeRobotDataset(REPO, root=root).num_episodes == 3
 
 
+@needs_metaworld
+def test_several_tasks_joined_by_plus_record_one_dataset_cycling_with_the_seed(tmp_path):
+    """``--metaworld-task=reach-v3+push-v3``: one dataset whose attempt seed s runs task s % 2 (seed 7 push,
+    8 reach), each episode with its task's instruction; --append goes on with the next seed's task, and appending
+    with the tasks in another order is refused."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    root = tmp_path / "two"
+    argv = [
+        a if not a.startswith("--metaworld-task=") else "--metaworld-task=reach-v3+push-v3"
+        for a in _argv(root, 2)
+    ]
+    rec.record(argv)
+    rec.record(
+        [*[a for a in argv if a not in ("--seed=7", "--num-episodes=2")], "--num-episodes=1", "--append"]
+    )
+    ds = LeRobotDataset(REPO, root=root)
+    instructions = task_instructions()
+    tasks = [ds[int(ds.meta.episodes["dataset_from_index"][i])]["task"] for i in range(ds.num_episodes)]
+    assert tasks == [instructions["push-v3"], instructions["reach-v3"], instructions["push-v3"]]
+    log = json.loads((root / rec.RECORD_LOG_FILE).read_text())
+    assert [e["seed"] for e in log["episodes"]] == [7, 8, 9]
+    assert log["settings"]["metaworld_task"] == "reach-v3+push-v3"
+    with pytest.raises(SystemExit):
+        rec.main(
+            [
+                *[a.replace("reach-v3+push-v3", "push-v3+reach-v3") for a in argv if a != "--seed=7"],
+                "--append",
+            ]
+        )
+
+
 @pytest.mark.parametrize(
     ("extra", "option"),
     [

@@ -930,3 +930,47 @@ def test_a_finished_part_with_other_policies_evaluates_the_new_ones_only_when_no
     assert not only_policies_changed(old, {**old, "policies": {"a": "runs/x/a"}})
     assert not only_policies_changed(old, dict(old))
     assert not only_policies_changed(old, {**old, "seed": 8, "policies": {"c": "runs/x/c"}})
+
+
+def test_metaworld_gets_its_recipe_without_landmark_or_appearance(tmp_path, monkeypatch):
+    """``--task metaworld_mv``: its full budget (400 demonstrations, 3000 steps of batch 32, the fusion chains
+    from the reference's 2000-step checkpoint), 64 px, the four tasks of its recipe in one dataset and one env
+    (``--metaworld-task`` / ``--env.task`` joined by ``+``, within 200 steps), no landmark flag anywhere (and
+    ``--no-landmark`` refused), the small moves around its own reference camera (elevation 40), the appearance
+    parts skipped (no appearance axis) and not reported missing."""
+    from lerobot_lpaf.tools.experiments import parts as parts
+    from lerobot_lpaf.tools.experiments import reproduce
+    from lerobot_lpaf.tools.experiments.plan import METAWORLD_TASKS, stage_steps
+
+    mw = reproduce.parse_args(["--task", "metaworld_mv", "--budget", "full"])
+    assert mw.image_size == 64 and mw.landmark is None
+    b = reproduce.budget_of(mw)
+    assert (b.episodes, b.steps, b.batch_size, stage_steps(b).s1) == (400, 3000, 32, 2000)
+    with pytest.raises(SystemExit):
+        reproduce.parse_args(["--task", "metaworld_mv", "--no-landmark"])
+    assert reproduce.parse_args([]).landmark is True  # the table tasks keep the landmark by default
+
+    calls = _fake_tools(monkeypatch)
+    out = tmp_path / "mw"
+    argv = ["--task=metaworld_mv", "--budget=smoke", f"--output-dir={out}", "--policies=reference"]
+    reproduce.main([*argv, "--parts=record,train,sweep,small_moves,appearance,appearance_remount,report"])
+    tasks = "+".join(METAWORLD_TASKS)
+    records = [c for c in calls if "lpaf-record" in c[0]]
+    evals = [c for c in calls if "lpaf-sweep" in c[0]]
+    assert len(records) == 2 and all(f"--metaworld-task={tasks}" in c for c in records)
+    assert len(evals) == 2  # the orbit and the small moves; the appearance parts did not run
+    for cmd in records + evals:
+        assert not any("landmark" in c for c in cmd), cmd
+    for cmd in evals:
+        assert (
+            f"--env.task={tasks}" in cmd
+            and "--env.episode_length=200" in cmd
+            and "--env.image_size=64" in cmd
+        )
+    small = evals[1]
+    assert "--remount.elevation=35,45" in small and "--remount.distance=0.855,0.945" in small
+    marker = json.loads((out / "small_moves" / parts.DONE).read_text())["settings"]
+    assert marker["metaworld_task"] == tasks and marker["episode_length"] == 200
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["landmark"] is None and "landmark" not in summary["command"]
+    assert not {"appearance", "appearance_remount"} & set(summary["missing_parts"])

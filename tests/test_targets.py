@@ -82,3 +82,36 @@ def test_the_one_camera_gain_share_and_the_reports_name_missed_targets():
     )
     missed = "lpaf_rect >= 95% (orbit mean); lpaf_rect_1cam's gain over reference >= 80% of lpaf_rect's (orbit mean)"
     assert f"Targets missed: {missed}." in headline_markdown(full)
+
+
+def test_metaworld_targets_read_the_reference_view_from_the_orbit_rows():
+    """metaworld_mv's targets (issue 25): the reference policy >= 60% at the reference view and lpaf_rect no worse
+    than it by more than 2 points there, both read from the sweep's azimuth-0 row of each seed (not the orbit
+    mean), and lpaf_rect >= mixing + 10 on remounts."""
+
+    def rows_at(zero: dict[str, float]) -> list[dict]:
+        return [
+            {"azimuth_deg": -45.0, "per_seed": {"0": 0.1}},
+            {"azimuth_deg": 0.0, "per_seed": zero},
+        ]
+
+    per_seed = {
+        "0": {
+            "reference": _entry(0.40, 0.30),  # orbit mean 40%, 94% at azimuth 0
+            "mixing": _entry(0.60, 0.50),
+            "lpaf_rect": _entry(0.80, 0.65),
+        }
+    }
+    combined = {
+        "task": "metaworld_mv",
+        "seeds": [0],
+        "per_seed": per_seed,
+        "per_azimuth": {"reference": rows_at({"0": 0.94}), "lpaf_rect": rows_at({"0": 0.91}), "mixing": []},
+    }
+    rows = check_targets(combined)
+    learns = _row(rows, "reference >= 60% (reference view)")["per_seed"]["0"]
+    assert learns == {"values": {"reference": 94.0}, "needed": 60.0, "met": True}
+    same = _row(rows, "lpaf_rect >= reference - 2 points (reference view)")["per_seed"]["0"]
+    assert same["needed"] == 92.0 and not same["met"]
+    remount = _row(rows, "lpaf_rect >= mixing + 10 points (random remounts)")["per_seed"]["0"]
+    assert remount["needed"] == 60.0 and remount["met"]

@@ -581,10 +581,13 @@ def project_points(
     return np.stack([u, v], axis=1), depth
 
 
-def table_plane_corners(reference: CameraPose, pose: CameraPose, image_size: int) -> np.ndarray:
+def table_plane_corners(
+    reference: CameraPose, pose: CameraPose, image_size: int, plane_z: float = float(TABLE_CENTRE[2])
+) -> np.ndarray:
     """Where the table-plane points seen at the canonical points of the reference image appear in the image of
     ``pose``: the corners (normalised image coordinates, see ``lerobot_lpaf.policy.homography``) of the exact
     homography that rectifies the table plane of ``pose``'s picture onto the reference picture, (4, 2).
+    ``plane_z``: the table top's height in the rig's frame (the env config's ``table_plane_z_m``).
 
     This uses both cameras' calibration: it is the ground truth the rectify fusion estimates without it (for
     tests and the oracle)."""
@@ -593,10 +596,10 @@ def table_plane_corners(reference: CameraPose, pose: CameraPose, image_size: int
     rot, pos = reference.rotation_matrix(), reference.position()
     focal = 0.5 * image_size / math.tan(math.radians(reference.fovy_deg) / 2)
     points = []
-    for x, y in CANONICAL:  # the ray through each canonical point, to the table plane z = TABLE_CENTRE[2]
+    for x, y in CANONICAL:  # the ray through each canonical point, to the table plane z = plane_z
         u, v = (x + 1) / 2 * image_size, (y + 1) / 2 * image_size
         ray = rot @ np.array([(u - image_size / 2) / focal, -(v - image_size / 2) / focal, -1.0])
-        points.append(pos + (TABLE_CENTRE[2] - pos[2]) / ray[2] * ray)
+        points.append(pos + (plane_z - pos[2]) / ray[2] * ray)
     uv, _ = project_points(
         pose.position(), pose.rotation_matrix(), pose.fovy_deg, image_size, image_size, np.array(points)
     )

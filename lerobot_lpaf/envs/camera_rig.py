@@ -9,9 +9,10 @@ import: the env configs import this module at plugin import.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -50,6 +51,10 @@ class GlobalCameraFields:
     ``__post_init__`` calls :meth:`check_global_camera`. The env's description (its config's docstring) says what
     azimuth 0 and the reference look-at point are."""
 
+    # Height of the table top in the rig's frame (metres above the reference look-at point): the plane whose exact
+    # homography the rectify oracle applies. Not a field (a fact of the scene); 0 for our table tasks, whose
+    # look-at point is on the table.
+    table_plane_z_m: ClassVar[float] = 0.0
     # Global camera azimuth around its look-at point, degrees in [-360, 360] (the full circle either way); 0 =
     # the env's reference view (its env type's description), positive = counter-clockwise seen from above.
     camera_azimuth: float = 0.0
@@ -124,7 +129,7 @@ class GlobalCameraFields:
 
 
 # The global camera's arguments of the envs: the names of the config fields.
-GLOBAL_CAMERA_ARGUMENTS = tuple(GlobalCameraFields.__dataclass_fields__)
+GLOBAL_CAMERA_ARGUMENTS = tuple(f.name for f in dataclasses.fields(GlobalCameraFields))
 
 
 class GlobalCameraRig:

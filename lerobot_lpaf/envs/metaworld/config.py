@@ -3,6 +3,7 @@ camera, built as ``gym.make("lerobot_lpaf/MetaWorldMV-v0", **gym_kwargs)`` throu
 
     lerobot-eval --env.type=metaworld_mv --env.task=push-v3 --env.camera_azimuth=30 \
         --env.camera_azimuth_range=[-45,45] --env.camera_drift.azimuth=0.2 --policy.path=... --eval.n_episodes=20
+    lerobot-eval --env.type=metaworld_mv --env.task=drawer-open-v3+plate-slide-v3 ...   # seeds alternate tasks
 
 LeRobot maps ``pixels/global`` -> ``observation.images.global``, ``pixels/wrist`` -> ``observation.images.wrist``,
 ``agent_pos`` -> ``observation.state`` (4: hand x, y, z in metres, gripper opening in [0, 1]); the action is
@@ -33,6 +34,7 @@ from lerobot_lpaf.envs.metaworld.spec import (
     DEFAULT_DISTANCE_M,
     DEFAULT_ELEVATION_DEG,
     DEFAULT_FOVY_DEG,
+    LOOKAT_M,
     MAX_PATH_LENGTH,
     STATE_NAMES,
 )
@@ -53,7 +55,9 @@ class MetaWorldMVEnvConfig(GlobalCameraFields, EnvConfig):
     ``camera_elevation``, ``camera_distance`` and ``camera_fovy`` are redeclared below with its defaults.
     """
 
-    # MetaWorld v3 task name (push-v3, reach-v3, pick-place-v3, door-open-v3, ...; one per env).
+    # MetaWorld v3 task name (push-v3, reach-v3, pick-place-v3, door-open-v3, ...), or several joined by + for
+    # one multi-task env: episode seed s runs task s % n of the list (lerobot-eval's consecutive seeds cycle
+    # through the tasks), and the policy gets that episode's instruction.
     task: str | None = "push-v3"
     # Control rate (Hz): one env step = MetaWorld's 5 physics steps of 2.5 ms.
     fps: int = CONTROL_HZ
@@ -77,6 +81,8 @@ class MetaWorldMVEnvConfig(GlobalCameraFields, EnvConfig):
     fast_render: bool = True
     features: dict[str, PolicyFeature] = field(default_factory=dict)
     features_map: dict[str, str] = field(default_factory=dict)
+    # The table top is LOOKAT_M's height below the look-at point (the rectify oracle's plane).
+    table_plane_z_m: ClassVar[float] = -float(LOOKAT_M[2])
     # The components of observation.state and action (4 each; named in sim_settings and by lpaf-record).
     state_names: ClassVar[tuple[str, ...]] = STATE_NAMES
     action_names: ClassVar[tuple[str, ...]] = ACTION_NAMES

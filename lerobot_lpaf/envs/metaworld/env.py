@@ -33,7 +33,8 @@ The camera is MetaWorld's world camera ``corner``, moved to the pose (``model.ca
 cheaper on a CPU (measured in examples/docs/metaworld_feasibility.md).
 
 Determinism: every episode has an integer ``episode_seed`` (the ``seed`` given to ``reset``, else one drawn from
-the env's generator); the task's initial positions (``metaworld_env.seed(episode_seed)``), the per-episode camera
+the env's generator); the task of a multi-task env (``task`` several joined by ``+``: seed ``s`` runs task ``s % n``), its
+initial positions (``metaworld_env.seed(episode_seed)``), the per-episode camera
 sample and the camera drift derive only from it.
 """
 
@@ -60,7 +61,13 @@ from lerobot_lpaf.envs.metaworld.spec import (
     STATE_HIGH,
     STATE_LOW,
 )
-from lerobot_lpaf.envs.metaworld.tasks import build_task_env, check_task, task_instructions
+from lerobot_lpaf.envs.metaworld.tasks import (
+    build_task_env,
+    check_task,
+    episode_task,
+    task_instructions,
+    task_list,
+)
 
 # MetaWorld's cameras: the world camera we move, and the one on the gripper (mode "track").
 GLOBAL_CAMERA_NAME = "corner"
@@ -82,7 +89,10 @@ class MetaWorldMVEnv(gym.Env):
     """A MetaWorld v3 task with our global camera (module docstring).
 
     Args:
-        task: MetaWorld v3 task name, e.g. ``push-v3``, ``reach-v3``, ``pick-place-v3``, ``door-open-v3``.
+        task: MetaWorld v3 task name, e.g. ``push-v3``, ``reach-v3``, ``pick-place-v3``, ``door-open-v3``; or several
+            joined by ``+``: a multi-task env whose episode seed ``s`` runs task ``s % n`` of the list
+            (:func:`~lerobot_lpaf.envs.metaworld.tasks.episode_task`), each task's scene built at its first
+            episode. ``task_name`` and ``task_description`` are those of the current episode.
         image_size: side of the square observation images, pixels (default 96).
         render_size: side of the ``render()`` image (global camera), pixels; default max(256, image_size).
         camera_azimuth, camera_elevation, camera_distance, camera_fovy, camera_roll: global camera pose around
@@ -128,7 +138,7 @@ class MetaWorldMVEnv(gym.Env):
     ) -> None:
         super().__init__()
         name = type(self).__name__
-        self.task_name = check_task(f"{name}.task", task)
+        self.tasks = task_list(check_task(f"{name}.task", task))
         for label, value, lo, hi in (
             ("image_size", image_size, 16, 1024),
             ("episode_length", episode_length, 1, MAX_PATH_LENGTH),
@@ -150,27 +160,11 @@ class MetaWorldMVEnv(gym.Env):
         self.camera_drift = self.camera_rig.drift
         self.wrist_enabled = bool(wrist_enabled)
         self.fast_render = bool(fast_render)
-        self.task_description = task_instructions()[self.task_name]
-
-        self.metaworld_env = build_task_env(self.task_name)  # the raw MetaWorld env (weld-fix subclass)
-        model = self.metaworld_env.model
-        self.global_cam_id = self._camera_id(GLOBAL_CAMERA_NAME)
-        self.wrist_cam_id = self._camera_id(WRIST_CAMERA_NAME)
-        if model.cam_bodyid[self.global_cam_id] != 0 or model.cam_mode[self.global_cam_id] != 0:
-            raise RuntimeError(
-                f"MetaWorld's {GLOBAL_CAMERA_NAME!r} camera must be a fixed camera of the world body to be "
-                f"moved, found body {model.cam_bodyid[self.global_cam_id]}, mode {model.cam_mode[self.global_cam_id]}"
-            )
-        if self.fast_render:
-            model.vis.quality.shadowsize = 0
-            model.vis.quality.offsamples = 0
-            model.light_castshadow[:] = 0
-            model.mat_reflectance[:] = 0
-        largest = max(self.image_size, self.render_size)
-        model.vis.global_.offwidth = max(int(model.vis.global_.offwidth), largest)
-        model.vis.global_.offheight = max(int(model.vis.global_.offheight), largest)
+        # Per task: its raw MetaWorld env (weld-fix subclass) and renderers, built at its first episode.
+        self._scenes: dict[str, dict[str, Any]] = {}
         self._renderers: dict[int, Any] = {}
         self.camera_pose = self.camera_rig.base_pose
+        self._use_task(self.tasks[0])
         self._raw_obs: np.ndarray | None = None
         self.episode_seed: int | None = None
 
@@ -211,6 +205,7 @@ class MetaWorldMVEnv(gym.Env):
         episode_seed = int(seed) if seed is not None else int(self.np_random.integers(0, 2**31 - 1))
         self.episode_seed = episode_seed
         self._elapsed_steps = 0
+        self._use_task(episode_task(self.tasks, episode_seed))
         self.metaworld_env.seed(episode_seed)
         self._raw_obs, _ = self.metaworld_env.reset()
         self._set_camera(self.camera_rig.episode_pose(episode_seed))
@@ -250,17 +245,49 @@ class MetaWorldMVEnv(gym.Env):
         )
 
     def close(self) -> None:
-        for renderer in self._renderers.values():
-            renderer.close()
-        self._renderers.clear()
-        self.metaworld_env.close()
+        for scene in self._scenes.values():
+            for renderer in scene["renderers"].values():
+                renderer.close()
+            scene["env"].close()
+        self._scenes.clear()
+        self._renderers = {}
 
     # --- helpers ------------------------------------------------------------------------------------------
-    def _camera_id(self, camera: str) -> int:
-        cam_id = mujoco.mj_name2id(self.metaworld_env.model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
-        if cam_id < 0:
-            raise RuntimeError(f"MetaWorld's scene of {self.task_name} has no camera {camera!r}")
-        return int(cam_id)
+    def _use_task(self, task: str) -> None:
+        """Make ``task`` the current one (its scene built on first use); the camera is placed by the caller."""
+        if task not in self._scenes:
+            self._scenes[task] = self._build_scene(task)
+        scene = self._scenes[task]
+        self.task_name, self.task_description = task, task_instructions()[task]
+        self.metaworld_env, self._renderers = scene["env"], scene["renderers"]
+        self.global_cam_id, self.wrist_cam_id = scene["global_cam_id"], scene["wrist_cam_id"]
+        self._raw_obs = None
+
+    def _build_scene(self, task: str) -> dict[str, Any]:
+        """The raw MetaWorld env of ``task`` set up for our rendering: its camera ids checked, shadows,
+        multisampling and reflections off with ``fast_render``, an offscreen buffer for our image sizes."""
+        env = build_task_env(task)
+        model = env.model
+        ids = {}
+        for key, camera in (("global_cam_id", GLOBAL_CAMERA_NAME), ("wrist_cam_id", WRIST_CAMERA_NAME)):
+            ids[key] = int(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera))
+            if ids[key] < 0:
+                raise RuntimeError(f"MetaWorld's scene of {task} has no camera {camera!r}")
+        cam = ids["global_cam_id"]
+        if model.cam_bodyid[cam] != 0 or model.cam_mode[cam] != 0:
+            raise RuntimeError(
+                f"MetaWorld's {GLOBAL_CAMERA_NAME!r} camera must be a fixed camera of the world body to be "
+                f"moved, found body {model.cam_bodyid[cam]}, mode {model.cam_mode[cam]} in {task}'s scene"
+            )
+        if self.fast_render:
+            model.vis.quality.shadowsize = 0
+            model.vis.quality.offsamples = 0
+            model.light_castshadow[:] = 0
+            model.mat_reflectance[:] = 0
+        largest = max(self.image_size, self.render_size)
+        model.vis.global_.offwidth = max(int(model.vis.global_.offwidth), largest)
+        model.vis.global_.offheight = max(int(model.vis.global_.offheight), largest)
+        return {"env": env, "renderers": {}, **ids}
 
     def _set_camera(self, pose: CameraPose) -> None:
         """Move the global camera to ``pose`` (world camera: ``mj_camlight`` recomputes its frame)."""

@@ -42,21 +42,52 @@ def task_instructions() -> dict[str, str]:
         return dict(json.load(f)["TASK_DESCRIPTIONS"])
 
 
+# Joins the tasks of one multi-task env (``--env.task=drawer-open-v3+plate-slide-v3``). Not a comma: LeRobot's
+# make_env splits ``--env.task`` at commas into suites evaluated one by one, which a gym env does not have.
+TASK_SEPARATOR = "+"
+
+
 def check_task(label: str, task: object) -> str:
-    """Validate a MetaWorld v3 task name; returns it. The message names ``label``, a few valid names and the
-    value found."""
+    """Validate a MetaWorld v3 task name, or several distinct ones joined by ``+`` (a multi-task env: episode
+    seed ``s`` runs task ``s % n`` of them, :func:`episode_task`); returns it with spaces removed. The message
+    names ``label``, a few valid names and the value found."""
     known = task_instructions()
-    if not isinstance(task, str) or task not in known:
+    names = [t.strip() for t in task.split(TASK_SEPARATOR)] if isinstance(task, str) else []
+    bad = [t for t in names if t not in known]
+    if not names or bad:
         hint = ""
-        if isinstance(task, str) and "," in task:
-            hint = " (one task per env: run lerobot-eval once per task)"
-        elif isinstance(task, str) and task.startswith("metaworld-"):
-            hint = f" (without LeRobot's 'metaworld-' prefix: {task.removeprefix('metaworld-')!r})"
+        if any("," in t for t in bad):
+            hint = (
+                f" (join the tasks of one multi-task env with {TASK_SEPARATOR!r}, e.g. drawer-open-v3+plate-slide-v3:"
+                " LeRobot's make_env splits --env.task at commas into separate suites, which this env does not have)"
+            )
+        elif any(t.startswith("metaworld-") for t in bad):
+            hint = (
+                " (without LeRobot's 'metaworld-' prefix: "
+                + ", ".join(t.removeprefix("metaworld-") for t in bad)
+                + ")"
+            )
+        elif len(names) > 1:
+            hint = f" (not tasks: {', '.join(map(repr, bad))})"
         raise ValueError(
-            f"{label} must be a MetaWorld v3 task such as push-v3, reach-v3, pick-place-v3 or door-open-v3 "
-            f"({len(known)} tasks: {', '.join(sorted(known))}), found {task!r}{hint}"
+            f"{label} must be a MetaWorld v3 task such as push-v3, reach-v3, pick-place-v3 or door-open-v3, or "
+            f"several joined by {TASK_SEPARATOR!r} ({len(known)} tasks: {', '.join(sorted(known))}), found "
+            f"{task!r}{hint}"
         )
-    return task
+    if len(set(names)) != len(names):
+        raise ValueError(f"{label}: a task is named twice in {task!r}; name each task once")
+    return TASK_SEPARATOR.join(names)
+
+
+def task_list(task: str) -> list[str]:
+    """The tasks of a checked ``task`` value (one name, or several joined by ``+``), in order."""
+    return task.split(TASK_SEPARATOR)
+
+
+def episode_task(tasks: list[str], episode_seed: int) -> str:
+    """The task episode ``episode_seed`` runs in a multi-task env: ``tasks[episode_seed % len(tasks)]``, so
+    consecutive seeds (lpaf-record's attempts, lerobot-eval's episodes) cycle through the tasks evenly."""
+    return tasks[episode_seed % len(tasks)]
 
 
 def require_metaworld() -> Any:

@@ -216,11 +216,12 @@ def set_oracle(
         )
 
     reference, size = as_pose(pose_of(reference_env_cfg)), int(env_cfg.image_size)
+    plane_z = float(getattr(env_cfg, "table_plane_z_m", 0.0))  # the table top in the rig's frame
     if poses is None:
-        corners = table_plane_corners(reference, as_pose(pose_of(env_cfg)), size)  # (4, 2)
+        corners = table_plane_corners(reference, as_pose(pose_of(env_cfg)), size, plane_z)  # (4, 2)
         fusion.fixed_corners = torch.tensor(corners, dtype=torch.float32)
         return
-    rows = [table_plane_corners(reference, as_pose(p), size) for p in poses]
+    rows = [table_plane_corners(reference, as_pose(p), size, plane_z) for p in poses]
     fusion.fixed_corners = torch.tensor(np.stack(rows), dtype=torch.float32)  # (B, 4, 2)
 
 

@@ -24,13 +24,13 @@ from lerobot_lpaf.tools.experiments.plan import (
     APPEARANCE_MOVES,
     APPEARANCE_SET,
     CONFIGS_DIR,
-    MOVE_SETS,
     ORACLES,
     Budget,
     Run,
     first_episode_seed,
-    recording_recipe,
+    move_set,
     sweep_azimuths,
+    task_recipe,
 )
 from lerobot_lpaf.tools.record.settings import aux_stream_key
 
@@ -146,14 +146,15 @@ def record_plan(
     task: str,
     b: Budget,
     seed: int,
-    landmark: bool = False,
+    landmark: bool | None = False,
     target_color: str | None = None,
     image_size: int | None = None,
 ) -> dict[str, dict]:
     """The recorded settings of the training dataset (``train``, seed ``seed``) and of the held-out probe
     dataset (``probe``, seed ``seed`` + 100000, seen from every sweep azimuth), as their markers hold them
-    (``target_color``, ``image_size`` and the task's ``expert_options`` (:func:`.plan.recording_recipe`) only
-    when set, so that the folders recorded before them, at the recorder's defaults, stay current)."""
+    (``target_color``, ``image_size`` and the task's ``expert_options`` and ``metaworld_task``
+    (:func:`.plan.task_recipe`) only when set, so that the folders recorded before them, at the recorder's
+    defaults, stay current). ``landmark`` None: a task without the landmark (metaworld_mv)."""
     plan = {
         "train": {
             "task": task,
@@ -170,11 +171,12 @@ def record_plan(
             "landmark": landmark,
         },
     }
-    expert = dict(recording_recipe(task).expert_options) or None
+    recipe = task_recipe(task)
     for key, value in (
         ("target_color", target_color),
         ("image_size", image_size),
-        ("expert_options", expert),
+        ("expert_options", dict(recipe.expert_options) or None),
+        ("metaworld_task", recipe.metaworld_task),
     ):
         if value is not None:
             for settings in plan.values():
@@ -188,13 +190,14 @@ def record(
     out: Path,
     seed: int,
     timer: Timer,
-    landmark: bool = True,
+    landmark: bool | None = True,
     stale: str = "refuse",
     target_color: str | None = None,
     image_size: int | None = None,
 ) -> tuple[Path, Path]:
     """The training and probe datasets (``lpaf-record``), on the scene with the landmark or (``landmark=False``)
-    the symmetric table; the scene is passed to the recorder explicitly either way. ``target_color``: buttons3d
+    the symmetric table; the scene is passed to the recorder explicitly either way (``landmark`` None: a task
+    without one, metaworld_mv, whose recipe's tasks are passed as ``--metaworld-task``). ``target_color``: buttons3d
     names that button in every episode (``lpaf-record --target-color``). ``image_size``: the side of every camera
     image (``lpaf-record --image-size``; None: the recorder's default, 96 px); the training reads it from the
     dataset, the evaluation parts need the same ``EvalScene.image_size``. An interrupted recording (a dataset
@@ -234,7 +237,8 @@ def record(
                 f"--until-episodes={n}",
                 *(["--append"] if resume else [f"--seed={s}"]),
                 f"--aux-azimuths={aux}",
-                "--landmark" if landmark else "--no-landmark",
+                *scene_flags(landmark),
+                *([f"--metaworld-task={settings['metaworld_task']}"] if "metaworld_task" in settings else []),
                 *([f"--target-color={target_color}"] if target_color else []),
                 *([f"--image-size={image_size}"] if image_size is not None else []),
                 *(f"--expert-option={k}={v:g}" for k, v in settings.get("expert_options", {}).items()),
@@ -244,6 +248,11 @@ def record(
         atomic_write_json(root / DONE, provenance.record_for("record", settings))
     timer("record", time.perf_counter() - t0)
     return data, probe
+
+
+def scene_flags(landmark: bool | None) -> list[str]:
+    """lpaf-record's scene flag: ``--landmark`` / ``--no-landmark``, none for a task without a landmark."""
+    return [] if landmark is None else ["--landmark" if landmark else "--no-landmark"]
 
 
 def legacy_record_marker(recorded: dict, root: Path) -> dict:
@@ -352,11 +361,14 @@ def shared_data(
     return src / "data" / "train", src / "data" / "probe"
 
 
-def check_recorded_scene(out: Path, landmark: bool) -> None:
+def check_recorded_scene(out: Path, landmark: bool | None) -> None:
     """Stop when the datasets already recorded under ``out`` show another scene than ``landmark`` asks for: the
     parts after ``record`` train and evaluate on them (``record`` itself checks this through its markers).
 
-    A marker from before the landmark existed has no ``landmark`` setting: its scene is the symmetric table."""
+    A marker from before the landmark existed has no ``landmark`` setting: its scene is the symmetric table.
+    ``landmark`` None (a task without one): nothing to check."""
+    if landmark is None:
+        return
     for root in (out / "data" / "train", out / "data" / "probe"):
         marker = root / DONE
         if not marker.exists():
@@ -499,9 +511,10 @@ class EvalScene:
     the camera moves always evaluate the same scene on the same layouts.
 
     Args:
-        task: env type (buttons3d, pusht3d).
+        task: env type (buttons3d, pusht3d, metaworld_mv).
         seed: the training seed (``--seed``).
-        landmark: the scene with the landmark (``--env.landmark``), else the symmetric table.
+        landmark: the scene with the landmark (``--env.landmark``), else the symmetric table; None: a task
+            without one (metaworld_mv).
         stale: ``--stale`` (refuse, rerun or keep).
         eval_seed: ``--eval-seed`` (None: training ``seed`` + 200000).
         target_color: the button every episode names (``--env.target_color``), for policies with no instruction.
@@ -511,7 +524,7 @@ class EvalScene:
 
     task: str
     seed: int
-    landmark: bool = True
+    landmark: bool | None = True
     stale: str = "refuse"
     eval_seed: int | None = None
     target_color: str | None = None
@@ -522,9 +535,14 @@ class EvalScene:
         return first_episode_seed(part, self.seed, self.eval_seed)
 
     def env_args(self) -> list[str]:
-        """The ``--env.*`` flags of the scene (the landmark passed either way)."""
-        flags = [f"--env.type={self.task}", f"--env.landmark={str(self.landmark).lower()}"]
+        """The ``--env.*`` flags of the scene (the landmark passed either way where the task has one) and of the
+        task's recipe (:func:`.plan.task_recipe`: metaworld_mv's tasks and time limit)."""
+        flags = [f"--env.type={self.task}"]
+        flags += [] if self.landmark is None else [f"--env.landmark={str(self.landmark).lower()}"]
         flags += [f"--env.target_color={self.target_color}"] if self.target_color else []
+        recipe = task_recipe(self.task)
+        flags += [f"--env.task={recipe.metaworld_task}"] if recipe.metaworld_task else []
+        flags += [f"--env.episode_length={recipe.episode_length}"] if recipe.episode_length else []
         return flags + ([f"--env.image_size={self.image_size}"] if self.image_size is not None else [])
 
 
@@ -538,13 +556,17 @@ def run_sweep(
     timer: Timer,
 ) -> None:
     """One ``lpaf-sweep`` of ``paths`` into ``out / name`` over the cameras of ``grid_args`` in ``scene``,
-    skipped when it finished with ``plan`` (its ``seed`` the first episode's; ``target_color`` and ``image_size``
-    are added to it only when set, so that parts finished before them existed stay current); an interrupted one
-    skips the cells it evaluated."""
+    skipped when it finished with ``plan`` (its ``seed`` the first episode's; ``target_color``, ``image_size`` and
+    the task recipe's ``metaworld_task`` and ``episode_length`` are added to it only when set, so that parts
+    finished before them existed stay current); an interrupted one skips the cells it evaluated."""
     if scene.target_color:
         plan = {**plan, "target_color": scene.target_color}
     if scene.image_size is not None:
         plan = {**plan, "image_size": scene.image_size}
+    recipe = task_recipe(scene.task)
+    for key in ("metaworld_task", "episode_length"):
+        if getattr(recipe, key) is not None:
+            plan = {**plan, key: getattr(recipe, key)}
     done = out / name / DONE
     old = (json.loads(done.read_text()).get("settings") or {}) if done.exists() else None
     if old is not None and only_policies_changed(old, plan):
@@ -589,18 +611,18 @@ def sweep(scene: EvalScene, b: Budget, paths: dict[str, Path], out: Path, timer:
 
 
 def moves(scene: EvalScene, kind: str, n: int, paths: dict[str, Path], out: Path, timer: Timer) -> None:
-    """``n`` episodes per policy at random camera poses of ``MOVE_SETS[kind]`` (lpaf-sweep --remount.*; none:
+    """``n`` episodes per policy at random camera poses of ``move_set(task, kind)`` (lpaf-sweep --remount.*; none:
     the reference pose), the appearance parts (``APPEARANCE_MOVES``) also with the scene's look drawn per episode
     from ``APPEARANCE_SET`` (lpaf-sweep --appearance); episode ``i`` with episode seed ``E + EVAL_SEED_OFFSET[kind]
     + i``, ``E`` = ``eval_seed`` (by default training ``seed`` + 200000). An oracle label rectifies each episode
     with the exact homography of that episode's camera pose."""
     plan = {
         "policies": {k: str(v) for k, v in paths.items()},
-        "ranges": MOVE_SETS[kind],
+        "ranges": move_set(scene.task, kind),
         "episodes": n,
         "seed": scene.first_seed(kind),
     }
-    grid = [f"--remount.n={n}", *[f"--remount.{k}={v}" for k, v in MOVE_SETS[kind].items()]]
+    grid = [f"--remount.n={n}", *[f"--remount.{k}={v}" for k, v in plan["ranges"].items()]]
     if kind in APPEARANCE_MOVES:
         plan["appearance"] = APPEARANCE_SET
         grid.append(f"--appearance={APPEARANCE_SET}")

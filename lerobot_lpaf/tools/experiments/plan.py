@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 
+from lerobot_lpaf.envs.metaworld.tasks import TASK_SEPARATOR
 from lerobot_lpaf.paths import REPO_ROOT
 
 CONFIGS_DIR = REPO_ROOT / "configs"
@@ -93,31 +94,67 @@ TASK_BUDGETS = {
 }
 
 
+# metaworld_mv's full budget (examples/docs/metaworld_feasibility.md, section 6: the reference policy learns its four
+# tasks at 64 px from 100 demonstrations each in 3000 steps of batch 32): 400 demonstrations (100 per task), 3000
+# steps, the fusion chains from the reference's checkpoint at 2000 steps; 5 sweep azimuths (a MetaWorld episode
+# costs about 10 of buttons3d's), 20 episodes each (5 per task).
+TASK_BUDGETS[("metaworld_mv", "full")] = Budget(
+    episodes=400,
+    probe_episodes=20,
+    steps=3000,
+    stage_split=(2 / 3, 1 / 6, 1 / 6),
+    batch_size=32,
+    sweep_step_deg=45,
+    sweep_episodes=20,
+    save_freq=500,
+)
+
+
 def budget_for(task: str, name: str) -> Budget:
     """Budget ``name`` of ``task``: the task's own (:data:`TASK_BUDGETS`) where it has one, else the shared one."""
     return TASK_BUDGETS.get((task, name), BUDGETS[name])
 
 
 @dataclass(frozen=True)
-class RecordingRecipe:
-    """How a task's datasets are recorded by ``lpaf-reproduce`` where the recorder's defaults are not its recipe."""
+class TaskRecipe:
+    """How ``lpaf-reproduce`` records and evaluates a task where the tools' defaults are not its recipe."""
 
     image_size: int | None = None  # side of every camera image (None: the recorder's and the env's, 96 px)
     expert_options: tuple[tuple[str, float], ...] = ()  # lpaf-record --expert-option NAME=VALUE
+    # metaworld_mv: the MetaWorld tasks of one multi-task dataset and env (lpaf-record --metaworld-task,
+    # --env.task: episode seed s runs task s % n), None for the table tasks.
+    metaworld_task: str | None = None
+    # The evaluation's time limit in env steps (--env.episode_length; None: the env's).
+    episode_length: int | None = None
 
 
 # pusht3d: 64 px (the T is read as well per step as at 96 px, at half the cost) and the more consistent expert
 # (a travel-cost tie-break and commitment to the current push, section 7 of examples/docs/pusht3d_diagnosis.md).
-RECORDING_RECIPES = {
-    "pusht3d": RecordingRecipe(
-        image_size=64, expert_options=(("travel_cost", 0.03), ("switch_margin_px", 15.0))
+# metaworld_mv: the four tasks the reference policy learns at 64 px whose goal is a large visible object and whose
+# blind state-only floor is about half the episodes; their experts take 51-90 steps, evaluated within 200
+# (examples/docs/metaworld_feasibility.md, section 6).
+METAWORLD_TASKS = ("button-press-topdown-v3", "drawer-open-v3", "plate-slide-v3", "window-open-v3")
+TASK_RECIPES = {
+    "pusht3d": TaskRecipe(image_size=64, expert_options=(("travel_cost", 0.03), ("switch_margin_px", 15.0))),
+    "metaworld_mv": TaskRecipe(
+        image_size=64, metaworld_task=TASK_SEPARATOR.join(METAWORLD_TASKS), episode_length=200
     ),
 }
 
 
-def recording_recipe(task: str) -> RecordingRecipe:
-    """:data:`RECORDING_RECIPES`' entry of ``task`` (the recorder's defaults when it has none)."""
-    return RECORDING_RECIPES.get(task, RecordingRecipe())
+def task_recipe(task: str) -> TaskRecipe:
+    """:data:`TASK_RECIPES`' entry of ``task`` (the tools' defaults when it has none)."""
+    return TASK_RECIPES.get(task, TaskRecipe())
+
+
+def reproduce_tasks() -> dict[str, str]:
+    """The env types ``lpaf-reproduce --task`` runs -> what each is: lerobot_lpaf's table tasks and
+    ``metaworld_mv`` (the tasks of its recipe). No metaworld import."""
+    from lerobot_lpaf.envs.configs import TASKS, first_doc_line
+    from lerobot_lpaf.envs.metaworld.config import MetaWorldMVEnvConfig
+
+    about = f"{first_doc_line(MetaWorldMVEnvConfig)} Tasks: {', '.join(METAWORLD_TASKS)}"
+    return {**TASKS, "metaworld_mv": about}
 
 
 @dataclass
@@ -656,6 +693,32 @@ MOVE_SETS = {
     "appearance": {},
 }
 MOVE_SETS["appearance_remount"] = dict(MOVE_SETS["remount"])
+
+
+def has_appearance(task: str) -> bool:
+    """Whether env type ``task`` has the appearance axis (``--env.appearance``) the appearance parts draw
+    (metaworld_mv has not)."""
+    from lerobot_lpaf.tools.record.settings import env_config_fields
+
+    return "appearance" in env_config_fields(task)
+
+
+def move_set(task: str, kind: str) -> dict[str, str]:
+    """The ranges of camera-move part ``kind`` for ``task``: :data:`MOVE_SETS`' but for the small moves, which
+    nudge the task's own reference camera (azimuth +-10 deg, its elevation +-5 deg, its distance +-5%: the
+    table tasks' 50,60 and 0.855,0.945; metaworld_mv's reference camera is lower)."""
+    if kind != "small_moves":
+        return MOVE_SETS[kind]
+    from lerobot_lpaf.tools.record.settings import env_config_class
+
+    cfg = env_config_class(task)
+    el, dist = float(cfg.camera_elevation), float(cfg.camera_distance)
+    return {
+        "azimuth": MOVE_SETS[kind]["azimuth"],
+        "elevation": f"{el - 5:g},{el + 5:g}",
+        "distance": f"{round(dist * 0.95, 6):g},{round(dist * 1.05, 6):g}",
+    }
+
 
 # The scene's look, drawn per episode (lpaf-sweep --appearance, envs.appearance): the light's intensity, colour
 # and direction, the headlight, the table, floor and wall colours and up to 3 distractor objects on the table.

@@ -30,6 +30,8 @@ from lerobot_lpaf.tools.experiments.plan import (
     budget_for,
     eval_seed_of,
     first_episode_seed,
+    has_appearance,
+    move_set,
 )
 
 TRAINING_AZIMUTHS = (-90, -45, 0, 45, 90)
@@ -284,7 +286,7 @@ def report(
     evaluate: dict[str, str],
     seed: int,
     ablations: str = "",
-    landmark: bool = True,
+    landmark: bool | None = True,
     policies: str = "",
     budget_used: Budget | None = None,
     command_extra: str = "",
@@ -296,14 +298,16 @@ def report(
     the parts whose outputs are missing are named in both. ``eval_seed`` is ``--eval-seed`` (None: its default,
     ``seed`` + 200000); ``command_extra`` the command's other flags beyond the named arguments. The scene is
     named either way: ``landmark`` in summary.json, and ``--landmark`` / ``--no-landmark`` in the command
-    (whatever the default is)."""
+    (whatever the default is; ``landmark`` None: a task without one, no flag). A task without the appearance
+    axis (metaworld_mv) does not list the appearance parts as missing: they do not apply to it."""
     sources = {"sweep": out / "sweep" / "results.json", "offline": out / "offline" / "offline_error.json"}
     missing = [part for part, path in sources.items() if not path.exists()]
     sweep_res = json.loads(sources["sweep"].read_text()) if "sweep" not in missing else {"entries": []}
     sweep_res["entries"] = current_entries(sweep_res["entries"])  # not a retrained policy's old checkpoint
     offline_res = json.loads(sources["offline"].read_text()) if "offline" not in missing else None
     move_res = {kind: move_results(out, kind) for kind in MOVE_SETS}
-    missing += [kind for kind, res in move_res.items() if res is None]
+    skipped = () if has_appearance(task) else APPEARANCE_MOVES
+    missing += [kind for kind, res in move_res.items() if res is None and kind not in skipped]
     timings = json.loads((out / "timings.json").read_text())
     code = provenance.code_state()
     commit = code["commit"][:7]
@@ -321,7 +325,7 @@ def report(
         "data_from": None if shared is None else shared["from"],
         "commit": commit,
         "command": f"lpaf-reproduce --task {task} --budget {budget} --seed {seed}"
-        + (" --landmark" if landmark else " --no-landmark")
+        + ("" if landmark is None else " --landmark" if landmark else " --no-landmark")
         + (f" --ablations {ablations}" if ablations else "")
         + (f" --policies {policies}" if policies else "")
         + command_extra,
@@ -370,7 +374,7 @@ def report(
     for kind, res in move_res.items():
         if res is None:
             continue
-        ranges = ", ".join(f"{k} {v}" for k, v in MOVE_SETS[kind].items()) or "the reference pose"
+        ranges = ", ".join(f"{k} {v}" for k, v in move_set(task, kind).items()) or "the reference pose"
         look = f"; appearance {APPEARANCE_SET}" if kind in APPEARANCE_MOVES else ""
         md += [
             "",

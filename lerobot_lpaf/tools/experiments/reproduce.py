@@ -39,7 +39,6 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from lerobot_lpaf.envs.configs import TASKS
 from lerobot_lpaf.tools.common.cli import add_scene_flags, choices_block
 from lerobot_lpaf.tools.experiments.parts import (
     PARTS,
@@ -60,6 +59,7 @@ from lerobot_lpaf.tools.experiments.parts import (
 from lerobot_lpaf.tools.experiments.plan import (
     ABLATIONS,
     ADAPTER_BASES,
+    APPEARANCE_MOVES,
     BUDGET_ABOUT,
     BUDGETS,
     MOVE_SETS,
@@ -69,12 +69,14 @@ from lerobot_lpaf.tools.experiments.plan import (
     budget_for,
     describe_adapter_policies,
     describe_policies,
+    has_appearance,
     plan_adapter_runs,
     plan_runs,
-    recording_recipe,
+    reproduce_tasks,
     run_chain,
     select_policies,
     stage_lr,
+    task_recipe,
 )
 from lerobot_lpaf.tools.experiments.publish import publish
 from lerobot_lpaf.tools.experiments.report import (
@@ -135,11 +137,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         epilog=choices_epilog(),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
+    tasks = reproduce_tasks()
     p.add_argument(
         "--task",
         default="buttons3d",
-        choices=TASKS,
-        help=f"simulation (default buttons3d): {_listed(TASKS)}",
+        choices=tasks,
+        help=f"simulation (default buttons3d): {_listed(tasks)}",
     )
     p.add_argument(
         "--budget",
@@ -196,6 +199,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "which looks the same from azimuths 90 degrees apart: the symmetry study, and the default before the "
         "landmark became it",
     )
+    p.set_defaults(
+        landmark=None
+    )  # resolved per task below: the landmark for the table tasks, none for MetaWorld
     p.add_argument(
         "--base",
         default=None,
@@ -219,7 +225,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         default=None,
         metavar="PX",
         help="side of every camera image in pixels, recorded (lpaf-record --image-size) and evaluated "
-        "(--env.image_size); the training takes it from the data. Default: the task's recipe (pusht3d: 64), "
+        "(--env.image_size); the training takes it from the data. Default: the task's recipe (pusht3d, "
+        "metaworld_mv: 64), "
         "else the recorder's and the env's, 96. A folder recorded at another size is stale (see --stale), and "
         "--data-from needs the same size",
     )
@@ -304,7 +311,16 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     )
     args = p.parse_args(argv)
     if args.image_size is None:
-        args.image_size = recording_recipe(args.task).image_size
+        args.image_size = task_recipe(args.task).image_size
+    from lerobot_lpaf.tools.record.settings import env_config_fields
+
+    if "landmark" in env_config_fields(args.task):
+        args.landmark = True if args.landmark is None else args.landmark
+    elif args.landmark is not None:
+        p.error(
+            f"--{'' if args.landmark else 'no-'}landmark: --task={args.task} has no landmark (its scene is "
+            f"{args.task}'s own); leave the flag out for --task={args.task}"
+        )
     return args
 
 
@@ -425,7 +441,9 @@ def run_parts(
     if "sweep" in parts:
         sweep(scene, b, paths, out, timer)
     for kind in MOVE_SETS:
-        if kind in parts:
+        if kind in parts and kind in APPEARANCE_MOVES and not has_appearance(args.task):
+            print(f"{kind}: skipped ({args.task} has no appearance axis: --env.appearance)", flush=True)
+        elif kind in parts:
             n = args.move_episodes or 4 * b.sweep_episodes
             moves(scene, kind, n, paths, out, timer)
     if "report" in parts:

@@ -15,6 +15,7 @@ from typing import Any
 # Metric of a target -> how a table names it.
 METRIC_NAMES = {
     "sweep": "orbit mean",
+    "reference_view": "reference view",
     "remount": "random remounts",
     "small_moves": "small moves",
     "appearance": "appearance alone",
@@ -79,6 +80,13 @@ TARGETS: dict[str, tuple[Target, ...]] = {
             for metric in ("remount", "sweep")
         ),
     ),
+    # Issue 25: the reference policy learns the tasks (success pooled over the four tasks' episodes, the same
+    # number of each); the fusion beats mixing where the camera moved and costs nothing where it did not.
+    "metaworld_mv": (
+        Target(25, "reference", "reference_view", None, 60),
+        Target(25, "lpaf_rect", "remount", "mixing", 10),
+        Target(25, "lpaf_rect", "reference_view", "reference", -2),
+    ),
 }
 
 
@@ -108,6 +116,21 @@ def _check_seed(target: Target, per_seed: dict[str, Any]) -> dict[str, Any] | No
     return {"values": pct, "needed": round(need, 1), "met": bool(mine >= need - 1e-9)}
 
 
+def with_reference_view(combined: dict[str, Any], seed: str) -> dict[str, Any]:
+    """Seed ``seed``'s per-policy entries of ``combined``, each with a ``reference_view`` block: its success at
+    the sweep's azimuth 0 (from ``per_azimuth``; absent where the sweep has no such cell)."""
+    out = {}
+    for policy, entry in combined["per_seed"][seed].items():
+        rows = [
+            r
+            for r in combined.get("per_azimuth", {}).get(policy, [])
+            if r.get("azimuth_deg") == 0 and seed in r.get("per_seed", {})
+        ]
+        extra = {"reference_view": {"mean_success": rows[0]["per_seed"][seed]}} if len(rows) == 1 else {}
+        out[policy] = {**entry, **extra}
+    return out
+
+
 def check_targets(combined: dict[str, Any]) -> list[dict[str, Any]]:
     """Every target of ``combined``'s task whose policy was evaluated: its text, issue, the per-seed check
     (None: a policy it needs is missing at that seed) and the verdict: ``missed`` (at some seed), ``met`` (at
@@ -115,10 +138,11 @@ def check_targets(combined: dict[str, Any]) -> list[dict[str, Any]]:
     ``not measured``."""
     rows = []
     seeds = [str(s) for s in combined["seeds"]]
+    per_seed = {s: with_reference_view(combined, s) for s in seeds}
     for target in TARGETS.get(combined["task"], ()):
-        if not any(target.policy in combined["per_seed"][s] for s in seeds):
+        if not any(target.policy in per_seed[s] for s in seeds):
             continue
-        checks = {s: _check_seed(target, combined["per_seed"][s]) for s in seeds}
+        checks = {s: _check_seed(target, per_seed[s]) for s in seeds}
         measured = [c for c in checks.values() if c is not None]
         if not measured:
             verdict = "not measured"

@@ -116,8 +116,10 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="NAME",
         help="metaworld_mv: the MetaWorld v3 task to record (the env config's task, --env.task in lerobot-eval), "
-        "e.g. reach-v3, push-v3, pick-place-v3, door-open-v3 (default: push-v3, the env config's). Each episode's "
-        "task in the dataset is the task's instruction, e.g. 'Push the puck to a goal'.",
+        "e.g. reach-v3, push-v3, pick-place-v3, door-open-v3 (default: push-v3, the env config's); several joined "
+        "by + record one multi-task dataset, attempt seed s running task s %% n (drawer-open-v3+plate-slide-v3: "
+        "even seeds open the drawer). Each episode's task in the dataset is its task's instruction, e.g. 'Push the "
+        "puck to a goal'.",
     )
     p.add_argument(
         "--repo-id", required=True, help="dataset repo id stored in the metadata, e.g. local/pusht3d_mv."
