@@ -79,8 +79,9 @@ def test_env_creation_chooses_a_gl_backend_when_unset():
 
 def test_shipped_configs_pin_no_device_and_use_trackio():
     configs = sorted((ROOT / "configs").glob("*/*.json"))
-    # 3 lpaf stages x 2 sims; buttons3d also: an ACT base on the reference camera, 2 lpaf_adapter stages
-    assert len(configs) == 9
+    # 3 lpaf stages x 3 sims (buttons3d, pusht3d, metaworld_mv); buttons3d also: an ACT base on the reference
+    # camera, 2 lpaf_adapter stages
+    assert len(configs) == 12
     for path in configs:
         cfg = json.loads(path.read_text())
         assert "device" not in cfg["policy"], f"{path} pins policy.device={cfg['policy']['device']!r}"

@@ -16,6 +16,7 @@ from typing import Any
 from lerobot_lpaf.envs.pusht3d import SUCCESS_COVERAGE
 from lerobot_lpaf.tools.common.io import atomic_write_json, atomic_write_text
 from lerobot_lpaf.tools.evaluate.plots import PLOT_PNG, plot_success
+from lerobot_lpaf.tools.experiments.per_task import combined_markdown
 from lerobot_lpaf.tools.experiments.plan import MOVE_TITLES
 from lerobot_lpaf.tools.experiments.seeds import BANDS, MOVE_KINDS, SUMMARY_JSON
 from lerobot_lpaf.tools.experiments.targets import check_targets, missed_sentence, targets_markdown
@@ -269,6 +270,7 @@ def results_markdown(combined: dict[str, Any]) -> str:
     md += _difference_table(combined)
     md += _azimuth_table(combined)
     md += _coverage_table(combined)
+    md += combined_markdown(combined)
     md += _provenance(combined)
     return "\n".join(md) + "\n"
 

@@ -14,12 +14,14 @@ from pathlib import Path
 
 import numpy as np
 
+from lerobot_lpaf.envs.metaworld.tasks import task_list
 from lerobot_lpaf.envs.pusht3d import SUCCESS_COVERAGE, initial_coverage
 from lerobot_lpaf.tools.common.io import atomic_write_json, atomic_write_text
 from lerobot_lpaf.tools.common.stats import wilson_interval
 from lerobot_lpaf.tools.evaluate.store import current_entries
 from lerobot_lpaf.tools.experiments import provenance
 from lerobot_lpaf.tools.experiments.parts import DONE, SHARED_DATA
+from lerobot_lpaf.tools.experiments.per_task import per_task_markdown, per_task_success
 from lerobot_lpaf.tools.experiments.plan import (
     APPEARANCE_MOVES,
     APPEARANCE_SET,
@@ -32,6 +34,7 @@ from lerobot_lpaf.tools.experiments.plan import (
     first_episode_seed,
     has_appearance,
     move_set,
+    task_recipe,
 )
 
 TRAINING_AZIMUTHS = (-90, -45, 0, 45, 90)
@@ -341,6 +344,10 @@ def report(
         **{kind: res for kind, res in move_res.items() if res is not None},
         "timings_s": timings,
     }
+    tasks = task_list(task_recipe(task).metaworld_task or "")
+    if len(tasks) > 1:  # a multi-task env: the outcomes split by task (episode seed s ran task s % n)
+        summary["metaworld_tasks"] = tasks
+        summary["per_task"] = per_task_success(out, tasks)
     atomic_write_json(out / "summary.json", summary)
     md = [
         f"## {task}, budget `{budget}` (seed {seed}, commit {commit})",
@@ -388,6 +395,8 @@ def report(
             f"({r['n_success']}/{r['n']}) |"
             for lab, r in res.items()
         ]
+    if "per_task" in summary:
+        md += per_task_markdown(summary["per_task"], summary["metaworld_tasks"], list(evaluate))
     md += ["", "### Wall time (s)", "", "| part | seconds |", "|---|---|"]
     md += [f"| {k} | {v} |" for k, v in timings.items()]
     atomic_write_text(out / "results.md", "\n".join(md) + "\n")

@@ -33,6 +33,7 @@ from lerobot_lpaf.envs.pusht3d import SUCCESS_COVERAGE
 from lerobot_lpaf.tools.common.stats import DEFAULT_RESAMPLES, Interval, seeds_layout_bootstrap
 from lerobot_lpaf.tools.evaluate.grid import ENTRY_DIMS, entry_value
 from lerobot_lpaf.tools.evaluate.report import REMOUNT_EPISODES_CSV, wrap_azimuth
+from lerobot_lpaf.tools.experiments.per_task import combine_per_task
 from lerobot_lpaf.tools.experiments.plan import ADAPTER_BASES, MOVE_SETS
 
 SUMMARY_JSON = "summary.json"
@@ -597,4 +598,10 @@ def combine(
             for s in seeds
             for name, run in (s.summary.get("runs") or {}).items()
         },
+        # a multi-task env (metaworld_mv): success per task, each seed's and their mean
+        **(
+            {"metaworld_tasks": first["metaworld_tasks"], "per_task": per_task}
+            if (per_task := combine_per_task([s.summary for s in seeds])) is not None
+            else {}
+        ),
     }
