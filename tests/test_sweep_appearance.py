@@ -333,3 +333,13 @@ def test_remounts_with_a_random_appearance_are_the_same_for_every_policy(
     assert rollouts == []
     sw.run_sweep([*argv[:-1], "light_intensity=0.3..1.2"])
     assert rollouts == [(5, 2), (5, 2)]
+
+
+def test_an_env_without_the_appearance_axis_names_no_appearance_in_results():
+    """Results of metaworld_mv (no appearance fields) leave the appearance cells blank instead of naming today's
+    table scene; an entry of a table task, or one that records no env type (older stores), still gets it."""
+    from lerobot_lpaf.tools.evaluate.grid import entry_value
+
+    assert entry_value({"env_type": "metaworld_mv"}, "light_intensity") is None
+    assert entry_value({"env_type": "buttons3d"}, "light_intensity") == 1.0
+    assert entry_value({}, "n_distractors") == 0.0

@@ -6,6 +6,7 @@ of distractor objects; :mod:`lerobot_lpaf.envs.appearance`), and the env configs
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
@@ -317,16 +318,33 @@ def appearance_of(env_cfg: Any) -> dict[str, Any]:
 ENTRY_DIMS = tuple(GRID_DIMENSIONS)
 
 
+@functools.cache
+def has_appearance_axis(env_type: str | None) -> bool:
+    """Whether env type ``env_type``'s config has the appearance fields (``--env.appearance``); True for an
+    unknown or unrecorded type (results from before entries named it were our table tasks')."""
+    import dataclasses
+
+    from lerobot.envs.configs import EnvConfig
+
+    try:
+        cls = EnvConfig.get_choice_class(env_type) if env_type else None
+    except (KeyError, ValueError):
+        cls = None
+    return cls is None or "appearance" in {f.name for f in dataclasses.fields(cls)}
+
+
 def entry_value(entry: dict, dim: str) -> float | None:
     """The value of dimension ``dim`` (a ``GRID_DIMENSIONS`` key) in a results entry; None where the entry does
-    not record a pose dimension (entries from before that dimension existed). An entry without an appearance
-    dimension was evaluated before entries recorded it: its env settings' appearance (``--env.appearance.*``),
-    else today's scene, the default value."""
+    not record a pose dimension (entries from before that dimension existed) and for the appearance dimensions
+    of an env without them (metaworld_mv). An entry without an appearance dimension was evaluated before entries
+    recorded it: its env settings' appearance (``--env.appearance.*``), else today's scene, the default value."""
     if dim in ("target_x_m", "target_y_m"):
         offset = entry.get("target_offset_m")
         return None if offset is None else float(offset[0 if dim == "target_x_m" else 1])
     value = entry.get(dim)
     if value is None and dim in APPEARANCE_DIMS:
+        if not has_appearance_axis(entry.get("env_type")):
+            return None  # metaworld_mv: no appearance to name
         from lerobot_lpaf.envs.appearance import Appearance
 
         env = entry.get("env")
