@@ -96,15 +96,15 @@ TASK_BUDGETS = {
 
 # metaworld_mv's full budget (examples/docs/metaworld_feasibility.md, section 6: the reference policy learns its four
 # tasks at 64 px from 100 demonstrations each in 3000 steps of batch 32): 400 demonstrations (100 per task), 3000
-# steps, the fusion chains from the reference's checkpoint at 2000 steps; 5 sweep azimuths (a MetaWorld episode
-# costs about 10 of buttons3d's), 20 episodes each (5 per task).
+# steps, the fusion chains from the reference's checkpoint at 2000 steps; the sweep every 30 degrees (+-30 and +-60
+# are views no policy trained on; a MetaWorld episode costs about 10 of buttons3d's), 20 episodes each (5 per task).
 TASK_BUDGETS[("metaworld_mv", "full")] = Budget(
     episodes=400,
     probe_episodes=20,
     steps=3000,
     stage_split=(2 / 3, 1 / 6, 1 / 6),
     batch_size=32,
-    sweep_step_deg=45,
+    sweep_step_deg=30,
     sweep_episodes=20,
     save_freq=500,
 )
