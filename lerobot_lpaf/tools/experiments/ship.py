@@ -30,21 +30,36 @@ SAMPLE_FILE = "regression_sample.safetensors"
 CHECKPOINT_GLOBS = ("config.json", "model.safetensors", "train_config.json", "policy_*processor*")
 
 
-def trained_landmark(summary: dict) -> bool:
+def trained_landmark(summary: dict) -> bool | None:
     """Whether the run of ``summary`` (its summary.json) recorded and evaluated the scene with the landmark; a summary
-    without the key is from before the landmark existed: the symmetric table."""
-    return bool(summary.get("landmark", False))
+    without the key is from before the landmark existed: the symmetric table. None: a task without a landmark
+    (metaworld_mv)."""
+    return (
+        summary["landmark"]
+        if summary.get("landmark", False) is None
+        else bool(summary.get("landmark", False))
+    )
 
 
-def render_sample(task: str, landmark: bool, image_size: int, seed: int = 0) -> dict[str, Any]:
-    """One observation of ``task`` at the reference view: uint8 images (H, W, 3), state (2,), instruction."""
+def scene_flags(task: str, landmark: bool | None, image_size: int) -> list[str]:
+    """The ``--env.*`` flags of the experiment's evaluation scene at the reference view (the landmark, the task
+    recipe's MetaWorld tasks and time limit, the image size): :meth:`.parts.EvalScene.env_args`, ``--env.type``
+    included."""
+    from lerobot_lpaf.tools.experiments.parts import EvalScene
+
+    return EvalScene(task, 0, landmark, image_size=image_size if image_size != 96 else None).env_args()
+
+
+def render_sample(task: str, landmark: bool | None, image_size: int, seed: int = 0) -> dict[str, Any]:
+    """One observation of ``task``'s evaluation scene at the reference view (episode seed ``seed``): uint8 images
+    (H, W, 3), the state, the instruction."""
     import gymnasium as gym
 
-    from lerobot_lpaf.envs import BUTTONS3D_ID, PUSHT3D_ID
+    from lerobot_lpaf.tools.evaluate.rollout import make_base_env_config
 
-    env = gym.make(
-        BUTTONS3D_ID if task == "buttons3d" else PUSHT3D_ID, image_size=image_size, landmark=landmark
-    )
+    flags = scene_flags(task, landmark, image_size)
+    cfg = make_base_env_config(task, [f for f in flags if not f.startswith("--env.type=")])
+    env = gym.make(cfg.gym_id, disable_env_checker=True, **cfg.gym_kwargs)
     try:
         obs, _ = env.reset(seed=seed)
         return {
@@ -148,9 +163,8 @@ def model_card(
         "Use:",
         "",
         "```bash",
-        f"lerobot-eval --policy.path=<this folder> --env.type={summary['task']}"
-        + f" --env.landmark={'true' if trained_landmark(summary) else 'false'}"
-        + (f" --env.image_size={image_size}" if image_size != 96 else "")
+        "lerobot-eval --policy.path=<this folder> "
+        + " ".join(scene_flags(summary["task"], trained_landmark(summary), image_size))
         + " --env.camera_azimuth=45 --eval.n_episodes=10",
         "```",
         "",
