@@ -974,3 +974,18 @@ def test_metaworld_gets_its_recipe_without_landmark_or_appearance(tmp_path, monk
     summary = json.loads((out / "summary.json").read_text())
     assert summary["landmark"] is None and "landmark" not in summary["command"]
     assert not {"appearance", "appearance_remount"} & set(summary["missing_parts"])
+
+
+def test_ship_samples_and_cards_use_the_experiments_own_scene():
+    """--ship's regression sample and model card come from the evaluation scene's flags: metaworld_mv's sample is
+    its recipe's first task at episode seed 0 (4-dim state), its card names the tasks and no landmark; buttons3d's
+    card names the landmark as before."""
+    from lerobot_lpaf.tools.experiments.plan import METAWORLD_TASKS
+    from lerobot_lpaf.tools.experiments.ship import render_sample, scene_flags
+
+    mw = render_sample("metaworld_mv", None, 32)
+    assert mw["task"] == "Press a button from the top" and tuple(mw["observation.state"].shape) == (4,)
+    assert tuple(mw["observation.images.global"].shape) == (32, 32, 3)
+    flags = scene_flags("metaworld_mv", None, 64)
+    assert f"--env.task={'+'.join(METAWORLD_TASKS)}" in flags and not any("landmark" in f for f in flags)
+    assert scene_flags("buttons3d", True, 96) == ["--env.type=buttons3d", "--env.landmark=true"]
