@@ -33,9 +33,9 @@ The camera is MetaWorld's world camera ``corner``, moved to the pose (``model.ca
 cheaper on a CPU (measured in examples/docs/metaworld_feasibility.md).
 
 Determinism: every episode has an integer ``episode_seed`` (the ``seed`` given to ``reset``, else one drawn from
-the env's generator); the task of a multi-task env (``task`` several joined by ``+``: seed ``s`` runs task ``s % n``), its
-initial positions (``metaworld_env.seed(episode_seed)``), the per-episode camera
-sample and the camera drift derive only from it.
+the env's generator); the task of a multi-task env (``task`` several joined by ``+``: seed ``s`` runs task
+``s % n``), its initial positions (``metaworld_env.seed(episode_seed)``), the per-episode camera sample and the
+camera drift derive only from it.
 """
 
 from __future__ import annotations
