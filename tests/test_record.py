@@ -622,14 +622,14 @@ def test_refuses_non_dataset_folder(tmp_path, capsys):
     assert [p.name for p in root.iterdir()] == ["keep.txt"] and (root / "keep.txt").read_text() == "precious"
 
 
-def test_cli_help():
-    r = subprocess.run(
-        [sys.executable, "-m", "lerobot_lpaf.tools.record.cli", "--help"], capture_output=True, text=True
-    )
-    assert r.returncode == 0
+def test_cli_help(capsys):
+    with pytest.raises(SystemExit) as exited:  # in-process: the worker has imported lerobot already
+        rec.main(["--help"])
+    assert exited.value.code == 0
+    stdout = capsys.readouterr().out
     for opt in ("--task", "--aux-azimuths", "--aux-camera", "--reference-azimuth", "--video", "--images", "--only-successful",
                 "--append", "--max-steps", "--num-episodes", "--seed", "--image-size"):  # fmt: skip
-        assert opt in r.stdout
+        assert opt in stdout
 
 
 def test_stop_guard_defers_signals_during_writes():

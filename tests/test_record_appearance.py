@@ -4,8 +4,6 @@ and --append against datasets recorded with another appearance or before the opt
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -146,11 +144,13 @@ def test_bad_appearance_is_refused_with_exit_code_2(tmp_path, capsys, spec, mess
     assert not root.exists()
 
 
-def test_help_documents_the_option():
-    r = subprocess.run(
-        [sys.executable, "-m", "lerobot_lpaf.tools.record.cli", "--help"], capture_output=True, text=True
-    )
-    assert r.returncode == 0 and "--appearance SPEC" in r.stdout and "n_distractors" in r.stdout
+def test_help_documents_the_option(capsys):
+    from lerobot_lpaf.tools.record import cli
+
+    with pytest.raises(SystemExit) as exited:  # in-process: the worker has imported lerobot already
+        cli.main(["--help"])
+    stdout = capsys.readouterr().out
+    assert exited.value.code == 0 and "--appearance SPEC" in stdout and "n_distractors" in stdout
 
 
 def _first_frame(root: Path, episode: int) -> np.ndarray:

@@ -426,14 +426,13 @@ def test_sweep_bad_policy_path(tmp_path: Path, capsys):
     assert "--policy.path: expected a pretrained_model directory" in err
 
 
-def test_sweep_cli_help():
-    import subprocess
-    import sys
+def test_sweep_cli_help(capsys):
+    from lerobot_lpaf.tools.evaluate import sweep
 
-    r = subprocess.run(
-        [sys.executable, "-m", "lerobot_lpaf.tools.evaluate.sweep", "--help"], capture_output=True, text=True
-    )
-    assert r.returncode == 0
+    with pytest.raises(SystemExit) as exited:  # in-process: the worker has imported lerobot already
+        sweep.main(["--help"])
+    assert exited.value.code == 0
+    stdout = capsys.readouterr().out
     for opt in (
         "--policy.path",
         "--azimuths",
@@ -455,7 +454,7 @@ def test_sweep_cli_help():
         "--remount.target_offset",
         "--remount.chunk",
     ):
-        assert opt in r.stdout
+        assert opt in stdout
 
 
 def test_sweep_cell_equals_lerobot_eval(checkpoint: Path, tmp_path: Path):

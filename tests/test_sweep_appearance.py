@@ -140,14 +140,13 @@ def test_cli_errors_exit_2_naming_the_option(tmp_path, capsys, extra, message):
     assert not (tmp_path / "o").exists()
 
 
-def test_help_documents_the_options():
-    import subprocess
-    import sys
+def test_help_documents_the_options(capsys):
+    from lerobot_lpaf.tools.evaluate import sweep
 
-    r = subprocess.run(
-        [sys.executable, "-m", "lerobot_lpaf.tools.evaluate.sweep", "--help"], capture_output=True, text=True
-    )
-    assert r.returncode == 0
+    with pytest.raises(SystemExit) as exited:  # in-process: the worker has imported lerobot already
+        sweep.main(["--help"])
+    assert exited.value.code == 0
+    stdout = capsys.readouterr().out
     for opt in (
         "--appearance SPEC",
         "--headlight-intensities",
@@ -156,7 +155,7 @@ def test_help_documents_the_options():
         "--light-elevations",
         "--distractor-counts",
     ):
-        assert opt in r.stdout, opt
+        assert opt in stdout, opt
 
 
 def _entry(label, az, light, ok, distractors=0, env=None):
