@@ -40,9 +40,23 @@ def _position(ckpt: Path) -> list[int]:
     return load_file(str(ckpt / "model.safetensors"))["curriculum_position"].tolist()
 
 
-def test_help_lists_lpaf_fields():
-    out = _run([str(BIN / "lerobot-train"), "--policy.type=lpaf", "--help"], timeout=120)
-    for flag in (
+@pytest.mark.parametrize("policy_type", ["lpaf", "lpaf_adapter"])
+def test_help_documents_every_shared_fusion_field_for_both_policy_types(policy_type):
+    """The fusion fields live once (FusionFields); --help shows each one's comment for lpaf and lpaf_adapter, and
+    lpaf's lists its own fields too (one lerobot-train --help per policy type)."""
+    import re
+    from dataclasses import fields
+
+    from lerobot_lpaf.policy.configuration_fusion import FusionFields
+
+    out = _run([str(BIN / "lerobot-train"), f"--policy.type={policy_type}", "--help"], timeout=120)
+    options = out[out.index("options:") :] if "options:" in out else out
+    for f in fields(FusionFields):
+        match = re.search(rf"^  --policy\.{f.name} \S+\n((?:\s{{20,}}\S.*\n)+)", options, re.M)
+        assert match, f"--policy.{f.name} has no help text for {policy_type}"
+        assert "(default:" in match.group(1), f.name
+    # lpaf: the options its docs and configs name, its own fields and the fusion ones
+    lpaf_flags = (
         "--policy.fusion_type",
         "--policy.training_stage",
         "--policy.curriculum",
@@ -59,24 +73,9 @@ def test_help_lists_lpaf_fields():
         "--policy.single_camera_jitter",
         "--policy.action_head",
         "--policy.flow_steps",
-    ):
+    )
+    for flag in lpaf_flags if policy_type == "lpaf" else ():
         assert flag in out, flag
-
-
-@pytest.mark.parametrize("policy_type", ["lpaf", "lpaf_adapter"])
-def test_help_documents_every_shared_fusion_field_for_both_policy_types(policy_type):
-    """The fusion fields live once (FusionFields); --help shows each one's comment for lpaf and lpaf_adapter."""
-    import re
-    from dataclasses import fields
-
-    from lerobot_lpaf.policy.configuration_fusion import FusionFields
-
-    out = _run([str(BIN / "lerobot-train"), f"--policy.type={policy_type}", "--help"], timeout=120)
-    options = out[out.index("options:") :] if "options:" in out else out
-    for f in fields(FusionFields):
-        match = re.search(rf"^  --policy\.{f.name} \S+\n((?:\s{{20,}}\S.*\n)+)", options, re.M)
-        assert match, f"--policy.{f.name} has no help text for {policy_type}"
-        assert "(default:" in match.group(1), f.name
 
 
 def test_plain_policy_type_run(mv_root, tmp_path):
