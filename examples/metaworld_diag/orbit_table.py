@@ -13,7 +13,9 @@ from pathlib import Path
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("folders", nargs="+", type=Path, help="lpaf-reproduce output folders (one per training seed)")
+    p.add_argument(
+        "folders", nargs="+", type=Path, help="lpaf-reproduce output folders (one per training seed)"
+    )
     args = p.parse_args()
     rows: dict[str, dict[str, dict[float, tuple[int, int]]]] = {}
     azimuths: set[float] = set()
