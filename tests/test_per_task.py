@@ -19,20 +19,16 @@ def _entry(label: str, seeds: list[int], successes: list[bool], azimuth: float =
     return {"label": label, "azimuth_deg": azimuth, "seeds": seeds, "successes": successes}
 
 
-def test_outcomes_split_by_seed_mod_n_per_part_and_seed(tmp_path):
+def test_outcomes_split_by_seed_mod_n_per_part_and_seed():
     """Even seeds are the drawer, odd ones the plate: the reference view is the azimuth-0 cell only, the orbit
-    every cell, the remounts their own store; the across-seed mean averages the seeds' per-task rates."""
-    (tmp_path / "sweep").mkdir()
-    (tmp_path / "remount").mkdir()
+    every cell, the remounts their own entries; the across-seed mean averages the seeds' per-task rates."""
     sweep = [
         _entry("ref", [10, 11, 12, 13], [True, False, True, False]),  # drawer 2/2, plate 0/2 at azimuth 0
         _entry("ref", [10, 11, 12, 13], [False, False, False, True], azimuth=45.0),
     ]
-    (tmp_path / "sweep" / "results.json").write_text(json.dumps({"entries": sweep}))
     remount = [_entry("ref", [20, 21], [False, True])]
-    (tmp_path / "remount" / "remounts.json").write_text(json.dumps({"entries": remount}))
-    got = per_task_success(tmp_path, TASKS)
-    assert set(got) == {"reference_view", "sweep", "remount"}  # no small_moves store: no such metric
+    got = per_task_success(sweep, {"remount": remount, "small_moves": None}, TASKS)
+    assert set(got) == {"reference_view", "sweep", "remount"}  # small_moves did not run: no such metric
     assert got["reference_view"]["ref"]["drawer-open-v3"] == {"n": 2, "n_success": 2, "success": 1.0}
     assert got["reference_view"]["ref"]["plate-slide-v3"]["success"] == 0.0
     assert got["sweep"]["ref"]["drawer-open-v3"] == {"n": 4, "n_success": 2, "success": 0.5}

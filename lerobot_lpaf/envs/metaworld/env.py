@@ -163,9 +163,9 @@ class MetaWorldMVEnv(gym.Env):
         # Per task: its raw MetaWorld env (weld-fix subclass) and renderers, built at its first episode.
         self._scenes: dict[str, dict[str, Any]] = {}
         self._renderers: dict[int, Any] = {}
+        self._raw_obs: np.ndarray | None = None
         self.camera_pose = self.camera_rig.base_pose
         self._use_task(self.tasks[0])
-        self._raw_obs: np.ndarray | None = None
         self.episode_seed: int | None = None
 
         image_space = spaces.Box(0, 255, (self.image_size, self.image_size, 3), dtype=np.uint8)

@@ -52,7 +52,7 @@ def check_task(label: str, task: object) -> str:
     seed ``s`` runs task ``s % n`` of them, :func:`episode_task`); returns it with spaces removed. The message
     names ``label``, a few valid names and the value found."""
     known = task_instructions()
-    names = [t.strip() for t in task.split(TASK_SEPARATOR)] if isinstance(task, str) else []
+    names = [t.strip() for t in task_list(task)] if isinstance(task, str) else []
     bad = [t for t in names if t not in known]
     if not names or bad:
         hint = ""

@@ -321,16 +321,15 @@ ENTRY_DIMS = tuple(GRID_DIMENSIONS)
 @functools.cache
 def has_appearance_axis(env_type: str | None) -> bool:
     """Whether env type ``env_type``'s config has the appearance fields (``--env.appearance``); True for an
-    unknown or unrecorded type (results from before entries named it were our table tasks')."""
-    import dataclasses
-
+    unknown or unrecorded type (results from before entries named it were our table tasks'). The appearance
+    parts of lpaf-reproduce run only where it is True."""
     from lerobot.envs.configs import EnvConfig
 
     try:
         cls = EnvConfig.get_choice_class(env_type) if env_type else None
     except (KeyError, ValueError):
         cls = None
-    return cls is None or "appearance" in {f.name for f in dataclasses.fields(cls)}
+    return cls is None or "appearance" in {f.name for f in fields(cls)}
 
 
 def entry_value(entry: dict, dim: str) -> float | None:

@@ -237,7 +237,7 @@ def record(
                 f"--until-episodes={n}",
                 *(["--append"] if resume else [f"--seed={s}"]),
                 f"--aux-azimuths={aux}",
-                *scene_flags(landmark),
+                *landmark_flags(landmark),
                 *([f"--metaworld-task={settings['metaworld_task']}"] if "metaworld_task" in settings else []),
                 *([f"--target-color={target_color}"] if target_color else []),
                 *([f"--image-size={image_size}"] if image_size is not None else []),
@@ -250,7 +250,7 @@ def record(
     return data, probe
 
 
-def scene_flags(landmark: bool | None) -> list[str]:
+def landmark_flags(landmark: bool | None) -> list[str]:
     """lpaf-record's scene flag: ``--landmark`` / ``--no-landmark``, none for a task without a landmark."""
     return [] if landmark is None else ["--landmark" if landmark else "--no-landmark"]
 

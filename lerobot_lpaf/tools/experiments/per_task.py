@@ -1,7 +1,7 @@
 """Success per task of a multi-task env (metaworld_mv with several tasks: episode seed ``s`` ran task ``s % n``).
 
-:func:`per_task_success` splits the per-episode outcomes of the evaluation parts of one lpaf-reproduce folder by
-task (the reference view, the whole orbit, each camera-move part), :func:`per_task_markdown` makes the table of
+:func:`per_task_success` splits the per-episode outcomes of the evaluation parts of one lpaf-reproduce folder
+(the store entries its report has read) by task (the reference view, the whole orbit, each camera-move part), :func:`per_task_markdown` makes the table of
 one folder's results.md, and :func:`combine_per_task` averages the folders of several training seeds. A policy's
 pooled success hides a task it never solves, and MetaWorld's tasks differ in how far their objects stand off the
 table plane that the rectify fusion assumes.
@@ -9,15 +9,12 @@ table plane that the rectify fusion assumes.
 
 from __future__ import annotations
 
-import json
-from collections.abc import Sequence
-from pathlib import Path
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
 from lerobot_lpaf.envs.metaworld.tasks import episode_task
-from lerobot_lpaf.tools.evaluate.store import REMOUNTS_JSON, current_entries
 
 # The breakdown's metrics -> how the table names them. ``reference_view``: the sweep's azimuth-0 cell.
 METRICS = {
@@ -43,19 +40,16 @@ def _counts(entries: Sequence[dict], tasks: list[str]) -> dict[str, dict[str, di
     }
 
 
-def per_task_success(out: Path, tasks: list[str]) -> dict[str, dict[str, Any]]:
-    """{metric: {policy: {task: {n, n_success, success}}}} of the evaluation parts that ran under ``out``
-    (a metric is absent when its part has no results)."""
-    result: dict[str, dict[str, Any]] = {}
-    sweep = out / "sweep" / "results.json"
-    if sweep.exists():
-        entries = current_entries(json.loads(sweep.read_text())["entries"])
-        result["reference_view"] = _counts([e for e in entries if e.get("azimuth_deg") == 0], tasks)
-        result["sweep"] = _counts(entries, tasks)
-    for kind in ("remount", "small_moves"):
-        path = out / kind / REMOUNTS_JSON
-        if path.exists():
-            result[kind] = _counts(current_entries(json.loads(path.read_text())["entries"]), tasks)
+def per_task_success(
+    sweep_entries: Sequence[dict], move_entries: Mapping[str, Sequence[dict] | None], tasks: list[str]
+) -> dict[str, dict[str, Any]]:
+    """{metric: {policy: {task: {n, n_success, success}}}} of one folder's current sweep entries and camera-move
+    entries (kind -> entries, None where the part did not run); a metric is absent when its part has no results."""
+    result = {
+        "reference_view": _counts([e for e in sweep_entries if e.get("azimuth_deg") == 0], tasks),
+        "sweep": _counts(sweep_entries, tasks),
+        **{kind: _counts(move_entries.get(kind) or [], tasks) for kind in ("remount", "small_moves")},
+    }
     return {metric: counts for metric, counts in result.items() if counts}
 
 

@@ -695,14 +695,6 @@ MOVE_SETS = {
 MOVE_SETS["appearance_remount"] = dict(MOVE_SETS["remount"])
 
 
-def has_appearance(task: str) -> bool:
-    """Whether env type ``task`` has the appearance axis (``--env.appearance``) the appearance parts draw
-    (metaworld_mv has not)."""
-    from lerobot_lpaf.tools.record.settings import env_config_fields
-
-    return "appearance" in env_config_fields(task)
-
-
 def move_set(task: str, kind: str) -> dict[str, str]:
     """The ranges of camera-move part ``kind`` for ``task``: :data:`MOVE_SETS`' but for the small moves, which
     nudge the task's own reference camera (azimuth +-10 deg, its elevation +-5 deg, its distance +-5%: the

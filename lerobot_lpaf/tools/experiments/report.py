@@ -18,6 +18,7 @@ from lerobot_lpaf.envs.metaworld.tasks import task_list
 from lerobot_lpaf.envs.pusht3d import SUCCESS_COVERAGE, initial_coverage
 from lerobot_lpaf.tools.common.io import atomic_write_json, atomic_write_text
 from lerobot_lpaf.tools.common.stats import wilson_interval
+from lerobot_lpaf.tools.evaluate.grid import has_appearance_axis
 from lerobot_lpaf.tools.evaluate.store import current_entries
 from lerobot_lpaf.tools.experiments import provenance
 from lerobot_lpaf.tools.experiments.parts import DONE, SHARED_DATA
@@ -32,7 +33,6 @@ from lerobot_lpaf.tools.experiments.plan import (
     budget_for,
     eval_seed_of,
     first_episode_seed,
-    has_appearance,
     move_set,
     task_recipe,
 )
@@ -201,15 +201,19 @@ def ablation_tables(sweep_res: dict, labels: list[str]) -> list[str]:
     ]
 
 
-def move_results(out: Path, kind: str) -> dict[str, dict] | None:
-    """{policy: success, n, 95% interval} of the ``kind`` moves under ``out``, or None when not evaluated."""
-    from lerobot_lpaf.tools.evaluate.report import remount_summary
+def move_entries(out: Path, kind: str) -> list[dict] | None:
+    """The current entries of the ``kind`` moves' store under ``out``, or None when not evaluated."""
     from lerobot_lpaf.tools.evaluate.store import REMOUNTS_JSON
 
     path = out / kind / REMOUNTS_JSON
-    if not path.exists():
-        return None
-    rows = remount_summary(current_entries(json.loads(path.read_text())["entries"]))
+    return current_entries(json.loads(path.read_text())["entries"]) if path.exists() else None
+
+
+def move_results(entries: list[dict]) -> dict[str, dict]:
+    """{policy: success, n, 95% interval} of one camera-move part's entries (:func:`move_entries`)."""
+    from lerobot_lpaf.tools.evaluate.report import remount_summary
+
+    rows = remount_summary(entries)
     return {
         r["label"]: {
             "success": r["success_rate"],
@@ -308,8 +312,9 @@ def report(
     sweep_res = json.loads(sources["sweep"].read_text()) if "sweep" not in missing else {"entries": []}
     sweep_res["entries"] = current_entries(sweep_res["entries"])  # not a retrained policy's old checkpoint
     offline_res = json.loads(sources["offline"].read_text()) if "offline" not in missing else None
-    move_res = {kind: move_results(out, kind) for kind in MOVE_SETS}
-    skipped = () if has_appearance(task) else APPEARANCE_MOVES
+    moved = {kind: move_entries(out, kind) for kind in MOVE_SETS}
+    move_res = {kind: None if entries is None else move_results(entries) for kind, entries in moved.items()}
+    skipped = () if has_appearance_axis(task) else APPEARANCE_MOVES
     missing += [kind for kind, res in move_res.items() if res is None and kind not in skipped]
     timings = json.loads((out / "timings.json").read_text())
     code = provenance.code_state()
@@ -347,7 +352,7 @@ def report(
     tasks = task_list(task_recipe(task).metaworld_task or "")
     if len(tasks) > 1:  # a multi-task env: the outcomes split by task (episode seed s ran task s % n)
         summary["metaworld_tasks"] = tasks
-        summary["per_task"] = per_task_success(out, tasks)
+        summary["per_task"] = per_task_success(sweep_res["entries"], moved, tasks)
     atomic_write_json(out / "summary.json", summary)
     md = [
         f"## {task}, budget `{budget}` (seed {seed}, commit {commit})",

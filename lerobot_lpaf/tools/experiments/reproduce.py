@@ -40,6 +40,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from lerobot_lpaf.tools.common.cli import add_scene_flags, choices_block
+from lerobot_lpaf.tools.evaluate.grid import has_appearance_axis
 from lerobot_lpaf.tools.experiments.parts import (
     PARTS,
     SHARED_DATA,
@@ -69,7 +70,6 @@ from lerobot_lpaf.tools.experiments.plan import (
     budget_for,
     describe_adapter_policies,
     describe_policies,
-    has_appearance,
     plan_adapter_runs,
     plan_runs,
     reproduce_tasks,
@@ -441,7 +441,7 @@ def run_parts(
     if "sweep" in parts:
         sweep(scene, b, paths, out, timer)
     for kind in MOVE_SETS:
-        if kind in parts and kind in APPEARANCE_MOVES and not has_appearance(args.task):
+        if kind in parts and kind in APPEARANCE_MOVES and not has_appearance_axis(args.task):
             print(f"{kind}: skipped ({args.task} has no appearance axis: --env.appearance)", flush=True)
         elif kind in parts:
             n = args.move_episodes or 4 * b.sweep_episodes

@@ -34,11 +34,8 @@ def trained_landmark(summary: dict) -> bool | None:
     """Whether the run of ``summary`` (its summary.json) recorded and evaluated the scene with the landmark; a summary
     without the key is from before the landmark existed: the symmetric table. None: a task without a landmark
     (metaworld_mv)."""
-    return (
-        summary["landmark"]
-        if summary.get("landmark", False) is None
-        else bool(summary.get("landmark", False))
-    )
+    landmark = summary.get("landmark", False)
+    return None if landmark is None else bool(landmark)
 
 
 def scene_flags(task: str, landmark: bool | None, image_size: int) -> list[str]:
